@@ -1,0 +1,3 @@
+from headadapt_cli.cli import main
+
+main()

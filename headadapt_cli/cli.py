@@ -1,0 +1,95 @@
+"""The ``headadapt`` command: a click group over one module per command in ``commands/``.
+
+This is the one error boundary: a :class:`~headadapt_cli.errors.HeadadaptError` becomes one line
+on stderr and its exit code; anything else is a bug, shown as a traceback, exit 70.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import logging
+import sys
+
+import click
+
+from headadapt_cli import __version__
+from headadapt_cli.errors import EXIT_USAGE, HeadadaptError
+
+EXIT_INTERNAL = 70
+
+#: command name -> module in headadapt_cli.commands defining ``command``
+COMMANDS = {
+    "inspect": "inspect_log",
+    "ingest": "ingest",
+    "index": "index",
+    "adapt": "adapt",
+    "simulate": "simulate",
+    "estimate-head": "estimate_head",
+    "train-head-model": "train_head_model",
+    "report": "report",
+}
+
+
+class LazyGroup(click.Group):
+    """Imports a command's module only when that command runs (``--help`` stays fast)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [name for name, mod in COMMANDS.items()
+                if importlib.util.find_spec(f"headadapt_cli.commands.{mod}") is not None]
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        mod = COMMANDS.get(cmd_name)
+        if mod is None or importlib.util.find_spec(f"headadapt_cli.commands.{mod}") is None:
+            return None
+        return importlib.import_module(f"headadapt_cli.commands.{mod}").command
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="headadapt")
+@click.option("-v", "--verbose", count=True, help="More log output (repeat for debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors; no progress bars.")
+@click.option("--traceback", is_flag=True, help="Show the full traceback of an error.")
+@click.pass_context
+def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> None:
+    """Adapt demonstrated Baxter arm trajectories to a new head track.
+
+    \b
+    Typical use:
+      headadapt ingest demo1.bag demo2.bag -o demos.parquet
+      headadapt index demos.parquet -o demos.index
+      headadapt adapt demos.index track.csv -o run/ --task book
+    """
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
+    ctx.ensure_object(dict)
+    ctx.obj["quiet"] = quiet
+    ctx.obj["traceback"] = traceback
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run the group; map known errors to one line and an exit code."""
+    args = sys.argv[1:] if argv is None else argv
+    show_traceback = "--traceback" in args
+    try:
+        group.main(args=args, prog_name="headadapt", standalone_mode=False)
+    except HeadadaptError as err:
+        if show_traceback:
+            raise
+        click.echo(f"headadapt: error: {err}", err=True)
+        sys.exit(err.exit_code)
+    except click.exceptions.Abort:
+        click.echo("headadapt: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as err:
+        err.show()
+        sys.exit(err.exit_code if err.exit_code else EXIT_USAGE)
+    except click.exceptions.Exit as err:
+        sys.exit(err.exit_code)
+    except Exception:  # a bug: never exit 0, show the story
+        import traceback
+
+        traceback.print_exc()
+        click.echo("headadapt: internal error (the traceback above is a bug report)", err=True)
+        sys.exit(EXIT_INTERNAL)
+    sys.exit(0)

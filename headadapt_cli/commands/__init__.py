@@ -1,0 +1,1 @@
+"""One module per ``headadapt`` command; each defines ``command`` (a click command)."""

@@ -1,0 +1,54 @@
+"""The error hierarchy and its exit codes.
+
+Every error a user can cause is a :class:`HeadadaptError`; the command line prints its message on
+one line and exits with ``exit_code``. Anything else is a bug and gets a traceback.
+
+Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints.
+"""
+
+from __future__ import annotations
+
+EXIT_BAD_INPUT = 1
+EXIT_USAGE = 2
+EXIT_UNREACHABLE = 3
+
+
+class HeadadaptError(Exception):
+    """A problem with what the user gave us; ``str(err)`` is the one-line message."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, message: str, *, path: object | None = None, topic: str | None = None,
+                 time_s: float | None = None) -> None:
+        self.path = None if path is None else str(path)
+        self.topic = topic
+        self.time_s = time_s
+        parts = []
+        if self.path is not None:
+            parts.append(self.path)
+        if topic is not None:
+            parts.append(f"topic {topic}")
+        if time_s is not None:
+            parts.append(f"t={time_s:.3f} s")
+        prefix = ": ".join(parts)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class InputError(HeadadaptError):
+    """An input file is unreadable, of the wrong kind or content (exit 1)."""
+
+
+class SchemaError(InputError):
+    """A headadapt file of another schema version, or corrupted (exit 1)."""
+
+
+class UsageError(HeadadaptError):
+    """Options that do not fit together, an output that exists, ... (exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+class UnreachableError(HeadadaptError):
+    """Waypoints that inverse kinematics could not reach within tolerance (exit 3)."""
+
+    exit_code = EXIT_UNREACHABLE

@@ -1,0 +1,227 @@
+"""SE(3) helpers on poses stored as arrays ``(..., 7)``: ``x, y, z`` [m] then ``qx, qy, qz, qw``.
+
+A pose ``T_a_b`` is the pose of frame ``b`` expressed in frame ``a`` (it maps points in ``b`` to
+``a``), so products cancel inner frames: ``T_base_head = pose_mul(T_base_cam, T_cam_head)``.
+All functions broadcast over leading axes and never interpolate rotations component-wise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+
+
+# --- quaternions (x, y, z, w) -------------------------------------------------------------------
+
+def quat_normalize(q: ArrayLike) -> Array:
+    """Unit quaternions; shape ``(..., 4)``. Zero quaternions become NaN."""
+    q = np.asarray(q, dtype=float)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 1e-12, q / n, np.nan)
+
+
+def quat_mul(a: ArrayLike, b: ArrayLike) -> Array:
+    """Hamilton product ``a ⊗ b`` (rotation ``b`` first, then ``a``); shape ``(..., 4)``."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ], axis=-1)
+
+
+def quat_conj(q: ArrayLike) -> Array:
+    """Conjugate (= inverse for unit quaternions); shape ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_rotate(q: ArrayLike, v: ArrayLike) -> Array:
+    """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    u = q[..., :3]
+    w = q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quat_angle(q: ArrayLike) -> Array:
+    """Geodesic rotation angle [rad] in ``[0, pi]`` of unit quaternions ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    return 2.0 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3]))
+
+
+def rotation_distance(qa: ArrayLike, qb: ArrayLike) -> Array:
+    """Geodesic angle ``θ(R(a)ᵀ R(b)) = ‖log(R(a)ᵀR(b))‖`` [rad] between unit quaternions."""
+    return quat_angle(quat_mul(quat_conj(qa), qb))
+
+
+def quat_slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> Array:
+    """Spherical interpolation from ``q0`` (t=0) to ``q1`` (t=1) along the shorter arc."""
+    q0 = np.asarray(q0, dtype=float)
+    q1 = np.asarray(q1, dtype=float)
+    t = np.asarray(t, dtype=float)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-9
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / np.where(small, 1.0, sin_theta))
+        w1 = np.where(small, t, np.sin(t * theta) / np.where(small, 1.0, sin_theta))
+    return quat_normalize(w0 * q0 + w1 * q1)
+
+
+def quat_to_matrix(q: ArrayLike) -> Array:
+    """Rotation matrices ``(..., 3, 3)`` from unit quaternions ``(..., 4)``."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def matrix_to_quat(R: ArrayLike) -> Array:
+    """Unit quaternions ``(..., 4)`` (``w ≥ 0``) from rotation matrices ``(..., 3, 3)``."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, dtype=float)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(R.shape[:-2] + (4,))
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def quat_mean(q: ArrayLike, weights: ArrayLike) -> Array:
+    """Weighted mean rotation (Markley's eigenvector method) of ``q`` ``(..., n, 4)``."""
+    q = np.asarray(q, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    M = np.einsum("...n,...ni,...nj->...ij", w, q, q)
+    _, vecs = np.linalg.eigh(M)
+    mean = vecs[..., :, -1]
+    return np.where(mean[..., 3:4] < 0, -mean, mean)
+
+
+# --- poses (x, y, z, qx, qy, qz, qw) ---------------------------------------------------------------
+
+def pose_mul(T_a_b: ArrayLike, T_b_c: ArrayLike) -> Array:
+    """``T_a_c = T_a_b · T_b_c``; shapes ``(..., 7)``."""
+    A = np.asarray(T_a_b, dtype=float)
+    B = np.asarray(T_b_c, dtype=float)
+    p = A[..., :3] + quat_rotate(A[..., 3:], B[..., :3])
+    return np.concatenate([p, quat_mul(A[..., 3:], B[..., 3:])], axis=-1)
+
+
+def pose_inv(T_a_b: ArrayLike) -> Array:
+    """``T_b_a = (T_a_b)⁻¹``; shape ``(..., 7)``."""
+    A = np.asarray(T_a_b, dtype=float)
+    qi = quat_conj(A[..., 3:])
+    return np.concatenate([-quat_rotate(qi, A[..., :3]), qi], axis=-1)
+
+
+def pose_to_matrix(T: ArrayLike) -> Array:
+    """Homogeneous matrices ``(..., 4, 4)`` from poses ``(..., 7)``."""
+    T = np.asarray(T, dtype=float)
+    M = np.zeros(T.shape[:-1] + (4, 4))
+    M[..., :3, :3] = quat_to_matrix(T[..., 3:])
+    M[..., :3, 3] = T[..., :3]
+    M[..., 3, 3] = 1.0
+    return M
+
+
+def matrix_to_pose(M: ArrayLike) -> Array:
+    """Poses ``(..., 7)`` from homogeneous matrices ``(..., 4, 4)``."""
+    M = np.asarray(M, dtype=float)
+    return np.concatenate([M[..., :3, 3], matrix_to_quat(M[..., :3, :3])], axis=-1)
+
+
+def pose_interp(T0: ArrayLike, T1: ArrayLike, t: ArrayLike) -> Array:
+    """Lerp of positions and slerp of rotations from ``T0`` (t=0) to ``T1`` (t=1)."""
+    T0 = np.asarray(T0, dtype=float)
+    T1 = np.asarray(T1, dtype=float)
+    t = np.asarray(t, dtype=float)
+    p = T0[..., :3] + t[..., None] * (T1[..., :3] - T0[..., :3])
+    return np.concatenate([p, quat_slerp(T0[..., 3:], T1[..., 3:], t)], axis=-1)
+
+
+def pose_distance(T0: ArrayLike, T1: ArrayLike) -> tuple[Array, Array]:
+    """Translation [m] and geodesic rotation [rad] between poses."""
+    T0 = np.asarray(T0, dtype=float)
+    T1 = np.asarray(T1, dtype=float)
+    return (np.linalg.norm(T1[..., :3] - T0[..., :3], axis=-1),
+            rotation_distance(T0[..., 3:], T1[..., 3:]))
+
+
+def head_distance(h: ArrayLike, h_prime: ArrayLike, beta_m_per_rad: float) -> Array:
+    """Eq. 2: ``‖p(h) − p(h')‖ + β·θ(R(h)ᵀR(h'))`` [m]."""
+    dp, dr = pose_distance(h, h_prime)
+    return dp + beta_m_per_rad * dr
+
+
+def normalize_poses(T: ArrayLike) -> tuple[Array, int]:
+    """Normalise quaternions; rows with NaN or a zero quaternion become all-NaN (missing).
+
+    Returns the poses and how many rows had a non-unit (but usable) quaternion.
+    """
+    T = np.array(T, dtype=float)
+    n = np.linalg.norm(T[..., 3:], axis=-1)
+    bad = ~np.isfinite(T).all(axis=-1) | (n < 1e-6)
+    non_unit = int(np.count_nonzero(~bad & (np.abs(n - 1.0) > 1e-6)))
+    T[bad] = np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        T[..., 3:] = T[..., 3:] / n[..., None]
+    T[bad] = np.nan
+    return T, non_unit
+
+
+def resample_poses(t_src: ArrayLike, T_src: ArrayLike, t_dst: ArrayLike) -> Array:
+    """Poses at times ``t_dst`` by lerp/slerp between the bracketing samples of ``T_src``.
+
+    ``t_src`` must be increasing and the poses valid; times outside are held at the ends.
+    """
+    t_src = np.asarray(t_src, dtype=float)
+    T_src = np.asarray(T_src, dtype=float)
+    t_dst = np.asarray(t_dst, dtype=float)
+    if len(t_src) == 1:
+        return np.repeat(T_src[:1], len(t_dst), axis=0)
+    i = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, len(t_src) - 2)
+    span = t_src[i + 1] - t_src[i]
+    u = np.clip((t_dst - t_src[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    return pose_interp(T_src[i], T_src[i + 1], u)
+
+
+def ema_filter(t_s: ArrayLike, T: ArrayLike, alpha: float, max_gap_s: float) -> Array:
+    """Eq. 1 on SE(3): ``p̄ = α·p + (1−α)·p̄₋₁``, ``q̄ = slerp(q̄₋₁, q, α)``.
+
+    ``alpha`` is the weight of the newest sample. Missing samples (NaN rows) stay NaN and leave the
+    state alone; a gap between valid samples longer than ``max_gap_s`` restarts the filter at the
+    next valid sample. Slerp already takes ``q`` on the hemisphere of ``q̄₋₁``.
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    T = np.asarray(T, dtype=float)
+    out = np.full_like(T, np.nan)
+    state: Array | None = None
+    t_last = -np.inf
+    for i in range(len(t_s)):
+        x = T[i]
+        if not np.isfinite(x).all():
+            continue
+        if state is None or t_s[i] - t_last > max_gap_s:
+            state = x.copy()
+        else:
+            p = alpha * x[:3] + (1.0 - alpha) * state[:3]
+            state = np.concatenate([p, quat_slerp(state[3:], x[3:], alpha)])
+        t_last = t_s[i]
+        out[i] = state
+    return out

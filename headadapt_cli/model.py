@@ -1,0 +1,176 @@
+"""Frozen values that flow between stages, and the demonstration-set file (Parquet).
+
+Units: metres, radians, seconds, gripper position in % (0 closed … 100 open).
+Poses are ``(…, 7)`` arrays ``x, y, z, qx, qy, qz, qw`` named ``T_<frame>_<frame>``.
+
+Demonstration-set file, schema ``headadapt.demoset/1``: one row per sample, columns
+``demo`` (str id), ``task``, ``source`` (log path), ``arm`` (``left``/``right``), ``t_s``
+(seconds from the demonstration's start), ``head_{x,y,z,qx,qy,qz,qw}`` (``T_base_head``),
+``ee_{x,y,z,qx,qy,qz,qw}`` (``T_base_ee``, ``ee`` = ``<arm>_gripper``), the 14 arm joints
+``left_s0 … right_w2`` [rad] (NaN where not recorded) and ``left_gripper``, ``right_gripper`` [%].
+The schema string is stored in the Parquet key-value metadata under ``headadapt.schema``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from headadapt_cli.errors import InputError, SchemaError
+
+DEMOSET_SCHEMA = "headadapt.demoset/1"
+SCHEMA_KEY = b"headadapt.schema"
+
+ARMS = ("left", "right")
+ARM_JOINT_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+ARM_JOINTS = {arm: tuple(f"{arm}_{s}" for s in ARM_JOINT_SUFFIXES) for arm in ARMS}
+ALL_ARM_JOINTS = ARM_JOINTS["left"] + ARM_JOINTS["right"]
+POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+HEAD_COLUMNS = tuple(f"head_{f}" for f in POSE_FIELDS)
+EE_COLUMNS = tuple(f"ee_{f}" for f in POSE_FIELDS)
+GRIPPER_COLUMNS = ("left_gripper", "right_gripper")
+
+Array = NDArray[np.float64]
+
+
+def arm_slice(arm: str) -> slice:
+    """Columns of ``arm``'s seven joints in an ``ALL_ARM_JOINTS``-ordered array."""
+    return slice(0, 7) if arm == "left" else slice(7, 14)
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One kinesthetic demonstration on one clock.
+
+    ``t_s`` (T,) seconds from the start; ``T_base_head``, ``T_base_ee`` (T, 7);
+    ``q_rad`` (T, 14) in ``ALL_ARM_JOINTS`` order; ``gripper_pct`` (T, 2) left, right.
+    """
+
+    name: str
+    task: str
+    source: str
+    arm: str
+    t_s: Array
+    T_base_head: Array
+    T_base_ee: Array
+    q_rad: Array
+    gripper_pct: Array
+
+    def __post_init__(self) -> None:
+        n = len(self.t_s)
+        shapes = {"T_base_head": (n, 7), "T_base_ee": (n, 7), "q_rad": (n, 14),
+                  "gripper_pct": (n, 2)}
+        for name, shape in shapes.items():
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"{name} has shape {np.shape(getattr(self, name))}, want {shape}")
+        if self.arm not in ARMS:
+            raise ValueError(f"arm must be one of {ARMS}, not {self.arm!r}")
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) else 0.0
+
+    @property
+    def q_arm_rad(self) -> Array:
+        """(T, 7) joints of the demonstrating arm."""
+        return self.q_rad[:, arm_slice(self.arm)]
+
+
+@dataclass(frozen=True)
+class HeadTrack:
+    """A head track in the robot base frame.
+
+    ``t_s`` (N,) seconds, increasing; ``T_base_head`` (N, 7), rows of NaN where the head was not
+    detected. ``counts`` says what cleaning did (missing, normalised, duplicates dropped, ...).
+    """
+
+    t_s: Array
+    T_base_head: Array
+    source: str = ""
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def valid(self) -> NDArray[np.bool_]:
+        return np.isfinite(self.T_base_head).all(axis=1)
+
+
+def demos_to_frame(demos: Sequence[Demonstration]):
+    """The demonstration-set table (pandas DataFrame) of ``demos``."""
+    import pandas as pd
+
+    parts = []
+    for d in demos:
+        cols: dict[str, object] = {
+            "demo": d.name, "task": d.task, "source": d.source, "arm": d.arm, "t_s": d.t_s}
+        cols.update(dict(zip(HEAD_COLUMNS, d.T_base_head.T)))
+        cols.update(dict(zip(EE_COLUMNS, d.T_base_ee.T)))
+        cols.update(dict(zip(ALL_ARM_JOINTS, d.q_rad.T)))
+        cols.update(dict(zip(GRIPPER_COLUMNS, d.gripper_pct.T)))
+        parts.append(pd.DataFrame(cols))
+    return pd.concat(parts, ignore_index=True)
+
+
+def write_demoset(path: str | Path, demos: Sequence[Demonstration],
+                  settings: dict | None = None) -> None:
+    """Write ``demos`` to a Parquet demonstration set at ``path`` (atomically)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from headadapt_cli.atomic import atomic_file
+
+    if not demos:
+        raise InputError("no demonstration to write", path=path)
+    names = [d.name for d in demos]
+    if len(set(names)) != len(names):
+        raise InputError(f"demonstration names are not unique: {names}", path=path)
+    table = pa.Table.from_pandas(demos_to_frame(demos), preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[SCHEMA_KEY] = DEMOSET_SCHEMA.encode()
+    meta[b"headadapt.settings"] = json.dumps(settings or {}).encode()
+    table = table.replace_schema_metadata(meta)
+    with atomic_file(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_demoset(path: str | Path) -> list[Demonstration]:
+    """Read a demonstration set; refuse another schema version or a damaged file."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such demonstration-set file", path=path)
+    try:
+        table = pq.read_table(path)
+    except Exception as err:  # pyarrow raises several types for damaged files
+        raise SchemaError(f"not a readable Parquet demonstration set ({err})", path=path) from err
+    schema = (table.schema.metadata or {}).get(SCHEMA_KEY, b"").decode()
+    if schema != DEMOSET_SCHEMA:
+        raise SchemaError(f"schema is {schema or 'missing'!r}, expected {DEMOSET_SCHEMA!r}",
+                          path=path)
+    df = table.to_pandas()
+    required = ("demo", "task", "source", "arm", "t_s", *HEAD_COLUMNS, *EE_COLUMNS,
+                *ALL_ARM_JOINTS, *GRIPPER_COLUMNS)
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise SchemaError(f"columns missing: {', '.join(missing)}", path=path)
+    demos = []
+    for name, g in df.groupby("demo", sort=False):
+        t = g["t_s"].to_numpy(float)
+        if len(t) < 2 or np.any(np.diff(t) <= 0):
+            raise SchemaError(f"demonstration {name!r}: time is not increasing", path=path)
+        try:
+            demos.append(Demonstration(
+                name=str(name), task=str(g["task"].iloc[0]), source=str(g["source"].iloc[0]),
+                arm=str(g["arm"].iloc[0]), t_s=t,
+                T_base_head=g[list(HEAD_COLUMNS)].to_numpy(float),
+                T_base_ee=g[list(EE_COLUMNS)].to_numpy(float),
+                q_rad=g[list(ALL_ARM_JOINTS)].to_numpy(float),
+                gripper_pct=g[list(GRIPPER_COLUMNS)].to_numpy(float)))
+        except ValueError as err:
+            raise SchemaError(f"demonstration {name!r}: {err}", path=path) from err
+    return demos
