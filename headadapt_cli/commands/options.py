@@ -16,3 +16,27 @@ def progress_enabled(ctx: click.Context) -> bool:
     import sys
 
     return not ctx.find_root().obj.get("quiet", False) and sys.stderr.isatty()
+
+
+class PhaseProgress:
+    """A progress bar over a phase in [0, 1] on a terminal; nothing otherwise."""
+
+    def __init__(self, ctx: click.Context, label: str, enabled: bool = True) -> None:
+        self._bar = (click.progressbar(length=1000, label=label, file=None)
+                     if enabled and progress_enabled(ctx) else None)
+        self._done = 0
+
+    def __enter__(self) -> PhaseProgress:
+        if self._bar is not None:
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def __call__(self, fraction: float) -> None:
+        n = int(min(max(fraction, 0.0), 1.0) * 1000)
+        if self._bar is not None and n > self._done:
+            self._bar.update(n - self._done)
+            self._done = n

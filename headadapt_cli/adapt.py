@@ -1,0 +1,316 @@
+"""Selection + transfer + TF + densify + phase hold: the adapted execution, step by step.
+
+The execution is simulated on a control clock (default 20 Hz, the demonstrations' rate). At each
+step the head pose the robot would see is taken from the filtered track, the phase advances by
+``dt / T`` (``T`` the mean demonstration duration), the demonstration(s) nearest to the head at that
+phase give the waypoint (eq. 2), the waypoint is moved with the head (eqs. 3–10), densified when
+it jumps, and solved by IK warm-started from the previous solution and pulled toward the
+demonstrated posture at that phase. If the resulting joint step would exceed a joint's velocity
+limit (times ``speed_fraction``) or its acceleration limit, the phase advance is cut back (Fig. 1:
+keeping the pose relative to the head has priority over progressing along the demonstration);
+if even holding the phase is too fast — the head moved quicker than the arm can follow — the
+arm moves toward the target as fast as its limits allow and the step is flagged ``lagging``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from headadapt_cli.geometry import pose_distance, pose_interp, pose_inv, pose_mul, quat_mean
+from headadapt_cli.headtrack import HeadSampler
+from headadapt_cli.index import DemoIndex, select
+from headadapt_cli.model import HeadTrack, arm_slice
+from headadapt_cli.tasks import TaskParams
+from headadapt_cli.transfer import adapt_waypoint
+
+FLAG_UNREACHABLE = 1
+FLAG_PHASE_HOLD = 2
+FLAG_LAGGING = 4
+FLAG_HEAD_STALE = 8
+FLAG_DENSIFIED = 16
+FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
+              FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
+              FLAG_DENSIFIED: "densified"}
+
+#: Baxter's untucked neutral posture, used for an idle arm the demonstration did not record.
+NEUTRAL_ARM_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+
+
+@dataclass(frozen=True)
+class AdaptSettings:
+    """Everything that decides an adaptation besides the data. Units: Hz, s, m, rad."""
+
+    params: TaskParams
+    control_rate_hz: float = 20.0
+    output_rate_hz: float = 100.0
+    alpha: float = 0.2
+    max_gap_s: float = 0.5
+    pos_tol_m: float = 1e-3
+    rot_tol_rad: float = 0.01
+    max_duration_factor: float = 10.0
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """The adapted target at one phase for one head pose (frames: ``base``; ``head`` for T_head_*)."""
+
+    T_base_ee_target: np.ndarray
+    T_head_ee_demo: np.ndarray
+    q_posture_rad: np.ndarray
+    gripper_pct: np.ndarray
+    tf: float
+    d_m: float
+    ids: np.ndarray
+    weights: np.ndarray
+
+
+def waypoint_at(index: DemoIndex, s: float, T_base_head_now: np.ndarray, params: TaskParams,
+                current: int | None = None) -> Waypoint:
+    """Select (eq. 2) and transfer (eqs. 3–10) the demonstration waypoint(s) at phase ``s``."""
+    heads, ees, qs, gs = index.at_phase(s)
+    sel = select(heads, T_base_head_now, params.beta_m_per_rad, params.knn_k, current,
+                 params.hysteresis_m)
+    ids, w = sel.ids, sel.weights
+    targets, tf, d = adapt_waypoint(ees[ids], heads[ids], T_base_head_now,
+                                    params.tf_slope_per_m, params.tf_midpoint_m,
+                                    params.task_point_ee, params.task_point_head)
+    T_head_ee = pose_mul(pose_inv(heads[ids]), ees[ids])
+    if len(ids) == 1:
+        target, rel = targets[0], T_head_ee[0]
+    else:
+        target = np.concatenate([w @ targets[:, :3], quat_mean(targets[:, 3:], w)])
+        rel = np.concatenate([w @ T_head_ee[:, :3], quat_mean(T_head_ee[:, 3:], w)])
+    q_post = w @ qs[ids][:, arm_slice(index.arm)]
+    return Waypoint(target, rel, q_post, w @ gs[ids], float(w @ tf), float(w @ d), ids, w)
+
+
+@dataclass
+class _Knots:
+    """Growing per-waypoint record of the plan (columns appended step by step)."""
+
+    rows: dict[str, list] = field(default_factory=lambda: {
+        k: [] for k in ("t_s", "phase", "q", "target", "head", "rel", "tf", "d", "ids", "w",
+                        "flags", "pos_err", "rot_err", "grip", "inserted")})
+
+    def add(self, **values: object) -> None:
+        for k, v in values.items():
+            self.rows[k].append(v)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The adapted execution, one waypoint per control step.
+
+    ``t_s`` (K,) [s]; ``phase`` (K,); ``q_arm_rad`` (K, 7); ``T_base_ee_target``,
+    ``T_base_head`` (head used), ``T_head_ee_demo`` (K, 7); ``tf``, ``d_m`` (K,);
+    ``selected`` and ``weights`` (K, k); ``flags`` (K,) bit set of FLAG_*; IK residuals
+    ``ik_pos_err_m``, ``ik_rot_err_rad`` (K,), the worst over the step's densified poses, of which
+    ``inserted`` (K,) were added; ``gripper_pct`` (K, 2); ``completed`` whether the
+    phase reached 1 within ``max_duration_factor`` demonstration lengths.
+    """
+
+    t_s: np.ndarray
+    phase: np.ndarray
+    q_arm_rad: np.ndarray
+    T_base_ee_target: np.ndarray
+    T_base_head: np.ndarray
+    T_head_ee_demo: np.ndarray
+    tf: np.ndarray
+    d_m: np.ndarray
+    selected: np.ndarray
+    weights: np.ndarray
+    flags: np.ndarray
+    ik_pos_err_m: np.ndarray
+    ik_rot_err_rad: np.ndarray
+    gripper_pct: np.ndarray
+    inserted: np.ndarray
+    completed: bool
+
+    def sample(self, knot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Head used, demonstrated ``T_head_ee`` and target at fractions ``u`` past ``knot``."""
+        j = np.minimum(knot + 1, len(self.t_s) - 1)
+        return tuple(pose_interp(T[knot], T[j], u) for T in
+                     (self.T_base_head, self.T_head_ee_demo, self.T_base_ee_target))
+
+
+def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
+    """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes."""
+    dp, dr = pose_distance(T0, T1)
+    n = max(1, math.ceil(max(dp / step_m, dr / step_rad)))
+    return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]
+
+
+def _violation(v_new: np.ndarray, v: np.ndarray, v_lim: np.ndarray, dv_lim: np.ndarray) -> float:
+    """Largest ratio of a joint's velocity or velocity change to its limit (≤ 1: feasible)."""
+    return float(max(np.max(np.abs(v_new) / v_lim), np.max(np.abs(v_new - v) / dv_lim)))
+
+
+def _feasible_fraction(v0: np.ndarray, v1: np.ndarray, v: np.ndarray, v_lim: np.ndarray,
+                       dv_lim: np.ndarray) -> float:
+    """Largest phase-advance fraction λ in [0, 1] keeping ``v0 + λ(v1 − v0)`` within limits.
+
+    The joint velocity of a step is taken as linear in λ between holding the phase (``v0``) and
+    the full advance (``v1``). Returns 0 when no λ is feasible.
+    """
+    lo, hi = 0.0, 1.0
+    slope = v1 - v0
+    for bound_lo, bound_hi in ((-v_lim, v_lim), (v - dv_lim, v + dv_lim)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (bound_lo - v0) / slope
+            b = (bound_hi - v0) / slope
+        moving = np.abs(slope) > 1e-12
+        inside = (v0 >= bound_lo) & (v0 <= bound_hi)
+        if np.any(~moving & ~inside):
+            return 0.0
+        lo = max(lo, float(np.max(np.where(moving, np.minimum(a, b), -np.inf))))
+        hi = min(hi, float(np.min(np.where(moving, np.maximum(a, b), np.inf))))
+    return max(0.0, hi * 0.98) if hi >= lo else 0.0
+
+
+def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettings, kin,
+                   progress: Callable[[float], None] | None = None) -> Plan:
+    """Simulate the adapted execution (see the module docstring); ``kin`` is an ArmKinematics."""
+    p = settings.params
+    dt = 1.0 / settings.control_rate_hz
+    T_nom = float(np.mean(index.duration_s))
+    ds = dt / T_nom
+    v_lim = kin.velocity_limit_rad_s * p.speed_fraction
+    a_lim = np.full(7, p.accel_limit_rad_s2)
+    max_steps = int(math.ceil(settings.max_duration_factor * T_nom / dt))
+    tol = {"pos_tol_m": settings.pos_tol_m, "rot_tol_rad": settings.rot_tol_rad}
+    K = _Knots()
+
+    head, age = sampler.at(0.0)
+    wp = waypoint_at(index, 0.0, head[0], p)
+    ik = kin.solve(wp.T_base_ee_target, wp.q_posture_rad, wp.q_posture_rad, **tol)
+    if not ik.ok:
+        cold = kin.solve_cold(wp.T_base_ee_target, **tol)
+        ik = cold if cold.ok or cold.pos_err_m < ik.pos_err_m else ik
+    s, q, v = 0.0, ik.q_rad, np.zeros(7)
+    prev_target = wp.T_base_ee_target
+
+    def record(t, s, q, wp, head, ik_res, flags, inserted):
+        K.add(t_s=t, phase=s, q=q, target=wp.T_base_ee_target, head=head, rel=wp.T_head_ee_demo,
+              tf=wp.tf, d=wp.d_m, ids=wp.ids, w=wp.weights,
+              flags=flags | (0 if ik_res.ok else FLAG_UNREACHABLE), pos_err=ik_res.pos_err_m,
+              rot_err=ik_res.rot_err_rad, grip=wp.gripper_pct, inserted=inserted)
+
+    stale = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
+    record(0.0, s, q, wp, head[0], ik, stale, 0)
+    current = int(wp.ids[0])
+    completed = False
+    for n in range(1, max_steps + 1):
+        t = n * dt
+        head, age = sampler.at(t)
+        h = head[0]
+        flags = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
+
+        def attempt(lam: float):
+            s_try = min(1.0, s + lam * ds)
+            wp = waypoint_at(index, s_try, h, p, current)
+            chain = _densify(prev_target, wp.T_base_ee_target, p.densify_step_m,
+                             p.densify_step_rad)
+            qs, results, qc = [], [], q
+            for T in chain:
+                r = kin.solve(T, qc, wp.q_posture_rad, **tol)
+                qc = r.q_rad
+                qs.append(qc)
+                results.append(r)
+            return s_try, wp, chain, qs, results, (qc - q) / dt
+
+        def violation(a) -> float:
+            return _violation(a[5], v, v_lim, a_lim * dt)
+
+        chosen = attempt(1.0)
+        if violation(chosen) > 1.0 and s < 1.0:
+            flags |= FLAG_PHASE_HOLD
+            tried = [chosen, attempt(0.0)]
+            lam = _feasible_fraction(tried[1][5], tried[0][5], v, v_lim, a_lim * dt)
+            for _ in range(3):  # the linear model of v(λ) is close; shrink if IK says otherwise
+                if lam <= 0.0:
+                    break
+                tried.append(attempt(lam))
+                if violation(tried[-1]) <= 1.0:
+                    break
+                lam *= 0.5
+            feasible = [a for a in tried[1:] if violation(a) <= 1.0]
+            chosen = (max(feasible, key=lambda a: a[0]) if feasible
+                      else min(tried, key=violation))
+        s_new, wp, chain, qs, results, v_new = chosen
+        if _violation(v_new, v, v_lim, a_lim * dt) > 1.0 + 1e-9:
+            # no phase advance keeps within the limits (the head moved faster than the arm can
+            # follow): move toward the target as fast as the limits allow
+            e = qs[-1] - q
+            v_des = np.sign(e) * np.minimum(np.abs(e) / dt, np.sqrt(2.0 * a_lim * np.abs(e)))
+            v_new = np.clip(np.clip(v_des, v - a_lim * dt, v + a_lim * dt), -v_lim, v_lim)
+            q_end = q + v_new * dt
+            qs = [q + (k + 1) / len(chain) * (q_end - q) for k in range(len(chain))]
+            flags |= FLAG_LAGGING
+        if len(chain) > 1:
+            flags |= FLAG_DENSIFIED
+        worst = max(results, key=lambda r: (not r.ok, r.pos_err_m))
+        record(t, s_new, qs[-1], wp, h, worst, flags, len(chain) - 1)
+        q, v, s = qs[-1], v_new, s_new
+        prev_target = wp.T_base_ee_target
+        current = int(wp.ids[0])
+        if progress is not None:
+            progress(s)
+        if s >= 1.0 and not flags & FLAG_LAGGING:
+            completed = True
+            break
+
+    R = K.rows
+    return Plan(t_s=np.array(R["t_s"]), phase=np.array(R["phase"]), q_arm_rad=np.array(R["q"]),
+                T_base_ee_target=np.array(R["target"]), T_base_head=np.array(R["head"]),
+                T_head_ee_demo=np.array(R["rel"]), tf=np.array(R["tf"]), d_m=np.array(R["d"]),
+                selected=np.array(R["ids"]), weights=np.array(R["w"]),
+                flags=np.array(R["flags"], dtype=np.int64), ik_pos_err_m=np.array(R["pos_err"]),
+                ik_rot_err_rad=np.array(R["rot_err"]), gripper_pct=np.array(R["grip"]),
+                inserted=np.array(R["inserted"]), completed=completed)
+
+
+@dataclass(frozen=True)
+class AdaptResult:
+    """A plan, its timed trajectory and what was measured on it."""
+
+    plan: Plan
+    timed: object            # timing.TimedTrajectory of the active arm's joints
+    q_all_rad: np.ndarray    # (M, 14) both arms at the output samples
+    gripper_pct: np.ndarray  # (M, 2)
+    T_base_ee_achieved: np.ndarray  # (M, 7) FK of the output joints
+    arm: str
+    settings: AdaptSettings
+    metrics: dict
+
+
+def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
+          progress: Callable[[float], None] | None = None) -> AdaptResult:
+    """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure."""
+    from headadapt_cli.metrics import run_metrics
+    from headadapt_cli.timing import time_parameterize
+
+    sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
+    plan = plan_execution(index, sampler, settings, kin, progress)
+    timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
+                              settings.params.accel_limit_rad_s2, settings.output_rate_hz)
+    # the idle arm holds the posture its demonstration recorded at the start
+    first = int(plan.selected[0, 0])
+    idle = "right" if index.arm == "left" else "left"
+    q_idle = index.q_rad[first, 0, arm_slice(idle)]
+    if not np.isfinite(q_idle).all():
+        q_idle = NEUTRAL_ARM_RAD * (1 if idle == "left" else np.array([-1, 1, -1, 1, -1, 1, -1]))
+    M = len(timed.t_s)
+    q_all = np.empty((M, 14))
+    q_all[:, arm_slice(index.arm)] = timed.q_rad
+    q_all[:, arm_slice(idle)] = q_idle
+    grip = plan.gripper_pct[timed.knot]
+    grip = np.where(np.isfinite(grip), grip, 100.0)
+    achieved = kin.fk_batch(timed.q_rad)
+    metrics = run_metrics(index, track, plan, timed, achieved, kin, settings)
+    return AdaptResult(plan=plan, timed=timed, q_all_rad=q_all, gripper_pct=grip,
+                       T_base_ee_achieved=achieved, arm=index.arm, settings=settings,
+                       metrics=metrics)

@@ -1,0 +1,78 @@
+"""``headadapt adapt``: index + head track -> joint trajectories, MCAP, plots, summary."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
+from headadapt_cli.tasks import PRESETS
+
+
+@click.command("adapt")
+@click.argument("index", type=click.Path(dir_okay=False))
+@click.argument("head_track", type=click.Path())
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
+              help="Output directory (must not exist unless --force).")
+@click.option("--task", type=click.Choice(sorted(PRESETS)), default=None,
+              help="Task preset (default: the demonstrations' task, else generic).")
+@click.option("--beta", type=float, default=None, help="Eq. 2 rotation weight [m/rad] (default: the index's).")
+@click.option("--k", "knn_k", type=int, default=None, help="Demonstrations blended per step (default: the index's).")
+@click.option("--hysteresis", type=float, default=None, help="Keep the current demonstration unless another is nearer by this much [m].")
+@click.option("--tf-midpoint", type=float, default=None, help="TF midpoint d̂ [m].")
+@click.option("--tf-slope", type=float, default=None, help="TF slope k [1/m].")
+@click.option("--task-point-ee", type=(float, float, float), default=None, help="Tool task point in the ee frame [m].")
+@click.option("--task-point-head", type=(float, float, float), default=None, help="Head task point in the head frame [m].")
+@click.option("--accel-limit", type=float, default=None, help="Joint acceleration limit [rad/s²].")
+@click.option("--speed-fraction", type=float, default=None, help="Fraction of the URDF velocity limits the plan may use.")
+@click.option("--alpha", type=float, default=0.2, show_default=True, help="EMA weight of the newest head sample.")
+@click.option("--max-gap", type=float, default=0.5, show_default=True, help="Head gap [s] after which the filter restarts.")
+@click.option("--rate", type=float, default=100.0, show_default=True, help="Output trajectory rate [Hz].")
+@click.option("--control-rate", type=float, default=20.0, show_default=True, help="Control-step rate [Hz].")
+@click.option("--allow-unreachable", is_flag=True, help="Write outputs even when IK fails (exit 0).")
+@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@urdf_option
+@force_option
+@json_option
+@click.pass_context
+def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
+            task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
+            control_rate, allow_unreachable, no_plots, urdf, force, as_json):
+    """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
+
+    HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
+    same columns, or a robot log that `ingest` reads. Writes joints.csv (Baxter SDK format),
+    trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT.
+    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints.
+
+    \b
+    Example:
+      headadapt adapt book.index track.csv -o run/ --task book --json
+    """
+    from headadapt_cli.pipeline import adapt_to_dir
+
+    overrides = {"beta_m_per_rad": beta, "knn_k": knn_k, "hysteresis_m": hysteresis,
+                 "tf_midpoint_m": tf_midpoint, "tf_slope_per_m": tf_slope,
+                 "task_point_ee_m": task_point_ee, "task_point_head_m": task_point_head,
+                 "accel_limit_rad_s2": accel_limit, "speed_fraction": speed_fraction}
+    settings = {"alpha": alpha, "max_gap_s": max_gap, "output_rate_hz": rate,
+                "control_rate_hz": control_rate}
+    with PhaseProgress(ctx, "adapting", enabled=not as_json) as progress:
+        summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
+                               settings_overrides=settings, urdf=urdf, force=force,
+                               allow_unreachable=allow_unreachable, plots=not no_plots,
+                               progress=progress)
+    m = summary["metrics"]
+    if as_json:
+        click.echo(json.dumps(summary))
+        return
+    click.echo(f"wrote {output}: {m['duration_adapted_s']:.2f} s adapted "
+               f"(demo {m['duration_demo_s']:.2f} s), task-point error "
+               f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
+               f"IK failures {m['ik_failures']}, max joint speed "
+               f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"

@@ -1,0 +1,96 @@
+"""What is measured on an adapted run: head-relative error, speeds, IK failures, selection.
+
+Head-relative error at the task point: the tool's task point expressed in the head frame, achieved
+(FK of the output joints, relative to the head pose used at that step) against demonstrated (the
+selected demonstration's ``T_head_ee`` at the same phase), in mm, and the geodesic angle between
+the two ``T_head_ee`` rotations, in degrees. Where TF < 1 the difference is by design; the *task*
+figures are taken where TF ≥ ``TASK_TF`` (the arm is meant to follow the head fully there).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, rotation_distance
+
+TASK_TF = 0.99
+SUMMARY_SCHEMA = "headadapt.summary/1"
+
+
+def head_relative_error(T_base_head: np.ndarray, T_base_ee: np.ndarray, T_head_ee_demo: np.ndarray,
+                        task_point_ee_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Task-point error [m] and rotation error [rad] of ``T_base_ee`` relative to the head."""
+    T_head_ee = pose_mul(pose_inv(T_base_head), T_base_ee)
+    p = T_head_ee[..., :3] + quat_rotate(T_head_ee[..., 3:], task_point_ee_m)
+    p_demo = T_head_ee_demo[..., :3] + quat_rotate(T_head_ee_demo[..., 3:], task_point_ee_m)
+    return (np.linalg.norm(p - p_demo, axis=-1),
+            rotation_distance(T_head_ee[..., 3:], T_head_ee_demo[..., 3:]))
+
+
+def _f(x) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), 6)
+
+
+def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings) -> dict:
+    """The summary of one run (a JSON-ready dict; flat figures under ``metrics``)."""
+    from headadapt_cli.adapt import FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE
+
+    p = settings.params
+    knot = timed.knot
+    T_base_head, T_head_ee_demo, _ = plan.sample(knot, timed.knot_u)
+    err_m, err_rad = head_relative_error(T_base_head, T_base_ee_achieved, T_head_ee_demo,
+                                         p.task_point_ee)
+    tf = plan.tf[knot]
+    in_task = tf >= TASK_TF
+    task_idx = np.flatnonzero(in_task)
+    dt_out = np.diff(timed.t_s, prepend=timed.t_s[0])
+    speed_frac = np.abs(timed.qd_rad_s) / kin.velocity_limit_rad_s
+    h = np.diff(timed.t_s)[:, None]
+    vel_fd = np.diff(timed.q_rad, axis=0) / h
+    acc = np.diff(vel_fd, axis=0) / h[1:]
+    dist_head = np.linalg.norm(T_base_ee_achieved[:, :3] - T_base_head[:, :3], axis=1)
+    bad = np.flatnonzero(plan.flags & FLAG_UNREACHABLE)
+    first = plan.selected[:, 0]
+    switches = int(np.count_nonzero(np.diff(first)))
+    run_s = float(timed.t_s[-1])
+    ctrl_end = float(plan.t_s[-1])
+    flag_counts = {name: int(np.count_nonzero(plan.flags & bit)) for bit, name in FLAG_NAMES.items()}
+    dt_ctrl = 1.0 / settings.control_rate_hz
+    step_flags = plan.flags
+    metrics = {
+        "final_error_mm": _f(err_m[task_idx[-1]] * 1e3) if task_idx.size else None,
+        "final_error_deg": _f(np.degrees(err_rad[task_idx[-1]])) if task_idx.size else None,
+        "task_error_mm": _f(err_m[in_task].max() * 1e3) if task_idx.size else None,
+        "task_error_deg": _f(np.degrees(err_rad[in_task].max())) if task_idx.size else None,
+        "run_error_median_mm": _f(np.median(err_m) * 1e3),
+        "run_error_max_mm": _f(err_m.max() * 1e3),
+        "run_error_max_deg": _f(np.degrees(err_rad.max())),
+        "task_time_s": _f(np.sum(dt_out[in_task])),
+        "min_ee_head_distance_m": _f(dist_head.min()),
+        "max_joint_speed_fraction": _f(speed_frac.max()),
+        "max_joint_accel_rad_s2": _f(np.abs(acc).max()) if len(acc) else 0.0,
+        "ik_failures": int(bad.size),
+        "selection_switches": switches,
+        "duration_demo_s": _f(np.mean(index.duration_s)),
+        "duration_adapted_s": _f(run_s),
+        "phase_hold_s": _f(np.count_nonzero(step_flags & FLAG_PHASE_HOLD) * dt_ctrl),
+        "lagging_s": _f(np.count_nonzero(step_flags & FLAG_LAGGING) * dt_ctrl),
+        "head_held_after_track_s": _f(max(0.0, ctrl_end - float(track.t_s[-1]))),
+        "completed": bool(plan.completed),
+    }
+    return {
+        "schema": SUMMARY_SCHEMA,
+        "metrics": metrics,
+        "head_track": {"source": track.source, "duration_s": _f(track.t_s[-1]),
+                       **{k: int(v) for k, v in track.counts.items()}},
+        "ik": {"failures": int(bad.size),
+               "times_s": [round(float(t), 3) for t in plan.t_s[bad][:50]],
+               "max_pos_err_mm": _f(plan.ik_pos_err_m.max() * 1e3),
+               "max_rot_err_deg": _f(np.degrees(plan.ik_rot_err_rad.max())),
+               "residuals_mm": [round(float(e) * 1e3, 3) for e in plan.ik_pos_err_m[bad][:50]]},
+        "joint_speed_max_fraction": {
+            name: _f(f) for name, f in zip(kin.joint_names, speed_frac.max(axis=0))},
+        "waypoints": {"count": int(len(plan.t_s)), "inserted": int(plan.inserted.sum()),
+                      **flag_counts},
+        "timing": {"stretch_s": _f(timed.stretch_s), "samples": int(len(timed.t_s))},
+    }

@@ -1,0 +1,109 @@
+"""Writers of an adapted run: joints.csv, trajectory.parquet, trajectory.mcap, summary.json, PNGs.
+
+``write_run`` fills a directory that appears complete or not at all (``atomic.atomic_dir``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from headadapt_cli.atomic import atomic_dir
+from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
+
+#: Baxter SDK joint CSV header (joint_recorder.py / joint_trajectory_file_playback.py)
+SDK_CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["right"],
+                   "right_gripper")
+
+
+def sdk_joint_table(t_s: np.ndarray, q_all_rad: np.ndarray, gripper_pct: np.ndarray):
+    """The Baxter SDK joint CSV as a DataFrame: time [s], angles [rad], grippers [0–100]."""
+    import pandas as pd
+
+    cols = {"time": t_s}
+    cols.update(dict(zip(ARM_JOINTS["left"], q_all_rad[:, :7].T)))
+    cols["left_gripper"] = gripper_pct[:, 0]
+    cols.update(dict(zip(ARM_JOINTS["right"], q_all_rad[:, 7:].T)))
+    cols["right_gripper"] = gripper_pct[:, 1]
+    return pd.DataFrame(cols, columns=list(SDK_CSV_COLUMNS))
+
+
+def trajectory_table(result, index):
+    """Per output sample: time, joints, target/achieved/head poses, selection, phase, TF, flags."""
+    import pandas as pd
+
+    from headadapt_cli.metrics import head_relative_error
+
+    plan, timed = result.plan, result.timed
+    k = timed.knot
+    T_base_head, T_head_ee_demo, T_target = plan.sample(k, timed.knot_u)
+    err_m, err_rad = head_relative_error(T_base_head, result.T_base_ee_achieved, T_head_ee_demo,
+                                         result.settings.params.task_point_ee)
+    cols: dict[str, object] = {"t_s": timed.t_s, "t_plan_s": plan.t_s[k]}
+    cols.update({f"q_{n}": c for n, c in zip(ALL_ARM_JOINTS, result.q_all_rad.T)})
+    names = ARM_JOINTS[result.arm]
+    cols.update({f"qd_{n}": c for n, c in zip(names, timed.qd_rad_s.T)})
+    for prefix, T in (("target", T_target), ("ee", result.T_base_ee_achieved),
+                      ("head", T_base_head)):
+        cols.update({f"{prefix}_{f}": c for f, c in zip(POSE_FIELDS, T.T)})
+    cols["left_gripper"], cols["right_gripper"] = result.gripper_pct.T
+    cols["phase"] = plan.phase[k]
+    cols["tf"] = plan.tf[k]
+    cols["d_m"] = plan.d_m[k]
+    for j in range(plan.selected.shape[1]):
+        cols[f"demo_{j}"] = [index.names[i] for i in plan.selected[k, j]]
+        cols[f"weight_{j}"] = plan.weights[k, j]
+    cols["error_mm"] = err_m * 1e3
+    cols["error_deg"] = np.degrees(err_rad)
+    cols["ik_pos_err_mm"] = plan.ik_pos_err_m[k] * 1e3
+    cols["ik_rot_err_deg"] = np.degrees(plan.ik_rot_err_rad[k])
+    cols["flags"] = plan.flags[k]
+    return pd.DataFrame(cols)
+
+
+def write_plots(out: Path, table, kin) -> list[str]:
+    """The run's PNG figures; returns their file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from headadapt_cli.report import plots
+
+    figures = {
+        "ee_path.png": lambda ax: plots.plot_ee_path(ax, table),
+        "joints.png": lambda ax: plots.plot_joints(ax, table, kin.joint_names, kin.lower_rad,
+                                                   kin.upper_rad),
+        "head_relative_error.png": lambda ax: plots.plot_head_relative_error(ax, table),
+    }
+    for name, draw in figures.items():
+        fig, ax = plt.subplots(figsize=(8, 5), dpi=100)
+        draw(ax)
+        fig.tight_layout()
+        fig.savefig(out / name)
+        plt.close(fig)
+    return list(figures)
+
+
+def write_json(path: Path, obj: dict) -> None:
+    path.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def write_run(outdir: str | Path, result, index, kin, summary: dict, force: bool = False,
+              plots: bool = True) -> Path:
+    """Write every output of an adapted run into ``outdir`` (complete or not at all)."""
+    from headadapt_cli.trajectory_mcap import write_trajectory_mcap
+
+    outdir = Path(outdir)
+    with atomic_dir(outdir, force=force) as tmp:
+        sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct).to_csv(
+            tmp / "joints.csv", index=False, float_format="%.6f")
+        table = trajectory_table(result, index)
+        table.to_parquet(tmp / "trajectory.parquet", index=False)
+        write_trajectory_mcap(tmp / "trajectory.mcap", result, table)
+        if plots:
+            summary = {**summary, "plots": write_plots(tmp, table, kin)}
+        write_json(tmp / "summary.json", summary)
+    return outdir

@@ -1,0 +1,85 @@
+"""Orchestrators behind the commands: file in, file out, one function per command."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from headadapt_cli import __version__
+from headadapt_cli.atomic import check_output_free
+from headadapt_cli.errors import UnreachableError, UsageError
+
+
+def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per_rad: float,
+                     knn_k: int, force: bool = False) -> dict:
+    """``headadapt index``: read demonstration sets, align by phase, write the index."""
+    from headadapt_cli.index import build_index, write_index
+    from headadapt_cli.model import read_demoset
+
+    check_output_free(Path(out), force)
+    demos = [d for path in demosets for d in read_demoset(path)]
+    index = build_index(demos, beta_m_per_rad=beta_m_per_rad, knn_k=knn_k)
+    write_index(out, index)
+    return {"index": str(out), "demonstrations": list(index.names), "arm": index.arm,
+            "tasks": sorted(set(index.tasks)), "phase_points": len(index.phase),
+            "durations_s": [round(float(x), 3) for x in index.duration_s],
+            "beta_m_per_rad": index.beta_m_per_rad, "k": index.knn_k}
+
+
+def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: str | Path, *,
+                 task: str | None = None, overrides: dict | None = None,
+                 settings_overrides: dict | None = None, urdf: str | None = None,
+                 force: bool = False, allow_unreachable: bool = False, plots: bool = True,
+                 progress: Callable[[float], None] | None = None) -> dict:
+    """``headadapt adapt``: index + head track -> output directory; returns the summary.
+
+    Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
+    ``allow_unreachable``; then the outputs are written and the failures are in the summary.
+    """
+    from headadapt_cli.adapt import AdaptSettings, adapt
+    from headadapt_cli.headtrack import read_head_track
+    from headadapt_cli.index import read_index
+    from headadapt_cli.kinematics import ArmKinematics
+    from headadapt_cli.outputs import write_run
+    from headadapt_cli.tasks import PRESETS, task_params
+
+    outdir = Path(outdir)
+    check_output_free(outdir, force)
+    index = read_index(index_path)
+    if task is None:
+        known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]
+        task = known[0] if known else "generic"
+    overrides = dict(overrides or {})
+    if overrides.get("knn_k") is None:
+        overrides["knn_k"] = index.knn_k
+    if overrides.get("beta_m_per_rad") is None:
+        overrides["beta_m_per_rad"] = index.beta_m_per_rad
+    params = task_params(task).replace(**overrides)
+    if params.knn_k > index.n_demos:
+        raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
+    settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
+                                              if v is not None})
+    track = read_head_track(head_track_path)
+    kin = ArmKinematics(index.arm, urdf)
+    result = adapt(index, track, settings, kin, progress)
+    summary = {
+        **result.metrics,
+        "version": __version__,
+        "inputs": {"index": str(index_path), "head_track": str(head_track_path),
+                   "urdf": str(urdf or "example-robot-data baxter"),
+                   "demonstrations": list(index.names)},
+        "arm": index.arm,
+        "settings": {**dataclasses.asdict(settings), "task": task},
+    }
+    failures = result.metrics["metrics"]["ik_failures"]
+    if failures and not allow_unreachable:
+        ik = result.metrics["ik"]
+        raise UnreachableError(
+            f"{failures} waypoint(s) unreachable within {settings.pos_tol_m * 1e3:g} mm / "
+            f"{settings.rot_tol_rad:g} rad (first at t={ik['times_s'][0]:.2f} s, worst residual "
+            f"{ik['max_pos_err_mm']:.1f} mm); nothing written (use --allow-unreachable to write "
+            "the best effort)", path=head_track_path)
+    write_run(outdir, result, index, kin, summary, force=force, plots=plots)
+    summary["outdir"] = str(outdir)
+    return summary

@@ -1,0 +1,80 @@
+"""Kinesthetic teaching, simulated: a head pose and a head-relative task pose -> a demonstration.
+
+The arm starts ``retract_m`` back along the tool's z axis from the task pose, approaches it along a
+minimum-jerk joint path, holds, and retreats. Joint paths are solved on the real URDF and the
+end-effector poses are their forward kinematics, so ``T_base_ee`` and ``q_rad`` agree exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from headadapt_cli.errors import InputError
+from headadapt_cli.geometry import pose_mul, quat_rotate
+from headadapt_cli.model import Demonstration, arm_slice
+
+#: Baxter's untucked neutral posture of the left arm; the right arm mirrors s0, e0, w0, w2.
+NEUTRAL_LEFT_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def neutral_arm_rad(arm: str) -> np.ndarray:
+    """Untucked neutral posture [rad] of ``arm`` (s0 … w2)."""
+    return NEUTRAL_LEFT_RAD * (1.0 if arm == "left" else MIRROR)
+
+
+@dataclass(frozen=True)
+class TeachingProfile:
+    """Durations [s] of approach, hold and retreat; retract distance [m]; sample rate [Hz]."""
+
+    approach_s: float = 2.0
+    hold_s: float = 1.5
+    retreat_s: float = 2.0
+    retract_m: float = 0.3
+    rate_hz: float = 20.0
+
+
+def min_jerk(u: np.ndarray) -> np.ndarray:
+    """Minimum-jerk profile from 0 to 1 on ``u`` in [0, 1] (zero velocity and acceleration ends)."""
+    u = np.clip(u, 0.0, 1.0)
+    return u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+
+
+def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray, *, name: str,
+                        task: str, profile: TeachingProfile = TeachingProfile(),
+                        q_seed: np.ndarray | None = None, source: str = "simulated",
+                        gripper_pct: float = 100.0) -> Demonstration:
+    """A demonstration of ``kin.arm`` reaching ``T_base_head · T_head_ee_task`` and back."""
+    T_task = pose_mul(T_base_head, T_head_ee_task)
+    seed = neutral_arm_rad(kin.arm) if q_seed is None else q_seed
+    ik = kin.solve(T_task, seed, seed)
+    if not ik.ok:
+        ik = kin.solve_cold(T_task, rng=np.random.default_rng(0))
+    if not ik.ok:
+        raise InputError(f"demonstration {name!r}: task pose unreachable "
+                         f"({ik.pos_err_m * 1e3:.1f} mm)")
+    q_task = ik.q_rad
+    T_start = T_task.copy()
+    T_start[:3] -= profile.retract_m * quat_rotate(T_task[3:], np.array([0.0, 0.0, 1.0]))
+    start = kin.solve(T_start, q_task, q_task)
+    if not start.ok:
+        raise InputError(f"demonstration {name!r}: start pose unreachable")
+    q_start = start.q_rad
+    dt = 1.0 / profile.rate_hz
+    T_total = profile.approach_s + profile.hold_s + profile.retreat_s
+    t = np.arange(0.0, T_total + 0.5 * dt, dt)
+    up = min_jerk(t / profile.approach_s)
+    down = min_jerk((t - profile.approach_s - profile.hold_s) / profile.retreat_s)
+    blend = (up - down)[:, None]
+    Q = q_start + blend * (q_task - q_start)
+    q_all = np.empty((len(t), 14))
+    q_all[:, arm_slice(kin.arm)] = Q
+    idle = "right" if kin.arm == "left" else "left"
+    q_all[:, arm_slice(idle)] = neutral_arm_rad(idle)
+    return Demonstration(
+        name=name, task=task, source=source, arm=kin.arm, t_s=t,
+        T_base_head=np.repeat(np.asarray(T_base_head, float)[None], len(t), axis=0),
+        T_base_ee=kin.fk_batch(Q), q_rad=q_all,
+        gripper_pct=np.full((len(t), 2), gripper_pct))

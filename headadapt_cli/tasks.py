@@ -1,0 +1,91 @@
+"""Task presets (book, video, bottle): selection, translation-factor and limit parameters.
+
+Every field can be overridden from the command line. The translation factor (eq. 8) is evaluated
+on the distance between a *task point* on the tool (``task_point_ee_m``, in the ``ee`` frame) and
+a task point on the head (``task_point_head_m``, in the ``head`` frame): with both at the origin
+this is the paper's end-effector-to-head-centre distance. Presets choose ``d̂`` and ``k`` so that TF
+is 1 to within 1e-4 where the task is performed and near 0 at the start of the approach.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from headadapt_cli.errors import UsageError
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """Parameters of one adaptation. Units: m, rad, s."""
+
+    name: str
+    beta_m_per_rad: float = 0.1
+    knn_k: int = 1
+    hysteresis_m: float = 0.0
+    tf_slope_per_m: float = 40.0
+    tf_midpoint_m: float = 0.6
+    task_point_ee_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    task_point_head_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_limit_rad_s2: float = 4.0
+    speed_fraction: float = 0.9
+    densify_step_m: float = 0.01
+    densify_step_rad: float = 0.05
+    description: str = ""
+
+    def replace(self, **overrides: object) -> TaskParams:
+        """A copy with the non-``None`` overrides applied."""
+        changes = {k: v for k, v in overrides.items() if v is not None}
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise UsageError(f"unknown task parameter(s): {', '.join(sorted(unknown))}")
+        out = dataclasses.replace(self, **changes)
+        out.check()
+        return out
+
+    def check(self) -> None:
+        if self.knn_k < 1:
+            raise UsageError(f"--k must be at least 1, not {self.knn_k}")
+        if self.beta_m_per_rad < 0 or self.hysteresis_m < 0:
+            raise UsageError("--beta and --hysteresis must not be negative")
+        if not 0 < self.speed_fraction <= 1:
+            raise UsageError("--speed-fraction must be in (0, 1]")
+        if self.accel_limit_rad_s2 <= 0:
+            raise UsageError("--accel-limit must be positive")
+
+    @property
+    def task_point_ee(self) -> np.ndarray:
+        return np.asarray(self.task_point_ee_m, dtype=float)
+
+    @property
+    def task_point_head(self) -> np.ndarray:
+        return np.asarray(self.task_point_head_m, dtype=float)
+
+
+#: The paper's three tasks. Task points: book centre 10 cm along the gripper's z and the eyes'
+#: centre; the wrist camera and the face; the bottle's mouth 15 cm along z and the mouth.
+PRESETS: dict[str, TaskParams] = {
+    "book": TaskParams(
+        name="book", tf_midpoint_m=0.6, tf_slope_per_m=40.0,
+        task_point_ee_m=(0.0, 0.0, 0.10), task_point_head_m=(0.085, 0.0, 0.03),
+        description="hold a book open at reading distance, facing the eyes"),
+    "video": TaskParams(
+        name="video", tf_midpoint_m=0.75, tf_slope_per_m=40.0,
+        task_point_ee_m=(0.0, 0.0, 0.0), task_point_head_m=(0.09, 0.0, 0.0),
+        description="keep the wrist camera pointed at the face"),
+    "bottle": TaskParams(
+        name="bottle", tf_midpoint_m=0.3, tf_slope_per_m=40.0,
+        task_point_ee_m=(0.0, 0.0, 0.15), task_point_head_m=(0.09, 0.0, -0.05),
+        description="bring the bottle's mouth close to the person's mouth"),
+    "generic": TaskParams(name="generic", description="head-centre distance, d̂ = 0.6 m"),
+}
+
+
+def task_params(name: str) -> TaskParams:
+    """The preset called ``name``."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise UsageError(f"unknown task {name!r}; presets: {', '.join(PRESETS)}") from None

@@ -1,0 +1,74 @@
+"""The adapted run as a ROS 2 (cdr) MCAP file, readable by rosbags and viewable in Foxglove.
+
+Topics: ``/robot/joint_states`` (sensor_msgs/JointState, both arms), ``/headadapt/head``,
+``/headadapt/ee_target``, ``/headadapt/ee_achieved`` (geometry_msgs/PoseStamped in ``base``),
+``/tf`` (base→head, base→ee_target) and one ``/headadapt/joint_trajectory``
+(trajectory_msgs/JointTrajectory of the active arm). Stamps: seconds from the run's start.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
+
+_TYPES = ("sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped",
+          "tf2_msgs/msg/TFMessage", "trajectory_msgs/msg/JointTrajectory")
+
+
+def _stamp(t_ns: int) -> dict:
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def _pose(row: np.ndarray) -> dict:
+    return {"position": {"x": row[0], "y": row[1], "z": row[2]},
+            "orientation": {"x": row[3], "y": row[4], "z": row[5], "w": row[6]}}
+
+
+def write_trajectory_mcap(path: Path, result, table) -> None:
+    """Write ``result`` (an adapt.AdaptResult) and its ``trajectory_table`` to ``path``."""
+    from mcap_ros2.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t_ns = np.round(result.timed.t_s * 1e9).astype(np.int64)
+    poses = {name: table[[f"{name}_{f}" for f in POSE_FIELDS]].to_numpy()
+             for name in ("head", "target", "ee")}
+    names = list(ALL_ARM_JOINTS)
+    qd_all = np.zeros_like(result.q_all_rad)
+    sl = slice(0, 7) if result.arm == "left" else slice(7, 14)
+    qd_all[:, sl] = result.timed.qd_rad_s
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = {t: w.register_msgdef(t, store.generate_msgdef(t, ros_version=2)[0])
+                  for t in _TYPES}
+        js, ps, tf = (schema[t] for t in _TYPES[:3])
+        for i, t in enumerate(t_ns.tolist()):
+            hdr = {"stamp": _stamp(t), "frame_id": "base"}
+            w.write_message("/robot/joint_states", js, {
+                "header": {"stamp": _stamp(t), "frame_id": ""}, "name": names,
+                "position": result.q_all_rad[i].tolist(), "velocity": qd_all[i].tolist(),
+                "effort": []}, log_time=t, publish_time=t)
+            for topic, key in (("/headadapt/head", "head"), ("/headadapt/ee_target", "target"),
+                               ("/headadapt/ee_achieved", "ee")):
+                w.write_message(topic, ps, {"header": hdr, "pose": _pose(poses[key][i])},
+                                log_time=t, publish_time=t)
+            transforms = []
+            for child, key in (("head", "head"), ("ee_target", "target")):
+                r = poses[key][i]
+                transforms.append({"header": hdr, "child_frame_id": child, "transform": {
+                    "translation": {"x": r[0], "y": r[1], "z": r[2]},
+                    "rotation": {"x": r[3], "y": r[4], "z": r[5], "w": r[6]}}})
+            w.write_message("/tf", tf, {"transforms": transforms}, log_time=t, publish_time=t)
+        points = [{"positions": result.timed.q_rad[i].tolist(),
+                   "velocities": result.timed.qd_rad_s[i].tolist(), "accelerations": [],
+                   "effort": [], "time_from_start": {"sec": int(t // 1_000_000_000),
+                                                     "nanosec": int(t % 1_000_000_000)}}
+                  for i, t in enumerate(t_ns.tolist())]
+        w.write_message("/headadapt/joint_trajectory", schema[_TYPES[3]], {
+            "header": {"stamp": _stamp(0), "frame_id": "base"},
+            "joint_names": list(ARM_JOINTS[result.arm]), "points": points},
+            log_time=0, publish_time=0)
+        w.finish()

@@ -1,0 +1,48 @@
+"""Eqs. 3–10 of the paper as METHOD.md fixes them: rigid transfer, translation factor, blend.
+
+All poses in the robot ``base`` frame, arrays ``(..., 7)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, quat_slerp
+
+
+def rigid_transfer(T_base_ee: np.ndarray, T_base_head_demo: np.ndarray,
+                   T_base_head_now: np.ndarray) -> np.ndarray:
+    """``T_rigid = T_base_head' · (T_base_head)⁻¹ · T_base_ee``: the demo pose kept head-relative."""
+    return pose_mul(T_base_head_now, pose_mul(pose_inv(T_base_head_demo), T_base_ee))
+
+
+def translation_factor(d_m: np.ndarray, slope_per_m: float, midpoint_m: float) -> np.ndarray:
+    """Eq. 8: ``TF(d) = 1 / (1 + exp(k (d − d̂)))``, 1 near the head, 0 far from it."""
+    z = np.clip(slope_per_m * (np.asarray(d_m, dtype=float) - midpoint_m), -700.0, 700.0)
+    return 1.0 / (1.0 + np.exp(z))
+
+
+def blend(T_base_ee: np.ndarray, T_rigid: np.ndarray, tf: np.ndarray) -> np.ndarray:
+    """Eqs. 9–10: ``p = p(e) + TF·(p' − p(e))``, ``R = slerp(R(e), R', TF)``."""
+    tf = np.asarray(tf, dtype=float)
+    p = T_base_ee[..., :3] + tf[..., None] * (T_rigid[..., :3] - T_base_ee[..., :3])
+    return np.concatenate([p, quat_slerp(T_base_ee[..., 3:], T_rigid[..., 3:], tf)], axis=-1)
+
+
+def task_distance(T_base_ee: np.ndarray, T_base_head: np.ndarray, task_point_ee_m: np.ndarray,
+                  task_point_head_m: np.ndarray) -> np.ndarray:
+    """Distance [m] between the tool's task point and the head's task point (for eq. 8)."""
+    p_ee = T_base_ee[..., :3] + quat_rotate(T_base_ee[..., 3:], task_point_ee_m)
+    p_head = T_base_head[..., :3] + quat_rotate(T_base_head[..., 3:], task_point_head_m)
+    return np.linalg.norm(p_ee - p_head, axis=-1)
+
+
+def adapt_waypoint(T_base_ee: np.ndarray, T_base_head_demo: np.ndarray,
+                   T_base_head_now: np.ndarray, slope_per_m: float, midpoint_m: float,
+                   task_point_ee_m: np.ndarray, task_point_head_m: np.ndarray):
+    """The adapted target of demo waypoints ``T_base_ee`` for the current head; returns
+    (target (..., 7), TF (...), d (...) [m] measured in the demonstration)."""
+    d = task_distance(T_base_ee, T_base_head_demo, task_point_ee_m, task_point_head_m)
+    tf = translation_factor(d, slope_per_m, midpoint_m)
+    target = blend(T_base_ee, rigid_transfer(T_base_ee, T_base_head_demo, T_base_head_now), tf)
+    return target, tf, d

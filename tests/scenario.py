@@ -1,0 +1,54 @@
+"""Shared test scenario: demonstrations taught on the real Baxter URDF, head tracks around them."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from headadapt_cli.geometry import pose_inv, pose_mul
+from headadapt_cli.sim.teach import teach_demonstration
+
+#: a tool pose the left arm reaches comfortably: z horizontal, pointing forward-right
+_R_EE = (Rotation.from_euler("z", -30, degrees=True) * Rotation.from_euler("y", 90, degrees=True)
+         * Rotation.from_euler("z", -90, degrees=True))
+T_BASE_EE_TASK = np.concatenate([[0.7, 0.35, 0.2], _R_EE.as_quat()])
+
+
+def head_facing_tool(T_base_ee: np.ndarray, distance_m: float) -> np.ndarray:
+    """An upright head ``distance_m`` along the tool's z axis, its nose toward the tool."""
+    z = Rotation.from_quat(T_base_ee[3:]).apply([0.0, 0.0, 1.0])
+    x_head = -z / np.linalg.norm(z)
+    z_head = np.array([0.0, 0.0, 1.0])
+    y_head = np.cross(z_head, x_head)
+    R = np.column_stack([x_head, y_head, z_head])
+    return np.concatenate([T_base_ee[:3] + distance_m * z, Rotation.from_matrix(R).as_quat()])
+
+
+T_BASE_HEAD_0 = head_facing_tool(T_BASE_EE_TASK, 0.35)
+T_HEAD_EE_TASK = pose_mul(pose_inv(T_BASE_HEAD_0), T_BASE_EE_TASK)
+
+
+def offset_head(dx, dy, dz, yaw_deg=0.0, pitch_deg=0.0, base=T_BASE_HEAD_0) -> np.ndarray:
+    """``base`` moved by (dx, dy, dz) [m] in ``base`` and turned by yaw/pitch about its own axes."""
+    R = Rotation.from_quat(base[3:]) * Rotation.from_euler("ZY", [yaw_deg, pitch_deg],
+                                                           degrees=True)
+    return np.concatenate([base[:3] + [dx, dy, dz], R.as_quat()])
+
+
+def make_demos(kin, n=3, task="book"):
+    """``n`` demonstrations, heads spread by a few cm and degrees."""
+    offsets = [(0, 0, 0, 0), (0.04, -0.03, 0.02, 8), (-0.03, 0.04, -0.02, -8), (0.02, 0.05, 0.0, 4)]
+    return [teach_demonstration(kin, offset_head(*offsets[i % 4][:3], offsets[i % 4][3]),
+                                T_HEAD_EE_TASK, name=f"demo{i}", task=task)
+            for i in range(n)]
+
+
+def moving_head_track(duration_s=12.0, rate_hz=30.0, shift=(0.05, -0.04, 0.03), yaw_deg=10.0,
+                      move=(2.0, 5.0)):
+    """Head track offset from every demonstration that moves (and turns) during ``move`` [s]."""
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    u = np.clip((t - move[0]) / (move[1] - move[0]), 0.0, 1.0)
+    u = u * u * (3 - 2 * u)
+    T = np.array([offset_head(0.03 + shift[0] * ui, -0.02 + shift[1] * ui, shift[2] * ui,
+                              yaw_deg * ui) for ui in u])
+    return t, T
