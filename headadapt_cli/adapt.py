@@ -32,6 +32,7 @@ FLAG_PHASE_HOLD = 2
 FLAG_LAGGING = 4
 FLAG_HEAD_STALE = 8
 FLAG_DENSIFIED = 16
+POSTURE_STEP_RAD = 0.004
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
               FLAG_DENSIFIED: "densified"}
@@ -144,6 +145,14 @@ def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> 
     return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]
 
 
+def accel_limits(v_max_rad_s: np.ndarray, accel_rad_s2: float) -> np.ndarray:
+    """Per-joint acceleration limits [rad/s²]: ``accel_rad_s2`` for the joints of the slowest
+    velocity limit (Baxter's shoulders and elbows), scaled up with the velocity limit for faster
+    joints (the wrists), so every joint reaches its top speed in the same time."""
+    v = np.asarray(v_max_rad_s, dtype=float)
+    return accel_rad_s2 * v / v.min()
+
+
 def _violation(v_new: np.ndarray, v: np.ndarray, v_lim: np.ndarray, dv_lim: np.ndarray) -> float:
     """Largest ratio of a joint's velocity or velocity change to its limit (≤ 1: feasible)."""
     return float(max(np.max(np.abs(v_new) / v_lim), np.max(np.abs(v_new - v) / dv_lim)))
@@ -179,9 +188,12 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     T_nom = float(np.mean(index.duration_s))
     ds = dt / T_nom
     v_lim = kin.velocity_limit_rad_s * p.speed_fraction
-    a_lim = np.full(7, p.accel_limit_rad_s2)
+    a_lim = accel_limits(kin.velocity_limit_rad_s, p.accel_limit_rad_s2)
     max_steps = int(math.ceil(settings.max_duration_factor * T_nom / dt))
     tol = {"pos_tol_m": settings.pos_tol_m, "rot_tol_rad": settings.rot_tol_rad}
+    # the pull toward the demonstrated posture moves the arm in its null space by at most this
+    # much per solve, so a switch between demonstrations drifts the elbow instead of yanking it
+    track_tol = {**tol, "posture_step_rad": POSTURE_STEP_RAD}
     K = _Knots()
 
     head, age = sampler.at(0.0)
@@ -216,7 +228,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                              p.densify_step_rad)
             qs, results, qc = [], [], q
             for T in chain:
-                r = kin.solve(T, qc, wp.q_posture_rad, **tol)
+                r = kin.solve(T, qc, wp.q_posture_rad, **track_tol)
                 qc = r.q_rad
                 qs.append(qc)
                 results.append(r)
@@ -238,8 +250,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                     break
                 lam *= 0.5
             feasible = [a for a in tried[1:] if violation(a) <= 1.0]
-            chosen = (max(feasible, key=lambda a: a[0]) if feasible
-                      else min(tried, key=violation))
+            # nothing feasible: hold the phase and catch up (Fig. 1)
+            chosen = max(feasible, key=lambda a: a[0]) if feasible else tried[1]
         s_new, wp, chain, qs, results, v_new = chosen
         if _violation(v_new, v, v_lim, a_lim * dt) > 1.0 + 1e-9:
             # no phase advance keeps within the limits (the head moved faster than the arm can
@@ -296,7 +308,9 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress)
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
-                              settings.params.accel_limit_rad_s2, settings.output_rate_hz)
+                              accel_limits(kin.velocity_limit_rad_s,
+                                           settings.params.accel_limit_rad_s2),
+                              settings.output_rate_hz)
     # the idle arm holds the posture its demonstration recorded at the start
     first = int(plan.selected[0, 0])
     idle = "right" if index.arm == "left" else "left"

@@ -33,7 +33,8 @@ def _f(x) -> float | None:
 
 def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings) -> dict:
     """The summary of one run (a JSON-ready dict; flat figures under ``metrics``)."""
-    from headadapt_cli.adapt import FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE
+    from headadapt_cli.adapt import (FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE,
+                                     accel_limits)
 
     p = settings.params
     knot = timed.knot
@@ -68,7 +69,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings) ->
         "task_time_s": _f(np.sum(dt_out[in_task])),
         "min_ee_head_distance_m": _f(dist_head.min()),
         "max_joint_speed_fraction": _f(speed_frac.max()),
-        "max_joint_accel_rad_s2": _f(np.abs(acc).max()) if len(acc) else 0.0,
+        "max_joint_accel_fraction": _f(np.max(np.abs(acc) / accel_limits(
+            kin.velocity_limit_rad_s, p.accel_limit_rad_s2))) if len(acc) else 0.0,
         "ik_failures": int(bad.size),
         "selection_switches": switches,
         "duration_demo_s": _f(np.mean(index.duration_s)),

@@ -24,7 +24,7 @@ from headadapt_cli.tasks import PRESETS
 @click.option("--tf-slope", type=float, default=None, help="TF slope k [1/m].")
 @click.option("--task-point-ee", type=(float, float, float), default=None, help="Tool task point in the ee frame [m].")
 @click.option("--task-point-head", type=(float, float, float), default=None, help="Head task point in the head frame [m].")
-@click.option("--accel-limit", type=float, default=None, help="Joint acceleration limit [rad/s²].")
+@click.option("--accel-limit", type=float, default=None, help="Shoulder/elbow acceleration limit [rad/s²] (wrists scaled by their speed limits; default 4).")
 @click.option("--speed-fraction", type=float, default=None, help="Fraction of the URDF velocity limits the plan may use.")
 @click.option("--alpha", type=float, default=0.2, show_default=True, help="EMA weight of the newest head sample.")
 @click.option("--max-gap", type=float, default=0.5, show_default=True, help="Head gap [s] after which the filter restarts.")

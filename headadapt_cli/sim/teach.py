@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.geometry import pose_mul, quat_rotate
+from headadapt_cli.geometry import pose_interp, pose_mul, quat_rotate
 from headadapt_cli.model import Demonstration, arm_slice
 
 #: Baxter's untucked neutral posture of the left arm; the right arm mirrors s0, e0, w0, w2.
@@ -58,10 +58,12 @@ def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray
     q_task = ik.q_rad
     T_start = T_task.copy()
     T_start[:3] -= profile.retract_m * quat_rotate(T_task[3:], np.array([0.0, 0.0, 1.0]))
-    start = kin.solve(T_start, q_task, q_task)
-    if not start.ok:
+    # follow the straight retreat in small steps so the start keeps the task's arm branch
+    line = pose_interp(T_task, T_start, np.linspace(0.0, 1.0, 16)[1:])
+    Q_line, ok, _, _ = kin.solve_path(line, q_task, np.repeat(q_task[None], len(line), axis=0))
+    if not ok.all():
         raise InputError(f"demonstration {name!r}: start pose unreachable")
-    q_start = start.q_rad
+    q_start = Q_line[-1]
     dt = 1.0 / profile.rate_hz
     T_total = profile.approach_s + profile.hold_s + profile.retreat_s
     t = np.arange(0.0, T_total + 0.5 * dt, dt)
