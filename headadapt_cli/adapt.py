@@ -72,21 +72,21 @@ class Waypoint:
 def waypoint_at(index: DemoIndex, s: float, T_base_head_now: np.ndarray, params: TaskParams,
                 current: int | None = None) -> Waypoint:
     """Select (eq. 2) and transfer (eqs. 3–10) the demonstration waypoint(s) at phase ``s``."""
-    heads, ees, qs, gs = index.at_phase(s)
-    sel = select(heads, T_base_head_now, params.beta_m_per_rad, params.knn_k, current,
-                 params.hysteresis_m)
+    sel = select(index.heads_at_phase(s), T_base_head_now, params.beta_m_per_rad, params.knn_k,
+                 current, params.hysteresis_m)
     ids, w = sel.ids, sel.weights
-    targets, tf, d = adapt_waypoint(ees[ids], heads[ids], T_base_head_now,
+    heads, ees, qs, gs = index.at_phase(s, ids)
+    targets, tf, d = adapt_waypoint(ees, heads, T_base_head_now,
                                     params.tf_slope_per_m, params.tf_midpoint_m,
                                     params.task_point_ee, params.task_point_head)
-    T_head_ee = pose_mul(pose_inv(heads[ids]), ees[ids])
+    T_head_ee = pose_mul(pose_inv(heads), ees)
     if len(ids) == 1:
         target, rel = targets[0], T_head_ee[0]
     else:
         target = np.concatenate([w @ targets[:, :3], quat_mean(targets[:, 3:], w)])
         rel = np.concatenate([w @ T_head_ee[:, :3], quat_mean(T_head_ee[:, 3:], w)])
-    q_post = w @ qs[ids][:, arm_slice(index.arm)]
-    return Waypoint(target, rel, q_post, w @ gs[ids], float(w @ tf), float(w @ d), ids, w)
+    q_post = w @ qs[:, arm_slice(index.arm)]
+    return Waypoint(target, rel, q_post, w @ gs, float(w @ tf), float(w @ d), ids, w)
 
 
 @dataclass

@@ -56,18 +56,27 @@ class DemoIndex:
         """(N, P, 7) joints of the demonstrating arm."""
         return self.q_rad[..., arm_slice(self.arm)]
 
-    def at_phase(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every demonstration at phase ``s``: heads (N,7), ee (N,7), q (N,14), gripper (N,2).
+    def _bracket(self, s: float) -> tuple[int, float]:
+        x = float(np.clip(s, 0.0, 1.0)) * (len(self.phase) - 1)
+        i = min(int(x), len(self.phase) - 2)
+        return i, x - i
+
+    def heads_at_phase(self, s: float) -> np.ndarray:
+        """Every demonstration's ``T_base_head`` (N, 7) at phase ``s`` (lerp/slerp)."""
+        i, u = self._bracket(s)
+        return pose_interp(self.T_base_head[:, i], self.T_base_head[:, i + 1], u)
+
+    def at_phase(self, s: float, ids: np.ndarray | slice = slice(None)
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Demonstrations ``ids`` at phase ``s``: heads (n,7), ee (n,7), q (n,14), gripper (n,2).
 
         Between grid points poses are lerped/slerped, joints and gripper lerped.
         """
-        x = float(np.clip(s, 0.0, 1.0)) * (len(self.phase) - 1)
-        i = min(int(x), len(self.phase) - 2)
-        u = x - i
-        head = pose_interp(self.T_base_head[:, i], self.T_base_head[:, i + 1], u)
-        ee = pose_interp(self.T_base_ee[:, i], self.T_base_ee[:, i + 1], u)
-        q = (1 - u) * self.q_rad[:, i] + u * self.q_rad[:, i + 1]
-        g = (1 - u) * self.gripper_pct[:, i] + u * self.gripper_pct[:, i + 1]
+        i, u = self._bracket(s)
+        head = pose_interp(self.T_base_head[ids, i], self.T_base_head[ids, i + 1], u)
+        ee = pose_interp(self.T_base_ee[ids, i], self.T_base_ee[ids, i + 1], u)
+        q = (1 - u) * self.q_rad[ids, i] + u * self.q_rad[ids, i + 1]
+        g = (1 - u) * self.gripper_pct[ids, i] + u * self.gripper_pct[ids, i + 1]
         return head, ee, q, g
 
 
