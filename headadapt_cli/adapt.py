@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_distance, pose_interp, pose_inv, pose_mul, quat_mean
+from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.model import HeadTrack, arm_slice
@@ -69,24 +69,71 @@ class Waypoint:
     weights: np.ndarray
 
 
+def waypoints_at(index: DemoIndex, s: np.ndarray, T_base_head_now: np.ndarray,
+                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
+    """Select (eq. 2) and transfer (eqs. 3–10) demonstration waypoints for M successive steps
+    at phases ``s`` (M,) with head poses ``T_base_head_now`` (M, 7), vectorised over the steps."""
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    H = np.atleast_2d(T_base_head_now)
+    sel = select(index.heads_at_phase(s), H, params.beta_m_per_rad, params.knn_k, current,
+                 params.hysteresis_m)
+    ids, w = sel.ids, sel.weights                                         # (M, k)
+    heads, ees, qs, gs = index.at_phase(s, ids)
+    targets, tf, d = adapt_waypoint(ees, heads, H[:, None], params.tf_slope_per_m,
+                                    params.tf_midpoint_m, params.task_point_ee,
+                                    params.task_point_head)
+    T_head_ee = pose_mul(pose_inv(heads), ees)
+    if ids.shape[1] == 1:
+        target, rel = targets[:, 0], T_head_ee[:, 0]
+    else:
+        target = np.concatenate([np.einsum("mk,mki->mi", w, targets[..., :3]),
+                                 quat_mean(targets[..., 3:], w)], axis=-1)
+        rel = np.concatenate([np.einsum("mk,mki->mi", w, T_head_ee[..., :3]),
+                              quat_mean(T_head_ee[..., 3:], w)], axis=-1)
+    q_post = np.einsum("mk,mki->mi", w, qs[..., arm_slice(index.arm)])
+    grip = np.einsum("mk,mki->mi", w, gs)
+    tf_w, d_w = np.sum(w * tf, axis=1), np.sum(w * d, axis=1)
+    return [Waypoint(target[m], rel[m], q_post[m], grip[m], float(tf_w[m]), float(d_w[m]),
+                     ids[m], w[m]) for m in range(len(s))]
+
+
 def waypoint_at(index: DemoIndex, s: float, T_base_head_now: np.ndarray, params: TaskParams,
                 current: int | None = None) -> Waypoint:
-    """Select (eq. 2) and transfer (eqs. 3–10) the demonstration waypoint(s) at phase ``s``."""
-    sel = select(index.heads_at_phase(s), T_base_head_now, params.beta_m_per_rad, params.knn_k,
-                 current, params.hysteresis_m)
-    ids, w = sel.ids, sel.weights
-    heads, ees, qs, gs = index.at_phase(s, ids)
-    targets, tf, d = adapt_waypoint(ees, heads, T_base_head_now,
-                                    params.tf_slope_per_m, params.tf_midpoint_m,
-                                    params.task_point_ee, params.task_point_head)
-    T_head_ee = pose_mul(pose_inv(heads), ees)
-    if len(ids) == 1:
-        target, rel = targets[0], T_head_ee[0]
-    else:
-        target = np.concatenate([w @ targets[:, :3], quat_mean(targets[:, 3:], w)])
-        rel = np.concatenate([w @ T_head_ee[:, :3], quat_mean(T_head_ee[:, 3:], w)])
-    q_post = w @ qs[:, arm_slice(index.arm)]
-    return Waypoint(target, rel, q_post, w @ gs, float(w @ tf), float(w @ d), ids, w)
+    """:func:`waypoints_at` for one step."""
+    return waypoints_at(index, np.array([s]), T_base_head_now[None], params, current)[0]
+
+
+class _Lookahead:
+    """Waypoints of the coming steps computed in one vectorised batch, assuming the phase keeps
+    its full advance; a batch is dropped as soon as a step deviates (a phase hold, another
+    choice of demonstration). Batches grow while they hold and shrink after a miss."""
+
+    def __init__(self, index, sampler, params, dt, ds, max_steps, largest=256):
+        self.args = (index, sampler, params, dt, ds, max_steps)
+        self.start, self.s0, self.current, self.batch = 0, -1.0, None, []
+        self.size, self.largest = 16, largest
+
+    def get(self, n: int, s: float, current: int | None) -> tuple[Waypoint, float]:
+        """The waypoint of step ``n`` with full advance from phase ``s``, and its phase."""
+        index, sampler, params, dt, ds, max_steps = self.args
+        k = n - self.start
+        if not (0 <= k < len(self.batch) and self._phase_before(k) == s
+                and self._current(k) == current):
+            if 0 <= k < len(self.batch):  # the plan deviated from the batch: smaller next time
+                self.size = max(4, self.size // 4)
+            m = np.arange(n, min(n + self.size, max_steps + 1))
+            self.phases = np.minimum(1.0, s + (m - n + 1) * ds)
+            heads, _ = sampler.at(m * dt)
+            self.batch = waypoints_at(index, self.phases, heads, params, current)
+            self.start, self.s0, self.current, k = n, s, current, 0
+            self.size = min(self.largest, self.size * 2)
+        return self.batch[k], float(self.phases[k])
+
+    def _phase_before(self, k: int) -> float:
+        return self.s0 if k == 0 else float(self.phases[k - 1])
+
+    def _current(self, k: int) -> int | None:
+        return self.current if k == 0 else int(self.batch[k - 1].ids[0])
 
 
 @dataclass
@@ -140,7 +187,9 @@ class Plan:
 
 def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
     """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes."""
-    dp, dr = pose_distance(T0, T1)
+    dp = math.dist(T0[:3].tolist(), T1[:3].tolist())
+    dot = min(1.0, abs(float(T0[3:] @ T1[3:])))
+    dr = 2.0 * math.acos(dot)
     n = max(1, math.ceil(max(dp / step_m, dr / step_rad)))
     return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]
 
@@ -213,6 +262,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
 
     stale = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
     record(0.0, s, q, wp, head[0], ik, stale, 0)
+    ahead = _Lookahead(index, sampler, p, dt, ds, max_steps)
     current = int(wp.ids[0])
     completed = False
     for n in range(1, max_steps + 1):
@@ -221,9 +271,11 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         h = head[0]
         flags = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
 
-        def attempt(lam: float):
-            s_try = min(1.0, s + lam * ds)
-            wp = waypoint_at(index, s_try, h, p, current)
+        def attempt(lam: float, wp: Waypoint | None = None, s_try: float | None = None):
+            if s_try is None:
+                s_try = min(1.0, s + lam * ds)
+            if wp is None:
+                wp = waypoint_at(index, s_try, h, p, current)
             chain = _densify(prev_target, wp.T_base_ee_target, p.densify_step_m,
                              p.densify_step_rad)
             qs, results, qc = [], [], q
@@ -237,7 +289,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         def violation(a) -> float:
             return _violation(a[5], v, v_lim, a_lim * dt)
 
-        chosen = attempt(1.0)
+        chosen = attempt(1.0, *ahead.get(n, s, current))
         if violation(chosen) > 1.0 and s < 1.0:
             flags |= FLAG_PHASE_HOLD
             tried = [chosen, attempt(0.0)]

@@ -7,6 +7,8 @@ All functions broadcast over leading axes and never interpolate rotations compon
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -212,22 +214,38 @@ def ema_filter(t_s: ArrayLike, T: ArrayLike, alpha: float, max_gap_s: float) -> 
 
     ``alpha`` is the weight of the newest sample. Missing samples (NaN rows) stay NaN and leave the
     state alone; a gap between valid samples longer than ``max_gap_s`` restarts the filter at the
-    next valid sample. Slerp already takes ``q`` on the hemisphere of ``q̄₋₁``.
+    next valid sample. ``q`` is taken on the hemisphere of ``q̄₋₁`` before the slerp.
     """
     t_s = np.asarray(t_s, dtype=float)
     T = np.asarray(T, dtype=float)
     out = np.full_like(T, np.nan)
-    state: Array | None = None
-    t_last = -np.inf
-    for i in range(len(t_s)):
-        x = T[i]
-        if not np.isfinite(x).all():
-            continue
-        if state is None or t_s[i] - t_last > max_gap_s:
-            state = x.copy()
+    valid = np.flatnonzero(np.isfinite(T).all(axis=1))
+    rows = T[valid].tolist()
+    times = t_s[valid].tolist()
+    state: list[float] | None = None
+    t_last = -math.inf
+    for i, x, t in zip(valid.tolist(), rows, times):
+        if state is None or t - t_last > max_gap_s:
+            state = list(x)
         else:
-            p = alpha * x[:3] + (1.0 - alpha) * state[:3]
-            state = np.concatenate([p, quat_slerp(state[3:], x[3:], alpha)])
-        t_last = t_s[i]
+            state = [alpha * a + (1.0 - alpha) * b for a, b in zip(x[:3], state[:3])] + \
+                _slerp4(state[3:], x[3:], alpha)
+        t_last = t
         out[i] = state
     return out
+
+
+def _slerp4(q0: list[float], q1: list[float], t: float) -> list[float]:
+    """Slerp of two unit quaternions given as 4-lists (scalar code for sequential filters)."""
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    if dot < 0.0:
+        q1, dot = [-c for c in q1], -dot
+    if dot > 1.0 - 1e-12:
+        w0, w1 = 1.0 - t, t
+    else:
+        theta = math.acos(dot)
+        s = math.sin(theta)
+        w0, w1 = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
+    q = [w0 * a + w1 * b for a, b in zip(q0, q1)]
+    n = math.sqrt(sum(c * c for c in q))
+    return [c / n for c in q]

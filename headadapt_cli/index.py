@@ -56,27 +56,27 @@ class DemoIndex:
         """(N, P, 7) joints of the demonstrating arm."""
         return self.q_rad[..., arm_slice(self.arm)]
 
-    def _bracket(self, s: float) -> tuple[int, float]:
-        x = float(np.clip(s, 0.0, 1.0)) * (len(self.phase) - 1)
-        i = min(int(x), len(self.phase) - 2)
+    def _bracket(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.clip(np.asarray(s, dtype=float), 0.0, 1.0) * (len(self.phase) - 1)
+        i = np.minimum(x.astype(int), len(self.phase) - 2)
         return i, x - i
 
-    def heads_at_phase(self, s: float) -> np.ndarray:
-        """Every demonstration's ``T_base_head`` (N, 7) at phase ``s`` (lerp/slerp)."""
+    def heads_at_phase(self, s: np.ndarray) -> np.ndarray:
+        """Every demonstration's ``T_base_head`` (N, M, 7) at phases ``s`` (M,) (lerp/slerp)."""
         i, u = self._bracket(s)
         return pose_interp(self.T_base_head[:, i], self.T_base_head[:, i + 1], u)
 
-    def at_phase(self, s: float, ids: np.ndarray | slice = slice(None)
+    def at_phase(self, s: np.ndarray, ids: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Demonstrations ``ids`` at phase ``s``: heads (n,7), ee (n,7), q (n,14), gripper (n,2).
-
-        Between grid points poses are lerped/slerped, joints and gripper lerped.
-        """
+        """Demonstrations ``ids`` (M, k) at phases ``s`` (M,): heads and ee (M, k, 7), q
+        (M, k, 14), gripper (M, k, 2). Poses are lerped/slerped between grid points."""
         i, u = self._bracket(s)
-        head = pose_interp(self.T_base_head[ids, i], self.T_base_head[ids, i + 1], u)
-        ee = pose_interp(self.T_base_ee[ids, i], self.T_base_ee[ids, i + 1], u)
-        q = (1 - u) * self.q_rad[ids, i] + u * self.q_rad[ids, i + 1]
-        g = (1 - u) * self.gripper_pct[ids, i] + u * self.gripper_pct[ids, i + 1]
+        i0, i1, uu = i[:, None], i[:, None] + 1, u[:, None]
+        head = pose_interp(self.T_base_head[ids, i0], self.T_base_head[ids, i1], uu)
+        ee = pose_interp(self.T_base_ee[ids, i0], self.T_base_ee[ids, i1], uu)
+        q = (1 - uu[..., None]) * self.q_rad[ids, i0] + uu[..., None] * self.q_rad[ids, i1]
+        g = ((1 - uu[..., None]) * self.gripper_pct[ids, i0]
+             + uu[..., None] * self.gripper_pct[ids, i1])
         return head, ee, q, g
 
 
@@ -164,7 +164,8 @@ def read_index(path: str | Path) -> DemoIndex:
 
 @dataclass(frozen=True)
 class Selection:
-    """The k nearest demonstrations at one step: indices, weights (sum 1), eq. 2 distances [m]."""
+    """The k nearest demonstrations per step: indices and weights (M, k), weights summing to 1;
+    the eq. 2 distances (N, M) [m]."""
 
     ids: np.ndarray
     weights: np.ndarray
@@ -173,17 +174,22 @@ class Selection:
 
 def select(T_base_head_demos: np.ndarray, T_base_head_now: np.ndarray, beta_m_per_rad: float,
            knn_k: int = 1, current: int | None = None, hysteresis_m: float = 0.0) -> Selection:
-    """Eq. 2 KNN over the demonstrations' head poses (N, 7) at one phase.
+    """Eq. 2 KNN over the demonstrations' head poses (N, M, 7) for M successive steps.
 
-    ``k = 1``: the nearest, except that the ``current`` choice is kept unless another is nearer
-    by more than ``hysteresis_m``. ``k > 1``: the k nearest with weights ∝ 1/(d + 1 mm).
+    ``T_base_head_now`` (M, 7). ``k = 1``: the nearest, except that the current choice (``current``
+    before the first step, then the previous step's) is kept unless another is nearer by more
+    than ``hysteresis_m``. ``k > 1``: the k nearest with weights ∝ 1/(d + 1 mm).
     """
-    d = head_distance(T_base_head_demos, T_base_head_now[None, :], beta_m_per_rad)
+    d = head_distance(T_base_head_demos, T_base_head_now[None], beta_m_per_rad)  # (N, M)
+    M = d.shape[1]
     if knn_k == 1:
-        best = int(np.argmin(d))
-        if current is not None and d[current] <= d[best] + hysteresis_m:
-            best = current
-        return Selection(np.array([best]), np.ones(1), d)
-    ids = np.argsort(d, kind="stable")[:knn_k]
-    w = 1.0 / (d[ids] + 1e-3)
-    return Selection(ids, w / w.sum(), d)
+        best = np.argmin(d, axis=0)
+        if current is not None or hysteresis_m > 0:
+            for m in range(M):
+                if current is not None and d[current, m] <= d[best[m], m] + hysteresis_m:
+                    best[m] = current
+                current = int(best[m])
+        return Selection(best[:, None], np.ones((M, 1)), d)
+    ids = np.argsort(d, axis=0, kind="stable")[:knn_k].T                        # (M, k)
+    w = 1.0 / (np.take_along_axis(d.T, ids, axis=1) + 1e-3)
+    return Selection(ids, w / w.sum(axis=1, keepdims=True), d)

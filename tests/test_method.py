@@ -66,7 +66,7 @@ def test_translation_factor_is_logistic_and_decreasing(d1, d2, k, mid):
 def test_selection_equals_brute_force(heads, now, beta, k):
     heads = np.array(heads)
     k = min(k, len(heads))
-    sel = select(heads, now, beta, k)
+    sel = select(heads[:, None], now[None], beta, k)
     brute = []
     for i, h in enumerate(heads):
         dp = np.linalg.norm(h[:3] - now[:3])
@@ -74,8 +74,8 @@ def test_selection_equals_brute_force(heads, now, beta, k):
         angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
         brute.append((dp + beta * angle, i))
     d_brute = np.array([d for d, _ in brute])
-    np.testing.assert_allclose(sel.distances_m, d_brute, atol=1e-6)
-    chosen = np.sort(d_brute[sel.ids])
+    np.testing.assert_allclose(sel.distances_m[:, 0], d_brute, atol=1e-6)
+    chosen = np.sort(d_brute[sel.ids[0]])
     np.testing.assert_allclose(chosen, np.sort(d_brute)[:k], atol=1e-6)
     np.testing.assert_allclose(sel.weights.sum(), 1.0)
 
@@ -85,7 +85,14 @@ def test_hysteresis_keeps_current_choice_until_clearly_beaten():
     heads[1, 0] = 0.10
     now = g.IDENTITY_POSE.copy()
     now[0] = 0.055  # demo 1 nearer by 1 cm
-    assert select(heads, now, 0.1, 1).ids[0] == 1
-    assert select(heads, now, 0.1, 1, current=0, hysteresis_m=0.02).ids[0] == 0
+    H = heads[:, None]
+    assert select(H, now[None], 0.1, 1).ids[0, 0] == 1
+    assert select(H, now[None], 0.1, 1, current=0, hysteresis_m=0.02).ids[0, 0] == 0
     now[0] = 0.09  # nearer by 8 cm: beats a 2 cm hysteresis
-    assert select(heads, now, 0.1, 1, current=0, hysteresis_m=0.02).ids[0] == 1
+    assert select(H, now[None], 0.1, 1, current=0, hysteresis_m=0.02).ids[0, 0] == 1
+    # over a sequence the choice sticks until clearly beaten
+    xs = np.array([0.04, 0.055, 0.065, 0.075, 0.05])
+    seq = np.tile(g.IDENTITY_POSE, (5, 1))
+    seq[:, 0] = xs
+    ids = select(np.repeat(H, 5, axis=1), seq, 0.1, 1, hysteresis_m=0.02).ids[:, 0]
+    assert ids.tolist() == [0, 0, 1, 1, 1]
