@@ -16,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from scenario import T_HEAD_EE_TASK, offset_head  # noqa: E402
+from scenario import Q_TASK0, T_HEAD_EE_TASK, offset_head  # noqa: E402
 
 from headadapt_cli.adapt import AdaptSettings, adapt  # noqa: E402
 from headadapt_cli.headtrack import clean_head_track  # noqa: E402
@@ -35,7 +35,7 @@ def main() -> None:
         dx, dy, dz = rng.uniform(-0.04, 0.04, 3)
         demos.append(teach_demonstration(kin, offset_head(dx, dy, dz, rng.uniform(-8, 8)),
                                          T_HEAD_EE_TASK, name=f"d{i}", task="video",
-                                         profile=profile))
+                                         profile=profile, q_seed=Q_TASK0))
     index = build_index(demos)
     t = np.arange(0.0, 60.0, 0.05)                       # 20 Hz
     T = np.array([offset_head(0.03 * np.sin(0.2 * x), 0.03 * np.sin(0.13 * x), 0.01,

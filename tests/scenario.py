@@ -8,20 +8,29 @@ from scipy.spatial.transform import Rotation
 from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.sim.teach import teach_demonstration
 
-#: a tool pose the left arm reaches comfortably: z horizontal, pointing forward-right
-_R_EE = (Rotation.from_euler("z", -30, degrees=True) * Rotation.from_euler("y", 90, degrees=True)
-         * Rotation.from_euler("z", -90, degrees=True))
-T_BASE_EE_TASK = np.concatenate([[0.7, 0.35, 0.2], _R_EE.as_quat()])
+#: a comfortable left-arm posture (every joint ≥ 20 % of its range from its limits) whose tool
+#: z axis points forward, nearly horizontal: the demonstrations' task posture
+Q_TASK0 = np.array([0.421, -0.231, -0.309, 1.596, -1.435, 1.295, -0.959])
+
+
+def _tool_pose() -> np.ndarray:
+    from headadapt_cli.kinematics import ArmKinematics
+
+    return ArmKinematics("left").fk(Q_TASK0)
+
+
+T_BASE_EE_TASK = _tool_pose()
 
 
 def head_facing_tool(T_base_ee: np.ndarray, distance_m: float) -> np.ndarray:
     """An upright head ``distance_m`` along the tool's z axis, its nose toward the tool."""
     z = Rotation.from_quat(T_base_ee[3:]).apply([0.0, 0.0, 1.0])
-    x_head = -z / np.linalg.norm(z)
+    x_head = -np.array([z[0], z[1], 0.0]) / np.linalg.norm(z[:2])
     z_head = np.array([0.0, 0.0, 1.0])
     y_head = np.cross(z_head, x_head)
     R = np.column_stack([x_head, y_head, z_head])
-    return np.concatenate([T_base_ee[:3] + distance_m * z, Rotation.from_matrix(R).as_quat()])
+    return np.concatenate([T_base_ee[:3] - distance_m * x_head,
+                           Rotation.from_matrix(R).as_quat()])
 
 
 T_BASE_HEAD_0 = head_facing_tool(T_BASE_EE_TASK, 0.35)
@@ -39,7 +48,7 @@ def make_demos(kin, n=3, task="book"):
     """``n`` demonstrations, heads spread by a few cm and degrees."""
     offsets = [(0, 0, 0, 0), (0.04, -0.03, 0.02, 8), (-0.03, 0.04, -0.02, -8), (0.02, 0.05, 0.0, 4)]
     return [teach_demonstration(kin, offset_head(*offsets[i % 4][:3], offsets[i % 4][3]),
-                                T_HEAD_EE_TASK, name=f"demo{i}", task=task)
+                                T_HEAD_EE_TASK, name=f"demo{i}", task=task, q_seed=Q_TASK0)
             for i in range(n)]
 
 

@@ -32,7 +32,7 @@ class TeachingProfile:
     approach_s: float = 2.0
     hold_s: float = 1.5
     retreat_s: float = 2.0
-    retract_m: float = 0.3
+    retract_m: float = 0.2
     rate_hz: float = 20.0
 
 
