@@ -1,0 +1,656 @@
+"""Baxter arm kinematics on a URDF with pinocchio: model loading, FK, IK (the only pinocchio user).
+
+One :class:`ArmKinematics` serves one arm (``left``/``right``): the URDF is loaded once per
+``(file, arm, tool frame)`` and reduced to the arm's seven joints ``<arm>_s0 … <arm>_w2`` (all other
+joints locked at their neutral value). Every pose is ``T_base_<frame>``, expressed in the robot's
+``base`` frame, as a ``(7,)`` array ``x, y, z`` [m], ``qx, qy, qz, qw``; joint vectors are ``(7,)``
+[rad] in ``ARM_JOINTS[arm]`` order.
+
+Inverse kinematics is Gauss–Newton / damped least squares on the 6-D pose error ``e`` (position
+[m] and rotation vector ``log3(R_target Rᵀ)`` [rad], both in ``base`` axes) with the frame Jacobian
+``J`` in ``LOCAL_WORLD_ALIGNED`` axes. One step::
+
+    z  = k · (q_posture − q)  [+ a push away from joint limits, when tracking]
+    dq = Jᵀ (J Jᵀ + λ I)⁻¹ e  +  (z − Jᵀ (J Jᵀ + λ_p I)⁻¹ J z)
+    λ  = λ₀ + c‖e‖²  (vanishes at the solution),  λ_p = max(λ, 1e-5)
+
+The first term is the least-norm pose correction; the second is the posture pull with what ``J``
+sees removed: motion in the null space of ``J`` (the 7th degree of freedom, elbow/wrist
+self-motion) plus, through the stiffer ``λ_p``, motion along directions that ``J`` barely sees
+near a singularity, where the posture says which branch to continue on. The posture is thus met
+in the self-motion, never at the cost of the pose. Its motion over one solve is bounded by a
+budget (``posture_step_rad``); once spent, or when posture and pose disagree, the steps are pure
+Newton, so a converging solve ends within ~1e-5 m / 1e-4 rad. Steps are capped in size and kept
+inside the joint limits by clamping the joints that would leave them and re-solving with the
+others (a small active set), so a joint that reaches a limit does not stall the task. A solve
+stops once the pose is that close and the next step is negligible, or when it stalls; the result
+is ``ok`` within the caller's tolerance (default 1 mm, 0.01 rad). An unreachable target gives
+``ok=False`` with the residual of the closest configuration found, never an exception.
+
+Tracking (:meth:`ArmKinematics.solve_path`, :class:`PathTracker`) seeds each waypoint with the
+previous solution plus a predicted change. Known limit: a path that passes through the wrist
+singularity (``w1`` = 0) at another moment than the demonstrated posture may continue on the
+other wrist branch — smoothly, without a jump, but away from the posture.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import pathlib
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from headadapt_cli.errors import InputError
+from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_to_matrix
+from headadapt_cli.model import ARM_JOINT_SUFFIXES
+
+Array = NDArray[np.float64]
+
+BASE_FRAME = "base"
+BAXTER_URDF = "cmeel.prefix/share/example-robot-data/robots/baxter_description/urdf/baxter.urdf"
+
+# Solver constants. Fine tolerances are where a converging solve stops (well below the defaults
+# that decide ``ok``); the damping floor is in the units of J Jᵀ (m², rad²).
+FINE_POS_M = 1e-5
+FINE_ROT_RAD = 1e-4
+STEP_DONE_RAD = 1e-3         # a solve within the fine tolerances ends when its next step is smaller
+MAX_STEP_RAD = 0.5           # largest change of any joint in one step
+DAMPING_FLOOR = 1e-8         # λ₀
+DAMPING_GAIN = 0.1           # c in λ = λ₀ + c‖e‖²
+POSTURE_GAIN = 0.5           # k: share of the way to the posture taken per step
+ROT_WEIGHT_M_PER_RAD = 0.1   # weight of rotation against position when comparing residuals
+POSTURE_DAMPING = 1e-5       # [m²]: directions with singular value below ~1e-2 follow the posture
+PREDICT_POSTURE_SHARE = 0.5  # share of the posture's change in a tracking step's seed
+LIMIT_MARGIN = 0.08          # fraction of a joint's range near each limit where it is pushed back
+LIMIT_GAIN = 0.05            # push [rad] per step at the limit
+
+
+def default_urdf_path() -> pathlib.Path:
+    """The Baxter URDF shipped by the ``example-robot-data`` package."""
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as err:
+        raise InputError("package example-robot-data is not installed; pass --urdf") from err
+    return pathlib.Path(str(dist.locate_file(BAXTER_URDF)))
+
+
+def arm_joint_names(arm: str) -> tuple[str, ...]:
+    """The seven joints of ``arm`` in solver order: ``<arm>_s0, s1, e0, e1, w0, w1, w2``."""
+    return tuple(f"{arm}_{s}" for s in ARM_JOINT_SUFFIXES)
+
+
+def default_tool_frame(arm: str) -> str:
+    """The end-effector frame that Baxter's ``endpoint_state`` reports: ``<arm>_gripper``."""
+    return f"{arm}_gripper"
+
+
+def camera_frame(arm: str) -> str:
+    """The wrist camera's link frame: ``<arm>_hand_camera_link``."""
+    return f"{arm}_hand_camera_link"
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """One IK answer: ``q_rad`` (7,) in ``ARM_JOINTS[arm]`` order, ``ok`` if within tolerance,
+    the residual ``pos_err_m`` [m] / ``rot_err_rad`` [rad] of ``q_rad``, and the steps used."""
+
+    q_rad: Array
+    ok: bool
+    pos_err_m: float
+    rot_err_rad: float
+    iterations: int
+
+
+# --- model loading ------------------------------------------------------------------------------
+
+@contextmanager
+def _captured_stderr() -> Iterator[list[str]]:
+    """Collect what C++ code writes to file descriptor 2 (the URDF parser reports there)."""
+    lines: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode("utf-8", "replace").splitlines())
+
+
+@dataclass(frozen=True)
+class _ArmModel:
+    """A reduced pinocchio model of one arm and what the solver needs from it."""
+
+    model: Any
+    joint_names: tuple[str, ...]
+    q_index: tuple[int, ...]      # model q index of each joint, in joint_names order
+    lower_rad: Array
+    upper_rad: Array
+    velocity_limit_rad_s: Array
+    tool_frame: str
+    tool_id: int
+    R_world_base: Array           # the base frame in the model's root frame (fixed)
+    p_world_base: Array
+
+
+@functools.lru_cache(maxsize=16)
+def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
+    """Load ``path`` and reduce it to ``arm``; cached (``mtime_ns`` makes an edited file reload)."""
+    import pinocchio as pin
+
+    with _captured_stderr() as parser_lines:
+        try:
+            full = pin.buildModelFromUrdf(path)
+        except (ValueError, RuntimeError) as err:
+            problem = err
+        else:
+            problem = None
+    if problem is not None:
+        detail = next((ln.strip() for ln in parser_lines if "Error" in ln and "=" in ln), "")
+        raise InputError("not a valid URDF model" + (f" ({detail})" if detail else ""),
+                         path=path) from problem
+
+    names = arm_joint_names(arm)
+    missing = [n for n in names if not full.existJointName(n)]
+    if missing:
+        raise InputError(f"no {arm} arm: joint(s) {', '.join(missing)} missing", path=path)
+    missing_frames = [f for f in (BASE_FRAME, tool) if not full.existFrame(f)]
+    if missing_frames:
+        raise InputError(f"frame(s) {', '.join(missing_frames)} missing", path=path)
+
+    keep = set(names)
+    lock = [full.getJointId(n) for n in full.names[1:] if n not in keep]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full))
+    for n in names:
+        jid = model.getJointId(n)
+        if model.nqs[jid] != 1 or model.nvs[jid] != 1:
+            raise InputError(f"joint {n} is not a revolute/prismatic joint with limits", path=path)
+    if model.nq != 7:
+        raise InputError(f"{arm} arm has {model.nq} degrees of freedom, expected 7", path=path)
+    q_index = tuple(int(model.idx_qs[model.getJointId(n)]) for n in names)
+    idx = list(q_index)
+    lower = np.array(model.lowerPositionLimit)[idx]
+    upper = np.array(model.upperPositionLimit)[idx]
+    vel = np.array(model.velocityLimit)[idx]
+    for n, lo, hi, v in zip(names, lower, upper, vel, strict=True):
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise InputError(f"joint {n} has no usable position limits ({lo}, {hi})", path=path)
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"joint {n} has no usable velocity limit ({v})", path=path)
+
+    base = model.frames[model.getFrameId(BASE_FRAME)]
+    if base.parentJoint != 0:
+        raise InputError(f"frame {BASE_FRAME} moves with the {arm} arm", path=path)
+    R_wb = np.array(base.placement.rotation)
+    p_wb = np.array(base.placement.translation)
+    return _ArmModel(model=model, joint_names=names, q_index=q_index, lower_rad=lower,
+                     upper_rad=upper, velocity_limit_rad_s=vel, tool_frame=tool,
+                     tool_id=int(model.getFrameId(tool)), R_world_base=R_wb,
+                     p_world_base=p_wb)
+
+
+def _cholesky_solver() -> Any:
+    """LAPACK ``dposv`` (A x = b for symmetric positive definite A): much cheaper per call than
+    ``numpy.linalg.solve`` on 6×6 systems."""
+    from scipy.linalg import lapack
+
+    return lapack.dposv
+
+
+# --- the arm ------------------------------------------------------------------------------------
+
+class ArmKinematics:
+    """FK and IK of one Baxter arm (7 joints) with poses in the ``base`` frame.
+
+    ``urdf``: a URDF file (default: :func:`default_urdf_path`); ``tool_frame``: the end-effector
+    frame (default ``<arm>_gripper``). Raises :class:`InputError` for a URDF that cannot be loaded
+    or lacks the arm's joints or frames.
+    """
+
+    def __init__(self, arm: str, urdf: str | os.PathLike[str] | None = None,
+                 tool_frame: str | None = None) -> None:
+        import pinocchio as pin
+
+        path = pathlib.Path(urdf) if urdf is not None else default_urdf_path()
+        try:
+            mtime_ns = path.stat().st_mtime_ns
+        except OSError as err:
+            raise InputError(f"cannot read URDF: {err.strerror}", path=path) from err
+        if not path.is_file():
+            raise InputError("URDF is not a file", path=path)
+        tool = tool_frame if tool_frame is not None else default_tool_frame(arm)
+        am = _load_arm(str(path.resolve()), mtime_ns, arm, tool)
+        self._am = am
+        self._pin = pin
+        self._model = am.model
+        self._data = am.model.createData()
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._jac = pin.computeFrameJacobian
+        self._upd = pin.updateFramePlacement
+        self._log3 = pin.log3
+        self._dposv = _cholesky_solver()
+        self._frame_ids: dict[str, int] = {am.tool_frame: am.tool_id}
+        # The solver works in model q order; for Baxter this is the same as joint_names order.
+        self._perm = np.asarray(am.q_index)
+        self._identity_perm = bool(np.array_equal(self._perm, np.arange(7)))
+        self._lo = np.array(am.lower_rad)
+        self._hi = np.array(am.upper_rad)
+        if not self._identity_perm:
+            self._lo[self._perm] = am.lower_rad
+            self._hi[self._perm] = am.upper_rad
+        self._base_is_root = bool(np.allclose(am.R_world_base, np.eye(3), atol=0)
+                                  and not am.p_world_base.any())
+        self._eye6 = np.eye(6)
+        self._mid = 0.5 * (self._lo + self._hi)
+        self._half = 0.5 * (self._hi - self._lo)
+        self._margin = LIMIT_MARGIN * (self._hi - self._lo)
+        self._zone = self._half - self._margin
+        self.urdf_path = path
+        self.arm = arm
+        self.tool_frame = am.tool_frame
+        self.joint_names = am.joint_names
+        self.lower_rad = am.lower_rad.copy()
+        self.upper_rad = am.upper_rad.copy()
+        self.velocity_limit_rad_s = am.velocity_limit_rad_s.copy()
+        self.lower_rad.flags.writeable = False
+        self.upper_rad.flags.writeable = False
+        self.velocity_limit_rad_s.flags.writeable = False
+
+    # -- conversions between joint_names order and the model's q order --
+
+    def _to_model(self, q_rad: ArrayLike) -> Array:
+        q = np.array(q_rad, dtype=float)
+        if q.shape[-1:] != (7,):
+            raise ValueError(f"expected joint vectors of shape (..., 7), got {q.shape}")
+        if self._identity_perm:
+            return q
+        out = np.empty_like(q)
+        out[..., self._perm] = q
+        return out
+
+    def _from_model(self, q: Array) -> Array:
+        return q if self._identity_perm else q[..., self._perm]
+
+    def _frame_id(self, frame: str | None) -> int:
+        if frame is None:
+            return self._am.tool_id
+        fid = self._frame_ids.get(frame)
+        if fid is None:
+            if not self._model.existFrame(frame):
+                raise InputError(f"frame {frame} missing", path=self.urdf_path)
+            fid = self._frame_ids[frame] = int(self._model.getFrameId(frame))
+        return fid
+
+    def _target_world(self, T_base_target: ArrayLike) -> tuple[Array, Array]:
+        """Targets ``(..., 7)`` in base → positions (..., 3) and rotations (..., 3, 3) in the
+        model's root frame."""
+        T = np.asarray(T_base_target, dtype=float)
+        if T.shape[-1:] != (7,):
+            raise ValueError(f"expected poses of shape (..., 7), got {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise ValueError("target poses contain NaN or infinity")
+        R = quat_to_matrix(quat_normalize(T[..., 3:]))
+        if not np.all(np.isfinite(R)):
+            raise ValueError("target poses contain a zero quaternion")
+        R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
+        return T[..., :3] @ R_wb.T + p_wb, R_wb @ R
+
+    # -- forward kinematics --
+
+    def fk(self, q_rad: ArrayLike, frame: str | None = None) -> Array:
+        """``T_base_<frame>`` (7,) at joints ``q_rad`` (7,) [rad]; default frame: the tool."""
+        return self.fk_batch(np.asarray(q_rad, dtype=float)[None, :], frame)[0]
+
+    def fk_batch(self, Q_rad: ArrayLike, frame: str | None = None) -> Array:
+        """``T_base_<frame>`` (N, 7) at joints ``Q_rad`` (N, 7) [rad]."""
+        pin = self._pin
+        Q = self._to_model(np.atleast_2d(np.asarray(Q_rad, dtype=float)))
+        fid = self._frame_id(frame)
+        model, data = self._model, self._data
+        n = Q.shape[0]
+        p = np.empty((n, 3))
+        R = np.empty((n, 3, 3))
+        for i in range(n):
+            pin.forwardKinematics(model, data, Q[i])
+            M = pin.updateFramePlacement(model, data, fid)
+            p[i] = M.translation
+            R[i] = M.rotation
+        R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
+        p_base = (p - p_wb) @ R_wb          # R_wbᵀ (p − p_wb), row-wise
+        return np.concatenate([p_base, matrix_to_quat(R_wb.T @ R)], axis=-1)
+
+    # -- inverse kinematics --
+
+    def _newton(self, q: Array, p_des: Array, R_des: Array, posture: Array | None, max_iter: int,
+                pos_tol: float, rot_tol: float, posture_step: float, avoid_limits: bool
+                ) -> tuple[Array, float, float, int]:
+        """Iterate from ``q`` (model order, within limits) toward the target ``p_des`` (3,),
+        ``R_des`` (3, 3) in the model's root frame; the posture (and joint-limit) pull moves any
+        joint by at most ``posture_step`` [rad] in all, after which the steps are pure Newton.
+
+        Returns the configuration, its position [m] / rotation [rad] residual and the steps taken.
+        """
+        jac, upd, log3, dposv = self._jac, self._upd, self._log3, self._dposv
+        model, data, fid, lwa = self._model, self._data, self._am.tool_id, self._lwa
+        mid, half = self._mid, self._half
+        amax = np.maximum.reduce
+        zone, margin = self._zone, self._margin
+        b = np.empty((6, 2))
+        eye6 = self._eye6
+        budget = posture_step
+        fine_p2, fine_r2 = FINE_POS_M**2, FINE_ROT_RAD**2
+        tol_p2, tol_r2 = pos_tol * pos_tol, rot_tol * rot_tol
+        w2 = ROT_WEIGHT_M_PER_RAD**2
+        best_q, best_p2, best_r2, best_cost = q, math.inf, math.inf, math.inf
+        prev_cost = math.inf
+        fine_q: Array | None = None
+        stalled = 0
+        it = 0
+        while True:
+            # computeFrameJacobian runs the forward kinematics but leaves data.oMf stale.
+            J = jac(model, data, q, fid, lwa)
+            M = upd(model, data, fid)
+            ev = p_des - M.translation
+            wv = log3(R_des.dot(M.rotation.T))
+            ep2 = float(ev.dot(ev))
+            er2 = float(wv.dot(wv))
+            fine = ep2 < fine_p2 and er2 < fine_r2
+            cost = ep2 + w2 * er2
+            if fine:
+                fine_q, fine_p2_, fine_r2_ = q, ep2, er2
+            if cost < best_cost:
+                best_q, best_p2, best_r2, best_cost = q, ep2, er2, cost
+            # stalled: steps that no longer reduce the error (the posture may trade some)
+            stalled = 0 if cost < 0.998 * prev_cost else stalled + 1
+            prev_cost = cost
+            if it >= max_iter:
+                break
+            if not fine and stalled >= (3 if (ep2 <= tol_p2 and er2 <= tol_r2) else 12):
+                if budget <= 0.0 or ep2 > tol_p2 or er2 > tol_r2:
+                    break
+                budget, stalled = 0.0, 0     # posture and pose disagree: polish the pose alone
+            e = np.concatenate((ev, wv))
+            lam = DAMPING_FLOOR + DAMPING_GAIN * (ep2 + w2 * er2)
+            A = J.dot(J.T)
+            A.flat[::7] += lam
+            z = None
+            if posture is not None and budget > 0.0:
+                z = posture - q
+                z *= POSTURE_GAIN
+            if avoid_limits and budget > 0.0:
+                u = q - mid
+                outer = np.abs(u) - zone
+                if amax(outer) > 0.0:
+                    push = np.where(outer > 0, -LIMIT_GAIN * np.sign(u) * outer / margin, 0.0)
+                    z = push if z is None else z + push
+            if z is None:
+                dq = J.T.dot(dposv(A, e)[1])
+            else:
+                # The posture moves q in the null space of J, and also along directions that J
+                # barely sees (near a singularity the posture picks the branch), through a
+                # stiffer damping than the pose correction's.
+                lam_p = lam if lam > POSTURE_DAMPING else POSTURE_DAMPING
+                if lam_p == lam:
+                    b[:, 0] = e
+                    b[:, 1] = J.dot(z)
+                    x = dposv(A, b)[1]
+                    dq_e, x_z = J.T.dot(x[:, 0]), x[:, 1]
+                else:
+                    dq_e = J.T.dot(dposv(A, e)[1])
+                    A += (lam_p - lam) * eye6
+                    x_z = dposv(A, J.dot(z))[1]
+                z -= J.T.dot(x_z)
+                zmax = amax(np.abs(z))
+                if zmax > budget:
+                    z *= budget / zmax
+                    zmax = budget
+                budget -= zmax
+                dq = z + dq_e
+            step = amax(np.abs(dq))
+            if step > MAX_STEP_RAD:
+                dq *= MAX_STEP_RAD / step
+            qn = q + dq
+            if amax(np.abs(qn - mid) - half) > 0.0:
+                qn = self._clamp_step(q, qn, dq, J, e, z, lam)
+                step = amax(np.abs(qn - q))
+            if fine and step < STEP_DONE_RAD:
+                break
+            q = qn
+            it += 1
+        if fine_q is not None:
+            return fine_q, math.sqrt(fine_p2_), math.sqrt(fine_r2_), it
+        return best_q, math.sqrt(best_p2), math.sqrt(best_r2), it
+
+    def _clamp_step(self, q: Array, qn: Array, dq: Array, J: Array, e: Array, z: Array | None,
+                    lam: float) -> Array:
+        """Keep a step inside the limits: fix the joints that would leave them at the limit and
+        re-solve the pose correction (and posture pull) with the remaining joints."""
+        lo, hi = self._lo, self._hi
+        free = np.ones(7, dtype=bool)
+        for _ in range(3):
+            out = (qn < lo) | (qn > hi)
+            if not out.any():
+                return qn
+            free &= ~out
+            qc = np.clip(qn, lo, hi)
+            dq = qc - q
+            if not free.any():
+                return qc
+            Jf = J[:, free]
+            r = e - J[:, ~free] @ dq[~free]
+            A = Jf @ Jf.T
+            A.flat[::7] += lam
+            if z is None:
+                dq[free] = Jf.T.dot(self._dposv(A, r)[1])
+            else:
+                zf = z[free]
+                dq[free] = zf + Jf.T.dot(self._dposv(A, r - Jf.dot(zf))[1])
+            qn = q + dq
+        return np.clip(qn, lo, hi)
+
+    def _target_one(self, T_base_target: ArrayLike) -> tuple[Array, Array]:
+        """One target (7,) in base → position (3,) and rotation (3, 3) in the model's root."""
+        T = np.asarray(T_base_target, dtype=float)
+        if T.shape != (7,) or not np.isfinite(T).all():
+            raise ValueError(f"expected a finite pose of shape (7,), got {T!r}")
+        n = math.sqrt(float(T[3:].dot(T[3:])))
+        if n < 1e-12:
+            raise ValueError("target pose has a zero quaternion")
+        x, y, z, w = T[3:] / n
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        if self._base_is_root:
+            return T[:3], R
+        R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
+        return R_wb.dot(T[:3]) + p_wb, R_wb.dot(R)
+
+    def _seed(self, q_rad: ArrayLike) -> Array:
+        q = self._to_model(q_rad)
+        if q.shape != (7,) or not np.isfinite(q).all():
+            raise ValueError(f"expected finite joints of shape (7,), got {q!r}")
+        return np.clip(q, self._lo, self._hi)
+
+    def _posture_or_none(self, q_posture: ArrayLike | None) -> Array | None:
+        """A posture (7,) in model order within the limits; ``None`` if absent or not finite."""
+        if q_posture is None:
+            return None
+        q = self._to_model(q_posture)
+        if q.shape != (7,):
+            raise ValueError(f"expected a posture of shape (7,), got {q.shape}")
+        return np.clip(q, self._lo, self._hi) if np.isfinite(q).all() else None
+
+    def _result(self, q: Array, pe: float, re: float, it: int, pos_tol_m: float,
+                rot_tol_rad: float) -> IKResult:
+        return IKResult(q_rad=self._from_model(q).copy(), ok=pe <= pos_tol_m and re <= rot_tol_rad,
+                        pos_err_m=pe, rot_err_rad=re, iterations=it)
+
+    def solve(self, T_base_ee_target: ArrayLike, q_seed: ArrayLike,
+              q_posture: ArrayLike | None = None, *, pos_tol_m: float = 1e-3,
+              rot_tol_rad: float = 1e-2, max_iter: int = 100,
+              posture_step_rad: float = math.inf) -> IKResult:
+        """Joints (7,) [rad] putting the tool at ``T_base_ee_target`` (7,), warm-started at
+        ``q_seed`` (7,) and pulled toward ``q_posture`` (7,) in the Jacobian's null space
+        (``None`` or NaN: the least-norm change from the seed). ``posture_step_rad`` bounds the
+        posture's motion of any joint over the whole solve (default: until it settles)."""
+        p_des, R_des = self._target_one(T_base_ee_target)
+        posture = self._posture_or_none(q_posture)
+        q, pe, re, it = self._newton(self._seed(q_seed), p_des, R_des, posture, max_iter,
+                                     pos_tol_m, rot_tol_rad, posture_step_rad, False)
+        return self._result(q, pe, re, it, pos_tol_m, rot_tol_rad)
+
+    def neutral_rad(self) -> Array:
+        """The middle of every joint's range (7,) [rad]."""
+        return 0.5 * (self.lower_rad + self.upper_rad)
+
+    def random_q(self, rng: np.random.Generator, n: int | None = None) -> Array:
+        """Uniform joint configurations within the limits, (7,) or (n, 7) [rad]."""
+        size = (7,) if n is None else (n, 7)
+        return rng.uniform(self.lower_rad, self.upper_rad, size=size)
+
+    def solve_cold(self, T_base_ee_target: ArrayLike, *, rng: np.random.Generator | None = None,
+                   restarts: int = 40, pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2,
+                   max_iter: int = 60) -> IKResult:
+        """IK without a warm start: from the middle of the joint ranges, then from up to
+        ``restarts`` uniform random seeds (``rng``, default seeded 0) until one is within
+        tolerance; otherwise the best residual found, with ``ok=False``. ``iterations`` counts
+        the steps of all attempts."""
+        rng = np.random.default_rng(0) if rng is None else rng
+        p_des, R_des = self._target_one(T_base_ee_target)
+        w = ROT_WEIGHT_M_PER_RAD
+        best = (self._mid, math.inf, math.inf)
+        total = 0
+        seed = self._mid
+        for attempt in range(restarts + 1):
+            if attempt:
+                seed = self._to_model(self.random_q(rng))
+            q, pe, re, it = self._newton(seed, p_des, R_des, None, max_iter, pos_tol_m,
+                                         rot_tol_rad, 0.0, avoid_limits=False)
+            total += it
+            if pe + w * re < best[1] + w * best[2]:
+                best = (q, pe, re)
+            if pe <= pos_tol_m and re <= rot_tol_rad:
+                break
+        return self._result(*best, total, pos_tol_m, rot_tol_rad)
+
+    def _track(self, q: Array, dq_pred: Array, p_des: Array, R_des: Array,
+               posture: Array | None, max_iter: int, pos_tol: float, rot_tol: float,
+               posture_step: float) -> tuple[Array, float, float, int]:
+        """One tracking step (model order) seeded at ``q + dq_pred``, the predicted change (the
+        last change of the solution, blended with the posture's change where there is one: near
+        a singularity that says which way the demonstration went)."""
+        seed = q + dq_pred
+        if np.maximum.reduce(np.abs(seed - self._mid) - self._half) > 0.0:
+            seed = np.clip(seed, self._lo, self._hi)
+        return self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+                            posture_step, True)
+
+    def tracker(self, q_start: ArrayLike, *, pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2,
+                max_iter: int = 50, posture_step_rad: float = 0.02) -> PathTracker:
+        """A :class:`PathTracker` starting at ``q_start`` (7,) [rad]: :meth:`solve_path` one
+        waypoint at a time, for callers whose next target depends on the last solution."""
+        return PathTracker(self, q_start, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad,
+                           max_iter=max_iter, posture_step_rad=posture_step_rad)
+
+    def solve_path(self, targets: ArrayLike, q_start: ArrayLike,
+                   q_posture: ArrayLike | None = None, *, pos_tol_m: float = 1e-3,
+                   rot_tol_rad: float = 1e-2, max_iter: int = 50,
+                   posture_step_rad: float = 0.02
+                   ) -> tuple[Array, NDArray[np.bool_], Array, Array]:
+        """Track ``targets`` (N, 7) from ``q_start`` (7,).
+
+        Each waypoint is warm-started at the previous solution plus a predicted change (the last
+        change, blended with the posture's), so the arm follows one branch and never jumps to
+        another. It is pulled toward ``q_posture[i]`` (N, 7) (``None``, or a row with NaN: no
+        posture, least-norm motion), with joints also kept off their limits; this pull adds at
+        most ``posture_step_rad`` per waypoint to the predicted motion, so an abrupt change of
+        posture is followed smoothly. A waypoint that fails keeps its closest configuration, and
+        the next one starts from there without a prediction.
+
+        Returns ``Q`` (N, 7) [rad], ``ok`` (N,), ``pos_err`` (N,) [m], ``rot_err`` (N,) [rad].
+        """
+        p_des, R_des = self._target_world(targets)
+        if p_des.ndim != 2:
+            raise ValueError(f"expected targets of shape (N, 7), got {np.shape(targets)}")
+        n = p_des.shape[0]
+        q = self._seed(q_start)
+        postures: list[Array | None] = [None] * n
+        if q_posture is not None:
+            P = self._to_model(q_posture)
+            if P.shape != (n, 7):
+                raise ValueError(f"expected q_posture of shape ({n}, 7), got {P.shape}")
+            P = np.clip(P, self._lo, self._hi)
+            postures = [row if np.isfinite(row).all() else None for row in P]
+        Q = np.empty((n, 7))
+        pos_err = np.empty(n)
+        rot_err = np.empty(n)
+        track = self._track
+        dq_pred = np.zeros(7)
+        for i in range(n):
+            q_new, pe, re, _ = track(q, dq_pred, p_des[i], R_des[i], postures[i], max_iter,
+                                     pos_tol_m, rot_tol_rad, posture_step_rad)
+            if pe > pos_tol_m or re > rot_tol_rad:
+                dq_pred = np.zeros(7)       # a failed waypoint predicts nothing
+            else:
+                dq_pred = q_new - q
+                p_now, p_next = postures[i], postures[i + 1] if i + 1 < n else None
+                if p_now is not None and p_next is not None:
+                    dq_pred = _predict(dq_pred, p_next - p_now)
+            q = q_new
+            Q[i] = q
+            pos_err[i] = pe
+            rot_err[i] = re
+        ok = (pos_err <= pos_tol_m) & (rot_err <= rot_tol_rad)
+        return self._from_model(Q), ok, pos_err, rot_err
+
+
+def _predict(dq_solution: Array, dq_posture: Array) -> Array:
+    """A tracking seed's change [rad]: the last change of the solution blended with the
+    posture's change since the last waypoint."""
+    return (1.0 - PREDICT_POSTURE_SHARE) * dq_solution + PREDICT_POSTURE_SHARE * dq_posture
+
+
+class PathTracker:
+    """Incremental form of :meth:`ArmKinematics.solve_path`: :meth:`step` solves the next
+    waypoint warm-started from the previous solution; :attr:`q_rad` is the current one."""
+
+    def __init__(self, kin: ArmKinematics, q_start: ArrayLike, *, pos_tol_m: float = 1e-3,
+                 rot_tol_rad: float = 1e-2, max_iter: int = 50,
+                 posture_step_rad: float = 0.02) -> None:
+        self._kin = kin
+        self._q = kin._seed(q_start)
+        self._dq_pred = np.zeros(7)
+        self._posture: Array | None = None
+        self._tol = (pos_tol_m, rot_tol_rad)
+        self._max_iter = max_iter
+        self._posture_step = posture_step_rad
+
+    @property
+    def q_rad(self) -> Array:
+        """The last solution (7,) [rad] (``q_start`` before the first step)."""
+        return self._kin._from_model(self._q).copy()
+
+    def step(self, T_base_ee_target: ArrayLike, q_posture: ArrayLike | None = None) -> IKResult:
+        """Solve the next waypoint ``T_base_ee_target`` (7,), pulled toward ``q_posture`` (7,)."""
+        kin = self._kin
+        p_des, R_des = kin._target_one(T_base_ee_target)
+        posture = kin._posture_or_none(q_posture)
+        if posture is not None and self._posture is not None:
+            self._dq_pred = _predict(self._dq_pred, posture - self._posture)
+        q, pe, re, it = kin._track(self._q, self._dq_pred, p_des, R_des, posture,
+                                   self._max_iter, *self._tol, self._posture_step)
+        self._dq_pred = q - self._q if (pe <= self._tol[0] and re <= self._tol[1]) else 0.0 * q
+        self._q, self._posture = q, posture
+        return kin._result(q, pe, re, it, *self._tol)
