@@ -352,8 +352,10 @@ class AdaptResult:
 
 
 def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
-          progress: Callable[[float], None] | None = None) -> AdaptResult:
-    """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure."""
+          progress: Callable[[float], None] | None = None,
+          truth: HeadTrack | None = None) -> AdaptResult:
+    """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure (task metrics
+    against ``truth``, the true head track, when given)."""
     from headadapt_cli.metrics import run_metrics
     from headadapt_cli.timing import time_parameterize
 
@@ -376,7 +378,7 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     grip = plan.gripper_pct[timed.knot]
     grip = np.where(np.isfinite(grip), grip, 100.0)
     achieved = kin.fk_batch(timed.q_rad)
-    metrics = run_metrics(index, track, plan, timed, achieved, kin, settings)
+    metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, truth)
     return AdaptResult(plan=plan, timed=timed, q_all_rad=q_all, gripper_pct=grip,
                        T_base_ee_achieved=achieved, arm=index.arm, settings=settings,
                        metrics=metrics)

@@ -31,8 +31,22 @@ def _f(x) -> float | None:
     return None if x is None or not np.isfinite(x) else round(float(x), 6)
 
 
-def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings) -> dict:
-    """The summary of one run (a JSON-ready dict; flat figures under ``metrics``)."""
+def plan_times(plan, timed) -> np.ndarray:
+    """The control-clock time [s] of each output sample (the head track's clock)."""
+    j = np.minimum(timed.knot + 1, len(plan.t_s) - 1)
+    return plan.t_s[timed.knot] + timed.knot_u * (plan.t_s[j] - plan.t_s[timed.knot])
+
+
+def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
+                truth=None) -> dict:
+    """The summary of one run (a JSON-ready dict; flat figures under ``metrics``).
+
+    ``truth`` (a HeadTrack of the true head pose, e.g. from a simulated log) is used for the task
+    metrics when given; otherwise they use the head pose the run used.
+    """
+    from headadapt_cli.geometry import resample_poses
+    from headadapt_cli.kinematics import camera_frame
+    from headadapt_cli.taskmetrics import task_metrics
     from headadapt_cli.adapt import (FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE,
                                      accel_limits)
 
@@ -80,9 +94,20 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings) ->
         "head_held_after_track_s": _f(max(0.0, ctrl_end - float(track.t_s[-1]))),
         "completed": bool(plan.completed),
     }
+    if truth is not None:
+        ok = truth.valid
+        T_head_task = resample_poses(truth.t_s[ok], truth.T_base_head[ok], plan_times(plan, timed))
+    else:
+        T_head_task = T_base_head
+    T_base_cam = kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
+    tm = task_metrics(p.name, T_head_task, T_base_ee_achieved, T_base_cam, in_task, p,
+                      truth is not None)
+    if tm is not None:
+        metrics["task_pass"] = tm["pass"]
     return {
         "schema": SUMMARY_SCHEMA,
         "metrics": metrics,
+        "task_metrics": tm,
         "head_track": {"source": track.source, "duration_s": _f(track.t_s[-1]),
                        **{k: int(v) for k, v in track.counts.items()}},
         "ik": {"failures": int(bad.size),

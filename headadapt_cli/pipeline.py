@@ -31,7 +31,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  task: str | None = None, overrides: dict | None = None,
                  settings_overrides: dict | None = None, urdf: str | None = None,
                  force: bool = False, allow_unreachable: bool = False, plots: bool = True,
-                 progress: Callable[[float], None] | None = None) -> dict:
+                 progress: Callable[[float], None] | None = None,
+                 truth_path: str | Path | None = None) -> dict:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -61,12 +62,14 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
                                               if v is not None})
     track = read_head_track(head_track_path)
+    truth = None if truth_path is None else read_head_track(truth_path, truth=True)
     kin = ArmKinematics(index.arm, urdf)
-    result = adapt(index, track, settings, kin, progress)
+    result = adapt(index, track, settings, kin, progress, truth)
     summary = {
         **result.metrics,
         "version": __version__,
         "inputs": {"index": str(index_path), "head_track": str(head_track_path),
+                   "truth": None if truth_path is None else str(truth_path),
                    "urdf": str(urdf or "example-robot-data baxter"),
                    "demonstrations": list(index.names)},
         "arm": index.arm,

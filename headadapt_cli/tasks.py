@@ -65,7 +65,8 @@ class TaskParams:
 
 
 #: The paper's three tasks. Task points: book centre 10 cm along the gripper's z and the eyes'
-#: centre; the wrist camera and the face; the bottle's mouth 15 cm along z and the mouth.
+#: centre; Baxter's hand camera (``<side>_hand_camera_link`` in the gripper frame) and the face
+#: centre; the bottle's mouth 15 cm along z and the mouth.
 PRESETS: dict[str, TaskParams] = {
     "book": TaskParams(
         name="book", tf_midpoint_m=0.6, tf_slope_per_m=40.0,
@@ -73,7 +74,7 @@ PRESETS: dict[str, TaskParams] = {
         description="hold a book open at reading distance, facing the eyes"),
     "video": TaskParams(
         name="video", tf_midpoint_m=0.75, tf_slope_per_m=40.0,
-        task_point_ee_m=(0.0, 0.0, 0.0), task_point_head_m=(0.09, 0.0, 0.0),
+        task_point_ee_m=(0.0383, 0.012, -0.1423), task_point_head_m=(0.09, 0.0, 0.0),
         description="keep the wrist camera pointed at the face"),
     "bottle": TaskParams(
         name="bottle", tf_midpoint_m=0.3, tf_slope_per_m=40.0,
