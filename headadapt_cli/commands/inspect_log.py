@@ -1,0 +1,80 @@
+"""``headadapt inspect``: summarise logs, like ``rosbag info``."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime, timezone
+
+import click
+
+from headadapt_cli.commands.options import json_option
+
+
+def _when(t_s: float | None) -> str:
+    if t_s is None:
+        return "-"
+    return datetime.fromtimestamp(t_s, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return ""
+
+
+def format_summary(s) -> str:
+    """The text report of one :class:`~headadapt_cli.logs.summary.LogSummary`."""
+    lines = [
+        f"path:       {s.path}",
+        f"container:  {s.container}" + (f" (profile {s.profile})" if s.profile else "")
+        + f", {_size(s.size_bytes)}",
+        f"duration:   {s.duration_s:.3f} s",
+        f"start:      {_when(s.start_s)} UTC" if s.start_s else "start:      -",
+        f"messages:   {s.messages}",
+        "topics:",
+    ]
+    width = max((len(t.topic) for t in s.topics), default=10)
+    tw = max((len(t.msgtype) for t in s.topics), default=10)
+    for t in s.topics:
+        rate = f"{t.rate_hz:7.1f} Hz" if t.rate_hz else "        - "
+        extra = []
+        if t.frame:
+            extra.append(f"frame {t.frame}")
+        if t.detail:
+            extra.append(t.detail)
+        if not t.decodable:
+            extra.append("NOT DECODABLE")
+        lines.append(f"  {t.topic:<{width}}  {t.msgtype:<{tw}}  {t.count:7d} msgs {rate}"
+                     + (f"  {'; '.join(extra)}" if extra else ""))
+    lines.append("ingest would use:")
+    for role, topic in s.roles.items():
+        lines.append(f"  {role:<15} {topic or '-'}  ({s.role_how.get(role, '')})")
+    for w in s.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+@click.command("inspect")
+@click.argument("logs", nargs=-1, required=True, type=click.Path())
+@click.option("--salvage", is_flag=True, help="Read truncated files up to their last complete "
+              "chunk.")
+@json_option
+def command(logs: tuple[str, ...], salvage: bool, as_json: bool) -> None:
+    """Summarise LOGS: container, duration, topics (type, count, rate, frame) and the topics
+    ingest would use for head, joints, end-effector, gripper, depth, RGB, camera info and tf.
+
+    \b
+    Example:
+      headadapt inspect demo1.bag demo2.mcap
+      headadapt inspect --json rosbag2_dir/
+    Exit codes: 0 ok, 1 unreadable or unrecognised log.
+    """
+    from headadapt_cli.logs.summary import inspect_log
+
+    summaries = [inspect_log(p, salvage=salvage) for p in logs]
+    if as_json:
+        click.echo(json.dumps([s.to_dict() for s in summaries], indent=1))
+        return
+    click.echo("\n\n".join(format_summary(s) for s in summaries))

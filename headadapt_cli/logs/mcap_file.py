@@ -1,0 +1,168 @@
+"""Standalone MCAP files, profile ``ros2`` (CDR) or ``ros1`` (as ``mcap convert x.bag`` writes).
+
+The container is read with the ``mcap`` library (indexed, seeking reader); messages are decoded
+per channel with rosbags from the schema the file carries (``ros1msg``/``ros2msg``/``ros2idl``)
+so a channel that does not decode costs only its own messages. A file without a summary, or
+cut short (``salvage``), is read front to back with ``StreamReader`` up to its last complete
+chunk.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from collections.abc import Collection, Iterator
+
+from headadapt_cli.errors import InputError
+from headadapt_cli.logs.base import Connection, LogReader, RawMessage, Salvage
+from headadapt_cli.logs.types import CDR, ROS1, make_decoder, normalize_msgtype
+
+#: MCAP message encoding -> serialisation; schema encoding -> definition format
+SERIALIZATIONS = {"ros1": ROS1, "cdr": CDR}
+SCHEMA_FORMATS = {"ros1msg": "msg", "ros2msg": "msg", "ros2idl": "idl"}
+_READ_ERRORS = (EOFError, OSError, ValueError, struct.error, KeyError, AssertionError)
+
+
+def _mcap_errors() -> tuple[type[BaseException], ...]:
+    from mcap.exceptions import McapError
+
+    return (McapError, *_READ_ERRORS)
+
+
+class McapLogReader(LogReader):
+    kinds = ("mcap-ros1", "mcap-ros2")
+
+    def open(self) -> None:
+        from mcap.reader import SeekingReader
+
+        self._file = self.path.open("rb")
+        self._reader = None
+        self._chunks: list[int] = []
+        try:
+            reader = SeekingReader(self._file)
+            self.profile = reader.get_header().profile
+            summary = reader.get_summary()
+        except _mcap_errors() as err:
+            reason = " ".join(str(a) for a in err.args) or type(err).__name__
+            if not self.salvage:
+                self._file.close()
+                raise InputError(f"cannot read MCAP file ({reason}); it may be truncated: "
+                                 "--salvage reads its complete chunks", path=self.path) from err
+            self._scan(reason)
+            return
+        if summary is None:  # valid, but written without a summary section: scan it
+            self._scan("")
+            return
+        self._reader = reader
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        self._set_channels(summary.schemas, summary.channels, Counter(counts), {})
+        if summary.statistics and summary.statistics.message_count:
+            self.start_ns = summary.statistics.message_start_time
+            self.end_ns = summary.statistics.message_end_time
+
+    def _set_channels(self, schemas: dict, channels: dict, counts: Counter,
+                      spans: dict[int, list[int]]) -> None:
+        self._msgtypes = {}
+        for cid, ch in sorted(channels.items()):
+            schema = schemas.get(ch.schema_id)
+            msgtype = normalize_msgtype(schema.name) if schema else "unknown/msg/Unknown"
+            serialization = SERIALIZATIONS.get(ch.message_encoding, ch.message_encoding)
+            definition = schema.data.decode("utf-8", "replace") if schema else ""
+            fmt = SCHEMA_FORMATS.get(schema.encoding, "msg") if schema else "msg"
+            decoder, why = make_decoder(msgtype, serialization, definition, fmt,
+                                        ch.metadata.get("md5sum", ""))
+            span = spans.get(cid, [None, None])
+            self.connections.append(Connection(
+                cid, ch.topic, msgtype, counts.get(cid, 0), decoder, why,
+                ch.metadata.get("latching") == "1" or "transient_local" in
+                ch.metadata.get("offered_qos_profiles", ""), span[0], span[1]))
+            self._msgtypes[cid] = msgtype
+
+    def _scan(self, reason: str) -> None:
+        """Sequential read: learn schemas, channels and counts from the complete chunks."""
+        from mcap.records import Channel, Message, Schema
+
+        schemas: dict = {}
+        channels: dict = {}
+        counts: Counter = Counter()
+        spans: dict[int, list[int]] = {}
+        messages = 0
+        good = 0
+        for offset, records in self._records():
+            if offset is not None:
+                self._chunks.append(offset)
+            for rec in records:
+                if isinstance(rec, Schema):
+                    schemas.setdefault(rec.id, rec)
+                elif isinstance(rec, Channel):
+                    channels.setdefault(rec.id, rec)
+                elif isinstance(rec, Message):
+                    counts[rec.channel_id] += 1
+                    span = spans.setdefault(rec.channel_id, [rec.log_time, rec.log_time])
+                    span[0], span[1] = min(span[0], rec.log_time), max(span[1], rec.log_time)
+                    messages += 1
+            good = self._file.tell()
+        self._set_channels(schemas, channels, counts, spans)
+        if spans:
+            self.start_ns = min(s for s, _ in spans.values())
+            self.end_ns = max(e for _, e in spans.values())
+        if reason:
+            if not self._chunks and not messages:
+                raise InputError(f"cannot read MCAP file ({reason}) and no complete chunk is "
+                                 "left to salvage", path=self.path)
+            self.stats.salvage = Salvage(reason, self.size_bytes, good, len(self._chunks),
+                                         messages)
+
+    def _records(self) -> Iterator[tuple[int | None, list]]:
+        """(chunk offset or None, records) in file order, up to the first damaged record."""
+        from mcap.records import Chunk, Footer
+        from mcap.stream_reader import StreamReader, breakup_chunk
+
+        self._file.seek(0)
+        stream = StreamReader(self._file, emit_chunks=True).records
+        while True:
+            offset = self._file.tell()
+            try:
+                rec = next(stream)
+                records = breakup_chunk(rec) if isinstance(rec, Chunk) else [rec]
+            except StopIteration:
+                return
+            except _mcap_errors():
+                return
+            yield (offset if isinstance(rec, Chunk) else None), records
+            if isinstance(rec, Footer):
+                return
+
+    def close(self) -> None:
+        self._file.close()
+
+    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        wanted = {c.conn for c in self.connections if topics is None or c.topic in topics}
+        if not wanted:
+            return
+        msgtypes = self._msgtypes
+        if self._reader is not None:
+            names = None if topics is None else list({c.topic for c in self.connections
+                                                      if c.conn in wanted})
+            for _, ch, m in self._reader.iter_messages(topics=names, log_time_order=True):
+                yield RawMessage(ch.topic, msgtypes[ch.id], m.log_time, m.data, ch.id)
+            return
+        from mcap.records import Message
+
+        topic_of = {c.conn: c.topic for c in self.connections}
+        for _, records in self._records():
+            for rec in records:
+                if isinstance(rec, Message) and rec.channel_id in wanted:
+                    yield RawMessage(topic_of[rec.channel_id], msgtypes[rec.channel_id],
+                                     rec.log_time, rec.data, rec.channel_id)
+
+
+def read_profile(path) -> str:
+    """The profile in an MCAP file's header (``ros1``, ``ros2`` or ``''``)."""
+    from mcap.reader import SeekingReader
+
+    with open(path, "rb") as f:
+        try:
+            return SeekingReader(f).get_header().profile
+        except _mcap_errors() as err:
+            raise InputError(f"not a readable MCAP file ({err})", path=path) from err

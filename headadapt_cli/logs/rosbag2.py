@@ -1,0 +1,94 @@
+"""rosbag2 directories (``metadata.yaml`` + sqlite3 ``.db3`` or ``.mcap`` files), via rosbags.
+
+Definitions come from the bag (format 8+) or, for older bags that carry none, from the shipped
+stores. With ``salvage`` a damaged mcap-storage bag is read file by file with the sequential
+MCAP scan; a damaged sqlite3 file cannot be salvaged.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Collection, Iterator
+
+from headadapt_cli.errors import InputError
+from headadapt_cli.logs.base import Connection, LogReader, RawMessage
+from headadapt_cli.logs.types import CDR, make_decoder
+
+
+class Rosbag2Reader(LogReader):
+    kinds = ("rosbag2-sqlite3", "rosbag2-mcap")
+
+    def open(self) -> None:
+        from rosbags.interfaces import MessageDefinitionFormat
+        from rosbags.rosbag2 import Reader, ReaderError
+
+        self.profile = "ros2"
+        self._reader = None
+        self._parts: list[LogReader] = []
+        try:
+            reader = Reader(self.path)
+            reader.open()
+        except (ReaderError, sqlite3.Error, OSError, ValueError, KeyError, AssertionError) as err:
+            reason = " ".join(str(a) for a in err.args).rstrip(".") or type(err).__name__
+            if self.salvage and self.kind == "rosbag2-mcap":
+                self._open_parts(reason)
+                return
+            hint = ("; --salvage reads its complete chunks" if self.kind == "rosbag2-mcap"
+                    else "; a damaged sqlite3 file cannot be salvaged")
+            raise InputError(f"cannot read rosbag2 recording ({reason}){hint}",
+                             path=self.path) from err
+        self._reader = reader
+        self._rconns = {}
+        fmts = {MessageDefinitionFormat.MSG: "msg", MessageDefinitionFormat.IDL: "idl"}
+        for rc in reader.connections:
+            fmt = fmts.get(rc.msgdef.format, "msg")
+            decoder, why = make_decoder(rc.msgtype, CDR, rc.msgdef.data, fmt, rc.digest)
+            latched = any(q.durability.name == "TRANSIENT_LOCAL"
+                          for q in rc.ext.offered_qos_profiles)
+            self.connections.append(Connection(rc.id, rc.topic, rc.msgtype, rc.msgcount,
+                                               decoder, why, latched))
+            self._rconns[rc.id] = rc
+        if reader.message_count:
+            self.start_ns, self.end_ns = reader.start_time, reader.end_time - 1
+
+    def _open_parts(self, reason: str) -> None:
+        """Salvage: read each ``.mcap`` file of the directory with the sequential scan."""
+        from headadapt_cli.logs.mcap_file import McapLogReader
+
+        files = sorted(self.path.glob("*.mcap"))
+        if not files:
+            raise InputError(f"cannot read rosbag2 recording ({reason}) and it has no .mcap "
+                             "file to salvage", path=self.path)
+        for i, f in enumerate(files):
+            part = McapLogReader(f, "mcap-ros2", salvage=True)
+            part.open()
+            self._parts.append(part)
+            for c in part.connections:  # connection ids made unique across files
+                self.connections.append(Connection(
+                    c.conn + 1_000_000 * i, c.topic, c.msgtype, c.count, c.decoder, c.why,
+                    c.latched, c.start_ns, c.end_ns))
+        self.stats.salvage = self._parts[0].stats.salvage
+        starts = [p.start_ns for p in self._parts if p.start_ns is not None]
+        ends = [p.end_ns for p in self._parts if p.end_ns is not None]
+        self.start_ns = min(starts) if starts else None
+        self.end_ns = max(ends) if ends else None
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+        for part in self._parts:
+            part.close()
+        self._parts = []
+
+    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        if self._parts:
+            for i, part in enumerate(self._parts):
+                for raw in part.raw_messages(topics):
+                    yield raw._replace(conn=raw.conn + 1_000_000 * i)
+            return
+        rconns = [rc for rc in self._rconns.values() if topics is None or rc.topic in topics]
+        if not rconns:
+            return
+        for rc, t_ns, data in self._reader.messages(connections=rconns):
+            yield RawMessage(rc.topic, rc.msgtype, t_ns, data, rc.id)

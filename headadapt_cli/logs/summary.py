@@ -1,0 +1,128 @@
+"""``headadapt inspect``: what a log holds, like ``rosbag info``, and what ingest would use.
+
+One pass over the raw messages counts each topic and its log-time range; only the first message
+of each topic is decoded (header frame, image encoding and size, tf frames).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from headadapt_cli.logs import CSV_KIND, detect_kind, open_log
+from headadapt_cli.logs.base import TopicInfo
+from headadapt_cli.logs.fields import frame_name, has_field
+from headadapt_cli.logs.topics import ROLES, plan_topics
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    topic: str
+    msgtype: str
+    count: int
+    start_s: float | None
+    end_s: float | None
+    rate_hz: float | None
+    frame: str | None = None
+    detail: str = ""
+    decodable: bool = True
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    """Times are seconds of the recorder's clock (``start_s``) and from the log's start."""
+
+    path: str
+    container: str
+    profile: str
+    size_bytes: int
+    start_s: float | None
+    duration_s: float
+    messages: int
+    topics: list[TopicSummary]
+    roles: dict[str, str | None] = field(default_factory=dict)
+    role_how: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _detail(msgtype: str, msg: Any) -> tuple[str | None, str]:
+    """(header frame, a short description) of one decoded message."""
+    frame = frame_name(msg.header.frame_id) if has_field(msg, "header") else None
+    if msgtype == "sensor_msgs/msg/Image":
+        return frame, f"{msg.width}x{msg.height} {msg.encoding}"
+    if msgtype == "sensor_msgs/msg/CameraInfo":
+        return frame, f"{msg.width}x{msg.height}"
+    if msgtype == "sensor_msgs/msg/JointState":
+        return frame, f"{len(msg.name)} joint names"
+    if msgtype == "tf2_msgs/msg/TFMessage":
+        edges = [f"{frame_name(t.header.frame_id)}->{frame_name(t.child_frame_id)}"
+                 for t in msg.transforms]
+        return None, ", ".join(edges[:6]) + (" ..." if len(edges) > 6 else "")
+    return frame, ""
+
+
+def inspect_log(path: str | Path, *, salvage: bool = False) -> LogSummary:
+    """Summarise one log (any container, or a Baxter joint CSV)."""
+    path, kind = detect_kind(path)
+    if kind == CSV_KIND:
+        return _inspect_csv(path)
+    with open_log(path, salvage=salvage) as log:
+        decoders = {c.conn: c.decoder for c in log.connections}
+        first: dict[str, tuple[str | None, str]] = {}
+        counts: dict[str, int] = {}
+        spans: dict[str, list[int]] = {}
+        msgtypes = {c.topic: c.msgtype for c in log.connections}
+        for raw in log.raw_messages():
+            counts[raw.topic] = counts.get(raw.topic, 0) + 1
+            span = spans.setdefault(raw.topic, [raw.log_time_ns, raw.log_time_ns])
+            span[0] = min(span[0], raw.log_time_ns)
+            span[1] = max(span[1], raw.log_time_ns)
+            if raw.topic not in first and decoders.get(raw.conn) is not None:
+                try:
+                    first[raw.topic] = _detail(raw.msgtype, decoders[raw.conn](raw.data))
+                except Exception:  # counted below as a topic that does not decode
+                    log.stats.undecodable[raw.topic] += 1
+        t0 = min((s for s, _ in spans.values()), default=None)
+        decodable = {t: i.decodable for t, i in log.topics().items()}
+        topics = []
+        for topic in sorted(msgtypes):
+            n = counts.get(topic, 0)
+            span = spans.get(topic)
+            info = TopicInfo(topic, msgtypes[topic], n, *(span or (None, None)))
+            frame, detail = first.get(topic, (None, ""))
+            topics.append(TopicSummary(
+                topic, msgtypes[topic], n,
+                None if span is None else (span[0] - t0) * 1e-9,
+                None if span is None else (span[1] - t0) * 1e-9,
+                info.rate_hz, frame, detail, decodable.get(topic, True)))
+        found = {t.topic: TopicInfo(t.topic, t.msgtype, t.count) for t in topics}
+        plan = plan_topics(found)
+        warnings = [f"{c.topic}: {c.msgtype} cannot be decoded ({c.why})"
+                    for c in log.connections if c.decoder is None]
+        warnings += log.stats.warnings()
+        end = max((e for _, e in spans.values()), default=None)
+        return LogSummary(
+            str(path), kind, log.profile, log.size_bytes,
+            None if t0 is None else t0 * 1e-9,
+            0.0 if t0 is None else (end - t0) * 1e-9,
+            sum(counts.values()), topics, dict(plan.topics), dict(plan.how), warnings)
+
+
+def _inspect_csv(path: Path) -> LogSummary:
+    from headadapt_cli.logs.baxter_csv import read_joint_csv
+
+    data = read_joint_csv(path)
+    n = len(data.t_s)
+    span = float(data.t_s.max() - data.t_s.min()) if n else 0.0
+    rate = (n - 1) / span if n > 1 and span > 0 else None
+    columns = TopicSummary("(joint CSV)", "baxter joint CSV", n, float(data.t_s.min()),
+                           float(data.t_s.max()), rate, None, f"{len(data.columns)} columns")
+    roles = {name: None for name in ROLES}
+    roles["joints"] = "(joint CSV)"
+    warnings = ["no head pose in a joint CSV: ingest needs --head-track FILE"]
+    return LogSummary(str(path), CSV_KIND, "", path.stat().st_size, None, span, n, [columns],
+                      roles, {"joints": "csv"}, warnings)
