@@ -10,7 +10,8 @@ informative but not the answer. Reported: waypoints solved, the largest joint ch
 consecutive solutions, and the time per waypoint (median of single tracker steps; mean of
 ``solve_path``). The same paths are also tracked without a posture, for comparison.
 TRAC-IK (``pytracik``, if importable) gets the same targets: cold from the middle of the joint
-ranges, tracking seeded with its previous solution.
+ranges, tracking seeded with its previous solution. Its time-out (5 ms) is wall-clock, so its
+cold success rate drops when the machine is busy.
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ def max_jump(q_start: np.ndarray, Q: np.ndarray) -> float:
     return float(np.abs(np.diff(np.vstack([q_start, Q]), axis=0)).max())
 
 
+def jumps_text(jumps: np.ndarray) -> str:
+    return f"paths with a jump > {MAX_JUMP_RAD} rad: {(jumps > MAX_JUMP_RAD).sum()}/{len(jumps)}"
+
+
 def ms(x) -> str:
     return f"{1e3 * float(x):.3f} ms"
 
@@ -81,7 +86,7 @@ def bench_track(kin, paths, use_posture: bool):
             t0 = time.perf_counter()
             tracker.step(target, None if posture is None else posture[i])
             step_times.append(time.perf_counter() - t0)
-    return np.concatenate(ok), max(jumps), np.asarray(step_times), path_times / n_total
+    return np.concatenate(ok), np.asarray(jumps), np.asarray(step_times), path_times / n_total
 
 
 def make_tracik(kin):
@@ -125,7 +130,7 @@ def bench_tracik_track(kin, solve, paths):
             Q[i] = q
         ok.append(within(kin, Q, T))
         jumps.append(max_jump(Q_ref[0], Q))
-    return np.concatenate(ok), max(jumps), np.asarray(times)
+    return np.concatenate(ok), np.asarray(jumps), np.asarray(times)
 
 
 def main() -> None:
@@ -147,16 +152,17 @@ def main() -> None:
           f"p99 {ms(np.percentile(t, 99))}")
     cold_median = np.median(t)
 
-    ok, jump, t, mean_path = bench_track(kin, paths, use_posture=True)
+    ok, jumps, t, mean_path = bench_track(kin, paths, use_posture=True)
     print(f"ik track (demonstrated posture): success {100 * ok.mean():.2f} % "
-          f"({args.paths} paths x {args.waypoints}), max jump {jump:.3f} rad, "
-          f"jumps > {MAX_JUMP_RAD} rad: {'none' if jump <= MAX_JUMP_RAD else 'yes'}, "
-          f"median {ms(np.median(t))} per waypoint (solve_path mean {ms(mean_path)})")
+          f"({args.paths} paths x {args.waypoints}), max jump {jumps.max():.3f} rad, "
+          f"{jumps_text(jumps)}, median {ms(np.median(t))} per waypoint "
+          f"(solve_path mean {ms(mean_path)})")
     track_median = np.median(t)
 
-    ok, jump, t, mean_path = bench_track(kin, paths, use_posture=False)
+    ok, jumps, t, mean_path = bench_track(kin, paths, use_posture=False)
     print(f"ik track (no posture): success {100 * ok.mean():.2f} % (n={n_wp}), "
-          f"max jump {jump:.3f} rad, median {ms(np.median(t))} per waypoint")
+          f"max jump {jumps.max():.3f} rad, {jumps_text(jumps)}, "
+          f"median {ms(np.median(t))} per waypoint")
 
     solve = make_tracik(kin)
     if solve is None:
@@ -166,9 +172,9 @@ def main() -> None:
     print(f"tracik cold: success {100 * ok.mean():.2f} % (n={len(ok)}), median "
           f"{ms(np.median(t))}, p99 {ms(np.percentile(t, 99))}")
     print(f"ratio cold median time headadapt/tracik: {cold_median / np.median(t):.2f}")
-    ok, jump, t = bench_tracik_track(kin, solve, paths)
-    print(f"tracik track: success {100 * ok.mean():.2f} % (n={n_wp}), max jump {jump:.3f} rad, "
-          f"median {ms(np.median(t))} per waypoint")
+    ok, jumps, t = bench_tracik_track(kin, solve, paths)
+    print(f"tracik track: success {100 * ok.mean():.2f} % (n={n_wp}), max jump "
+          f"{jumps.max():.3f} rad, {jumps_text(jumps)}, median {ms(np.median(t))} per waypoint")
     print(f"ratio track median time headadapt/tracik: {track_median / np.median(t):.2f}")
 
 

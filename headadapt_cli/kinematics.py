@@ -554,8 +554,17 @@ class ArmKinematics:
         seed = q + dq_pred
         if np.maximum.reduce(np.abs(seed - self._mid) - self._half) > 0.0:
             seed = np.clip(seed, self._lo, self._hi)
-        return self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
-                            posture_step, True)
+        out = self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+                           posture_step, True)
+        if posture is not None and (out[1] > pos_tol or out[2] > rot_tol):
+            # The continuation is stuck (e.g. on another wrist branch, against a limit): try
+            # from the posture itself. Reaching the waypoint then costs a jump, which the result
+            # shows; otherwise the closest configuration of the continuation is kept.
+            retry = self._newton(posture, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+                                 math.inf, True)
+            if retry[1] <= pos_tol and retry[2] <= rot_tol:
+                return retry
+        return out
 
     def tracker(self, q_start: ArrayLike, *, pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2,
                 max_iter: int = 50, posture_step_rad: float = 0.02) -> PathTracker:
@@ -576,8 +585,9 @@ class ArmKinematics:
         another. It is pulled toward ``q_posture[i]`` (N, 7) (``None``, or a row with NaN: no
         posture, least-norm motion), with joints also kept off their limits; this pull adds at
         most ``posture_step_rad`` per waypoint to the predicted motion, so an abrupt change of
-        posture is followed smoothly. A waypoint that fails keeps its closest configuration, and
-        the next one starts from there without a prediction.
+        posture is followed smoothly. A waypoint that the continuation cannot reach is solved
+        again from its posture (reaching it with a jump that shows in ``Q``); one that still
+        fails keeps its closest configuration, and the next starts from there unpredicted.
 
         Returns ``Q`` (N, 7) [rad], ``ok`` (N,), ``pos_err`` (N,) [m], ``rot_err`` (N,) [rad].
         """
