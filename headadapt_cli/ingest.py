@@ -1,0 +1,740 @@
+"""Recorded logs -> demonstrations: sync, resample, filter, split (``headadapt ingest``).
+
+Per log: one streaming pass gathers joint states, end-effector poses, gripper states, head poses
+and tf (:mod:`headadapt_cli.logs.streams`); the head is put in the base frame
+(:mod:`headadapt_cli.logs.head`). Then, on header stamps:
+
+- the demonstrating arm is the one given, or (``auto``) the one that moves most (joint path
+  ≥ 1.5x the other's), else the one whose tool stays closer to the head;
+- one clock at ``rate_hz`` over the time both the head and the arm were recorded; joints and
+  gripper interpolated linearly, poses by lerp + slerp; ``T_base_ee`` from ``endpoint_state``
+  or, when absent, forward kinematics of the joints (where both exist their disagreement is
+  reported);
+- the head filtered with the EMA of METHOD.md (``alpha``), restarted after a detection gap
+  longer than ``max_gap_s``; samples inside such a gap are interpolated between the filtered
+  values at its edges and reported;
+- ``split``: ``gripper`` cuts one demonstration per grasp (closing to opening of the arm's
+  gripper, padded by ``split_pad_s``), or ``A:B,C:D`` time ranges [s from the first stamp].
+
+A Baxter joint CSV is read with its head track (``head_track``): both clocks start at 0.
+A head track given for a log starts at the log's first arm stamp.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from headadapt_cli.errors import InputError, UsageError
+from headadapt_cli.geometry import ema_filter, normalize_poses, pose_distance, resample_poses
+from headadapt_cli.logs.head import (HeadSamples, estimate_head_from_depth, head_from_tf,
+                                     head_from_topic, read_extrinsics)
+from headadapt_cli.logs.series import Series, clean
+from headadapt_cli.model import ARMS, Demonstration, HeadTrack, arm_slice
+
+CLOCKS = ("header", "log")
+HEAD_SOURCES = ("auto", "topic", "tf", "depth")
+ARM_CHOICES = ("auto", *ARMS)
+MOTION_RATIO = 1.5
+#: end-effector disagreement (endpoint_state vs forward kinematics) worth a warning
+EE_WARN_M, EE_WARN_RAD = 0.005, np.deg2rad(2.0)
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class IngestOptions:
+    """Settings of ``ingest`` (and of reading a head track from a log). Units: Hz, s."""
+
+    rate_hz: float = 20.0
+    alpha: float = 0.2
+    max_gap_s: float = 0.5
+    arm: str = "auto"
+    task: str | None = None
+    head_source: str = "auto"
+    head_topic: str | None = None
+    head_frame: str | None = None
+    base_frame: str = "base"
+    extrinsics: str | None = None
+    clock: str = "header"
+    topics: tuple[tuple[str, str], ...] = ()
+    salvage: bool = False
+    split: str | None = None
+    split_pad_s: float = 0.5
+    min_duration_s: float = 1.0
+    urdf: str | None = None
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.rate_hz > 0, "--rate must be positive"),
+            (0 < self.alpha <= 1, "--alpha must be in (0, 1]"),
+            (self.max_gap_s > 0, "--max-gap must be positive"),
+            (self.arm in ARM_CHOICES, f"--arm must be one of {', '.join(ARM_CHOICES)}"),
+            (self.head_source in HEAD_SOURCES,
+             f"--head-source must be one of {', '.join(HEAD_SOURCES)}"),
+            (self.clock in CLOCKS, f"--clock must be one of {', '.join(CLOCKS)}"),
+            (self.split_pad_s >= 0, "--split-pad must not be negative"),
+        ]
+        checks.append((self.head_source != "tf" or bool(self.head_frame),
+                       "--head-source tf needs --head-frame FRAME"))
+        for ok, msg in checks:
+            if not ok:
+                raise UsageError(msg)
+        if self.split not in (None, "gripper"):
+            parse_ranges(self.split)
+
+    @property
+    def topic_overrides(self) -> dict[str, str]:
+        out = dict(self.topics)
+        if self.head_topic:
+            out["head"] = self.head_topic
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["topics"] = dict(self.topics)
+        return d
+
+
+def load_options(config: str | Path | None = None, **given: Any) -> IngestOptions:
+    """Options from a TOML file (``[ingest]`` keys = field names, ``[topics]`` role = topic),
+    overridden by the ``given`` values that are not ``None``."""
+    values: dict[str, Any] = {}
+    topics: dict[str, str] = {}
+    if config is not None:
+        path = Path(config)
+        try:
+            data = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise UsageError(f"cannot read config ({err})", path=path) from err
+        unknown = set(data) - {"ingest", "topics"}
+        if unknown:
+            raise UsageError(f"unknown config table(s) {', '.join(sorted(unknown))}; "
+                             "expected [ingest] and [topics]", path=path)
+        values.update(data.get("ingest", {}))
+        topics.update({str(k): str(v) for k, v in data.get("topics", {}).items()})
+    topics.update(dict(given.pop("topics", None) or ()))
+    values.update({k: v for k, v in given.items() if v is not None})
+    names = {f.name for f in dataclasses.fields(IngestOptions)} - {"topics"}
+    unknown = set(values) - names
+    if unknown:
+        raise UsageError(f"unknown ingest setting(s) {', '.join(sorted(unknown))}; known: "
+                         f"{', '.join(sorted(names))}")
+    from headadapt_cli.logs.topics import ROLES
+
+    bad = set(topics) - set(ROLES)
+    if bad:
+        raise UsageError(f"unknown topic role(s) {', '.join(sorted(bad))}; roles: "
+                         f"{', '.join(ROLES)}")
+    try:
+        return IngestOptions(topics=tuple(sorted(topics.items())), **values)
+    except TypeError as err:
+        raise UsageError(f"bad ingest setting ({err})") from err
+
+
+def parse_ranges(text: str) -> list[tuple[float, float]]:
+    """``"0:12.5,12.5:30,40:"`` -> ``[(0, 12.5), (12.5, 30), (40, inf)]`` [s]."""
+    out = []
+    for part in text.split(","):
+        a, sep, b = part.strip().partition(":")
+        try:
+            lo = float(a) if a.strip() else 0.0
+            hi = float(b) if b.strip() else np.inf
+        except ValueError:
+            lo = hi = np.nan
+        if not sep or not lo < hi:
+            raise UsageError(f"--split {text!r}: expected 'gripper' or ranges START:END[,...] "
+                             "in seconds")
+        out.append((lo, hi))
+    return out
+
+
+# --- what one log provides ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ArmStreams:
+    """The robot side of one log: joints (N, 14) ``ALL_ARM_JOINTS`` order [rad], endpoint poses
+    per arm (N, 7), gripper per arm (N, 1) [%], all on stamps [ns]."""
+
+    joints: Series | None
+    endpoint: dict[str, Series | None]
+    gripper: dict[str, Series | None]
+
+    def has_joints(self, arm: str) -> bool:
+        return self.joints is not None and int(np.count_nonzero(
+            np.isfinite(self.joints.values[:, arm_slice(arm)]).all(axis=1))) >= 2
+
+    def has_arm(self, arm: str) -> bool:
+        ep = self.endpoint.get(arm)
+        return self.has_joints(arm) or (ep is not None and len(ep) >= 2)
+
+
+@dataclass(frozen=True)
+class LogReport:
+    """What ingesting one log did: its demonstrations, choices, counts and warnings."""
+
+    path: str
+    container: str
+    demos: list[str]
+    arm: str = ""
+    arm_reason: str = ""
+    head_source: str = ""
+    head_topic: str | None = None
+    head_frames: list[str] = field(default_factory=list)
+    ee_source: str = ""
+    ee_disagreement: dict[str, float] | None = None
+    topics: dict[str, str | None] = field(default_factory=dict)
+    counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    gaps: list[dict[str, Any]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    salvage: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def default_task(path: str | Path) -> str:
+    """The task from a log's name: ``bottle_03.bag`` -> ``bottle``; ``unknown`` if none."""
+    stem = _stem(Path(path))
+    task = re.sub(r"[\s_.-]*\d+$", "", stem)
+    return task if re.search(r"[A-Za-z]", task) else "unknown"
+
+
+def _stem(path: Path) -> str:
+    name = path.name
+    for suffix in (".bag.active", ".bag", ".mcap", ".db3", ".csv"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+ARM_ROLES = ("joints", *(f"{k}_{a}" for k in ("endpoint", "gripper") for a in ARMS))
+
+
+@dataclass(frozen=True)
+class _LogData:
+    streams: Any  # headadapt_cli.logs.streams.LogStreams
+    head: HeadSamples | None
+    kind: str
+    topics: dict[str, str | None]
+    skipped: list[str]  # topics that cannot be decoded, and why
+
+
+def _read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
+              progress: Callable[[float], None] | None) -> _LogData:
+    """Open ``path``, choose its topics and stream it once for the head and/or the arm."""
+    from headadapt_cli.logs import open_log
+    from headadapt_cli.logs.streams import collect_streams
+    from headadapt_cli.logs.topics import plan_topics
+
+    from headadapt_cli.logs.topics import require
+
+    depth_head = None
+    with open_log(path, salvage=options.salvage) as log:
+        found = log.topics()
+        if log.start_ns is None or not any(i.count for i in found.values()):
+            raise InputError("log has no messages", path=path)
+        plan = plan_topics(found, options.topic_overrides)
+        source = _head_source(options, plan, found, path) if head else ""
+        if arm:
+            require(plan, "joints", found, path, "joint state")
+        if source == "topic":
+            require(plan, "head", found, path, "head pose")
+        elif source == "depth":
+            depth_head = estimate_head_from_depth(log, plan, options)
+        roles = list(ARM_ROLES) if arm else []
+        if source in ("topic", "tf"):
+            roles += ["tf", "tf_static"] + (["head"] if source == "topic" else [])
+        frames = (options.head_frame,) if source == "tf" else ()
+        streams = collect_streams(log, {r: plan[r] for r in roles}, clock=options.clock,
+                                  required_frames=frames, progress=progress)
+        kind = log.kind
+        skipped = [f"{c.topic}: {c.count} message(s) of {c.msgtype} not read ({c.why})"
+                   for c in log.connections if c.decoder is None]
+    samples = depth_head
+    if source in ("topic", "tf"):
+        samples = _head_samples(source, streams, plan, options, path)
+    return _LogData(streams, samples, kind, dict(plan.topics), skipped)
+
+
+def _head_source(options: IngestOptions, plan, found, path: Path) -> str:
+    """``topic``, ``tf`` or ``depth``: as given, or (``auto``) the first the log allows."""
+    from headadapt_cli.logs.topics import describe
+
+    if options.head_source != "auto":
+        return options.head_source
+    if plan["head"] is not None:
+        return "topic"
+    if options.head_frame:
+        return "tf"
+    if plan["depth"] is not None:
+        return "depth"
+    if plan.candidates.get("head"):
+        raise InputError(f"no head topic chosen: several pose topics "
+                         f"({', '.join(plan.candidates['head'])}); choose one with --head-topic",
+                         path=path)
+    raise InputError(f"no head pose: no PoseStamped/TransformStamped topic (topics found: "
+                     f"{describe(found)}); choose one with --head-topic, or --head-source tf "
+                     "--head-frame FRAME, or give --head-track FILE", path=path)
+
+
+def _head_samples(source: str, streams, plan, options: IngestOptions,
+                  path: Path) -> HeadSamples:
+    extrinsics = (read_extrinsics(options.extrinsics, options.base_frame)
+                  if options.extrinsics else [])
+    if source == "topic":
+        return head_from_topic(streams.head, streams.head_frames, streams.tf,
+                               options.base_frame, extrinsics,
+                               {"path": path, "topic": plan["head"]})
+    return head_from_tf(streams.tf, options.base_frame, options.head_frame, extrinsics,
+                        {"path": path, "topic": plan["tf"]})
+
+
+def head_track_from_log(path: str | Path, **options: Any) -> HeadTrack:
+    """The raw head track of a log: ``T_base_head`` at the head's stamps, unfiltered, with NaN
+    rows for invalid detections; ``t_s`` from the first sample.
+
+    ``options``: any :class:`IngestOptions` field (``head_source``, ``head_topic``,
+    ``head_frame``, ``base_frame``, ``extrinsics``, ``clock``, ``salvage``, ``topics`` …).
+    """
+    path = Path(path)
+    data = _read_log(path, load_options(**options), head=True, arm=False, progress=None)
+    t_ns, T, counts = _clean_head(data.head, path)
+    return HeadTrack(t_s=(t_ns - t_ns[0]) * 1e-9, T_base_head=T, source=str(path),
+                     counts=counts)
+
+
+def _clean_head(head: HeadSamples, path: Path) -> tuple[NDArray[np.int64], NDArray, dict]:
+    s = clean(head.topic or "head", head.t_ns, head.T_base_head, head.counts)
+    if len(s) == 0 or not np.isfinite(s.values).all(axis=1).any():
+        raise InputError(f"no valid head pose ({head.counts.get('samples', 0)} samples, all "
+                         "NaN or zero quaternions)", path=path, topic=head.topic)
+    return s.t_ns, s.values, s.counts
+
+
+# --- demonstrations -----------------------------------------------------------------------------
+
+def demos_from_log(path: str | Path, options: IngestOptions, *,
+                   head_track: HeadTrack | None = None, name: str | None = None,
+                   progress: Callable[[float], None] | None = None
+                   ) -> tuple[list[Demonstration], LogReport]:
+    """Demonstrations of one log (any container or a Baxter joint CSV) and its report."""
+    from headadapt_cli.logs import CSV_KIND, detect_kind
+
+    path, kind = detect_kind(path)
+    warnings: list[str] = []
+    counts: dict[str, Any] = {}
+    salvage = None
+    if kind == CSV_KIND:
+        if head_track is None:
+            raise UsageError("a Baxter joint CSV has no head pose: give --head-track FILE",
+                             path=path)
+        arm = _csv_streams(path)
+        head = _track_samples(head_track, 0)
+        topics: dict[str, str | None] = {"joints": "(joint CSV)"}
+    else:
+        data = _read_log(path, options, head=head_track is None, arm=True, progress=progress)
+        s = data.streams
+        arm = ArmStreams(s.joints, s.endpoint, _grippers(s))
+        head = data.head if head_track is None else _track_samples(head_track, _first_stamp(arm))
+        counts.update(s.counts)
+        if s.joint_layouts:
+            counts["joint_layouts"] = {str(k): v for k, v in s.joint_layouts.items()}
+        warnings += data.skipped + s.stats.warnings()
+        salvage = dataclasses.asdict(s.stats.salvage) if s.stats.salvage else None
+        kind, topics = data.kind, data.topics
+    counts["head"] = dict(head.counts)
+    demos, info = build_demonstrations(name or _stem(path), options.task or default_task(path),
+                                       str(path), arm, head, options)
+    report = LogReport(
+        path=str(path), container=kind, demos=[d.name for d in demos], arm=info["arm"],
+        arm_reason=info["arm_reason"], head_source=head.source, head_topic=head.topic,
+        head_frames=list(head.frames), ee_source=info["ee_source"],
+        ee_disagreement=info["ee_disagreement"], topics=topics, counts=counts,
+        gaps=info["gaps"], warnings=warnings + info["warnings"], salvage=salvage)
+    return demos, report
+
+
+def _grippers(streams) -> dict[str, Series | None]:
+    """Gripper [%] per arm: EndEffectorState, else the finger joints."""
+    out = {}
+    for i, arm in enumerate(ARMS):
+        g = streams.gripper.get(arm)
+        if g is None and streams.fingers is not None:
+            ok = np.isfinite(streams.fingers.values[:, i])
+            if ok.any():
+                g = Series(streams.fingers.topic + " (fingers)", streams.fingers.t_ns[ok],
+                           streams.fingers.values[ok, i:i + 1], {})
+        out[arm] = g
+    return out
+
+
+def _csv_streams(path: Path) -> ArmStreams:
+    from headadapt_cli.logs.baxter_csv import read_joint_csv
+
+    data = read_joint_csv(path)
+    t_ns = np.round(data.t_s * NS).astype(np.int64)
+    joints = clean("(joint CSV)", t_ns, data.q_rad)
+    gripper = {}
+    for i, arm in enumerate(ARMS):
+        ok = np.isfinite(data.gripper_pct[:, i])
+        gripper[arm] = (clean(f"(joint CSV) {arm}_gripper", t_ns[ok], data.gripper_pct[ok, i])
+                        if ok.any() else None)
+    return ArmStreams(joints, {a: None for a in ARMS}, gripper)
+
+
+def _track_samples(track: HeadTrack, origin_ns: int) -> HeadSamples:
+    t_ns = origin_ns + np.round(np.asarray(track.t_s) * NS).astype(np.int64)
+    return HeadSamples(t_ns, np.asarray(track.T_base_head, dtype=float), "head-track", None,
+                       (), dict(track.counts))
+
+
+def _first_stamp(arm: ArmStreams) -> int:
+    firsts = [s.t_ns[0] for s in (arm.joints, *arm.endpoint.values()) if s is not None and len(s)]
+    if not firsts:
+        raise InputError("no joint states and no endpoint_state in the log")
+    return int(min(firsts))
+
+
+def _rel_s(t_ns: int, origin_ns: int) -> float:
+    return (int(t_ns) - int(origin_ns)) * 1e-9
+
+
+def _valid(series: Series | None, cols: slice | None = None) -> Series | None:
+    """``series`` without rows that are NaN (in ``cols``), or ``None`` if fewer than 2 remain."""
+    if series is None:
+        return None
+    v = series.values if cols is None else series.values[:, cols]
+    ok = np.isfinite(v).all(axis=1)
+    if np.count_nonzero(ok) < 2:
+        return None
+    return Series(series.topic, series.t_ns[ok], v[ok], series.counts)
+
+
+def _interp(series: Series | None, t_grid: NDArray[np.int64], width: int) -> NDArray:
+    """Columns of ``series`` linearly interpolated at ``t_grid`` (held at the ends); NaN columns
+    where the series has no value."""
+    out = np.full((len(t_grid), width), np.nan)
+    if series is None:
+        return out
+    base = t_grid[0]
+    x = (t_grid - base).astype(float)
+    xs = (series.t_ns - base).astype(float)
+    for k in range(width):
+        ok = np.isfinite(series.values[:, k])
+        if ok.any():
+            out[:, k] = np.interp(x, xs[ok], series.values[ok, k])
+    return out
+
+
+def _poses_at(series: Series, t_ns: NDArray[np.int64]) -> NDArray:
+    """Poses of ``series`` (valid rows) at ``t_ns`` by lerp + slerp, held at the ends."""
+    base = series.t_ns[0]
+    T, _ = normalize_poses(series.values)
+    ok = np.isfinite(T).all(axis=1)
+    return resample_poses((series.t_ns[ok] - base) * 1e-9, T[ok], (t_ns - base) * 1e-9)
+
+
+def _fk(arm: str, q_arm: NDArray, urdf: str | None) -> NDArray:
+    from headadapt_cli.kinematics import ArmKinematics
+
+    return ArmKinematics(arm, urdf).fk_batch(q_arm)
+
+
+def _path_length(values: NDArray) -> float:
+    return float(np.linalg.norm(np.diff(values, axis=0), axis=1).sum()) if len(values) > 1 else 0.0
+
+
+def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
+                path: str) -> tuple[str, str]:
+    if options.arm != "auto":
+        if not arm.has_arm(options.arm):
+            raise InputError(f"--arm {options.arm}: the log has no joint states or "
+                             f"endpoint_state of the {options.arm} arm", path=path)
+        return options.arm, "given"
+    present = [a for a in ARMS if arm.has_arm(a)]
+    if not present:
+        raise InputError("no joint states or endpoint_state of either arm", path=path)
+    if len(present) == 1:
+        return present[0], "the only arm recorded"
+    if all(arm.has_joints(a) for a in ARMS):
+        motion = {a: _path_length(_valid(arm.joints, arm_slice(a)).values) for a in ARMS}
+        unit = "rad of joint travel"
+    else:
+        motion = {a: _path_length(_valid(arm.endpoint[a]).values[:, :3]) for a in ARMS}
+        unit = "m of tool travel"
+    hi, lo = sorted(ARMS, key=lambda a: -motion[a])
+    if motion[hi] > 0 and motion[hi] >= MOTION_RATIO * motion[lo]:
+        return hi, f"moves most ({motion[hi]:.2f} vs {motion[lo]:.2f} {unit})"
+    dist = {a: _mean_head_distance(arm, a, head, options) for a in ARMS}
+    near, far = sorted(ARMS, key=lambda a: dist[a])
+    return near, (f"both arms move alike ({motion[hi]:.2f} vs {motion[lo]:.2f} {unit}); closer "
+                  f"to the head ({dist[near]:.2f} vs {dist[far]:.2f} m)")
+
+
+def _mean_head_distance(arm: ArmStreams, side: str, head: Series,
+                        options: IngestOptions) -> float:
+    """Mean distance [m] between the tool of ``side`` and the head, at up to 200 head times."""
+    t = head.t_ns[np.linspace(0, len(head) - 1, min(200, len(head))).astype(int)]
+    ep = _valid(arm.endpoint.get(side))
+    if ep is not None:
+        T_ee = _poses_at(ep, t)
+    else:
+        q = _valid(arm.joints, arm_slice(side))
+        T_ee = _fk(side, _interp(q, t, 7), options.urdf)
+    return float(np.linalg.norm(T_ee[:, :3] - _poses_at(head, t)[:, :3], axis=1).mean())
+
+
+def _gap_list(name: str, t_ns: NDArray[np.int64], origin: int, max_gap_s: float) -> list[dict]:
+    dt = np.diff(t_ns) * 1e-9
+    idx = np.flatnonzero(dt > max_gap_s)
+    return [{"stream": name, "start_s": round(_rel_s(t_ns[i], origin), 6),
+             "length_s": round(float(dt[i]), 6)} for i in idx]
+
+
+def _head_gaps(t_src: NDArray[np.int64], t_grid: NDArray[np.int64], max_gap_s: float) -> NDArray:
+    """Grid samples that fall strictly inside a gap of the head detections > ``max_gap_s``."""
+    i = np.clip(np.searchsorted(t_src, t_grid, side="right") - 1, 0, len(t_src) - 2)
+    span = (t_src[i + 1] - t_src[i]) * 1e-9
+    inside = (t_grid > t_src[i]) & (t_grid < t_src[i + 1])
+    return inside & (span > max_gap_s)
+
+
+def _filter_head(t_s: NDArray, T: NDArray, in_gap: NDArray, options: IngestOptions) -> NDArray:
+    """EMA (eq. 1) restarted after gaps; samples inside a gap interpolated between the filtered
+    values at its edges (demonstrations carry a complete head)."""
+    T = T.copy()
+    T[in_gap] = np.nan
+    F = ema_filter(t_s, T, options.alpha, options.max_gap_s)
+    ok = np.isfinite(F).all(axis=1)
+    if not ok.any():
+        return F
+    if not ok.all():
+        F = resample_poses(t_s[ok], F[ok], t_s)
+    return F
+
+
+def _gripper_segments(g: NDArray, warnings: list[str]) -> list[tuple[int, int]]:
+    """Index ranges where the gripper is closed (hysteresis at 35 % / 65 % of its range)."""
+    ok = np.isfinite(g)
+    if not ok.any():
+        raise UsageError("--split gripper: the demonstrating arm has no gripper state")
+    lo_v, hi_v = float(np.nanmin(g)), float(np.nanmax(g))
+    if hi_v - lo_v < 20.0:
+        warnings.append(f"--split gripper: the gripper moves only {hi_v - lo_v:.1f} %; kept as "
+                        "one demonstration")
+        return [(0, len(g))]
+    lo, hi = lo_v + 0.35 * (hi_v - lo_v), lo_v + 0.65 * (hi_v - lo_v)
+    g = np.where(ok, g, np.interp(np.arange(len(g)), np.flatnonzero(ok), g[ok]))
+    closed = g[0] < lo
+    start = 0 if closed else None
+    out = []
+    for i, v in enumerate(g):
+        if not closed and v < lo:
+            closed, start = True, i
+        elif closed and v > hi:
+            closed = False
+            out.append((start, i + 1))
+    if closed:
+        out.append((start, len(g)))
+    return out
+
+
+def _segments(options: IngestOptions, t_rel_s: NDArray, g_arm: NDArray,
+              warnings: list[str]) -> list[tuple[int, int]]:
+    """Index ranges [i0, i1) of the demonstrations on the clock."""
+    n = len(t_rel_s)
+    if options.split is None:
+        return [(0, n)]
+    if options.split == "gripper":
+        pad = int(round(options.split_pad_s * options.rate_hz))
+        raw = [(max(0, a - pad), min(n, b + pad)) for a, b in _gripper_segments(g_arm, warnings)]
+    else:
+        raw = []
+        for lo, hi in parse_ranges(options.split):
+            idx = np.flatnonzero((t_rel_s >= lo - 1e-9) & (t_rel_s <= hi + 1e-9))
+            if len(idx) == 0:
+                warnings.append(f"--split {lo:g}:{hi:g}: no sample in that range "
+                                f"(the log spans {t_rel_s[0]:.3f}-{t_rel_s[-1]:.3f} s)")
+                continue
+            raw.append((int(idx[0]), int(idx[-1]) + 1))
+    out = []
+    for a, b in raw:
+        duration = (b - 1 - a) / options.rate_hz
+        if b - a < 2 or duration < options.min_duration_s:
+            warnings.append(f"split piece at {t_rel_s[a]:.3f} s lasts {max(duration, 0):.3f} s "
+                            f"(< {options.min_duration_s:g} s): dropped")
+            continue
+        out.append((a, b))
+    if not out:
+        raise InputError(f"--split {options.split}: no demonstration left")
+    return out
+
+
+def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, head: HeadSamples,
+                         options: IngestOptions) -> tuple[list[Demonstration], dict[str, Any]]:
+    """Demonstrations on one clock from the streams of one log (see the module docstring)."""
+    warnings: list[str] = []
+    path = Path(source)
+    head_t, head_T, _ = _clean_head(head, path)
+    ok = np.isfinite(head_T).all(axis=1)
+    hv = Series(head.topic or head.source, head_t[ok], head_T[ok], {})
+    side, reason = _choose_arm(arm, hv, options, source)
+    joints = _valid(arm.joints, arm_slice(side))
+    if joints is None:
+        raise InputError(f"no joint states of the {side} arm (the demonstration needs its "
+                         "joints)", path=path)
+    ep = _valid(arm.endpoint.get(side))
+    ref = ep if ep is not None else joints
+    origin = min(int(hv.t_ns[0]), int(ref.t_ns[0]), int(joints.t_ns[0]))
+    t0, t1 = max(hv.t_ns[0], ref.t_ns[0]), min(hv.t_ns[-1], ref.t_ns[-1])
+    step_ns = NS / options.rate_hz
+    if t1 - t0 < step_ns:
+        raise InputError(
+            f"head ({hv.topic}) spans {_rel_s(hv.t_ns[0], origin):.3f}-"
+            f"{_rel_s(hv.t_ns[-1], origin):.3f} s and arm ({ref.topic}) "
+            f"{_rel_s(ref.t_ns[0], origin):.3f}-{_rel_s(ref.t_ns[-1], origin):.3f} s: they do "
+            "not overlap in time", path=path, topic=hv.topic, time_s=_rel_s(t0, origin))
+    n = int(np.floor((t1 - t0) / step_ns)) + 1
+    t_grid = t0 + np.round(np.arange(n) * step_ns).astype(np.int64)
+    q = _interp(arm.joints, t_grid, 14)
+    grip = np.column_stack([_interp(arm.gripper.get(a), t_grid, 1) for a in ARMS])
+    if ep is None:
+        T_ee, ee_source = _fk(side, q[:, arm_slice(side)], options.urdf), "forward kinematics"
+        disagreement = None
+    else:
+        T_ee, ee_source = _poses_at(ep, t_grid), ep.topic
+        fk = _fk(side, q[:, arm_slice(side)], options.urdf)
+        dp, dr = pose_distance(T_ee, fk)
+        disagreement = {"median_m": float(np.median(dp)), "max_m": float(dp.max()),
+                        "median_rad": float(np.median(dr)), "max_rad": float(dr.max())}
+        if disagreement["median_m"] > EE_WARN_M or disagreement["median_rad"] > EE_WARN_RAD:
+            warnings.append(f"{ep.topic} and forward kinematics of the joints disagree by "
+                            f"{1000 * disagreement['median_m']:.1f} mm / "
+                            f"{np.rad2deg(disagreement['median_rad']):.1f} deg (median): "
+                            "check --urdf")
+    in_gap = _head_gaps(hv.t_ns, t_grid, options.max_gap_s)
+    H = _poses_at(hv, t_grid)
+    gaps = _gap_list(hv.topic, hv.t_ns, origin, options.max_gap_s)
+    gaps += _gap_list(joints.topic, joints.t_ns, origin, options.max_gap_s)
+    if ep is not None:
+        gaps += _gap_list(ep.topic, ep.t_ns, origin, options.max_gap_s)
+    if in_gap.any():
+        warnings.append(f"head: {int(in_gap.sum())} sample(s) inside detection gaps longer than "
+                        f"{options.max_gap_s:g} s were interpolated; the filter restarts after "
+                        "each gap")
+    for g in gaps:
+        if g["stream"] != hv.topic:
+            warnings.append(f"{g['stream']}: no sample for {g['length_s']:.3f} s at "
+                            f"{g['start_s']:.3f} s (interpolated)")
+    t_rel = (t_grid - origin) * 1e-9
+    segments = _segments(options, t_rel, grip[:, ARMS.index(side)], warnings)
+    demos = []
+    for k, (a, b) in enumerate(segments):
+        t_s = (t_grid[a:b] - t_grid[a]) * 1e-9
+        demo_name = name if len(segments) == 1 else f"{name}_{k + 1:02d}"
+        demos.append(Demonstration(
+            name=demo_name, task=task, source=source, arm=side, t_s=t_s,
+            T_base_head=_filter_head(t_s, H[a:b], in_gap[a:b], options),
+            T_base_ee=T_ee[a:b], q_rad=q[a:b], gripper_pct=grip[a:b]))
+    info = {"arm": side, "arm_reason": reason, "ee_source": ee_source,
+            "ee_disagreement": disagreement, "gaps": gaps, "warnings": warnings,
+            "start_s": _rel_s(t0, origin)}
+    return demos, info
+
+
+# --- many logs -> one demonstration set ---------------------------------------------------------
+
+@dataclass(frozen=True)
+class IngestResult:
+    """Demonstrations of all logs and one report per log."""
+
+    output: str
+    demos: list[Demonstration]
+    reports: list[LogReport]
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary: demonstrations, per-log reports, all warnings, counts."""
+        return {
+            "output": self.output,
+            "demos": [{"name": d.name, "task": d.task, "arm": d.arm, "source": d.source,
+                       "samples": len(d.t_s), "duration_s": round(d.duration_s, 6)}
+                      for d in self.demos],
+            "logs": [r.to_dict() for r in self.reports],
+            "warnings": [f"{r.path}: {w}" for r in self.reports for w in r.warnings],
+            "counts": {"logs": len(self.reports), "demos": len(self.demos),
+                       "samples": int(sum(len(d.t_s) for d in self.demos))},
+        }
+
+
+def _unique_names(paths: Sequence[Path]) -> list[str]:
+    names = [_stem(p) for p in paths]
+    out = []
+    for i, n in enumerate(names):
+        if names.count(n) > 1:
+            n = f"{n}_{names[:i + 1].count(n)}"
+        out.append(n)
+    return out
+
+
+def _one(args: tuple) -> tuple[list[Demonstration], LogReport]:
+    path, options, track_path, name = args
+    track = _head_track(track_path) if track_path else None
+    return demos_from_log(path, options, head_track=track, name=name)
+
+
+def _head_track(path: str | Path) -> HeadTrack:
+    from headadapt_cli.headtrack import read_head_track
+
+    return read_head_track(path)
+
+
+def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptions, *,
+           head_tracks: Sequence[str | Path] = (), jobs: int = 1, force: bool = False,
+           progress: Callable[[int, float], None] | None = None) -> IngestResult:
+    """Ingest ``paths`` into the demonstration set ``output`` (written only when every log
+    succeeded). ``head_tracks``: one per log, or one for a single log. ``jobs``: logs read in
+    parallel processes. ``progress(log_index, fraction)``."""
+    from headadapt_cli.atomic import check_output_free
+    from headadapt_cli.model import write_demoset
+
+    output = Path(output)
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise UsageError("no log given")
+    if jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    if head_tracks and len(head_tracks) != len(paths):
+        raise UsageError(f"{len(head_tracks)} --head-track file(s) for {len(paths)} log(s): give "
+                         "one per log, in the same order")
+    check_output_free(output, force)
+    names = _unique_names(paths)
+    tracks = list(head_tracks) or [None] * len(paths)
+    work = [(p, options, t, n) for p, t, n in zip(paths, tracks, names)]
+    results: list[tuple[list[Demonstration], LogReport]] = []
+    if jobs == 1 or len(paths) == 1:
+        for i, (p, opts, t, n) in enumerate(work):
+            cb = None if progress is None else (lambda f, i=i: progress(i, f))
+            results.append(demos_from_log(p, opts, head_track=_head_track(t) if t else None,
+                                          name=n, progress=cb))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
+            for i, res in enumerate(pool.map(_one, work)):
+                results.append(res)
+                if progress is not None:
+                    progress(i, 1.0)
+    demos = [d for ds, _ in results for d in ds]
+    reports = [r for _, r in results]
+    settings = {"ingest": options.to_dict(), "logs": [str(p) for p in paths],
+                "head_tracks": [str(t) for t in head_tracks]}
+    write_demoset(output, demos, settings)
+    return IngestResult(str(output), demos, reports)

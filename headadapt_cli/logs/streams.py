@@ -1,0 +1,204 @@
+"""One pass over a log gathering the numeric streams ingest needs (images are never read).
+
+Joint states are indexed by name (the real robot's 17 names in one message and the gripper
+fingers in separate one-name messages; the simulator's 19 names), end-effector poses from
+``endpoint_state``, gripper positions from ``EndEffectorState.timestamp``/``position``, head
+poses in the frame named by each header, and the tf tree. Stamps are header stamps (``clock``
+``header``; a zero stamp falls back to the log time, counted) or log times (``clock`` ``log``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from headadapt_cli.logs.base import LogReader, ReadStats
+from headadapt_cli.logs.fields import frame_name, stamp_ns, stamped_pose, transform7
+from headadapt_cli.logs.series import Rows, Series, clean
+from headadapt_cli.logs.tf import TfTree
+from headadapt_cli.model import ALL_ARM_JOINTS, ARMS
+
+#: gripper finger joints (URDF, prismatic) and their travel [m]: 0 closed ... travel open
+FINGER_JOINTS = {"l_gripper_l_finger_joint": 0, "l_gripper_r_finger_joint": 0,
+                 "r_gripper_l_finger_joint": 1, "r_gripper_r_finger_joint": 1}
+FINGER_TRAVEL_M = 0.020833
+_ARM_INDEX = {name: i for i, name in enumerate(ALL_ARM_JOINTS)}
+
+
+@dataclass(frozen=True)
+class LogStreams:
+    """The cleaned streams of one log. ``head`` values are ``T_frame_head`` (7) plus the index
+    of the frame in ``head_frames``; ``fingers`` are gripper opening [%] from finger joints."""
+
+    joints: Series | None
+    fingers: Series | None
+    endpoint: dict[str, Series | None]
+    gripper: dict[str, Series | None]
+    head: Series | None
+    head_frames: tuple[str, ...]
+    tf: TfTree
+    joint_layouts: dict[int, int]
+    counts: dict[str, dict[str, int]]
+    stats: ReadStats
+    start_ns: int | None = None
+    end_ns: int | None = None
+    topics: dict[str, str | None] = field(default_factory=dict)
+
+
+class _Collector:
+    """Per-topic handlers filling row buffers while the log streams by."""
+
+    def __init__(self, topics: dict[str, str | None], clock: str, tf: TfTree,
+                 head_frame_cb: Callable[[str], None]) -> None:
+        self.topics = topics
+        self.clock = clock
+        self.tf = tf
+        self.head_frame_cb = head_frame_cb
+        self.rows: dict[str, Rows] = {}
+        self.counts: dict[str, Counter] = {}
+        self.layouts: Counter = Counter()
+        self.head_frames: dict[str, int] = {}
+        self._name_maps: dict[tuple[str, ...], tuple] = {}
+        self.handlers: dict[str, Callable] = {}
+        role_handlers = {"joints": self._joints, "head": self._head, "tf": self._tf,
+                         "tf_static": self._tf_static}
+        for arm in ARMS:
+            role_handlers[f"endpoint_{arm}"] = self._endpoint
+            role_handlers[f"gripper_{arm}"] = self._gripper
+        for role, handler in role_handlers.items():
+            topic = topics.get(role)
+            if topic:
+                self.handlers.setdefault(topic, handler)
+                self.counts.setdefault(topic, Counter())
+
+    def _rows(self, key: str, width: int) -> Rows:
+        rows = self.rows.get(key)
+        if rows is None:
+            rows = self.rows[key] = Rows(width)
+        return rows
+
+    def _stamp(self, topic: str, t: object, log_ns: int) -> int:
+        if self.clock == "log":
+            return log_ns
+        ns = stamp_ns(t)
+        if ns == 0:
+            self.counts[topic]["stamp_missing"] += 1
+            return log_ns
+        return ns
+
+    def _joints(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
+        names = tuple(msg.name)
+        maps = self._name_maps.get(names)
+        if maps is None:
+            arm = [(i, _ARM_INDEX[n]) for i, n in enumerate(names) if n in _ARM_INDEX]
+            fing = [(i, FINGER_JOINTS[n]) for i, n in enumerate(names) if n in FINGER_JOINTS]
+            maps = self._name_maps[names] = (
+                np.array([a for a, _ in arm], dtype=int), np.array([b for _, b in arm], dtype=int),
+                np.array([a for a, _ in fing], dtype=int), np.array([b for _, b in fing],
+                                                                    dtype=int))
+        src, dst, fsrc, fdst = maps
+        self.layouts[len(names)] += 1
+        pos = np.asarray(msg.position, dtype=float)
+        if len(pos) != len(names):
+            self.counts[topic]["bad_length"] += 1
+            return
+        t = self._stamp(topic, msg.header.stamp, log_ns)
+        if len(src):
+            row = np.full(14, np.nan)
+            row[dst] = pos[src]
+            self._rows("joints", 14).append(t, row)
+        if len(fsrc):
+            opening = np.full(2, np.nan)
+            for side in (0, 1):
+                vals = pos[fsrc[fdst == side]]
+                if len(vals):
+                    opening[side] = 100.0 * np.mean(np.abs(vals)) / FINGER_TRAVEL_M
+            self._rows("fingers", 2).append(t, opening)
+
+    def _endpoint(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        self._rows(topic, 7).append(self._stamp(topic, msg.header.stamp, log_ns),
+                                    (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+
+    def _gripper(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
+        self._rows(topic, 1).append(self._stamp(topic, msg.timestamp, log_ns), (msg.position,))
+
+    def _head(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
+        frame, pose = stamped_pose(msgtype, msg)
+        idx = self.head_frames.get(frame)
+        if idx is None:
+            idx = self.head_frames[frame] = len(self.head_frames)
+            self.head_frame_cb(frame)
+        self._rows("head", 8).append(self._stamp(topic, msg.header.stamp, log_ns),
+                                     (*pose, idx))
+
+    def _tf(self, topic: str, msgtype: str, log_ns: int, msg, static: bool = False) -> None:
+        for tr in msg.transforms:
+            self.tf.add(frame_name(tr.header.frame_id), frame_name(tr.child_frame_id),
+                        self._stamp(topic, tr.header.stamp, log_ns), transform7(tr.transform),
+                        static)
+
+    def _tf_static(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
+        self._tf(topic, msgtype, log_ns, msg, static=True)
+
+
+def collect_streams(log: LogReader, topics: dict[str, str | None], *, clock: str = "header",
+                    tf: TfTree | None = None, required_frames: tuple[str, ...] = (),
+                    progress: Callable[[float], None] | None = None) -> LogStreams:
+    """Read ``log`` once, keeping only the numeric streams of the roles in ``topics``.
+
+    ``required_frames``: tf frames whose chain to the root must be kept in full (a head frame
+    given by name); head frames named by the head topic's headers are added as they appear.
+    ``progress(fraction)`` is called now and then with the fraction of the log's time read.
+    """
+    tf = tf if tf is not None else TfTree()
+    for frame in required_frames:
+        tf.require(frame)
+    col = _Collector(topics, clock, tf, tf.require)
+    handlers = col.handlers
+    span = (log.end_ns - log.start_ns) if log.start_ns is not None and log.end_ns else 0
+    counts = col.counts
+    for i, (topic, msgtype, log_ns, msg) in enumerate(log.messages(list(handlers))):
+        counts[topic]["messages"] += 1
+        handlers[topic](topic, msgtype, log_ns, msg)
+        if progress is not None and i % 512 == 0 and span > 0:
+            progress(min(1.0, (log_ns - log.start_ns) / span))
+    if progress is not None:
+        progress(1.0)
+
+    def series(key: str, topic: str | None) -> Series | None:
+        rows = col.rows.get(key)
+        if rows is None or not len(rows) or topic is None:
+            return None
+        t, v = rows.arrays()
+        return clean(topic, t, v, dict(col.counts.get(topic, {})))
+
+    joints_topic = topics.get("joints")
+    joints = series("joints", joints_topic)
+    endpoint = {arm: series(topics.get(f"endpoint_{arm}") or "", topics.get(f"endpoint_{arm}"))
+                for arm in ARMS}
+    gripper = {arm: series(topics.get(f"gripper_{arm}") or "", topics.get(f"gripper_{arm}"))
+               for arm in ARMS}
+    head = series("head", topics.get("head"))
+    report = {t: dict(c) for t, c in counts.items()}
+    for s in (joints, head, *endpoint.values(), *gripper.values()):
+        if s is not None:
+            report[s.topic] = {**report.get(s.topic, {}), **s.counts}
+    return LogStreams(
+        joints=joints,
+        fingers=series("fingers", joints_topic),
+        endpoint=endpoint,
+        gripper=gripper,
+        head=head,
+        head_frames=tuple(col.head_frames),
+        tf=tf,
+        joint_layouts=dict(col.layouts),
+        counts=report,
+        stats=log.stats,
+        start_ns=log.start_ns,
+        end_ns=log.end_ns,
+        topics=dict(topics),
+    )
