@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from headadapt_cli.cli import main
-from headadapt_cli.geometry import pose_distance, pose_inv, pose_mul
+from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.ingest import demos_from_log, head_track_from_log, load_options
 from headadapt_cli.logs.writer import open_writer
 from headadapt_cli.model import read_demoset
