@@ -45,8 +45,13 @@ def min_jerk(u: np.ndarray) -> np.ndarray:
 def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray, *, name: str,
                         task: str, profile: TeachingProfile = TeachingProfile(),
                         q_seed: np.ndarray | None = None, source: str = "simulated",
-                        gripper_pct: float = 100.0) -> Demonstration:
-    """A demonstration of ``kin.arm`` reaching ``T_base_head · T_head_ee_task`` and back."""
+                        gripper_pct: float = 100.0,
+                        wobble_rad: np.ndarray | None = None) -> Demonstration:
+    """A demonstration of ``kin.arm`` reaching ``T_base_head · T_head_ee_task`` and back.
+
+    ``wobble_rad`` (7,): a joint-space bump, ``sin(π u)`` over the approach and the retreat, that
+    bends the path the way a person guiding the arm does (zero at the ends, so the start and
+    task poses are kept)."""
     T_task = pose_mul(T_base_head, T_head_ee_task)
     seed = neutral_arm_rad(kin.arm) if q_seed is None else q_seed
     ik = kin.solve(T_task, seed, seed)
@@ -71,6 +76,12 @@ def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray
     down = min_jerk((t - profile.approach_s - profile.hold_s) / profile.retreat_s)
     blend = (up - down)[:, None]
     Q = q_start + blend * (q_task - q_start)
+    if wobble_rad is not None:
+        u_up = np.clip(t / profile.approach_s, 0.0, 1.0)
+        u_down = np.clip((t - profile.approach_s - profile.hold_s) / profile.retreat_s, 0.0, 1.0)
+        bump = np.sin(np.pi * u_up) - 0.6 * np.sin(np.pi * u_down)
+        Q = np.clip(Q + bump[:, None] * np.asarray(wobble_rad, float), kin.lower_rad,
+                    kin.upper_rad)
     q_all = np.empty((len(t), 14))
     q_all[:, arm_slice(kin.arm)] = Q
     idle = "right" if kin.arm == "left" else "left"

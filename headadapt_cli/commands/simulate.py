@@ -1,0 +1,72 @@
+"""``headadapt simulate``: simulated demonstrations and head tracks as Baxter logs."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from headadapt_cli.commands.options import force_option, json_option, progress_enabled
+
+
+def _resolution(ctx, param, value: str):
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter("expected WIDTHxHEIGHT, e.g. 640x480") from None
+    if w < 8 or h < 8:
+        raise click.BadParameter("at least 8x8")
+    return w, h
+
+
+@click.command("simulate")
+@click.argument("task", type=click.Choice(["book", "video", "bottle"]))
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
+              help="Output directory (demos/, tracks/, manifest.json).")
+@click.option("--demos", default=3, show_default=True, help="Demonstrations to record.")
+@click.option("--tracks", default=4, show_default=True,
+              help="Test head tracks (static, turn, moving, leave; first N).")
+@click.option("--seed", default=0, show_default=True, help="Seed: same seed, same files.")
+@click.option("--format", "fmt", type=click.Choice(["bag", "mcap", "both"]), default="bag",
+              show_default=True, help="ROS 1 bag, ROS 2 MCAP, or both.")
+@click.option("--depth/--no-depth", default=False, show_default=True,
+              help="Render Kinect depth (and RGB) frames into the track logs.")
+@click.option("--depth-in-demos", is_flag=True, help="Also render frames into the demonstrations.")
+@click.option("--resolution", default="640x480", show_default=True, callback=_resolution,
+              help="Depth/RGB image size WxH.")
+@click.option("--depth-rate", default=30.0, show_default=True, help="Frame rate [Hz].")
+@click.option("--no-rgb", is_flag=True, help="Depth frames only.")
+@click.option("--no-tracker", is_flag=True,
+              help="Leave out the head-pose topic (depth frames are then the head source).")
+@force_option
+@json_option
+@click.pass_context
+def command(ctx, task, output, demos, tracks, seed, fmt, depth, depth_in_demos, resolution,
+            depth_rate, no_rgb, no_tracker, force, as_json):
+    """Simulate a person teaching TASK to Baxter, and head tracks to adapt to.
+
+    Writes demos/*.bag|mcap (joint states at 100 Hz with the real robot's layout, endpoint and
+    gripper state, /tf_static with the Kinect, the true head pose on /sim/head_pose_truth and a
+    tracker's noisy estimate on /head_tracker/pose) and tracks/*: static, turn, moving, leave.
+
+    \b
+    Example:
+      headadapt simulate book -o sim_book --demos 3 --format both --depth --resolution 320x240
+    """
+    from headadapt_cli.sim.session import DepthOptions
+    from headadapt_cli.sim.simulate import SimulateOptions, simulate
+
+    formats = ("bag", "mcap") if fmt == "both" else (fmt,)
+    depth_opts = (DepthOptions(resolution[0], resolution[1], depth_rate, not no_rgb)
+                  if depth or depth_in_demos else None)
+    opts = SimulateOptions(task=task, demos=demos, tracks=tracks, seed=seed, formats=formats,
+                           depth=depth_opts, depth_in_demos=depth_in_demos,
+                           tracker=not no_tracker)
+    show = progress_enabled(ctx) and not as_json
+    manifest = simulate(output, opts, force=force,
+                        progress=(lambda f: click.echo(f"  writing {f}", err=True)) if show
+                        else None)
+    if as_json:
+        click.echo(json.dumps(manifest))
+    else:
+        click.echo(f"wrote {output}: {len(manifest['files'])} log(s) of task {task}")

@@ -1,0 +1,105 @@
+"""Where things are in a simulated session: the Kinect on the robot, the person, the tasks.
+
+Frames follow METHOD.md (``base``, ``head``, ``ee``) and the Kinect driver's tf chain
+``camera_link → camera_{rgb,depth}_frame → camera_{rgb,depth}_optical_frame`` (the optical frames
+2.5 cm apart). All poses (7,) ``x, y, z, qx, qy, qz, qw``; metres, radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from headadapt_cli.geometry import pose_mul
+from headadapt_cli.tasks import task_params
+
+#: optical frame (z forward, x right, y down) in its REP-103 parent frame (x forward, z up)
+R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def _pose(R: np.ndarray, p) -> np.ndarray:
+    return np.concatenate([np.asarray(p, float), Rotation.from_matrix(R).as_quat()])
+
+
+def look_at_optical(eye, target) -> np.ndarray:
+    """``T_base_optical`` of a camera at ``eye`` looking at ``target`` with its image upright."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    return _pose(np.column_stack([x, np.cross(z, x), z]), eye)
+
+
+@dataclass(frozen=True)
+class KinectRig:
+    """A Kinect mounted on the robot: ``T_base_link`` and the driver's static tf chain."""
+
+    T_base_link: np.ndarray
+    rgb_y_m: float = -0.045
+    depth_y_m: float = -0.020
+
+    def static_transforms(self) -> list[tuple[str, str, np.ndarray]]:
+        """(parent, child, T_parent_child) of ``/tf_static``."""
+        optical = _pose(R_LINK_OPTICAL, [0.0, 0.0, 0.0])
+        return [("base", "camera_link", self.T_base_link),
+                ("camera_link", "camera_rgb_frame", np.array([0, self.rgb_y_m, 0, 0, 0, 0, 1.0])),
+                ("camera_rgb_frame", "camera_rgb_optical_frame", optical),
+                ("camera_link", "camera_depth_frame",
+                 np.array([0, self.depth_y_m, 0, 0, 0, 0, 1.0])),
+                ("camera_depth_frame", "camera_depth_optical_frame", optical)]
+
+    def T_base(self, frame: str) -> np.ndarray:
+        """Pose of ``camera_*`` frame ``frame`` in ``base``."""
+        chain = {child: (parent, T) for parent, child, T in self.static_transforms()}
+        T = np.array([0, 0, 0, 0, 0, 0, 1.0])
+        while frame != "base":
+            parent, T_pc = chain[frame]
+            T = pose_mul(T_pc, T)
+            frame = parent
+        return T
+
+
+def default_rig(T_base_head_nominal: np.ndarray) -> KinectRig:
+    """A Kinect on Baxter's head mount, 0.45 m above the base origin, looking at the person."""
+    T_opt = look_at_optical([0.15, 0.05, 0.45], T_base_head_nominal[:3])
+    R_opt = Rotation.from_quat(T_opt[3:]).as_matrix()
+    return KinectRig(_pose(R_opt @ R_LINK_OPTICAL.T, T_opt[:3]))
+
+
+def nominal_head(arm: str = "left") -> np.ndarray:
+    """Where the person's head is: in front of the robot, turned toward the demonstrating arm."""
+    y, yaw = (0.40, 160.0) if arm == "left" else (-0.40, -160.0)
+    return _pose(Rotation.from_euler("z", yaw, degrees=True).as_matrix(), [1.1, y, 0.3])
+
+
+#: the tool at the task: its z axis toward the face (−x of the head), its x axis up (z of head)
+_R_HEAD_TOOL = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+#: distance [m] along the gaze axis from the head task point to the tool task point
+TASK_DISTANCE_M = {"book": 0.35, "video": 0.50, "bottle": 0.015}
+
+
+def T_head_tool_task(task: str) -> np.ndarray:
+    """The demonstrated tool pose at the task, relative to the head (``T_head_ee``)."""
+    p = task_params(task)
+    target = p.task_point_head + np.array([TASK_DISTANCE_M[task], 0.0, 0.0])
+    return _pose(_R_HEAD_TOOL, target - _R_HEAD_TOOL @ p.task_point_ee)
+
+
+def perturb(T: np.ndarray, rng: np.random.Generator, pos_m: float, yaw_deg: float,
+            pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """``T`` moved by up to ``pos_m`` per axis and turned by up to the given angles (own axes)."""
+    d = rng.uniform(-1, 1, 3) * pos_m
+    a = rng.uniform(-1, 1, 3) * [yaw_deg, pitch_deg, roll_deg]
+    R = Rotation.from_quat(T[3:]) * Rotation.from_euler("ZYX", a, degrees=True)
+    return np.concatenate([T[:3] + d, R.as_quat()])
+
+
+def turned(T: np.ndarray, dx=0.0, dy=0.0, dz=0.0, yaw_deg=0.0, pitch_deg=0.0,
+           roll_deg=0.0) -> np.ndarray:
+    """``T`` moved by (dx, dy, dz) in ``base`` and turned about its own axes."""
+    R = Rotation.from_quat(T[3:]) * Rotation.from_euler("ZYX", [yaw_deg, pitch_deg, roll_deg],
+                                                         degrees=True)
+    return np.concatenate([T[:3] + [dx, dy, dz], R.as_quat()])

@@ -1,0 +1,83 @@
+"""``headadapt simulate``: a task's demonstrations and test head tracks as robot logs."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from headadapt_cli.atomic import atomic_dir
+from headadapt_cli.errors import UsageError
+from headadapt_cli.sim.session import (
+    TRACKS,
+    DepthOptions,
+    TrackerModel,
+    demonstration_sessions,
+    track_session,
+    write_session_log,
+)
+
+#: --format -> (container, file suffix)
+FORMATS = {"bag": ("ros1-bag", ".bag"), "mcap": ("mcap-ros2", ".mcap")}
+SIM_TASKS = ("book", "video", "bottle")
+
+
+@dataclass(frozen=True)
+class SimulateOptions:
+    """What to simulate: counts, seed, containers, depth frames and the tracker topic."""
+
+    task: str
+    demos: int = 3
+    tracks: int = 4
+    seed: int = 0
+    formats: tuple[str, ...] = ("bag",)
+    depth: DepthOptions | None = None
+    depth_in_demos: bool = False
+    tracker: bool = True
+    arm: str = "left"
+
+    def check(self) -> None:
+        if self.task not in SIM_TASKS:
+            raise UsageError(f"unknown task {self.task!r}; one of {', '.join(SIM_TASKS)}")
+        if self.demos < 1:
+            raise UsageError("--demos must be at least 1")
+        if not 0 <= self.tracks <= len(TRACKS):
+            raise UsageError(f"--tracks must be between 0 and {len(TRACKS)}")
+        if not self.tracker and self.depth is None:
+            raise UsageError("without the tracker topic the logs need --depth for the head")
+
+
+def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """Write ``demos/`` and ``tracks/`` logs and ``manifest.json`` into ``out``; return it."""
+    from headadapt_cli.kinematics import ArmKinematics
+
+    opts.check()
+    kin = ArmKinematics(opts.arm)
+    sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed)
+    rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
+    duration = max(s.t_s[-1] for s in sessions) + 3.0
+    tracks = [track_session(kin, opts.task, kind, opts.seed, duration, rest)
+              for kind in TRACKS[:opts.tracks]]
+    tracker = TrackerModel() if opts.tracker else None
+    manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
+                      "tracker_topic": opts.tracker, "files": []}
+    with atomic_dir(out, force=force) as tmp:
+        for folder, group in (("demos", sessions), ("tracks", tracks)):
+            (tmp / folder).mkdir()
+            for session in group:
+                depth = opts.depth if (folder == "tracks" or opts.depth_in_demos) else None
+                for fmt in opts.formats:
+                    container, suffix = FORMATS[fmt]
+                    rel = f"{folder}/{session.name}{suffix}"
+                    if progress is not None:
+                        progress(rel)
+                    counts = write_session_log(tmp / rel, container, session, kin, opts.seed,
+                                               tracker=tracker, depth=depth)
+                    manifest["files"].append({
+                        "path": rel, "kind": session.kind, "container": container,
+                        "duration_s": round(float(session.t_s[-1]), 3), "topics": counts,
+                        **({"track": session.meta["track"]} if "track" in session.meta else {})})
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest

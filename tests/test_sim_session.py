@@ -1,0 +1,98 @@
+"""Simulated sessions: the logs hold what the robot publishes, deterministically."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from headadapt_cli.geometry import pose_distance, pose_inv, pose_mul
+from headadapt_cli.kinematics import ArmKinematics
+from headadapt_cli.sim.scenario import T_head_tool_task
+from headadapt_cli.sim.session import (
+    JOINT_NAMES_REAL,
+    TRACKER_TOPIC,
+    TRUTH_TOPIC,
+    DepthOptions,
+    demonstration_sessions,
+    session_demonstration,
+    track_session,
+    write_session_log,
+)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return ArmKinematics("left")
+
+
+@pytest.mark.parametrize("task", ["book", "video", "bottle"])
+def test_demonstrations_reach_the_head_relative_task_pose(kin, task):
+    sessions = demonstration_sessions(kin, task, 3, seed=1)
+    heads = np.array([s.meta["T_base_head_demo"] for s in sessions])
+    assert np.ptp(heads[:, :3], axis=0).max() > 0.01      # people sit differently
+    durations = [s.t_s[-1] for s in sessions]
+    assert np.ptp(durations) > 0.1                          # and teach at their own pace
+    for s in sessions:
+        demo = session_demonstration(s, kin)
+        rel = pose_mul(pose_inv(demo.T_base_head), demo.T_base_ee)
+        dp, dr = pose_distance(rel, T_head_tool_task(task)[None])
+        assert dp.min() < 0.006 and np.degrees(dr[np.argmin(dp)]) < 2.5   # sway: a few mm
+
+
+def read_topics(path):
+    with AnyReader([path]) as r:
+        return {c.topic: (c.msgtype, c.msgcount) for c in r.connections}, r
+
+
+def test_log_has_the_robot_topics_and_layouts(kin, tmp_path):
+    s = demonstration_sessions(kin, "book", 1, seed=0)[0]
+    path = tmp_path / "demo.bag"
+    counts = write_session_log(path, "ros1-bag", s, kin, seed=0)
+    with AnyReader([path]) as r:
+        topics = {c.topic: c.msgcount for c in r.connections}
+        assert topics == counts
+        js = [c for c in r.connections if c.topic == "/robot/joint_states"]
+        names = set()
+        for _, _, raw in r.messages(connections=js):
+            m = r.deserialize(raw, js[0].msgtype)
+            names.add(tuple(m.name))
+        assert tuple(JOINT_NAMES_REAL) in names
+        assert ("l_gripper_l_finger_joint",) in names     # fingers arrive on their own
+        tr = [c for c in r.connections if c.topic == TRACKER_TOPIC]
+        frames = {r.deserialize(raw, tr[0].msgtype).header.frame_id
+                  for _, _, raw in r.messages(connections=tr)}
+        assert frames == {"camera_rgb_optical_frame"}
+    assert 80 * s.t_s[-1] < topics["/robot/limb/left/endpoint_state"] < 110 * s.t_s[-1]
+    assert topics[TRACKER_TOPIC] < topics[TRUTH_TOPIC]    # dropouts
+
+
+def test_same_seed_gives_identical_files(kin, tmp_path):
+    tr = track_session(kin, "video", "moving", seed=3, duration_s=2.0)
+    for name in ("a", "b"):
+        write_session_log(tmp_path / f"{name}.bag", "ros1-bag", tr, kin, seed=3)
+        write_session_log(tmp_path / f"{name}.mcap", "mcap-ros2", tr, kin, seed=3,
+                          depth=DepthOptions(160, 120, 10.0))
+    assert (tmp_path / "a.bag").read_bytes() == (tmp_path / "b.bag").read_bytes()
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_simulate_command_writes_logs_and_manifest(tmp_path):
+    out = tmp_path / "sim"
+    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "simulate", "bottle", "-o", out,
+                        "--demos", "2", "--tracks", "1", "--format", "both", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest == json.loads(r.stdout)
+    assert {f["path"] for f in manifest["files"]} == {
+        "demos/bottle-demo0.bag", "demos/bottle-demo0.mcap", "demos/bottle-demo1.bag",
+        "demos/bottle-demo1.mcap", "tracks/bottle-track-static.bag",
+        "tracks/bottle-track-static.mcap"}
+    for f in manifest["files"]:
+        assert (out / f["path"]).stat().st_size > 1000
+    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "simulate", "bottle", "-o", out],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "exists" in r.stderr
