@@ -143,12 +143,14 @@ def joint_messages(rec: Recording) -> list[tuple[int, dict]]:
 
 
 def write_recording(path: Path, container: str, rec: Recording, *, compression: str | None = None,
-                    endpoint: bool = True, head_topic: str | None = "/head_pose",
+                    chunk_bytes: int | None = None, endpoint: bool = True, head_topic: str | None = "/head_pose",
                     head_type: str = "geometry_msgs/msg/PoseStamped", tf_static: bool = True,
                     extra: tuple = ()) -> Path:
     """Write ``rec`` as a Baxter + Kinect log. ``extra``: (topic, msgtype, [(t_ns, msg)]) more
     topics. Log times trail the stamps by 2 ms."""
     kw = {} if compression is None else {"compression": compression}
+    if chunk_bytes:
+        kw["chunk_bytes"] = chunk_bytes
     lag = 2_000_000
     msgs: list[tuple[int, str, object]] = []
     with open_writer(path, container, **kw) as w:

@@ -11,7 +11,7 @@ import sqlite3
 from collections.abc import Collection, Iterator
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.logs.base import Connection, LogReader, RawMessage
+from headadapt_cli.logs.base import Connection, LogReader, RawMessage, Salvage
 from headadapt_cli.logs.types import CDR, make_decoder
 
 
@@ -67,7 +67,12 @@ class Rosbag2Reader(LogReader):
                 self.connections.append(Connection(
                     c.conn + 1_000_000 * i, c.topic, c.msgtype, c.count, c.decoder, c.why,
                     c.latched, c.start_ns, c.end_ns))
-        self.stats.salvage = self._parts[0].stats.salvage
+        parts = [p.stats.salvage for p in self._parts if p.stats.salvage is not None]
+        if parts:
+            self.stats.salvage = Salvage(
+                "; ".join(sorted({s.reason for s in parts})), sum(s.bytes_total for s in parts),
+                sum(s.bytes_recovered for s in parts), sum(s.chunks_recovered for s in parts),
+                sum(s.messages_recovered for s in parts))
         starts = [p.start_ns for p in self._parts if p.start_ns is not None]
         ends = [p.end_ns for p in self._parts if p.end_ns is not None]
         self.start_ns = min(starts) if starts else None
@@ -90,5 +95,9 @@ class Rosbag2Reader(LogReader):
         rconns = [rc for rc in self._rconns.values() if topics is None or rc.topic in topics]
         if not rconns:
             return
-        for rc, t_ns, data in self._reader.messages(connections=rconns):
-            yield RawMessage(rc.topic, rc.msgtype, t_ns, data, rc.id)
+        try:
+            for rc, t_ns, data in self._reader.messages(connections=rconns):
+                yield RawMessage(rc.topic, rc.msgtype, t_ns, data, rc.id)
+        except sqlite3.DatabaseError as err:
+            raise InputError(f"rosbag2 sqlite3 storage is damaged ({err}); a damaged sqlite3 "
+                             "file cannot be salvaged", path=self.path) from err

@@ -40,8 +40,10 @@ class LogWriter(ABC):
     serialization: ClassVar[str]
     compressions: ClassVar[tuple[str | None, ...]] = (None,)
 
-    def __init__(self, path: str | Path, *, compression: str | None = None) -> None:
+    def __init__(self, path: str | Path, *, compression: str | None = None,
+                 chunk_bytes: int | None = None) -> None:
         self.path = Path(path)
+        self.chunk_bytes = chunk_bytes
         if self.path.exists():
             raise UsageError("output exists already", path=self.path)
         if compression not in self.compressions:
@@ -92,6 +94,7 @@ class LogWriter(ABC):
         self._write(handle, int(t_ns), data)
 
     def __enter__(self) -> LogWriter:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._open()
         return self
 
@@ -153,6 +156,8 @@ class Ros1BagWriter(LogWriter):
         from rosbags.rosbag1 import Writer
 
         self._w = Writer(self.path)
+        if self.chunk_bytes:
+            self._w.chunk_threshold = self.chunk_bytes
         if self.compression:
             self._w.set_compression(Writer.CompressionFormat[self.compression.upper()])
         self._w.open()
@@ -221,15 +226,17 @@ class McapWriter(LogWriter):
     profile: ClassVar[str]
     compressions = ("zstd", "lz4", None)
 
-    def __init__(self, path: str | Path, *, compression: str | None = "zstd") -> None:
-        super().__init__(path, compression=compression)
+    def __init__(self, path: str | Path, *, compression: str | None = "zstd",
+                 chunk_bytes: int | None = None) -> None:
+        super().__init__(path, compression=compression, chunk_bytes=chunk_bytes)
 
     def _open(self) -> None:
         from mcap.writer import CompressionType, Writer
 
         kind = CompressionType[(self.compression or "none").upper()]
         self._file = self.path.open("xb")
-        self._w = Writer(self._file, compression=kind)
+        self._w = Writer(self._file, compression=kind,
+                         chunk_size=self.chunk_bytes or 1024 * 1024)
         self._w.start(profile=self.profile, library="headadapt")
 
     def _add(self, topic: str, msgtype: str, definition: str, digest: str,
@@ -282,6 +289,7 @@ def open_writer(path: str | Path, container: str, **options: Any) -> LogWriter:
     """A writer for ``container`` (a key of :data:`WRITERS`); use it in a ``with`` block.
 
     ``compression``: ``ros1-bag`` None/``bz2``/``lz4``; MCAP ``zstd`` (default)/``lz4``/None.
+    ``chunk_bytes``: chunk size of bags and MCAP files (default 1 MiB; rosbag2 keeps its own).
     """
     try:
         cls = WRITERS[container]
