@@ -33,6 +33,8 @@ FLAG_LAGGING = 4
 FLAG_HEAD_STALE = 8
 FLAG_DENSIFIED = 16
 POSTURE_STEP_RAD = 0.004
+#: hold the phase when that cuts the limit violation of the step to below this fraction
+HOLD_GAIN = 0.8
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
               FLAG_DENSIFIED: "densified"}
@@ -302,8 +304,15 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                     break
                 lam *= 0.5
             feasible = [a for a in tried[1:] if violation(a) <= 1.0]
-            # nothing feasible: hold the phase and catch up (Fig. 1)
-            chosen = max(feasible, key=lambda a: a[0]) if feasible else tried[1]
+            if feasible:
+                chosen = max(feasible, key=lambda a: a[0])
+            elif violation(tried[1]) < HOLD_GAIN * violation(tried[0]):
+                chosen = tried[1]   # the phase's progress is what is too fast: hold, catch up
+            else:
+                # holding would not help (the head alone moves, or jitters, faster than the
+                # arm may follow): keep the phase going and follow within the limits
+                chosen = tried[0]
+                flags &= ~FLAG_PHASE_HOLD
         s_new, wp, chain, qs, results, v_new = chosen
         if _violation(v_new, v, v_lim, a_lim * dt) > 1.0 + 1e-9:
             # no phase advance keeps within the limits (the head moved faster than the arm can

@@ -49,9 +49,9 @@ def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
     return HeadTrack(t_s=t_s - t_s[0], T_base_head=T, source=source, counts=counts)
 
 
-def read_head_track(path: str | Path, truth: bool = False, **log_options: object) -> HeadTrack:
-    """Read a head-track CSV or Parquet file, or a log that ``ingest`` reads (from a log, with
-    ``truth`` the ground-truth head topic of a simulated session instead of the tracker's)."""
+def read_head_track(path: str | Path, **log_options: object) -> HeadTrack:
+    """Read a head-track CSV or Parquet file, or a log that ``ingest`` reads (``log_options``:
+    ingest's options, e.g. ``head_topic``)."""
     path = Path(path)
     if not path.exists():
         raise InputError("no such head-track file", path=path)
@@ -62,9 +62,8 @@ def read_head_track(path: str | Path, truth: bool = False, **log_options: object
         return _read_table(path, "parquet")
     from headadapt_cli import ingest  # a robot log
 
-    if truth:
-        log_options = {**log_options, "truth": True}
-    return ingest.head_track_from_log(path, **log_options)
+    options = {k: v for k, v in log_options.items() if v is not None}
+    return ingest.head_track_from_log(path, **options)
 
 
 def _read_table(path: Path, kind: str) -> HeadTrack:

@@ -30,8 +30,11 @@ from headadapt_cli.tasks import PRESETS
 @click.option("--max-gap", type=float, default=0.5, show_default=True, help="Head gap [s] after which the filter restarts.")
 @click.option("--rate", type=float, default=100.0, show_default=True, help="Output trajectory rate [Hz].")
 @click.option("--control-rate", type=float, default=20.0, show_default=True, help="Control-step rate [Hz].")
+@click.option("--head-topic", default=None, help="Head-pose topic when HEAD_TRACK is a log.")
 @click.option("--truth", "truth_path", type=click.Path(exists=False), default=None,
               help="True head track (CSV/Parquet, or a simulated log) for the task metrics.")
+@click.option("--truth-topic", default="/sim/head_pose_truth", show_default=True,
+              help="Head-pose topic of the truth when --truth is a log.")
 @click.option("--allow-unreachable", is_flag=True, help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @urdf_option
@@ -40,7 +43,7 @@ from headadapt_cli.tasks import PRESETS
 @click.pass_context
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
-            control_rate, truth_path, allow_unreachable, no_plots, urdf, force, as_json):
+            control_rate, head_topic, truth_path, truth_topic, allow_unreachable, no_plots, urdf, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
@@ -64,7 +67,8 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
         summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
                                settings_overrides=settings, urdf=urdf, force=force,
                                allow_unreachable=allow_unreachable, plots=not no_plots,
-                               progress=progress, truth_path=truth_path)
+                               progress=progress, truth_path=truth_path,
+                               head_topic=head_topic, truth_topic=truth_topic)
     m = summary["metrics"]
     if as_json:
         click.echo(json.dumps(summary))

@@ -70,8 +70,24 @@ def default_rig(T_base_head_nominal: np.ndarray) -> KinectRig:
 
 def nominal_head(arm: str = "left") -> np.ndarray:
     """Where the person's head is: in front of the robot, turned toward the demonstrating arm."""
-    y, yaw = (0.40, 160.0) if arm == "left" else (-0.40, -160.0)
-    return _pose(Rotation.from_euler("z", yaw, degrees=True).as_matrix(), [1.1, y, 0.3])
+    y, yaw = (0.45, 150.0) if arm == "left" else (-0.45, -150.0)
+    return _pose(Rotation.from_euler("z", yaw, degrees=True).as_matrix(), [1.2, y, 0.35])
+
+
+def comfortable_solution(kin, T_base_ee: np.ndarray, tries: int = 8) -> np.ndarray:
+    """Of several cold IK solutions of ``T_base_ee``, the one farthest from its joint limits
+    (relative to each joint's range): the posture a person would guide the arm into."""
+    best, best_margin = None, -np.inf
+    span = kin.upper_rad - kin.lower_rad
+    for seed in range(tries):
+        r = kin.solve_cold(T_base_ee, rng=np.random.default_rng(seed))
+        if r.ok:
+            margin = np.min(np.minimum(r.q_rad - kin.lower_rad, kin.upper_rad - r.q_rad) / span)
+            if margin > best_margin:
+                best, best_margin = r.q_rad, margin
+    if best is None:
+        raise ValueError("task pose unreachable")
+    return best
 
 
 #: the tool at the task: its z axis toward the face (−x of the head), its x axis up (z of head)

@@ -22,6 +22,7 @@ from headadapt_cli.model import ALL_ARM_JOINTS, Demonstration
 from headadapt_cli.sim.scenario import (
     KinectRig,
     T_head_tool_task,
+    comfortable_solution,
     default_rig,
     nominal_head,
     perturb,
@@ -48,8 +49,8 @@ RGB_INFO_TOPIC = "/camera/rgb/camera_info"
 class TrackerModel:
     """A head tracker's errors: noise σ [m, rad], dropout rate, one long gap [s], latency [s]."""
 
-    pos_sigma_m: float = 0.003
-    rot_sigma_rad: float = np.radians(1.5)
+    pos_sigma_m: float = 0.002
+    rot_sigma_rad: float = np.radians(1.0)
     dropout: float = 0.03
     gap_s: float = 0.7
     latency_s: float = 0.05
@@ -106,7 +107,7 @@ def demonstration_sessions(kin, task: str, n: int, seed: int) -> list[Session]:
     H0 = nominal_head(kin.arm)
     rig = default_rig(H0)
     T_rel = T_head_tool_task(task)
-    seed_q = kin.solve_cold(pose_mul(H0, T_rel), rng=np.random.default_rng(seed)).q_rad
+    seed_q = comfortable_solution(kin, pose_mul(H0, T_rel))
     sessions = []
     for i in range(n):
         head = H0 if i == 0 else perturb(H0, rng, 0.04, 10.0, 6.0, 4.0)
