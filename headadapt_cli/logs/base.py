@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections import Counter
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -139,8 +139,10 @@ class LogReader(ABC):
     def close(self) -> None: ...
 
     @abstractmethod
-    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
-        """Messages of ``topics`` (all when ``None``) in log-time order, undecoded."""
+    def raw_messages(self, topics: Collection[str] | None = None, *,
+                     ordered: bool = True) -> Iterator[RawMessage]:
+        """Messages of ``topics`` (all when ``None``), undecoded, in log-time order; with
+        ``ordered`` false in the file's order where that is faster (chunk by chunk)."""
 
     # -- shared ------------------------------------------------------------------------------
 
@@ -169,11 +171,21 @@ class LogReader(ABC):
                                      have.decodable and c.decoder is not None)
         return out
 
-    def messages(self, topics: Collection[str] | None = None) -> Iterator[LogMessage]:
-        """Decoded messages of ``topics``; failures are counted in ``stats``, not raised."""
-        decoders = {c.conn: c.decoder for c in self.connections}
+    def messages(self, topics: Collection[str] | None = None, *, ordered: bool = True,
+                 partial: bool = False) -> Iterator[LogMessage]:
+        """Decoded messages of ``topics``; failures are counted in ``stats``, not raised.
+
+        ``partial``: the hot types (joint and endpoint states) decoded only as far as
+        :mod:`headadapt_cli.logs.partial` says, for speed."""
+        decoders: dict[int, Callable | None] = {c.conn: c.decoder for c in self.connections}
+        if partial:
+            from headadapt_cli.logs.partial import partial_decoder
+
+            for c in self.connections:
+                if c.decoder is not None:
+                    decoders[c.conn] = partial_decoder(c.decoder) or c.decoder
         stats = self.stats
-        for raw in self.raw_messages(topics):
+        for raw in self.raw_messages(topics, ordered=ordered):
             decoder = decoders.get(raw.conn)
             if decoder is None:
                 stats.no_definition[raw.topic] += 1

@@ -133,14 +133,37 @@ class McapLogReader(LogReader):
             if isinstance(rec, Footer):
                 return
 
+    def _chunk_walk(self, wanted: set[int]) -> Iterator[RawMessage]:
+        """File order, chunk by chunk: only chunks holding a wanted channel are decompressed,
+        and only the wanted messages are sliced out of them."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Chunk
+        from mcap.stream_reader import get_chunk_data_stream
+
+        summary = self._reader.get_summary()
+        topic_of = {c.conn: c.topic for c in self.connections}
+        msgtypes = self._msgtypes
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            if ci.message_index_offsets and not wanted.intersection(ci.message_index_offsets):
+                continue
+            self._file.seek(ci.chunk_start_offset + 9)  # past opcode and record length
+            stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(self._file)))
+            for channel, log_time, payload in _walk_chunk(stream.read(size), wanted):
+                yield RawMessage(topic_of[channel], msgtypes[channel], log_time, payload,
+                                 channel)
+
     def close(self) -> None:
         self._file.close()
 
-    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+    def raw_messages(self, topics: Collection[str] | None = None, *,
+                     ordered: bool = True) -> Iterator[RawMessage]:
         wanted = {c.conn for c in self.connections if topics is None or c.topic in topics}
         if not wanted:
             return
         msgtypes = self._msgtypes
+        if self._reader is not None and not ordered:
+            yield from self._chunk_walk(wanted)
+            return
         if self._reader is not None:
             names = None if topics is None else list({c.topic for c in self.connections
                                                       if c.conn in wanted})
@@ -155,6 +178,27 @@ class McapLogReader(LogReader):
                 if isinstance(rec, Message) and rec.channel_id in wanted:
                     yield RawMessage(topic_of[rec.channel_id], msgtypes[rec.channel_id],
                                      rec.log_time, rec.data, rec.channel_id)
+
+
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OPCODE_MESSAGE = 0x05
+
+
+def _walk_chunk(data: bytes, wanted: set[int]) -> Iterator[tuple[int, int, memoryview]]:
+    """(channel, log time, payload) of the wanted channels' messages in an uncompressed chunk,
+    stepping over the other records without copying them."""
+    view = memoryview(data)
+    pos, end = 0, len(data)
+    unpack_len = struct.Struct("<Q").unpack_from
+    while pos < end:
+        op = data[pos]
+        (length,) = unpack_len(data, pos + 1)
+        body = pos + 9
+        if op == _OPCODE_MESSAGE:
+            channel, _, log_time, _ = _MSG_HEAD.unpack_from(data, body)
+            if channel in wanted:
+                yield channel, log_time, view[body + 22:body + length]
+        pos = body + length
 
 
 def read_profile(path) -> str:

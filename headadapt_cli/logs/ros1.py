@@ -67,17 +67,54 @@ class Ros1BagReader(LogReader):
             self._reader.close()
             self._reader = None
 
-    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+    def raw_messages(self, topics: Collection[str] | None = None, *,
+                     ordered: bool = True) -> Iterator[RawMessage]:
         if self._scan is not None:
             yield from self._scan.messages(topics)
             return
         conns = [c for c in self.connections if topics is None or c.topic in topics]
         if not conns:
             return
+        if topics is not None and self._uncompressed():
+            yield from self._indexed_records(conns)
+            return
         msgtypes = {c.conn: c.msgtype for c in conns}
         rconns = [self._rconns[c.conn] for c in conns]
         for rc, t_ns, data in self._reader.messages(connections=rconns):
             yield RawMessage(rc.topic, msgtypes[rc.id], t_ns, data, rc.id)
+
+    def _uncompressed(self) -> bool:
+        from rosbags.rosbag1.reader import decompressors
+
+        none = decompressors["none"]
+        return all(ch.decompressor is none for ch in self._reader.chunks.values())
+
+    def _indexed_records(self, conns: list[Connection]) -> Iterator[RawMessage]:
+        """Some topics of an uncompressed bag: read each record where the index says, so the
+        bytes of the other topics (images) are never read."""
+        import heapq
+        import os
+
+        reader = self._reader
+        fd = reader.bio.fileno()
+        chunks = reader.chunks
+        info = {c.conn: (c.topic, c.msgtype) for c in conns}
+        for entry in heapq.merge(*(reader.indexes[c.conn] for c in conns)):
+            pos = chunks[entry.chunk_pos].datapos + entry.offset
+            while True:
+                buf = os.pread(fd, 1024, pos)
+                (n,) = _U32.unpack_from(buf, 0)
+                if len(buf) < n + 8:
+                    buf = os.pread(fd, n + 8, pos)
+                (m,) = _U32.unpack_from(buf, 4 + n)
+                if _header_value(buf, 4, n, b"op=", 1) == bytes([OP_MSG_DATA]):
+                    break
+                pos += 8 + n + m  # a connection record before the message
+            have = buf[8 + n:8 + n + m]
+            data = have if len(have) == m else os.pread(fd, m, pos + 8 + n)
+            conn = _U32.unpack(_header_value(buf, 4, n, b"conn=", 4))[0]
+            topic, msgtype = info[conn]
+            yield RawMessage(topic, msgtype, entry.time, data, conn)
 
 
 def _reason(err: BaseException) -> str:
@@ -97,6 +134,17 @@ def _fields(blob: bytes) -> dict[str, bytes]:
         out[name.decode("ascii", "replace")] = value
         pos += n
     return out
+
+
+def _header_value(buf: bytes, start: int, size: int, name: bytes, width: int) -> bytes:
+    """The ``width`` bytes of field ``name`` (``b"conn="``) in the record header at
+    ``buf[start:start + size]``, found without splitting every field."""
+    i = buf.find(name, start, start + size)
+    while i >= 0 and _U32.unpack_from(buf, i - 4)[0] != len(name) + width:
+        i = buf.find(name, i + 1, start + size)  # the bytes of a value, not a field name
+    if i < 0:
+        return _fields(buf[start:start + size])[name[:-1].decode()]
+    return buf[i + len(name):i + len(name) + width]
 
 
 def _read_record(f: BinaryIO) -> tuple[dict[str, bytes], bytes] | None:

@@ -86,10 +86,11 @@ class Rosbag2Reader(LogReader):
             part.close()
         self._parts = []
 
-    def raw_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+    def raw_messages(self, topics: Collection[str] | None = None, *,
+                     ordered: bool = True) -> Iterator[RawMessage]:
         if self._parts:
             for i, part in enumerate(self._parts):
-                for raw in part.raw_messages(topics):
+                for raw in part.raw_messages(topics, ordered=ordered):
                     yield raw._replace(conn=raw.conn + 1_000_000 * i)
             return
         rconns = [rc for rc in self._rconns.values() if topics is None or rc.topic in topics]
