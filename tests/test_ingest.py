@@ -286,3 +286,45 @@ def test_json_summary(tmp_path, rec, capsys):
     assert run(capsys, "ingest", path, "-o", out, "--force")[0] == 0
     code, _, err = run(capsys, "ingest", path, "-o", out, "--force", "--head-source", "tf")
     assert code == 2 and "--head-source tf needs --head-frame FRAME" in err
+
+
+def test_unusable_topics_beside_the_used_ones_are_warnings(tmp_path, rec):
+    """An unknown type, rgb8 colour and 32FC1 depth beside the streams ingest needs."""
+    t = int(rec.head_t_ns[0])
+    image = {"header": {"stamp": t, "frame_id": CAM_FRAME}, "height": 2, "width": 2,
+             "is_bigendian": 0}
+    path = write_recording(tmp_path / "extra.bag", "ros1-bag", rec, extra=(
+        ("/camera/rgb/image_color", "sensor_msgs/msg/Image",
+         [(t, {**image, "encoding": "rgb8", "step": 6, "data": bytes(12)})]),
+        ("/camera/depth/image", "sensor_msgs/msg/Image",
+         [(t, {**image, "encoding": "32FC1", "step": 8, "data": bytes(16)})])))
+    plain, _ = demos_from_log(write_recording(tmp_path / "plain.bag", "ros1-bag", rec),
+                              load_options())
+    from rosbags.rosbag1 import Writer
+
+    with Writer(tmp_path / "unknown.bag") as w:  # a connection whose type nobody defines
+        conn = w.add_connection("/lab/custom", "lab_msgs/msg/Custom", msgdef="",
+                                md5sum="0123456789abcdef0123456789abcdef")
+        w.write(conn, t, b"\x01\x02")
+    merged = _merge_bags(tmp_path, path, tmp_path / "unknown.bag")
+    demos, report = demos_from_log(merged, load_options())
+    assert any(w.startswith("/lab/custom: 1 message(s) of lab_msgs/msg/Custom not read")
+               for w in report.warnings)
+    np.testing.assert_array_equal(demos[0].T_base_head, plain[0].T_base_head)
+    np.testing.assert_array_equal(demos[0].q_rad, plain[0].q_rad)
+
+
+def _merge_bags(tmp_path, *paths):
+    """One bag holding every connection and message of ``paths`` (raw bytes)."""
+    from rosbags.rosbag1 import Reader, Writer
+
+    out = tmp_path / "merged" / "book_01.bag"
+    out.parent.mkdir()
+    with Writer(out) as w:
+        for p in paths:
+            with Reader(p) as r:
+                conns = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                                md5sum=c.digest) for c in r.connections}
+                for c, t, data in r.messages():
+                    w.write(conns[c.id], t, data)
+    return out
