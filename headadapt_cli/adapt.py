@@ -35,6 +35,8 @@ FLAG_DENSIFIED = 16
 POSTURE_STEP_RAD = 0.004
 #: hold the phase when that cuts the limit violation of the step to below this fraction
 HOLD_GAIN = 0.8
+#: control steps the phase may stay held before the arm is sent on regardless (1 s at 20 Hz)
+MAX_HOLD_STEPS = 20
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
               FLAG_DENSIFIED: "densified"}
@@ -265,6 +267,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     stale = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
     record(0.0, s, q, wp, head[0], ik, stale, 0)
     ahead = _Lookahead(index, sampler, p, dt, ds, max_steps)
+    held = 0
     current = int(wp.ids[0])
     completed = False
     for n in range(1, max_steps + 1):
@@ -304,7 +307,11 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                     break
                 lam *= 0.5
             feasible = [a for a in tried[1:] if violation(a) <= 1.0]
-            if feasible:
+            if held >= MAX_HOLD_STEPS:
+                # held long enough with the arm at rest: a jump of the IK branch ahead cannot be
+                # approached by holding; go toward it within the limits
+                chosen = tried[0]
+            elif feasible:
                 chosen = max(feasible, key=lambda a: a[0])
             elif violation(tried[1]) < HOLD_GAIN * violation(tried[0]):
                 chosen = tried[1]   # the phase's progress is what is too fast: hold, catch up
@@ -314,12 +321,21 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                 chosen = tried[0]
                 flags &= ~FLAG_PHASE_HOLD
         s_new, wp, chain, qs, results, v_new = chosen
+        held = held + 1 if s_new == s and s < 1.0 else 0
         if _violation(v_new, v, v_lim, a_lim * dt) > 1.0 + 1e-9:
             # no phase advance keeps within the limits (the head moved faster than the arm can
             # follow): move toward the target as fast as the limits allow
             e = qs[-1] - q
-            v_des = np.sign(e) * np.minimum(np.abs(e) / dt, np.sqrt(2.0 * a_lim * np.abs(e)))
-            v_new = np.clip(np.clip(v_des, v - a_lim * dt, v + a_lim * dt), -v_lim, v_lim)
+            # no faster than it can still stop on the solution: |v| ≤ √(2 a |e|)
+            v_brake = np.minimum(v_lim, np.sqrt(2.0 * a_lim * np.abs(e)) + 1e-9)
+            c = min(1.0, _feasible_fraction(np.zeros(7), e / dt, v, v_brake, a_lim * dt))
+            if c > 0.0:
+                # along the straight joint-space line to the solution: the tool stays near
+                # the path (per-joint clipping would swing it sideways)
+                v_new = c * e / dt
+            else:
+                v_des = np.sign(e) * np.minimum(np.abs(e) / dt, np.sqrt(2.0 * a_lim * np.abs(e)))
+                v_new = np.clip(np.clip(v_des, v - a_lim * dt, v + a_lim * dt), -v_lim, v_lim)
             q_end = q + v_new * dt
             qs = [q + (k + 1) / len(chain) * (q_end - q) for k in range(len(chain))]
             flags |= FLAG_LAGGING

@@ -33,7 +33,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  force: bool = False, allow_unreachable: bool = False, plots: bool = True,
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
-                 truth_topic: str | None = None) -> dict:
+                 head_source: str | None = None, truth_topic: str | None = None) -> dict:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -62,7 +62,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
         raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
     settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
                                               if v is not None})
-    track = read_head_track(head_track_path, head_topic=head_topic)
+    track = read_head_track(head_track_path, head_topic=head_topic, head_source=head_source)
     truth = None if truth_path is None else read_head_track(truth_path, head_topic=truth_topic)
     kin = ArmKinematics(index.arm, urdf)
     result = adapt(index, track, settings, kin, progress, truth)

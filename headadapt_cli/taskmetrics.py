@@ -1,4 +1,5 @@
-"""Task metrics of the paper's three tasks, measured during the task (where TF ≥ 0.99).
+"""Task metrics of the paper's three tasks, measured during the hold (TF ≥ 0.99 and the
+demonstration within 1 cm of its closest approach to the head).
 
 Each is computed against a head pose — the ground truth when the caller has one (a simulated
 log), otherwise the head pose the run used — and uses the task points of the task parameters
@@ -12,6 +13,10 @@ camera or bottle mouth in the tool frame).
   between the book's normal (tool z, toward the reader) and the reversed gaze axis (−x of the
   head) [deg], target ≤ 10°.
 - ``bottle``: distance from the bottle's mouth to the person's mouth [m], target ≤ 0.02 m.
+
+A metric passes when at least ``PASS_FRACTION`` (95 %) of the task's samples meet its target: a
+tracker that loses the head for longer than the filter's gap restarts the filter, and the arm
+needs a moment to catch up with the new estimate; the largest value is reported beside it.
 """
 
 from __future__ import annotations
@@ -44,10 +49,15 @@ def _point(T: np.ndarray, p_local: np.ndarray) -> np.ndarray:
     return T[..., :3] + quat_rotate(T[..., 3:], p_local)
 
 
+PASS_FRACTION = 0.95
+
+
 def _summary(values: np.ndarray, ok: np.ndarray, unit: str, target: str) -> dict:
+    within = float(np.mean(ok))
     return {"unit": unit, "target": target, "mean": round(float(np.mean(values)), 4),
+            "p95": round(float(np.percentile(values, 95)), 4),
             "max": round(float(np.max(values)), 4), "min": round(float(np.min(values)), 4),
-            "pass": bool(np.all(ok))}
+            "within_target": round(within, 4), "pass": within >= PASS_FRACTION}
 
 
 def video_metrics(T_base_head, T_base_ee, T_base_cam, params) -> dict:

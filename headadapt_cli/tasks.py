@@ -4,9 +4,10 @@ Every field can be overridden from the command line. The translation factor (eq.
 on the distance between a *task point* on the tool (``task_point_ee_m``, in the ``ee`` frame) and
 a task point on the head (``task_point_head_m``, in the ``head`` frame): with both at the origin
 this is the paper's end-effector-to-head-centre distance. Presets choose ``d̂`` and ``k`` so that TF
-is 1 to within 4e-4 where the task is performed (book 0.35 m from the eyes, camera 0.5 m from the
-face, bottle 1.5 cm from the mouth) and below 4e-4 some 20 cm farther out, where the approach
-starts: the arm leaves as demonstrated and follows the head ever more closely as it nears it.
+is 0.9975 where the task is performed (book 0.35 m from the eyes, camera 0.5 m from the face,
+bottle 1 cm from the mouth) and about 0.1 some 20 cm farther out, where the approach starts:
+the arm leaves as demonstrated and follows the head ever more closely as it nears it, over the
+whole approach rather than in a sudden sweep.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class TaskParams:
     tf_midpoint_m: float = 0.6
     task_point_ee_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     task_point_head_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_limit_rad_s2: float = 4.0
+    accel_limit_rad_s2: float = 8.0
     speed_fraction: float = 0.9
     densify_step_m: float = 0.01
     densify_step_rad: float = 0.05
@@ -71,15 +72,15 @@ class TaskParams:
 #: centre; the bottle's mouth 15 cm along z and the mouth.
 PRESETS: dict[str, TaskParams] = {
     "book": TaskParams(
-        name="book", tf_midpoint_m=0.45, tf_slope_per_m=80.0,
+        name="book", tf_midpoint_m=0.50, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0, 0.0, 0.10), task_point_head_m=(0.085, 0.0, 0.03),
         description="hold a book open at reading distance, facing the eyes"),
     "video": TaskParams(
-        name="video", tf_midpoint_m=0.60, tf_slope_per_m=80.0,
+        name="video", tf_midpoint_m=0.65, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0383, 0.012, -0.1423), task_point_head_m=(0.09, 0.0, 0.0),
         description="keep the wrist camera pointed at the face"),
     "bottle": TaskParams(
-        name="bottle", tf_midpoint_m=0.115, tf_slope_per_m=80.0,
+        name="bottle", tf_midpoint_m=0.165, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0, 0.0, 0.15), task_point_head_m=(0.09, 0.0, -0.05),
         description="bring the bottle's mouth close to the person's mouth"),
     "generic": TaskParams(name="generic", description="head-centre distance, d̂ = 0.6 m"),

@@ -36,13 +36,15 @@ def _resolution(ctx, param, value: str):
               help="Depth/RGB image size WxH.")
 @click.option("--depth-rate", default=30.0, show_default=True, help="Frame rate [Hz].")
 @click.option("--no-rgb", is_flag=True, help="Depth frames only.")
+@click.option("--bag-compression", type=click.Choice(["none", "bz2", "lz4"]), default="none",
+              show_default=True, help="Chunk compression of ROS 1 bags (MCAP: zstd).")
 @click.option("--no-tracker", is_flag=True,
               help="Leave out the head-pose topic (depth frames are then the head source).")
 @force_option
 @json_option
 @click.pass_context
 def command(ctx, task, output, demos, tracks, seed, fmt, depth, depth_in_demos, resolution,
-            depth_rate, no_rgb, no_tracker, force, as_json):
+            depth_rate, no_rgb, bag_compression, no_tracker, force, as_json):
     """Simulate a person teaching TASK to Baxter, and head tracks to adapt to.
 
     Writes demos/*.bag|mcap (joint states at 100 Hz with the real robot's layout, endpoint and
@@ -59,9 +61,16 @@ def command(ctx, task, output, demos, tracks, seed, fmt, depth, depth_in_demos, 
     formats = ("bag", "mcap") if fmt == "both" else (fmt,)
     depth_opts = (DepthOptions(resolution[0], resolution[1], depth_rate, not no_rgb)
                   if depth or depth_in_demos else None)
-    opts = SimulateOptions(task=task, demos=demos, tracks=tracks, seed=seed, formats=formats,
+    from headadapt_cli.errors import UsageError
+    from headadapt_cli.sim.session import TRACKS
+
+    if not 0 <= tracks <= len(TRACKS):
+        raise UsageError(f"--tracks must be between 0 and {len(TRACKS)}")
+    opts = SimulateOptions(task=task, demos=demos, tracks=TRACKS[:tracks], seed=seed,
+                           formats=formats,
                            depth=depth_opts, depth_in_demos=depth_in_demos,
-                           tracker=not no_tracker)
+                           tracker=not no_tracker,
+                           compression=None if bag_compression == "none" else bag_compression)
     show = progress_enabled(ctx) and not as_json
     manifest = simulate(output, opts, force=force,
                         progress=(lambda f: click.echo(f"  writing {f}", err=True)) if show

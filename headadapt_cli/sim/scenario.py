@@ -94,7 +94,7 @@ def comfortable_solution(kin, T_base_ee: np.ndarray, tries: int = 8) -> np.ndarr
 _R_HEAD_TOOL = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 
 #: distance [m] along the gaze axis from the head task point to the tool task point
-TASK_DISTANCE_M = {"book": 0.35, "video": 0.50, "bottle": 0.015}
+TASK_DISTANCE_M = {"book": 0.35, "video": 0.50, "bottle": 0.010}
 
 
 def T_head_tool_task(task: str) -> np.ndarray:

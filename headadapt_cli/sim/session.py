@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, resample_poses
 from headadapt_cli.model import ALL_ARM_JOINTS, Demonstration
 from headadapt_cli.sim.scenario import (
@@ -110,11 +111,18 @@ def demonstration_sessions(kin, task: str, n: int, seed: int) -> list[Session]:
     seed_q = comfortable_solution(kin, pose_mul(H0, T_rel))
     sessions = []
     for i in range(n):
-        head = H0 if i == 0 else perturb(H0, rng, 0.04, 10.0, 6.0, 4.0)
-        profile = _human_profile(rng)
-        demo = teach_demonstration(kin, head, T_rel, name=f"{task}-demo{i}", task=task,
-                                   profile=profile, q_seed=seed_q,
-                                   wobble_rad=rng.normal(0.0, 0.04, 7))
+        for _attempt in range(50):   # a person sits where the arm can reach the task pose
+            head = H0 if i == 0 else perturb(H0, rng, 0.04, 10.0, 6.0, 4.0)
+            profile = _human_profile(rng)
+            try:
+                demo = teach_demonstration(kin, head, T_rel, name=f"{task}-demo{i}", task=task,
+                                           profile=profile, q_seed=seed_q,
+                                           wobble_rad=rng.normal(0.0, 0.04, 7))
+                break
+            except InputError:
+                continue
+        else:
+            raise InputError(f"no reachable head pose found for demonstration {i} of {task}")
         head_t = np.arange(0.0, demo.t_s[-1] + 1e-9, 1.0 / TrackerModel.rate_hz)
         sessions.append(Session(
             name=demo.name, task=task, arm=kin.arm, t_s=demo.t_s, q_rad=demo.q_rad,
@@ -228,7 +236,7 @@ class DepthOptions:
 
 def write_session_log(path, container: str, session: Session, kin, seed: int, *,
                       tracker: TrackerModel | None = TrackerModel(),
-                      depth: DepthOptions | None = None,
+                      depth: DepthOptions | None = None, compression: str | None = None,
                       progress: Callable[[float], None] | None = None) -> dict:
     """Write ``session`` as the robot would record it; returns counts per topic.
 
@@ -300,7 +308,9 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
             topics.update({RGB_TOPIC: "sensor_msgs/msg/Image",
                            RGB_INFO_TOPIC: "sensor_msgs/msg/CameraInfo"})
     events.sort(key=lambda e: (e[0], e[1]))
-    with open_writer(path, container) as w:
+    options = {} if compression is None and container == "ros1-bag" else {
+        "compression": compression}
+    with open_writer(path, container, **options) as w:
         for topic, msgtype in topics.items():
             w.add_topic(topic, msgtype, latched=topic == "/tf_static")
         pending = iter(events)

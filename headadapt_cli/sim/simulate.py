@@ -29,21 +29,23 @@ class SimulateOptions:
 
     task: str
     demos: int = 3
-    tracks: int = 4
+    tracks: tuple[str, ...] = TRACKS
     seed: int = 0
     formats: tuple[str, ...] = ("bag",)
     depth: DepthOptions | None = None
     depth_in_demos: bool = False
     tracker: bool = True
     arm: str = "left"
+    compression: str | None = None
 
     def check(self) -> None:
         if self.task not in SIM_TASKS:
             raise UsageError(f"unknown task {self.task!r}; one of {', '.join(SIM_TASKS)}")
         if self.demos < 1:
             raise UsageError("--demos must be at least 1")
-        if not 0 <= self.tracks <= len(TRACKS):
-            raise UsageError(f"--tracks must be between 0 and {len(TRACKS)}")
+        unknown = set(self.tracks) - set(TRACKS)
+        if unknown:
+            raise UsageError(f"unknown track kind(s) {sorted(unknown)}; one of {TRACKS}")
         if not self.tracker and self.depth is None:
             raise UsageError("without the tracker topic the logs need --depth for the head")
 
@@ -59,7 +61,7 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
     rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
     duration = max(s.t_s[-1] for s in sessions) + 3.0
     tracks = [track_session(kin, opts.task, kind, opts.seed, duration, rest)
-              for kind in TRACKS[:opts.tracks]]
+              for kind in opts.tracks]
     tracker = TrackerModel() if opts.tracker else None
     manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
                       "tracker_topic": opts.tracker, "files": []}
@@ -73,10 +75,13 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
                     rel = f"{folder}/{session.name}{suffix}"
                     if progress is not None:
                         progress(rel)
+                    compression = opts.compression if fmt == "bag" else "zstd"
                     counts = write_session_log(tmp / rel, container, session, kin, opts.seed,
-                                               tracker=tracker, depth=depth)
+                                               tracker=tracker, depth=depth,
+                                               compression=compression)
                     manifest["files"].append({
                         "path": rel, "kind": session.kind, "container": container,
+                        "bytes": (tmp / rel).stat().st_size,
                         "duration_s": round(float(session.t_s[-1]), 3), "topics": counts,
                         **({"track": session.meta["track"]} if "track" in session.meta else {})})
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
