@@ -232,9 +232,7 @@ def _read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
     """Open ``path``, choose its topics and stream it once for the head and/or the arm."""
     from headadapt_cli.logs import open_log
     from headadapt_cli.logs.streams import collect_streams
-    from headadapt_cli.logs.topics import plan_topics
-
-    from headadapt_cli.logs.topics import require
+    from headadapt_cli.logs.topics import plan_topics, require
 
     depth_head = None
     with open_log(path, salvage=options.salvage) as log:
