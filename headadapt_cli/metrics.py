@@ -15,7 +15,7 @@ from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, rotation_dis
 
 TASK_TF = 0.99
 #: the task metrics are taken during the hold: TF ≥ TASK_TF and the demonstration's task
-#: distance within this much of its closest approach [m]
+#: distance within this much (or 5 % of it, if more) of its closest approach [m]
 HOLD_MARGIN_M = 0.01
 SUMMARY_SCHEMA = "headadapt.summary/1"
 
@@ -105,7 +105,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     T_base_cam = kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
     # the hold: where the demonstration is within HOLD_MARGIN_M of its closest approach
     d_demo = plan.d_m[knot]
-    hold = in_task & (d_demo <= d_demo.min() + HOLD_MARGIN_M)
+    hold = in_task & (d_demo <= d_demo.min() + max(HOLD_MARGIN_M, 0.05 * d_demo.min()))
     tm = task_metrics(p.name, T_head_task, T_base_ee_achieved, T_base_cam, hold, p,
                       truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))

@@ -1,0 +1,69 @@
+"""Simulated logs through inspect, ingest, index and adapt, as `make demo` runs them."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from headadapt_cli.model import read_demoset
+
+
+def cli(*args):
+    r = subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                       capture_output=True, text=True)
+    return r
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "book"
+    r = cli("simulate", "book", "-o", out, "--demos", "2", "--tracks", "3", "--format", "both",
+            "--seed", "5")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_every_simulated_log_reads_back(sim):
+    manifest = json.loads((sim / "manifest.json").read_text())
+    for f in manifest["files"]:
+        r = cli("inspect", sim / f["path"], "--json")
+        assert r.returncode == 0, r.stderr
+        info = json.loads(r.stdout)
+        text = json.dumps(info)
+        for topic, count in f["topics"].items():
+            assert topic in text
+        assert "/robot/joint_states" in text
+
+
+def test_bag_and_mcap_give_the_same_demonstrations(sim, tmp_path):
+    sets = {}
+    for suffix in ("bag", "mcap"):
+        logs = sorted((sim / "demos").glob(f"*.{suffix}"))
+        out = tmp_path / f"{suffix}.parquet"
+        r = cli("ingest", *logs, "-o", out, "--task", "book", "--head-topic", "/head_tracker/pose")
+        assert r.returncode == 0, r.stderr
+        sets[suffix] = read_demoset(out)
+    for a, b in zip(sets["bag"], sets["mcap"]):
+        np.testing.assert_allclose(a.T_base_ee, b.T_base_ee, atol=1e-9)
+        np.testing.assert_allclose(a.T_base_head, b.T_base_head, atol=1e-9)
+        np.testing.assert_allclose(a.q_rad, b.q_rad, atol=1e-9)
+
+
+def test_adapt_to_simulated_tracks_with_ground_truth(sim, tmp_path):
+    logs = sorted((sim / "demos").glob("*.bag"))
+    assert cli("ingest", *logs, "-o", tmp_path / "d.parquet", "--task", "book", "--head-topic",
+               "/head_tracker/pose").returncode == 0
+    assert cli("index", tmp_path / "d.parquet", "-o", tmp_path / "d.index").returncode == 0
+    track = sim / "tracks" / "book-track-static.bag"
+    r = cli("adapt", tmp_path / "d.index", track, "--head-topic", "/head_tracker/pose",
+            "--truth", track, "-o", tmp_path / "run", "--json", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    tm = s["task_metrics"]
+    assert tm["task"] == "book" and tm["head"] == "truth"
+    # the book is held at reading distance, facing the eyes, though the head sat elsewhere
+    assert abs(tm["eyes_to_book_m"]["mean"] - 0.35) < 0.02
+    assert tm["book_gaze_angle_deg"]["mean"] < 5.0
+    assert s["metrics"]["hold_time_s"] > 1.0 and s["metrics"]["ik_failures"] == 0
