@@ -61,7 +61,7 @@ class AdaptSettings:
 
 @dataclass(frozen=True)
 class Waypoint:
-    """The adapted target at one phase for one head pose (frames: ``base``; ``head`` for T_head_*)."""
+    """The adapted target at one phase for one head pose (frames ``base``, ``head``)."""
 
     T_base_ee_target: np.ndarray
     T_head_ee_demo: np.ndarray
@@ -189,6 +189,50 @@ class Plan:
                      (self.T_base_head, self.T_head_ee_demo, self.T_base_ee_target))
 
 
+@dataclass(frozen=True)
+class _StepContext:
+    """What every control step of one plan shares."""
+
+    index: DemoIndex
+    params: TaskParams
+    kin: object
+    ik_options: dict
+    ds: float
+    dt: float
+
+
+@dataclass(frozen=True)
+class _StepState:
+    """The plan's state before a control step: phase, head pose, choice, target, joints."""
+
+    s: float
+    T_base_head: np.ndarray
+    current: int | None
+    prev_target: np.ndarray
+    q: np.ndarray
+
+
+def _attempt(ctx: _StepContext, st: _StepState, lam: float, wp: Waypoint | None = None,
+             s_try: float | None = None):
+    """One candidate step: advance the phase by ``lam·ds`` (or to ``s_try``), take the waypoint
+    (or ``wp``), densify from the previous target and solve IK along the way.
+
+    Returns (phase, waypoint, densified poses, joint solutions, IK results, joint velocity)."""
+    p = ctx.params
+    if s_try is None:
+        s_try = min(1.0, st.s + lam * ctx.ds)
+    if wp is None:
+        wp = waypoint_at(ctx.index, s_try, st.T_base_head, p, st.current)
+    chain = _densify(st.prev_target, wp.T_base_ee_target, p.densify_step_m, p.densify_step_rad)
+    qs, results, qc = [], [], st.q
+    for T in chain:
+        r = ctx.kin.solve(T, qc, wp.q_posture_rad, **ctx.ik_options)
+        qc = r.q_rad
+        qs.append(qc)
+        results.append(r)
+    return s_try, wp, chain, qs, results, (qc - st.q) / ctx.dt
+
+
 def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
     """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes."""
     dp = math.dist(T0[:3].tolist(), T1[:3].tolist())
@@ -267,6 +311,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     stale = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
     record(0.0, s, q, wp, head[0], ik, stale, 0)
     ahead = _Lookahead(index, sampler, p, dt, ds, max_steps)
+    ctx = _StepContext(index, p, kin, track_tol, ds, dt)
     held = 0
     current = int(wp.ids[0])
     completed = False
@@ -276,22 +321,13 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         h = head[0]
         flags = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
 
-        def attempt(lam: float, wp: Waypoint | None = None, s_try: float | None = None):
-            if s_try is None:
-                s_try = min(1.0, s + lam * ds)
-            if wp is None:
-                wp = waypoint_at(index, s_try, h, p, current)
-            chain = _densify(prev_target, wp.T_base_ee_target, p.densify_step_m,
-                             p.densify_step_rad)
-            qs, results, qc = [], [], q
-            for T in chain:
-                r = kin.solve(T, qc, wp.q_posture_rad, **track_tol)
-                qc = r.q_rad
-                qs.append(qc)
-                results.append(r)
-            return s_try, wp, chain, qs, results, (qc - q) / dt
+        state = _StepState(s=s, T_base_head=h, current=current, prev_target=prev_target, q=q)
 
-        def violation(a) -> float:
+        def attempt(lam: float, wp: Waypoint | None = None, s_try: float | None = None,
+                    state: _StepState = state):
+            return _attempt(ctx, state, lam, wp, s_try)
+
+        def violation(a, v=v) -> float:
             return _violation(a[5], v, v_lim, a_lim * dt)
 
         chosen = attempt(1.0, *ahead.get(n, s, current))

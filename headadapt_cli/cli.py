@@ -60,7 +60,8 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
       headadapt index demos.parquet -o demos.index
       headadapt adapt demos.index track.csv -o run/ --task book
     """
-    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    levels = (logging.WARNING, logging.INFO, logging.DEBUG)
+    level = logging.ERROR if quiet else levels[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet

@@ -121,7 +121,7 @@ def quat_mean(q: ArrayLike, weights: ArrayLike) -> Array:
     return np.where(mean[..., 3:4] < 0, -mean, mean)
 
 
-# --- poses (x, y, z, qx, qy, qz, qw) ---------------------------------------------------------------
+# --- poses (x, y, z, qx, qy, qz, qw) ----------------------------------------------------------
 
 def pose_mul(T_a_b: ArrayLike, T_b_c: ArrayLike) -> Array:
     """``T_a_c = T_a_b · T_b_c``; shapes ``(..., 7)``."""

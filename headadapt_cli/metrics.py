@@ -47,11 +47,16 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     ``truth`` (a HeadTrack of the true head pose, e.g. from a simulated log) is used for the task
     metrics when given; otherwise they use the head pose the run used.
     """
+    from headadapt_cli.adapt import (
+        FLAG_LAGGING,
+        FLAG_NAMES,
+        FLAG_PHASE_HOLD,
+        FLAG_UNREACHABLE,
+        accel_limits,
+    )
     from headadapt_cli.geometry import resample_poses
     from headadapt_cli.kinematics import camera_frame
     from headadapt_cli.taskmetrics import task_metrics
-    from headadapt_cli.adapt import (FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE,
-                                     accel_limits)
 
     p = settings.params
     knot = timed.knot
@@ -72,7 +77,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     switches = int(np.count_nonzero(np.diff(first)))
     run_s = float(timed.t_s[-1])
     ctrl_end = float(plan.t_s[-1])
-    flag_counts = {name: int(np.count_nonzero(plan.flags & bit)) for bit, name in FLAG_NAMES.items()}
+    flag_counts = {name: int(np.count_nonzero(plan.flags & bit))
+                   for bit, name in FLAG_NAMES.items()}
     dt_ctrl = 1.0 / settings.control_rate_hz
     step_flags = plan.flags
     metrics = {

@@ -12,7 +12,7 @@ from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, quat_slerp
 
 def rigid_transfer(T_base_ee: np.ndarray, T_base_head_demo: np.ndarray,
                    T_base_head_now: np.ndarray) -> np.ndarray:
-    """``T_rigid = T_base_head' · (T_base_head)⁻¹ · T_base_ee``: the demo pose kept head-relative."""
+    """``T_rigid = T_base_head' · (T_base_head)⁻¹ · T_base_ee``: the demo pose, head-relative."""
     return pose_mul(T_base_head_now, pose_mul(pose_inv(T_base_head_demo), T_base_ee))
 
 

@@ -11,7 +11,7 @@ from scenario import make_demos, moving_head_track
 
 from headadapt_cli.adapt import AdaptSettings, accel_limits, adapt
 from headadapt_cli.headtrack import clean_head_track, write_head_track
-from headadapt_cli.index import build_index, write_index
+from headadapt_cli.index import build_index
 from headadapt_cli.kinematics import ArmKinematics
 from headadapt_cli.model import write_demoset
 from headadapt_cli.outputs import SDK_CSV_COLUMNS
@@ -128,7 +128,8 @@ def test_cli_index_and_adapt(files):
 
 
 def test_cli_bad_inputs_fail_cleanly(files, tmp_path):
-    (tmp_path / "back.csv").write_text("time,x,y,z,qx,qy,qz,qw\n0,1,0,0,0,0,0,1\n-1,1,0,0,0,0,0,1\n")
+    (tmp_path / "back.csv").write_text(
+        "time,x,y,z,qx,qy,qz,qw\n0,1,0,0,0,0,0,1\n-1,1,0,0,0,0,0,1\n")
     index = files / "demos.index"
     if not index.exists():
         assert run_cli("index", files / "demos.parquet", "-o", index).returncode == 0

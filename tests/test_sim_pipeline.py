@@ -32,7 +32,7 @@ def test_every_simulated_log_reads_back(sim):
         assert r.returncode == 0, r.stderr
         info = json.loads(r.stdout)
         text = json.dumps(info)
-        for topic, count in f["topics"].items():
+        for topic in f["topics"]:
             assert topic in text
         assert "/robot/joint_states" in text
 

@@ -17,19 +17,31 @@ from headadapt_cli.tasks import PRESETS
               help="Output directory (must not exist unless --force).")
 @click.option("--task", type=click.Choice(sorted(PRESETS)), default=None,
               help="Task preset (default: the demonstrations' task, else generic).")
-@click.option("--beta", type=float, default=None, help="Eq. 2 rotation weight [m/rad] (default: the index's).")
-@click.option("--k", "knn_k", type=int, default=None, help="Demonstrations blended per step (default: the index's).")
-@click.option("--hysteresis", type=float, default=None, help="Keep the current demonstration unless another is nearer by this much [m].")
+@click.option("--beta", type=float, default=None,
+              help="Eq. 2 rotation weight [m/rad] (default: the index's).")
+@click.option("--k", "knn_k", type=int, default=None,
+              help="Demonstrations blended per step (default: the index's).")
+@click.option("--hysteresis", type=float, default=None,
+              help="Keep the current demonstration unless another is nearer by this much [m].")
 @click.option("--tf-midpoint", type=float, default=None, help="TF midpoint d̂ [m].")
 @click.option("--tf-slope", type=float, default=None, help="TF slope k [1/m].")
-@click.option("--task-point-ee", type=(float, float, float), default=None, help="Tool task point in the ee frame [m].")
-@click.option("--task-point-head", type=(float, float, float), default=None, help="Head task point in the head frame [m].")
-@click.option("--accel-limit", type=float, default=None, help="Shoulder/elbow acceleration limit [rad/s²] (wrists scaled by their speed limits; default 8).")
-@click.option("--speed-fraction", type=float, default=None, help="Fraction of the URDF velocity limits the plan may use.")
-@click.option("--alpha", type=float, default=0.2, show_default=True, help="EMA weight of the newest head sample.")
-@click.option("--max-gap", type=float, default=0.5, show_default=True, help="Head gap [s] after which the filter restarts.")
-@click.option("--rate", type=float, default=100.0, show_default=True, help="Output trajectory rate [Hz].")
-@click.option("--control-rate", type=float, default=20.0, show_default=True, help="Control-step rate [Hz].")
+@click.option("--task-point-ee", type=(float, float, float), default=None,
+              help="Tool task point in the ee frame [m].")
+@click.option("--task-point-head", type=(float, float, float), default=None,
+              help="Head task point in the head frame [m].")
+@click.option("--accel-limit", type=float, default=None,
+              help="Shoulder/elbow acceleration limit [rad/s²] (wrists scaled by their speed "
+                   "limits; default 8).")
+@click.option("--speed-fraction", type=float, default=None,
+              help="Fraction of the URDF velocity limits the plan may use.")
+@click.option("--alpha", type=float, default=0.2, show_default=True,
+              help="EMA weight of the newest head sample.")
+@click.option("--max-gap", type=float, default=0.5, show_default=True,
+              help="Head gap [s] after which the filter restarts.")
+@click.option("--rate", type=float, default=100.0, show_default=True,
+              help="Output trajectory rate [Hz].")
+@click.option("--control-rate", type=float, default=20.0, show_default=True,
+              help="Control-step rate [Hz].")
 @click.option("--head-topic", default=None, help="Head-pose topic when HEAD_TRACK is a log.")
 @click.option("--head-source", type=click.Choice(["auto", "topic", "tf", "depth"]), default=None,
               help="Where the head pose comes from when HEAD_TRACK is a log (as for ingest).")
@@ -37,7 +49,8 @@ from headadapt_cli.tasks import PRESETS
               help="True head track (CSV/Parquet, or a simulated log) for the task metrics.")
 @click.option("--truth-topic", default="/sim/head_pose_truth", show_default=True,
               help="Head-pose topic of the truth when --truth is a log.")
-@click.option("--allow-unreachable", is_flag=True, help="Write outputs even when IK fails (exit 0).")
+@click.option("--allow-unreachable", is_flag=True,
+              help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @urdf_option
 @force_option
@@ -45,7 +58,8 @@ from headadapt_cli.tasks import PRESETS
 @click.pass_context
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
-            control_rate, head_topic, head_source, truth_path, truth_topic, allow_unreachable, no_plots, urdf, force, as_json):
+            control_rate, head_topic, head_source, truth_path, truth_topic, allow_unreachable,
+            no_plots, urdf, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the

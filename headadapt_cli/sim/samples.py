@@ -49,7 +49,8 @@ def readme(manifests: dict[str, dict]) -> str:
              "`/camera/depth/image_raw` holds 16UC1 Kinect v1 depth with its `camera_info`.", ""]
     for task, m in manifests.items():
         lines += [f"## {task}", "", _task_line(task), "",
-                  "| file | bytes | duration | topics (messages) | shows |", "|---|---|---|---|---|"]
+                  "| file | bytes | duration | topics (messages) | shows |",
+                  "|---|---|---|---|---|"]
         for f in m["files"]:
             topics = ", ".join(f"`{t}` ({n})" for t, n in sorted(f["topics"].items()))
             shows = ("a demonstration" if f["kind"] == "demonstration"

@@ -365,7 +365,8 @@ def _depth_frames(session: Session, opts: DepthOptions, seed: int):
         if opts.rgb:
             scene_rgb = scene.transformed(T_rgb_depth)
             bgr = render_rgb(cam_rgb, scene_rgb, pose_mul(T_rgb_depth, T_cam_head))
-            msgs += [(RGB_TOPIC, {"header": {"stamp": stamp, "frame_id": "camera_rgb_optical_frame"},
+            rgb_header = {"stamp": stamp, "frame_id": "camera_rgb_optical_frame"}
+            msgs += [(RGB_TOPIC, {"header": rgb_header,
                                   "height": cam_rgb.height, "width": cam_rgb.width,
                                   "encoding": "bgr8", "is_bigendian": 0, "step": cam_rgb.width * 3,
                                   "data": np.ascontiguousarray(bgr).reshape(-1)}),
@@ -379,6 +380,7 @@ def session_demonstration(session: Session, kin, rate_hz: float = 20.0) -> Demon
     q = np.column_stack([np.interp(t, session.t_s, c) for c in session.q_rad.T])
     sl = slice(0, 7) if session.arm == "left" else slice(7, 14)
     return Demonstration(name=session.name, task=session.task, source="truth", arm=session.arm,
-                         t_s=t, T_base_head=resample_poses(session.head_t_s, session.T_base_head, t),
+                         t_s=t,
+                         T_base_head=resample_poses(session.head_t_s, session.T_base_head, t),
                          T_base_ee=kin.fk_batch(q[:, sl]), q_rad=q,
                          gripper_pct=np.full((len(t), 2), 100.0))
