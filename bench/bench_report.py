@@ -1,0 +1,88 @@
+"""Report time: ``headadapt report`` of a 60 s run (target ≤ 10 s).
+
+Builds the run in the bench (10 demonstrations taught on the real URDF, a 60 s head track at
+20 Hz that keeps moving, ``adapt`` at 100 Hz output), then times ``write_report`` on it, and on
+two runs side by side. Prints where the time goes with ``--profile``.
+Run: ``.venv/bin/python bench/bench_report.py``.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from scenario import T_HEAD_EE_TASK, offset_head  # noqa: E402
+
+from headadapt_cli import pipeline  # noqa: E402
+from headadapt_cli.headtrack import clean_head_track, write_head_track  # noqa: E402
+from headadapt_cli.kinematics import ArmKinematics  # noqa: E402
+from headadapt_cli.model import write_demoset  # noqa: E402
+from headadapt_cli.report.build import write_report  # noqa: E402
+from headadapt_cli.sim.teach import TeachingProfile, teach_demonstration  # noqa: E402
+
+
+def build_run(d: Path) -> Path:
+    """A 60 s adapted run in ``d/run`` (inputs beside it)."""
+    kin = ArmKinematics("left")
+    rng = np.random.default_rng(0)
+    profile = TeachingProfile(approach_s=2.5, hold_s=55.0, retreat_s=2.5)
+    demos = []
+    for i in range(10):
+        dx, dy, dz = rng.uniform(-0.04, 0.04, 3)
+        demos.append(teach_demonstration(kin, offset_head(dx, dy, dz, rng.uniform(-8, 8)),
+                                         T_HEAD_EE_TASK, name=f"d{i}", task="video",
+                                         profile=profile))
+    write_demoset(d / "demos.parquet", demos)
+    pipeline.build_index_file([d / "demos.parquet"], d / "demos.index", 0.1, 2)
+    t = np.arange(0.0, 60.0, 0.05)                       # 20 Hz
+    T = np.array([offset_head(0.03 * np.sin(0.2 * x), 0.03 * np.sin(0.13 * x), 0.01,
+                              6.0 * np.sin(0.1 * x)) for x in t])
+    write_head_track(d / "track.csv", clean_head_track(t, T, "bench"))
+    pipeline.adapt_to_dir(d / "demos.index", d / "track.csv", d / "run", task="generic",
+                          allow_unreachable=True, plots=False)
+    return d / "run"
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        t0 = time.perf_counter()
+        run = build_run(d)
+        build_s = time.perf_counter() - t0
+        import pandas as pd
+
+        n = len(pd.read_parquet(run / "trajectory.parquet"))
+        times = []
+        for k in range(2):
+            t0 = time.perf_counter()
+            res = write_report([run], d / f"report{k}")
+            times.append(time.perf_counter() - t0)
+        html_mb = (d / "report0" / "index.html").stat().st_size / 1e6
+        m = res.metrics[res.labels[0]]
+        print(f"report: 60 s run ({m['duration_adapted_s']:.1f} s adapted, {n} samples, built in "
+              f"{build_s:.1f} s): first {times[0]:.2f} s, again {times[1]:.2f} s "
+              f"(target <= 10 s); index.html {html_mb:.1f} MB, "
+              f"{len(res.figures[res.labels[0]]) // 2} figures as PNG + SVG")
+        t0 = time.perf_counter()
+        write_report([run, run], d / "report_pair")
+        pair = time.perf_counter() - t0
+        print(f"report: the same run twice side by side: {pair:.2f} s "
+              f"({pair / times[1]:.2f}x one run)")
+        if "--profile" in sys.argv:
+            pr = cProfile.Profile()
+            pr.enable()
+            write_report([run], d / "report_prof")
+            pr.disable()
+            pstats.Stats(pr).sort_stats("cumulative").print_stats(30)
+
+
+if __name__ == "__main__":
+    main()

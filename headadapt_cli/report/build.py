@@ -1,0 +1,145 @@
+"""``headadapt report``: runs in, a report directory out (complete or not at all).
+
+REPORT_DIR receives ``index.html`` (self-contained), ``metrics.json`` (schema
+``headadapt.report/1``; the object ``--json`` prints) and ``figures/<n>_<run>/<figure>.png|svg``
+(``figures/compare.png|svg`` for several runs). ``--fail-on`` checks are parsed and their metric
+names checked before anything is written; a failing check does not stop the report being written.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from headadapt_cli.atomic import atomic_dir, check_output_free
+from headadapt_cli.errors import UsageError
+from headadapt_cli.report.checks import (
+    CheckResult,
+    check_names,
+    evaluate,
+    failure_message,
+    parse_check,
+)
+from headadapt_cli.report.metrics import (
+    KEEP_OUT_RADIUS_M,
+    METRIC_NAMES,
+    run_metrics,
+    task_metric_specs,
+)
+
+REPORT_SCHEMA = "headadapt.report/1"
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What was written and what the checks found."""
+
+    outdir: Path
+    labels: tuple[str, ...]
+    paths: tuple[str, ...]
+    metrics: dict[str, dict]
+    missing: dict[str, tuple[str, ...]]
+    figures: dict[str, tuple[str, ...]]
+    checks: tuple[CheckResult, ...]
+
+    @property
+    def failure(self) -> str | None:
+        """One line naming the failed checks, or ``None``."""
+        return failure_message(self.checks)
+
+    def to_json(self) -> dict:
+        return {
+            "schema": REPORT_SCHEMA,
+            "report": str(self.outdir / "index.html"),
+            "runs": [{"label": lb, "path": p, "metrics": self.metrics[lb],
+                      "missing": list(self.missing[lb]), "figures": list(self.figures[lb])}
+                     for lb, p in zip(self.labels, self.paths, strict=True)],
+            "checks": [r.to_json() for r in self.checks],
+            "passed": self.failure is None,
+        }
+
+
+def _safe(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("._") or "run"
+
+
+def _refuse_overlap(outdir: Path, run_dirs: Sequence[Path]) -> None:
+    out = outdir.resolve()
+    for p in run_dirs:
+        rp = Path(p).resolve()
+        if rp == out or out in rp.parents:
+            raise UsageError("the report directory must not be or contain a run directory",
+                             path=outdir)
+
+
+def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
+                 fail_on: Sequence[str] = (), force: bool = False,
+                 keep_out_radius_m: float = KEEP_OUT_RADIUS_M,
+                 progress: Callable[[float], None] | None = None) -> ReportResult:
+    """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``."""
+    from headadapt_cli import __version__
+    from headadapt_cli.report.figures import FIGURES, FigureOptions, fig_compare, render
+    from headadapt_cli.report.page import PageFigure, build_page
+    from headadapt_cli.report.run import load_run, run_labels
+
+    checks = [parse_check(e) for e in fail_on]
+    outdir = Path(outdir)
+    run_paths = [Path(p) for p in run_dirs]
+    if not run_paths:
+        raise UsageError("no run directories given")
+    if not keep_out_radius_m > 0:
+        raise UsageError(f"--keep-out must be positive, not {keep_out_radius_m:g}")
+    _refuse_overlap(outdir, run_paths)
+    check_output_free(outdir, force)
+    runs = [load_run(p, lb) for p, lb in zip(run_paths, run_labels(run_paths), strict=True)]
+    metrics = {r.label: run_metrics(r, keep_out_radius_m) for r in runs}
+    specs = {k: v for r in runs for k, v in task_metric_specs(r.summary).items()}
+    names = list(METRIC_NAMES) + [n for m in metrics.values() for n in m
+                                  if n not in METRIC_NAMES]
+    names = list(dict.fromkeys(names))
+    check_names(checks, names)
+    results = tuple(evaluate(checks, metrics))
+
+    opt = FigureOptions(keep_out_radius_m=keep_out_radius_m)
+    total = len(runs) * len(FIGURES) + (len(runs) > 1)
+    done = 0
+    page_figures: list[PageFigure] = []
+    figure_files: dict[str, tuple[str, ...]] = {}
+    with atomic_dir(outdir, force=force) as tmp:
+        (tmp / "figures").mkdir()
+        for n, run in enumerate(runs, start=1):
+            sub = Path("figures") / f"{n}_{_safe(run.label)}"
+            (tmp / sub).mkdir()
+            files = []
+            for kind in FIGURES:
+                png, svg = render(kind.build(run, opt))
+                png_name, svg_name = (sub / f"{kind.key}.png").as_posix(), \
+                    (sub / f"{kind.key}.svg").as_posix()
+                (tmp / png_name).write_bytes(png)
+                (tmp / svg_name).write_bytes(svg)
+                page_figures.append(PageFigure(kind.key, run.label, png, png_name, svg_name))
+                files += [png_name, svg_name]
+                done += 1
+                if progress is not None:
+                    progress(done / total)
+            figure_files[run.label] = tuple(files)
+        compare = None
+        if len(runs) > 1:
+            png, svg = render(fig_compare(runs, opt))
+            (tmp / "figures" / "compare.png").write_bytes(png)
+            (tmp / "figures" / "compare.svg").write_bytes(svg)
+            compare = PageFigure("compare", "", png, "figures/compare.png", "figures/compare.svg")
+            if progress is not None:
+                progress(1.0)
+        result = ReportResult(
+            outdir=outdir, labels=tuple(r.label for r in runs),
+            paths=tuple(str(r.path) for r in runs), metrics=metrics,
+            missing={r.label: r.missing for r in runs}, figures=figure_files, checks=results)
+        (tmp / "metrics.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        (tmp / "index.html").write_text(
+            build_page(runs, metrics, names, results, page_figures, FIGURES, compare,
+                       __version__, specs), encoding="utf-8")
+    return result

@@ -1,0 +1,266 @@
+"""One ``adapt`` output directory, loaded for reporting: its table, summary and inputs.
+
+The run directory must hold ``summary.json`` (schema ``headadapt.summary/1``) and
+``trajectory.parquet``. The inputs the summary names — the index (demonstration paths), the raw
+head track, the ground-truth head track (simulated logs), the URDF (joint limits, wrist camera)
+— are read when they are still there; when one is gone or unreadable the report goes on without
+it and :attr:`RunData.missing` says what is not shown.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from headadapt_cli.errors import HeadadaptError, InputError, SchemaError
+from headadapt_cli.metrics import SUMMARY_SCHEMA
+
+DEFAULT_URDF_NAME = "example-robot-data baxter"
+_REQUIRED_COLUMNS = ("t_s", "phase", "tf", "error_mm", "error_deg", "flags", "demo_0", "weight_0",
+                     "ee_x", "target_x", "head_x")
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """The active arm's joint names and limits: positions [rad], speeds [rad/s], shapes (7,)."""
+
+    joint_names: tuple[str, ...]
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    velocity_limit_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class RawHeadTrack:
+    """The head track the run was adapted to, as read, and its EMA as the run filtered it.
+
+    ``t_s`` (N,) [s]; ``T_base_head`` (N, 7), NaN rows where the head was missing;
+    ``t_filtered_s`` (M,) the valid sample times and ``T_base_head_filtered`` (M, 7) eq. 1 there.
+    """
+
+    source: str
+    t_s: np.ndarray
+    T_base_head: np.ndarray
+    t_filtered_s: np.ndarray
+    T_base_head_filtered: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunData:
+    """Everything the report shows of one run.
+
+    ``table``: trajectory.parquet (pandas DataFrame, one row per output sample, frame ``base``);
+    ``summary``: summary.json; ``demo_names``/``demo_T_base_ee`` (N, P, 7)/``demo_T_base_head``
+    (N, P, 7)/``demo_q_arm_rad`` (N, P, 7)/``demo_phase`` (P,) from the index, or ``None``;
+    ``head_track`` and ``truth_track`` (the true head, when the run had one) or ``None``;
+    ``limits`` or ``None``; ``T_base_cam`` (M, 7) the wrist camera at each sample (FK of the
+    table's joints; ``video`` runs only) or ``None``; ``missing``: one sentence per input that
+    could not be used.
+    """
+
+    path: Path
+    label: str
+    summary: dict
+    table: object
+    demo_names: tuple[str, ...] | None
+    demo_phase: np.ndarray | None
+    demo_T_base_ee: np.ndarray | None  # noqa: N815 (frames in the name)
+    demo_T_base_head: np.ndarray | None  # noqa: N815
+    demo_q_arm_rad: np.ndarray | None
+    head_track: RawHeadTrack | None
+    truth_track: RawHeadTrack | None
+    limits: JointLimits | None
+    T_base_cam: np.ndarray | None  # noqa: N815
+    missing: tuple[str, ...]
+
+    @property
+    def metrics(self) -> dict:
+        """The flat figures of summary.json (``metrics``)."""
+        return self.summary.get("metrics", {})
+
+    @property
+    def arm(self) -> str:
+        return str(self.summary.get("arm", "left"))
+
+    @property
+    def task(self) -> str:
+        return str(self.summary.get("settings", {}).get("task", "generic"))
+
+    @property
+    def params(self) -> dict:
+        """The task parameters the run used (settings.params of summary.json)."""
+        return self.summary.get("settings", {}).get("params", {})
+
+    @property
+    def arm_joints(self) -> tuple[str, ...]:
+        """The active arm's joint names, from the table's ``qd_*`` columns."""
+        return tuple(c[3:] for c in self.table.columns if c.startswith("qd_"))
+
+    @property
+    def selected_columns(self) -> list[tuple[str, str]]:
+        """``(demo_j, weight_j)`` column pairs, j = 0 .. k−1."""
+        k = 0
+        while f"demo_{k}" in self.table.columns:
+            k += 1
+        return [(f"demo_{j}", f"weight_{j}") for j in range(k)]
+
+
+def _resolve(name: str | None, run_dir: Path) -> Path | None:
+    """``name`` as given (absolute or relative to the working directory), else beside the run."""
+    if not name:
+        return None
+    p = Path(name)
+    if p.exists() or p.is_absolute():
+        return p
+    for base in (run_dir, run_dir.parent):
+        if (base / p).exists():
+            return base / p
+    return p
+
+
+def read_summary(run_dir: Path) -> dict:
+    path = run_dir / "summary.json"
+    if not path.is_file():
+        raise InputError("not an adapt output directory (no summary.json)", path=run_dir)
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SchemaError(f"unreadable summary.json ({err})", path=path) from err
+    if not isinstance(summary, dict) or summary.get("schema") != SUMMARY_SCHEMA:
+        got = summary.get("schema") if isinstance(summary, dict) else type(summary).__name__
+        raise SchemaError(f"summary schema is {got!r}, expected {SUMMARY_SCHEMA!r}", path=path)
+    if not isinstance(summary.get("metrics"), dict):
+        raise SchemaError("summary.json has no 'metrics' object", path=path)
+    return summary
+
+
+def read_table(run_dir: Path):
+    import pandas as pd
+
+    path = run_dir / "trajectory.parquet"
+    if not path.is_file():
+        raise InputError("not an adapt output directory (no trajectory.parquet)", path=run_dir)
+    try:
+        table = pd.read_parquet(path)
+    except Exception as err:  # pyarrow raises several types for a damaged file
+        raise SchemaError(f"unreadable trajectory table ({type(err).__name__}: {err})",
+                          path=path) from err
+    lacking = [c for c in _REQUIRED_COLUMNS if c not in table.columns]
+    if lacking:
+        raise SchemaError(f"trajectory table lacks column(s) {', '.join(lacking)}", path=path)
+    if len(table) < 2:
+        raise SchemaError("trajectory table has fewer than 2 samples", path=path)
+    return table
+
+
+def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
+    from headadapt_cli.index import read_index
+    from headadapt_cli.model import arm_slice
+
+    path = _resolve(summary.get("inputs", {}).get("index"), run_dir)
+    if path is None:
+        missing.append("demonstration paths not shown: summary.json names no index file")
+        return None
+    if not path.is_file():
+        missing.append(f"demonstration paths not shown: index file {path} is missing")
+        return None
+    try:
+        index = read_index(path)
+    except HeadadaptError as err:
+        missing.append(f"demonstration paths not shown: {err}")
+        return None
+    expected = summary.get("inputs", {}).get("demonstrations")
+    if expected is not None and list(index.names) != list(expected):
+        missing.append(f"demonstration paths not shown: index file {path} now holds other "
+                       "demonstrations than the run used")
+        return None
+    return index.names, index.phase, index.T_base_ee, index.T_base_head, \
+        index.q_rad[..., arm_slice(arm)]
+
+
+def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str = "head_track",
+                     what: str = "raw head track", required: bool = True
+                     ) -> RawHeadTrack | None:
+    from headadapt_cli.headtrack import HeadSampler, read_head_track
+
+    inputs = summary.get("inputs", {})
+    path = _resolve(inputs.get(key), run_dir)
+    if path is None and not required:
+        return None
+    if path is None or not path.exists():
+        missing.append(f"{what} not shown: "
+                       + (f"file {path} is missing" if path else "summary.json names none"))
+        return None
+    # a log is read with the options the run used, where summary.json records them
+    options = ({"head_topic": inputs.get("head_topic"), "head_source": inputs.get("head_source")}
+               if key == "head_track" else {"head_topic": inputs.get("truth_topic")})
+    options = {k: v for k, v in options.items() if v}
+    try:
+        track = read_head_track(path, **options)
+    except HeadadaptError as err:
+        missing.append(f"{what} not shown: {err}")
+        return None
+    settings = summary.get("settings", {})
+    sampler = HeadSampler.from_track(track, float(settings.get("alpha", 0.2)),
+                                     float(settings.get("max_gap_s", 0.5)))
+    return RawHeadTrack(source=str(path), t_s=track.t_s, T_base_head=track.T_base_head,
+                        t_filtered_s=sampler.t_s, T_base_head_filtered=sampler.T_base_head_filtered)
+
+
+def _load_kinematics(summary: dict, run_dir: Path, arm: str, table, missing: list[str]
+                     ) -> tuple[JointLimits | None, np.ndarray | None]:
+    from headadapt_cli.kinematics import ArmKinematics, camera_frame
+
+    urdf = summary.get("inputs", {}).get("urdf") or DEFAULT_URDF_NAME
+    path = None if urdf == DEFAULT_URDF_NAME else _resolve(urdf, run_dir)
+    try:
+        kin = ArmKinematics(arm, path)
+    except HeadadaptError as err:
+        missing.append(f"joint limits and wrist camera not shown: {err}")
+        return None, None
+    limits = JointLimits(tuple(kin.joint_names), np.array(kin.lower_rad),
+                         np.array(kin.upper_rad), np.array(kin.velocity_limit_rad_s))
+    T_base_cam = None
+    if summary.get("settings", {}).get("task") == "video":
+        try:
+            q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
+            T_base_cam = kin.fk_batch(q, frame=camera_frame(arm))
+        except HeadadaptError as err:
+            missing.append(f"wrist-camera image not shown: {err}")
+    return limits, T_base_cam
+
+
+def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
+    """Read one ``adapt`` output directory (see the module docstring)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError("no such run directory", path=run_dir)
+    summary = read_summary(run_dir)
+    table = read_table(run_dir)
+    arm = str(summary.get("arm", "left"))
+    missing: list[str] = []
+    demos = _load_index(summary, run_dir, arm, missing)
+    head = _load_head_track(summary, run_dir, missing)
+    truth = _load_head_track(summary, run_dir, missing, "truth", "ground-truth head track",
+                             required=False)
+    limits, T_base_cam = _load_kinematics(summary, run_dir, arm, table, missing)
+    names, phase, ee, heads, q = demos if demos is not None else (None,) * 5
+    return RunData(path=run_dir, label=label or run_dir.resolve().name, summary=summary,
+                   table=table, demo_names=names, demo_phase=phase, demo_T_base_ee=ee,
+                   demo_T_base_head=heads, demo_q_arm_rad=q, head_track=head,
+                   truth_track=truth, limits=limits, T_base_cam=T_base_cam,
+                   missing=tuple(missing))
+
+
+def run_labels(paths: list[Path]) -> list[str]:
+    """Short, distinct labels for the runs: directory names, numbered where they repeat."""
+    names = [Path(p).resolve().name or str(p) for p in paths]
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if names.count(n) == 1 else f"{n}#{seen[n]}")
+    return out
