@@ -22,27 +22,14 @@ needs a moment to catch up with the new estimate; the largest value is reported 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate
-
-
-@dataclass(frozen=True)
-class PinholeCamera:
-    """Image size [px] and intrinsics [px]."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
+from headadapt_cli.sim.kinect import CameraModel
 
 #: Baxter's hand camera at its default 640x400 mode (about 405 px focal length).
-HAND_CAMERA = PinholeCamera(640, 400, 405.0, 405.0, 320.0, 200.0)
+HAND_CAMERA = CameraModel(640, 400, 405.0, 405.0, 320.0, 200.0)
 
 
 def _point(T: np.ndarray, p_local: np.ndarray) -> np.ndarray:
