@@ -372,7 +372,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
             else:
                 v_des = np.sign(e) * np.minimum(np.abs(e) / dt, np.sqrt(2.0 * a_lim * np.abs(e)))
                 v_new = np.clip(np.clip(v_des, v - a_lim * dt, v + a_lim * dt), -v_lim, v_lim)
-            q_end = q + v_new * dt
+            q_end = np.clip(q + v_new * dt, kin.lower_rad, kin.upper_rad)
+            v_new = (q_end - q) / dt
             qs = [q + (k + 1) / len(chain) * (q_end - q) for k in range(len(chain))]
             flags |= FLAG_LAGGING
         if len(chain) > 1:

@@ -107,20 +107,17 @@ def main(argv: list[str]) -> int:
     print(f"  {out}/<task>/runs/<track>/joints.csv          Baxter joint trajectories")
     print(f"  {out}/<task>/runs/<track>/trajectory.mcap     open in Foxglove")
     print(f"  {out}/<task>/runs/<track>/summary.json, *.png  figures and metrics")
-    if report:
-        print(f"  {report}                  the report of every run")
+    print(f"  {report}                  the report of every run")
     return 0
 
 
-def _report(runs: list[str], out: Path) -> str | None:
-    """The HTML report over ``runs``, where the report module is available."""
-    try:
-        from headadapt_cli.report.build import build_report
-    except ImportError:
-        return None
-    result = build_report(runs, out, force=True)
-    page = result.get("html") if isinstance(result, dict) else None
-    return str(page or out / "index.html")
+def _report(runs: list[str], out: Path) -> str:
+    """The HTML report over ``runs``."""
+    from headadapt_cli.report.build import write_report
+
+    _log(f"report over {len(runs)} run(s)")
+    write_report(runs, out, force=True)
+    return str(out / "index.html")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 Every error a user can cause is a :class:`HeadadaptError`; the command line prints its message on
 one line and exits with ``exit_code``. Anything else is a bug and gets a traceback.
 
-Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints.
+Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 EXIT_UNREACHABLE = 3
+EXIT_CHECK_FAILED = 4
 
 
 class HeadadaptError(Exception):

@@ -34,6 +34,13 @@ def _f(x) -> float | None:
     return None if x is None or not np.isfinite(x) else round(float(x), 6)
 
 
+def hold_mask(tf: np.ndarray, d_demo_m: np.ndarray) -> np.ndarray:
+    """The hold, where the task metrics are taken: TF ≥ ``TASK_TF`` and the demonstration's task
+    distance within ``HOLD_MARGIN_M`` (or 5 % of it, if more) of its closest approach."""
+    d_min = float(np.min(d_demo_m))
+    return (tf >= TASK_TF) & (d_demo_m <= d_min + max(HOLD_MARGIN_M, 0.05 * d_min))
+
+
 def plan_times(plan, timed) -> np.ndarray:
     """The control-clock time [s] of each output sample (the head track's clock)."""
     j = np.minimum(timed.knot + 1, len(plan.t_s) - 1)
@@ -56,7 +63,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     )
     from headadapt_cli.geometry import resample_poses
     from headadapt_cli.kinematics import camera_frame
-    from headadapt_cli.taskmetrics import task_metrics
+    from headadapt_cli.taskmetrics import task_metrics, task_samples
 
     p = settings.params
     knot = timed.knot
@@ -109,11 +116,9 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     else:
         T_head_task = T_base_head
     T_base_cam = kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
-    # the hold: where the demonstration is within HOLD_MARGIN_M of its closest approach
-    d_demo = plan.d_m[knot]
-    hold = in_task & (d_demo <= d_demo.min() + max(HOLD_MARGIN_M, 0.05 * d_demo.min()))
-    tm = task_metrics(p.name, T_head_task, T_base_ee_achieved, T_base_cam, hold, p,
-                      truth is not None)
+    hold = hold_mask(tf, plan.d_m[knot])
+    samples = task_samples(p.name, T_head_task, T_base_ee_achieved, T_base_cam, p)
+    tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))
     if tm is not None:
         metrics["task_pass"] = tm["pass"]

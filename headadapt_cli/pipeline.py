@@ -71,6 +71,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
         "version": __version__,
         "inputs": {"index": str(index_path), "head_track": str(head_track_path),
                    "truth": None if truth_path is None else str(truth_path),
+                   "head_topic": head_topic, "head_source": head_source,
+                   "truth_topic": truth_topic if truth_path is not None else None,
                    "urdf": str(urdf or "example-robot-data baxter"),
                    "demonstrations": list(index.names)},
         "arm": index.arm,

@@ -22,6 +22,7 @@ needs a moment to catch up with the new estimate; the largest value is reported 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,58 +40,88 @@ def _point(T: np.ndarray, p_local: np.ndarray) -> np.ndarray:
 PASS_FRACTION = 0.95
 
 
-def _summary(values: np.ndarray, ok: np.ndarray, unit: str, target: str) -> dict:
-    within = float(np.mean(ok))
-    return {"unit": unit, "target": target, "mean": round(float(np.mean(values)), 4),
-            "p95": round(float(np.percentile(values, 95)), 4),
-            "max": round(float(np.max(values)), 4), "min": round(float(np.min(values)), 4),
-            "within_target": round(within, 4), "pass": within >= PASS_FRACTION}
+@dataclass(frozen=True)
+class TaskSample:
+    """One task figure per sample: ``values`` (M,) in ``unit``, ``ok`` (M,) where its target
+    (``target``, as text) is met."""
+
+    values: np.ndarray
+    ok: np.ndarray
+    unit: str
+    target: str
 
 
-def video_metrics(T_base_head, T_base_ee, T_base_cam, params) -> dict:
-    p_face = _point(pose_mul(pose_inv(T_base_cam), T_base_head), params.task_point_head)
+def face_in_image(T_base_head: np.ndarray, T_base_cam: np.ndarray,
+                  task_point_head_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The face centre in the wrist-camera image: u, v [px] (NaN behind the camera) and its
+    depth z [m] in the camera frame, per sample."""
+    p_face = _point(pose_mul(pose_inv(T_base_cam), T_base_head), task_point_head_m)
     z = p_face[:, 2]
     cam = HAND_CAMERA
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = cam.fx * p_face[:, 0] / z + cam.cx
-        v = cam.fy * p_face[:, 1] / z + cam.cy
+        u = np.where(z > 0, cam.fx * p_face[:, 0] / z + cam.cx, np.nan)
+        v = np.where(z > 0, cam.fy * p_face[:, 1] / z + cam.cy, np.nan)
+    return u, v, z
+
+
+def video_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
+    u, v, z = face_in_image(T_base_head, T_base_cam, params.task_point_head)
+    cam = HAND_CAMERA
     offset_px = np.where(z > 0, np.hypot(u - cam.cx, v - cam.cy), np.inf)
     pct = 100.0 * offset_px / cam.width
-    return {"face_offset_pct_width": _summary(pct, pct <= 5.0, "% of width", "<= 5"),
-            "face_offset_px": _summary(offset_px, pct <= 5.0, "px", f"<= {0.05 * cam.width:g}")}
+    ok = pct <= 5.0
+    return {"face_offset_pct_width": TaskSample(pct, ok, "% of width", "<= 5"),
+            "face_offset_px": TaskSample(offset_px, ok, "px", f"<= {0.05 * cam.width:g}")}
 
 
-def book_metrics(T_base_head, T_base_ee, T_base_cam, params) -> dict:
+def book_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
     eyes = _point(T_base_head, params.task_point_head)
     centre = _point(T_base_ee, params.task_point_ee)
     dist = np.linalg.norm(centre - eyes, axis=1)
     normal = quat_rotate(T_base_ee[:, 3:], np.array([0.0, 0.0, 1.0]))
     gaze = quat_rotate(T_base_head[:, 3:], np.array([1.0, 0.0, 0.0]))
     angle = np.degrees(np.arccos(np.clip(np.sum(-normal * gaze, axis=1), -1.0, 1.0)))
-    return {"eyes_to_book_m": _summary(dist, np.abs(dist - 0.35) <= 0.05, "m", "0.35 ± 0.05"),
-            "book_gaze_angle_deg": _summary(angle, angle <= 10.0, "deg", "<= 10")}
+    return {"eyes_to_book_m": TaskSample(dist, np.abs(dist - 0.35) <= 0.05, "m", "0.35 ± 0.05"),
+            "book_gaze_angle_deg": TaskSample(angle, angle <= 10.0, "deg", "<= 10")}
 
 
-def bottle_metrics(T_base_head, T_base_ee, T_base_cam, params) -> dict:
+def bottle_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
     mouth = _point(T_base_head, params.task_point_head)
     tip = _point(T_base_ee, params.task_point_ee)
     dist = np.linalg.norm(tip - mouth, axis=1)
-    return {"bottle_to_mouth_m": _summary(dist, dist <= 0.02, "m", "<= 0.02")}
+    return {"bottle_to_mouth_m": TaskSample(dist, dist <= 0.02, "m", "<= 0.02")}
 
 
-TASK_METRICS: dict[str, Callable[..., dict]] = {
-    "video": video_metrics, "book": book_metrics, "bottle": bottle_metrics}
+#: task -> its figures per sample (head, tool and wrist-camera poses (M, 7) in ``base``)
+TASK_SAMPLES: dict[str, Callable[..., dict[str, TaskSample]]] = {
+    "video": video_samples, "book": book_samples, "bottle": bottle_samples}
 
 
-def task_metrics(task: str, T_base_head: np.ndarray, T_base_ee: np.ndarray,
-                 T_base_cam: np.ndarray, in_task: np.ndarray, params, truth: bool) -> dict | None:
-    """The metrics of ``task`` over the samples ``in_task`` (None for a task without metrics)."""
-    fn = TASK_METRICS.get(task)
-    if fn is None:
+def task_samples(task: str, T_base_head: np.ndarray, T_base_ee: np.ndarray,
+                 T_base_cam: np.ndarray, params) -> dict[str, TaskSample] | None:
+    """The figures of ``task`` at every sample (None for a task without its own metrics)."""
+    fn = TASK_SAMPLES.get(task)
+    return None if fn is None else fn(T_base_head, T_base_ee, T_base_cam, params)
+
+
+def _summary(s: TaskSample) -> dict:
+    within = float(np.mean(s.ok))
+    v = s.values
+    return {"unit": s.unit, "target": s.target, "mean": round(float(np.mean(v)), 4),
+            "p95": round(float(np.percentile(v, 95)), 4),
+            "max": round(float(np.max(v)), 4), "min": round(float(np.min(v)), 4),
+            "within_target": round(within, 4), "pass": within >= PASS_FRACTION}
+
+
+def task_metrics(task: str, samples: dict[str, TaskSample] | None, in_hold: np.ndarray,
+                 truth: bool) -> dict | None:
+    """The summary of ``samples`` (from :func:`task_samples`) over the hold ``in_hold``."""
+    if samples is None:
         return None
-    if not np.any(in_task):
-        return {"task": task, "pass": False, "reason": "the run never reached TF >= 0.99",
-                "head": "truth" if truth else "used"}
-    m = fn(T_base_head[in_task], T_base_ee[in_task], T_base_cam[in_task], params)
-    return {"task": task, "head": "truth" if truth else "used",
-            "pass": all(v["pass"] for v in m.values()), **m}
+    head = "truth" if truth else "used"
+    if not np.any(in_hold):
+        return {"task": task, "pass": False, "reason": "the run never reached its hold",
+                "head": head}
+    m = {name: _summary(TaskSample(s.values[in_hold], s.ok[in_hold], s.unit, s.target))
+         for name, s in samples.items()}
+    return {"task": task, "head": head, "pass": all(v["pass"] for v in m.values()), **m}

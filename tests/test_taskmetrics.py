@@ -4,7 +4,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from headadapt_cli.geometry import pose_mul
-from headadapt_cli.taskmetrics import HAND_CAMERA, task_metrics
+from headadapt_cli.taskmetrics import HAND_CAMERA, task_metrics, task_samples
 from headadapt_cli.tasks import task_params
 
 HEAD = np.array([[1.0, 0.3, 0.4, *Rotation.from_euler("z", 180, degrees=True).as_quat()]])
@@ -26,7 +26,8 @@ def tool_facing_head(params, distance, tilt_deg=0.0, lateral=0.0):
 def run(task, tool):
     p = task_params(task)
     cam = pose_mul(tool, np.array([*p.task_point_ee_m, 0, 0, 0, 1.0]))
-    return task_metrics(task, HEAD, tool, cam, np.array([True]), p, truth=True)
+    samples = task_samples(task, HEAD, tool, cam, p)
+    return task_metrics(task, samples, np.array([True]), truth=True)
 
 
 def test_book_at_reading_distance_passes_and_tilted_book_fails():

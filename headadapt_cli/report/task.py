@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate
+from headadapt_cli.geometry import quat_rotate
 
 TASK_COLUMN_PREFIX = "task_"
 _UNITS = {"m": "m", "mm": "mm", "cm": "cm", "deg": "deg", "px": "px", "pct": "%", "s": "s"}
@@ -81,13 +81,11 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def task_hold(table) -> np.ndarray:
-    """(M,) the samples the task metrics are taken over, as ``adapt`` chose them: TF ≥
-    ``metrics.TASK_TF`` and the demonstration's task distance ``d`` within
-    ``metrics.HOLD_MARGIN_M`` of its closest approach."""
-    from headadapt_cli.metrics import HOLD_MARGIN_M, TASK_TF
+    """(M,) the samples the task metrics are taken over, as ``adapt`` chose them
+    (:func:`headadapt_cli.metrics.hold_mask`)."""
+    from headadapt_cli.metrics import hold_mask
 
-    d = table["d_m"].to_numpy()
-    return (table["tf"].to_numpy() >= TASK_TF) & (d <= d.min() + HOLD_MARGIN_M)
+    return hold_mask(table["tf"].to_numpy(), table["d_m"].to_numpy())
 
 
 def plan_time_s(table) -> np.ndarray:
@@ -141,74 +139,84 @@ def geometric_series(table, task_point_ee_m, task_point_head_m,
                        "deg", t, _angle_deg(z_tool, line), "geometry", "angle")]
 
 
+def _task_params(run):
+    """The run's TaskParams, from its summary (defaults where it says nothing)."""
+    import dataclasses
+
+    from headadapt_cli.tasks import TaskParams
+
+    names = {f.name for f in dataclasses.fields(TaskParams)}
+    given = {k: tuple(v) if isinstance(v, list) else v for k, v in run.params.items()
+             if k in names}
+    return TaskParams(**{"name": run.task, **given})
+
+
 def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
     """The face centre projected into the wrist camera (``video``), or None without FK."""
-    from headadapt_cli.taskmetrics import HAND_CAMERA
+    from headadapt_cli import taskmetrics
 
     if run.T_base_cam is None:
         return None
-    cam = HAND_CAMERA
-    p = _point(pose_mul(pose_inv(run.T_base_cam), T_base_head),
-               run.params.get("task_point_head_m", (0.0, 0.0, 0.0)))
-    z = p[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.where(z > 0, cam.fx * p[:, 0] / z + cam.cx, np.nan)
-        v = np.where(z > 0, cam.fy * p[:, 1] / z + cam.cy, np.nan)
+    cam = taskmetrics.HAND_CAMERA
+    u, v, _ = taskmetrics.face_in_image(T_base_head, run.T_base_cam,
+                                        _task_params(run).task_point_head)
     return ImagePath(run.table["t_s"].to_numpy(), u, v, cam.width, cam.height, cam.cx, cam.cy,
                      0.05 * cam.width)
 
 
-def video_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
-    img = face_in_image(run, T_base_head)
-    if img is None:
+#: per figure of :mod:`headadapt_cli.taskmetrics`: label, axis label, target band
+_FIGURES = {
+    "face_offset_pct_width": ("face-centre offset from the image centre", "offset", (0.0, 5.0)),
+    "face_offset_px": ("face-centre offset from the image centre", "offset", None),
+    "eyes_to_book_m": ("distance from the eyes to the book centre", "distance", (0.30, 0.40)),
+    "book_gaze_angle_deg": ("angle between the book normal and the reversed gaze", "angle",
+                            (0.0, 10.0)),
+    "bottle_to_mouth_m": ("distance from the bottle's mouth to the person's mouth", "distance",
+                          (0.0, 0.02)),
+}
+
+
+def engine_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
+    """The task's figures per sample, computed by :func:`headadapt_cli.taskmetrics.task_samples`
+    (the definitions the summary's ``task_metrics`` come from)."""
+    from headadapt_cli.taskmetrics import HAND_CAMERA, task_samples
+
+    if run.task == "video" and run.T_base_cam is None:
         return []
-    off = np.hypot(img.u_px - img.cx_px, img.v_px - img.cy_px)
-    # behind the camera (NaN): a gap in the plot; the summary counts it as an infinite offset
-    return [TaskSeries("face-centre offset from the image centre", "% of width", img.t_s,
-                       100.0 * off / img.width_px, "task", "offset", "face_offset_pct_width",
-                       (0.0, 5.0)),
-            TaskSeries("face-centre offset from the image centre", "px", img.t_s, off, "task",
-                       "offset", "face_offset_px", (0.0, img.target_radius_px))]
+    cam = run.T_base_cam if run.T_base_cam is not None else _poses(run.table, "ee")
+    samples = task_samples(run.task, T_base_head, _poses(run.table, "ee"), cam,
+                           _task_params(run))
+    if samples is None:
+        return []
+    t = run.table["t_s"].to_numpy()
+    out = []
+    for key, s in samples.items():
+        label, short, target = _FIGURES.get(key, (key.replace("_", " "), "", None))
+        if key == "face_offset_px":
+            target = (0.0, 0.05 * HAND_CAMERA.width)
+        values = np.where(np.isfinite(s.values), s.values, np.nan)  # behind the camera: a gap
+        out.append(TaskSeries(label, s.unit, t, values, "task", short, key, target))
+    return out
 
 
-def book_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
-    tb, p = run.table, run.params
-    ee = _poses(tb, "ee")
-    eyes = _point(T_base_head, p.get("task_point_head_m", (0.0, 0.0, 0.0)))
-    centre = _point(ee, p.get("task_point_ee_m", (0.0, 0.0, 0.0)))
-    normal = quat_rotate(ee[:, 3:], _Z)
-    gaze = quat_rotate(T_base_head[:, 3:], np.array([1.0, 0.0, 0.0]))
-    t = tb["t_s"].to_numpy()
-    return [TaskSeries("distance from the eyes to the book centre", "m", t,
-                       np.linalg.norm(centre - eyes, axis=1), "task", "distance",
-                       "eyes_to_book_m", (0.30, 0.40)),
-            TaskSeries("angle between the book normal and the reversed gaze", "deg", t,
-                       _angle_deg(normal, -gaze), "task", "angle", "book_gaze_angle_deg",
-                       (0.0, 10.0))]
-
-
-def bottle_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
-    tb, p = run.table, run.params
-    ee = _poses(tb, "ee")
-    mouth = _point(T_base_head, p.get("task_point_head_m", (0.0, 0.0, 0.0)))
-    tip = _point(ee, p.get("task_point_ee_m", (0.0, 0.0, 0.0)))
-    t = tb["t_s"].to_numpy()
-    return [TaskSeries("distance from the bottle's mouth to the person's mouth", "m", t,
-                       np.linalg.norm(tip - mouth, axis=1), "task", "distance",
-                       "bottle_to_mouth_m", (0.0, 0.02)),
-            TaskSeries("angle between the bottle axis (tool z) and the line to the mouth", "deg",
-                       t, _angle_deg(quat_rotate(ee[:, 3:], _Z), mouth - tip), "task", "angle")]
-
-
-#: task name -> per-sample series of that task's metric
-TASK_SERIES = {"video": video_series, "book": book_series, "bottle": bottle_series}
+def bottle_angle_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
+    """The bottle axis (tool z) against the line to the mouth [deg] (a report-only figure)."""
+    p = _task_params(run)
+    ee = _poses(run.table, "ee")
+    mouth = _point(T_base_head, p.task_point_head)
+    tip = _point(ee, p.task_point_ee)
+    return [TaskSeries("angle between the bottle axis (tool z) and the line to the mouth", "deg",
+                       run.table["t_s"].to_numpy(),
+                       _angle_deg(quat_rotate(ee[:, 3:], _Z), mouth - tip), "task", "angle")]
 
 
 def task_series(run) -> list[TaskSeries]:
     """The task figures of ``run`` (a RunData): its task columns, then its task's series (the
     geometric ones for a task without its own, or a video run without the wrist camera)."""
     head, _ = task_head(run)
-    own = TASK_SERIES.get(run.task, lambda r, h: [])(run, head)
+    own = engine_series(run, head)
+    if run.task == "bottle":
+        own += bottle_angle_series(run, head)
     p = run.params
     if not own:
         own = geometric_series(run.table, p.get("task_point_ee_m", (0.0, 0.0, 0.0)),
