@@ -81,16 +81,22 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def task_hold(table) -> np.ndarray:
-    """(M,) the samples the task metrics are taken over, as ``adapt`` chose them
-    (:func:`headadapt_cli.metrics.hold_mask`)."""
+    """(M,) the samples the task metrics are taken over, as ``adapt`` chose them (``in_hold``;
+    for older runs :func:`headadapt_cli.metrics.hold_mask` of TF and d)."""
     from headadapt_cli.metrics import hold_mask
 
+    if "in_hold" in table.columns:
+        return table["in_hold"].to_numpy(dtype=bool)
     return hold_mask(table["tf"].to_numpy(), table["d_m"].to_numpy())
 
 
 def plan_time_s(table) -> np.ndarray:
-    """The control-clock (head track) time [s] of each output sample, from the knots."""
+    """The control-clock (head track) time [s] of each output sample (``t_track_s``; for runs
+    written before that column, interpolated between the control steps)."""
     from headadapt_cli.report.plots import knot_rows
+
+    if "t_track_s" in table.columns:
+        return table["t_track_s"].to_numpy()
 
     rows = knot_rows(table)
     return np.interp(table["t_s"].to_numpy(), table["t_s"].to_numpy()[rows],
