@@ -112,14 +112,14 @@ class _Lookahead:
     its full advance; a batch is dropped as soon as a step deviates (a phase hold, another
     choice of demonstration). Batches grow while they hold and shrink after a miss."""
 
-    def __init__(self, index, sampler, params, dt, ds, max_steps, largest=256):
-        self.args = (index, sampler, params, dt, ds, max_steps)
+    def __init__(self, index, heads, params, ds, max_steps, largest=256):
+        self.args = (index, heads, params, ds, max_steps)
         self.start, self.s0, self.current, self.batch = 0, -1.0, None, []
         self.size, self.largest = 16, largest
 
     def get(self, n: int, s: float, current: int | None) -> tuple[Waypoint, float]:
         """The waypoint of step ``n`` with full advance from phase ``s``, and its phase."""
-        index, sampler, params, dt, ds, max_steps = self.args
+        index, heads, params, ds, max_steps = self.args
         k = n - self.start
         if not (0 <= k < len(self.batch) and self._phase_before(k) == s
                 and self._current(k) == current):
@@ -127,8 +127,7 @@ class _Lookahead:
                 self.size = max(4, self.size // 4)
             m = np.arange(n, min(n + self.size, max_steps + 1))
             self.phases = np.minimum(1.0, s + (m - n + 1) * ds)
-            heads, _ = sampler.at(m * dt)
-            self.batch = waypoints_at(index, self.phases, heads, params, current)
+            self.batch = waypoints_at(index, self.phases, heads[m], params, current)
             self.start, self.s0, self.current, k = n, s, current, 0
             self.size = min(self.largest, self.size * 2)
         return self.batch[k], float(self.phases[k])
@@ -252,7 +251,7 @@ def accel_limits(v_max_rad_s: np.ndarray, accel_rad_s2: float) -> np.ndarray:
 
 def _violation(v_new: np.ndarray, v: np.ndarray, v_lim: np.ndarray, dv_lim: np.ndarray) -> float:
     """Largest ratio of a joint's velocity or velocity change to its limit (≤ 1: feasible)."""
-    return float(max(np.max(np.abs(v_new) / v_lim), np.max(np.abs(v_new - v) / dv_lim)))
+    return float(np.maximum(np.abs(v_new) / v_lim, np.abs(v_new - v) / dv_lim).max())
 
 
 def _feasible_fraction(v0: np.ndarray, v1: np.ndarray, v: np.ndarray, v_lim: np.ndarray,
@@ -293,8 +292,9 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     track_tol = {**tol, "posture_step_rad": POSTURE_STEP_RAD}
     K = _Knots()
 
-    head, age = sampler.at(0.0)
-    wp = waypoint_at(index, 0.0, head[0], p)
+    # the head the robot sees at every control step, and how old that sample is [s]
+    heads, ages = sampler.at(np.arange(max_steps + 1) * dt)
+    wp = waypoint_at(index, 0.0, heads[0], p)
     ik = kin.solve(wp.T_base_ee_target, wp.q_posture_rad, wp.q_posture_rad, **tol)
     if not ik.ok:
         cold = kin.solve_cold(wp.T_base_ee_target, **tol)
@@ -308,18 +308,17 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
               flags=flags | (0 if ik_res.ok else FLAG_UNREACHABLE), pos_err=ik_res.pos_err_m,
               rot_err=ik_res.rot_err_rad, grip=wp.gripper_pct, inserted=inserted)
 
-    stale = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
-    record(0.0, s, q, wp, head[0], ik, stale, 0)
-    ahead = _Lookahead(index, sampler, p, dt, ds, max_steps)
+    stale = FLAG_HEAD_STALE if ages[0] > settings.max_gap_s else 0
+    record(0.0, s, q, wp, heads[0], ik, stale, 0)
+    ahead = _Lookahead(index, heads, p, ds, max_steps)
     ctx = _StepContext(index, p, kin, track_tol, ds, dt)
     held = 0
     current = int(wp.ids[0])
     completed = False
     for n in range(1, max_steps + 1):
         t = n * dt
-        head, age = sampler.at(t)
-        h = head[0]
-        flags = FLAG_HEAD_STALE if age[0] > settings.max_gap_s else 0
+        h = heads[n]
+        flags = FLAG_HEAD_STALE if ages[n] > settings.max_gap_s else 0
 
         state = _StepState(s=s, T_base_head=h, current=current, prev_target=prev_target, q=q)
 
