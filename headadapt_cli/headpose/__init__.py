@@ -1,0 +1,26 @@
+"""Head pose from Kinect depth frames with random regression forests (Fanelli et al., 2013).
+
+Modules: :mod:`.features` (range integral images, rectangle tests), :mod:`.forest` (node
+arrays, vectorised evaluation), :mod:`.train` (growing trees), :mod:`.trainset` /
+:mod:`.scenes` (training frames rendered by the simulator), :mod:`.meanshift` (vote
+clustering), :mod:`.refine` (template fit), :mod:`.estimate` (one frame), :mod:`.stream` (a
+stream of frames), :mod:`.logtrack` (a recorded log), :mod:`.biwi` (the Biwi database layout),
+:mod:`.modelio` (the model file), :mod:`.training` / :mod:`.validate` (making and measuring a
+model).
+
+Typical use::
+
+    from headadapt_cli.headpose import estimate_stream
+    for sample in estimate_stream(frames):          # (t_ns, frame_id, depth, K) tuples
+        if sample.found:
+            use(sample.T_cam_head)
+"""
+
+from headadapt_cli.headpose.estimate import EstimatorParams, HeadPoseEstimate, estimate_frame
+from headadapt_cli.headpose.features import Intrinsics
+from headadapt_cli.headpose.modelio import HeadPoseModel, default_model_path, load_model
+from headadapt_cli.headpose.stream import HeadPoseSample, estimate_stream
+
+__all__ = ["EstimatorParams", "HeadPoseEstimate", "HeadPoseModel", "HeadPoseSample",
+           "Intrinsics", "default_model_path", "estimate_frame", "estimate_stream",
+           "load_model"]

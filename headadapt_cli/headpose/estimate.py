@@ -1,0 +1,186 @@
+"""Head pose of one depth frame: a coarse pass finds the head, a dense pass votes for its pose.
+
+1. The frame becomes a range integral image (:mod:`.features`); cells with depth in the
+   foreground range can centre a patch.
+2. Coarse pass: patches on a grid of ``coarse_stride`` cells go down the first ``coarse_trees``
+   trees; patches whose leaves say "head" (mean ``p_head ≥ coarse_p``) vote for a head centre and
+   the densest vote cluster (mean shift) is the head candidate.
+3. Dense pass: patches every ``fine_stride_m`` (metric, at the candidate's depth) within
+   ``roi_m`` of the candidate go down every tree. Leaves with ``p_head ≥ vote_p`` and small
+   spreads (``max_var_offset_m2``, ``max_var_rot_rad2``) vote; mean shift (``ms_radius_m``) from
+   the candidate gives the head centre, the votes within ``ms_radius_m`` of it give the rotation
+   (mean of their quaternions). Fewer than ``min_votes`` votes: no pose.
+4. Refinement (when the model has a template): the depth points within ``refine_radius_m`` of
+   the voted centre are aligned to the template (:mod:`.refine`); the refined pose replaces the
+   voted one when the fit is good (RMS ≤ ``refine_max_rms_m``) and stays near it
+   (``refine_max_step_m``, ``refine_max_turn_deg``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix, rotation_distance
+from headadapt_cli.headpose.features import (
+    Intrinsics,
+    PatchGeometry,
+    RangeImage,
+    foreground,
+    prepare,
+)
+from headadapt_cli.headpose.forest import Forest
+from headadapt_cli.headpose.frames import absolute_rotation, los_rotate, rotvec_to_quat
+from headadapt_cli.headpose.meanshift import densest_seed, mean_shift
+
+if TYPE_CHECKING:
+    from headadapt_cli.headpose.modelio import HeadPoseModel
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Test-time settings of :func:`estimate_frame` (module docstring)."""
+
+    coarse_stride: int = 4
+    coarse_trees: int = 3
+    coarse_p: float = 0.6
+    fine_stride_m: float = 0.01
+    roi_m: float = 0.16
+    vote_p: float = 0.9
+    max_var_offset_m2: float = 0.0015
+    max_var_rot_rad2: float = 0.05
+    ms_radius_m: float = 0.03
+    min_votes: int = 40
+    refine_radius_m: float = 0.13
+    refine_max_rms_m: float = 0.006
+    refine_max_step_m: float = 0.05
+    refine_max_turn_deg: float = 35.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class HeadPoseEstimate:
+    """Result for one frame: ``T_cam_head`` (7,) or ``None`` with ``reason``; ``n_votes`` in the
+    winning cluster, ``confidence`` in [0, 1] (votes over ``4·min_votes``, capped);
+    ``T_cam_head_forest`` the voted pose before refinement; ``refined`` whether refinement was
+    accepted, with its RMS residual ``fit_rms_m`` [m] and head ``scale``."""
+
+    T_cam_head: NDArray[np.float64] | None
+    n_votes: int
+    confidence: float
+    reason: str | None = None
+    T_cam_head_forest: NDArray[np.float64] | None = None
+    refined: bool = False
+    fit_rms_m: float = float("nan")
+    scale: float = float("nan")
+
+    @property
+    def found(self) -> bool:
+        return self.T_cam_head is not None
+
+
+def _none(reason: str, n_votes: int = 0) -> HeadPoseEstimate:
+    return HeadPoseEstimate(None, n_votes, 0.0, reason)
+
+
+def _votes(forest: Forest, ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry,
+           trees: NDArray | None, p_min: float, max_var_off: float, max_var_rot: float):
+    """Votes (centres (N, 3) [m], leaf ids (N,)) of the patches at cells ``(v, u)``."""
+    z = ri.z_m[v, u]
+    unit = geom.unit_px(ri.fx, z)
+    leaves = forest.apply(ri, u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5, unit,
+                          trees)
+    keep = ((forest.p_head[leaves] >= p_min) & (forest.var_offset_m2[leaves] <= max_var_off)
+            & (forest.var_rot_rad2[leaves] <= max_var_rot))
+    pi, ti = np.nonzero(keep)
+    lf = leaves[pi, ti]
+    pts = ri.points(v[pi], u[pi])
+    centres = pts + los_rotate(pts, forest.offset_m[lf])
+    return centres, lf, leaves
+
+
+def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> HeadPoseEstimate:
+    """Head pose ``T_cam_head`` in the depth image's optical frame, or no pose with a reason.
+
+    ``depth`` (H, W) float metres (NaN or 0 = no return) or uint16 millimetres (0 = none).
+    """
+    forest, geom, params = model.forest, model.geometry, model.estimator
+    ri = prepare(depth, intr)
+    fg = foreground(ri, geom)
+    s = params.coarse_stride
+    cv, cu = np.nonzero(fg[::s, ::s])
+    if cv.size == 0:
+        return _none(f"no valid depth between {geom.z_min_m:g} and {geom.z_max_m:g} m")
+    cv, cu = cv * s, cu * s
+    trees = np.arange(min(params.coarse_trees, forest.n_trees))
+    centres, _, _ = _votes(forest, ri, cv, cu, geom, trees, params.coarse_p,
+                           params.max_var_offset_m2 * 4, np.inf)
+    if len(centres) < 3:
+        return _none("no head-like surface in the depth image")
+    seed = densest_seed(centres, params.ms_radius_m * 2)
+    c1, _ = mean_shift(centres, seed, params.roi_m / 2)
+    z1 = float(c1[2])
+    if z1 <= 0.05:
+        return _none("no head-like surface in the depth image")
+    # dense pass around the candidate
+    step = max(1, int(round(ri.fx * params.fine_stride_m / z1)))
+    uc1, vc1 = c1[0] / z1 * ri.fx + ri.cx, c1[1] / z1 * ri.fy + ri.cy
+    rad = ri.fx * params.roi_m / z1
+    u0, u1 = max(int(uc1 - rad), 0), min(int(uc1 + rad) + 1, ri.width)
+    v0, v1 = max(int(vc1 - rad), 0), min(int(vc1 + rad) + 1, ri.height)
+    if u0 >= u1 or v0 >= v1:
+        return _none("head candidate outside the image")
+    fv, fu = np.nonzero(fg[v0:v1:step, u0:u1:step])
+    fv, fu = fv * step + v0, fu * step + u0
+    pts = ri.points(fv, fu)
+    near = ((pts - c1) ** 2).sum(1) < params.roi_m ** 2
+    fv, fu = fv[near], fu[near]
+    if fv.size == 0:
+        return _none("no depth around the head candidate")
+    centres, lf, _ = _votes(forest, ri, fv, fu, geom, None, params.vote_p,
+                            params.max_var_offset_m2, params.max_var_rot_rad2)
+    if len(centres) < params.min_votes:
+        return _none(f"too few head votes ({len(centres)} < {params.min_votes})", len(centres))
+    c, inside = mean_shift(centres, c1, params.ms_radius_m)
+    n = int(inside.sum())
+    if n < params.min_votes:
+        return _none(f"too few head votes in the cluster ({n} < {params.min_votes})", n)
+    q = rotvec_to_quat(forest.rotvec[lf[inside]].astype(float)).mean(0)
+    R = absolute_rotation(c, quat_to_matrix(q / np.linalg.norm(q)))
+    T_forest = np.concatenate([c, matrix_to_quat(R)])
+    conf = float(min(1.0, n / (4.0 * params.min_votes)))
+    if model.refine is None or model.template is None:
+        return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
+    return _refined(model, ri, fg, c, R, T_forest, n, conf)
+
+
+def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
+             T_forest: NDArray, n: int, conf: float) -> HeadPoseEstimate:
+    """The voted pose refined on the template when the fit is good and near (step 4)."""
+    from headadapt_cli.headpose.refine import refine_pose
+
+    params = model.estimator
+    z = float(c[2])
+    rad = ri.fx * params.refine_radius_m / z
+    uc, vc = c[0] / z * ri.fx + ri.cx, c[1] / z * ri.fy + ri.cy
+    u0, u1 = max(int(uc - rad), 0), min(int(uc + rad) + 1, ri.width)
+    v0, v1 = max(int(vc - rad), 0), min(int(vc + rad) + 1, ri.height)
+    box = fg[v0:v1, u0:u1]
+    rv, ru = np.nonzero(box)
+    pts = ri.points(rv + v0, ru + u0)
+    pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
+    if len(pts) < 50:
+        return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
+    res = refine_pose(model.template, pts, R, c, model.refine)
+    step = float(np.linalg.norm(res.T_cam_head[:3] - c))
+    turn = float(np.degrees(rotation_distance(res.T_cam_head[3:], T_forest[3:])))
+    ok = (res.rms_m <= params.refine_max_rms_m and step <= params.refine_max_step_m
+          and turn <= params.refine_max_turn_deg)
+    return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
+                            T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
+                            scale=res.scale)

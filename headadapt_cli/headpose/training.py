@@ -1,0 +1,116 @@
+"""Training a head-pose model end to end: rendered (and Biwi) frames → patches → forest →
+template → validation figures, all recorded in the model.
+
+Reproducible from ``TrainingConfig`` alone: training frames come from ``seed``, the validation
+frames from ``seed + VALIDATION_SEED_OFFSET`` (other subject shapes, never used in training).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+from headadapt_cli.headpose.estimate import EstimatorParams
+from headadapt_cli.headpose.features import PatchGeometry
+from headadapt_cli.headpose.modelio import HeadPoseModel
+from headadapt_cli.headpose.refine import RefineParams, simulator_template
+from headadapt_cli.headpose.scenes import PoseRanges
+from headadapt_cli.headpose.train import TrainParams, train_forest
+from headadapt_cli.headpose.trainset import (
+    FrameSpec,
+    PatchSampling,
+    biwi_frames,
+    build_training_patches,
+    render_frames,
+)
+
+VALIDATION_SEED_OFFSET = 1000
+#: Training poses extend a little beyond the measured range, so that its edges are covered.
+TRAINING_RANGES = PoseRanges(yaw_deg=85.0, pitch_deg=70.0, roll_deg=40.0, z_min_m=0.55,
+                             z_max_m=1.6, border=0.12)
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Everything that decides a trained model (see the module docstring)."""
+
+    n_frames: int = 12000
+    seed: int = 1
+    n_subjects: int = 1200
+    occlusion_prob: float = 0.15
+    empty_fraction: float = 0.04
+    ranges: PoseRanges = TRAINING_RANGES
+    sampling: PatchSampling = PatchSampling()
+    geometry: PatchGeometry = PatchGeometry()
+    forest: TrainParams = TrainParams()
+    estimator: EstimatorParams = EstimatorParams()
+    refine: RefineParams | None = field(default_factory=RefineParams)
+    n_val_frames: int = 40
+    val_empty_fraction: float = 0.1
+    biwi: str | None = None
+    biwi_step: int = 10
+
+    def training_spec(self) -> FrameSpec:
+        return FrameSpec(self.n_frames, self.seed, n_subjects=self.n_subjects,
+                         ranges=self.ranges, occlusion_prob=self.occlusion_prob,
+                         empty_fraction=self.empty_fraction)
+
+    def validation_spec(self) -> FrameSpec:
+        """Validation frames: the measured ranges (:class:`PoseRanges` defaults), new subjects."""
+        return FrameSpec(self.n_val_frames, self.seed + VALIDATION_SEED_OFFSET,
+                         n_subjects=max(self.n_val_frames, 1),
+                         empty_fraction=self.val_empty_fraction)
+
+
+def train_model(config: TrainingConfig, command: str,
+                progress: Callable[[str, float], None] | None = None) -> HeadPoseModel:
+    """Train, validate and describe a model; ``progress(stage, fraction)``."""
+    from headadapt_cli.headpose.validate import evaluate
+
+    def report(stage: str, fraction: float) -> None:
+        if progress is not None:
+            progress(stage, fraction)
+
+    t0 = time.perf_counter()
+    spec = config.training_spec()
+    frames = render_frames(spec)
+    n_total = spec.n_frames
+    if config.biwi:
+        frames = itertools.chain(frames, biwi_frames(config.biwi, config.biwi_step))
+    tp = build_training_patches(frames, config.seed, config.geometry, config.sampling,
+                                n_total, lambda i, n: report("frames", i / max(n, 1)))
+    t_frames = time.perf_counter() - t0
+    forest = train_forest(tp, config.forest, config.seed,
+                          lambda i, n: report("trees", i / n))
+    t_forest = time.perf_counter() - t0 - t_frames
+    template = simulator_template() if config.refine is not None else None
+    model = HeadPoseModel(forest, config.geometry, config.estimator, template, config.refine)
+    vspec = config.validation_spec()
+    figures, _ = evaluate(model, render_frames(vspec),
+                          progress=lambda i: report("validation", i / max(vspec.n_frames, 1)))
+    training = {
+        "command": command,
+        "seed": config.seed,
+        "config": _jsonable(asdict(config)),
+        "validation": {"seed": vspec.seed, "n_frames": vspec.n_frames,
+                       "n_subjects": vspec.n_subjects, "empty_fraction": vspec.empty_fraction,
+                       "ranges": asdict(vspec.ranges), "figures": figures.to_dict()},
+        "n_patches": tp.n, "n_head_patches": int(tp.is_head.sum()),
+        "n_training_frames": int(tp.info["n_frames"]),
+        "n_nodes": forest.n_nodes,
+        "seconds": {"frames": round(t_frames, 1), "forest": round(t_forest, 1),
+                    "total": round(time.perf_counter() - t0, 1)},
+        "template": "simulator average subject" if template is not None else None,
+    }
+    return HeadPoseModel(forest, config.geometry, config.estimator, template, config.refine,
+                         training)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x

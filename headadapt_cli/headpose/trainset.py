@@ -1,0 +1,197 @@
+"""Training and validation frames rendered by the simulator, and the patches cut from them.
+
+Frame ``i`` of a set is rendered from ``default_rng([seed, i])`` with subject ``i mod n_subjects``
+of ``subject_shapes(n_subjects, seed)``, so a set is reproducible from its seed and any frame can
+be regenerated alone. A fraction ``empty_fraction`` of the frames has no person in view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from headadapt_cli.headpose.features import (
+    Intrinsics,
+    PatchGeometry,
+    RangeImage,
+    foreground,
+    prepare,
+    rect_feature_grid,
+)
+from headadapt_cli.headpose.frames import los_rotate, matrix_to_rotvec, relative_rotation
+from headadapt_cli.headpose.scenes import PoseRanges, empty_scene, sample_head_pose, scene_for_head
+from headadapt_cli.headpose.train import TrainingPatches, random_rects
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """How a set of rendered frames is drawn (everything a set's seed does not fix)."""
+
+    n_frames: int
+    seed: int
+    n_subjects: int = 200
+    width: int = 640
+    height: int = 480
+    ranges: PoseRanges = PoseRanges()
+    occlusion_prob: float = 0.0
+    empty_fraction: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class LabelledFrame:
+    """One rendered frame: depth [m] (NaN = no return), per-pixel label, intrinsics and the true
+    ``T_cam_head`` (7,) (``None`` when no person is in view)."""
+
+    index: int
+    depth_m: NDArray[np.float32]
+    label: NDArray[np.uint8]
+    intrinsics: Intrinsics
+    T_cam_head: NDArray[np.float64] | None
+    occluded: bool
+
+
+def render_frames(spec: FrameSpec, indices: range | None = None) -> Iterator[LabelledFrame]:
+    """The frames of ``spec`` (or those in ``indices``), rendered one at a time."""
+    from headadapt_cli.sim.kinect import CameraModel
+    from headadapt_cli.sim.person import subject_shapes
+    from headadapt_cli.sim.render import render_depth
+
+    camera = CameraModel.kinect_depth(spec.width, spec.height)
+    intr = Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy)
+    subjects = subject_shapes(spec.n_subjects, spec.seed)
+    n_empty = int(round(spec.empty_fraction * spec.n_frames))
+    for i in indices if indices is not None else range(spec.n_frames):
+        rng = np.random.default_rng([int(spec.seed), i])
+        subject = subjects[i % spec.n_subjects]
+        # the empty frames are spread evenly through the set
+        empty = n_empty > 0 and ((i * n_empty) // spec.n_frames
+                                 != ((i + 1) * n_empty) // spec.n_frames)
+        if empty:
+            scene, T = empty_scene(rng, subject, camera)
+        else:
+            T = sample_head_pose(rng, camera, spec.ranges)
+            scene = scene_for_head(rng, subject, T, occlusion_prob=spec.occlusion_prob)
+        fr = render_depth(camera, scene, T, rng=rng)
+        yield LabelledFrame(i, fr.depth_m, fr.label, intr, None if empty else T,
+                            bool(scene.occluders) and not empty)
+
+
+@dataclass(frozen=True)
+class PatchSampling:
+    """Patches cut from each training frame: ``n_head`` centred on the head (within
+    ``head_max_m`` of its centre: cells that mix the head with the background behind are left
+    out), ``n_near`` off the
+    head within ``near_m`` of its centre, ``n_far`` anywhere else on the foreground (frames
+    without a person give ``n_near + n_far``); features over a pool of ``n_pool`` random
+    rectangle pairs of at most ``rect_max_units`` a side (``centre_fraction`` of them compare
+    with the centre cell)."""
+
+    n_head: int = 12
+    n_near: int = 5
+    n_far: int = 5
+    near_m: float = 0.35
+    head_max_m: float = 0.16
+    n_pool: int = 2000
+    rect_max_units: int = 12
+    centre_fraction: float = 0.2
+
+
+def frame_patches(ri: RangeImage, label: NDArray[np.uint8], T_cam_head: NDArray | None,
+                  geom: PatchGeometry, sampling: PatchSampling,
+                  rng: np.random.Generator) -> dict[str, NDArray]:
+    """Patch centres ``v, u`` [cells] of one frame, whether on the head, and their targets."""
+    lab = label[0:2 * ri.height:2, 0:2 * ri.width:2]
+    fg = foreground(ri, geom)
+    v, u = np.nonzero(fg)
+    is_head = lab[v, u] == 1
+    pts = ri.points(v, u)
+    picks = []
+    if T_cam_head is not None:
+        c = T_cam_head[:3]
+        dist = np.linalg.norm(pts - c, axis=1)
+        near = dist < sampling.near_m
+        for mask, k in ((is_head & (dist < sampling.head_max_m), sampling.n_head),
+                        (~is_head & near, sampling.n_near),
+                        (~is_head & ~near, sampling.n_far)):
+            ix = np.flatnonzero(mask)
+            if ix.size:
+                picks.append(rng.choice(ix, min(k, ix.size), replace=False))
+    elif v.size:
+        n = sampling.n_near + sampling.n_far
+        picks.append(rng.choice(v.size, min(n, v.size), replace=False))
+    sel = np.concatenate(picks) if picks else np.zeros(0, np.int64)
+    v, u, is_head, pts = v[sel], u[sel], is_head[sel], pts[sel]
+    offset = np.zeros((sel.size, 3), np.float32)
+    rotvec = np.zeros((sel.size, 3), np.float32)
+    if T_cam_head is not None and is_head.any():
+        from headadapt_cli.geometry import quat_to_matrix
+
+        c = T_cam_head[:3]
+        offset[is_head] = los_rotate(pts[is_head], c - pts[is_head], inverse=True)
+        rotvec[is_head] = matrix_to_rotvec(relative_rotation(c, quat_to_matrix(T_cam_head[3:])))
+    return {"v": v, "u": u, "is_head": is_head, "offset_m": offset, "rotvec": rotvec}
+
+
+def patch_features(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry,
+                   pool: NDArray[np.int8]) -> NDArray[np.int16]:
+    """(n, F) features [mm, rounded to int16] of the pool on the patches at cells ``(v, u)``."""
+    n = v.size
+    W, H = ri.width, ri.height
+    unit = geom.unit_px(ri.fx, ri.z_m[v, u])
+    per = (np.zeros(n, np.int64), np.full(n, W + 1, np.int64), np.full(n, W, np.float32),
+           np.full(n, H, np.float32), u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5,
+           unit)
+    f = rect_feature_grid(ri.ii, *per, pool.astype(np.float32))
+    return np.ascontiguousarray(np.clip(np.rint(f), -32767, 32767).astype(np.int16).T)
+
+
+def build_training_patches(frames: Iterable[LabelledFrame], seed: int, geom: PatchGeometry,
+                           sampling: PatchSampling, n_frames: int | None = None,
+                           progress: Callable[[int, int], None] | None = None) -> TrainingPatches:
+    """Cut the patches of ``frames`` and compute their pool features (pool drawn from
+    ``seed``); ``n_frames`` is only for ``progress(done, total)``."""
+    pool = random_rects(np.random.default_rng([int(seed), 2 ** 31 - 1]), sampling.n_pool,
+                        sampling.rect_max_units, sampling.centre_fraction)
+    X, parts = [], []
+    for k, fr in enumerate(frames):
+        rng = np.random.default_rng([int(seed), k, 1])
+        ri = prepare(fr.depth_m, fr.intrinsics)
+        d = frame_patches(ri, fr.label, fr.T_cam_head, geom, sampling, rng)
+        X.append(patch_features(ri, d["v"], d["u"], geom, pool))
+        d["frame"] = np.full(d["v"].size, k, np.int32)
+        parts.append(d)
+        if progress is not None:
+            progress(k + 1, n_frames or 0)
+
+    def cat(key: str, dtype, shape=()) -> NDArray:
+        if not parts:
+            return np.zeros((0,) + shape, dtype)
+        return np.concatenate([np.asarray(p[key], dtype) for p in parts])
+
+    return TrainingPatches(
+        pool=pool, X=np.concatenate(X, axis=0) if X else np.zeros((0, len(pool)), np.int16),
+        is_head=cat("is_head", bool), offset_m=cat("offset_m", np.float32, (3,)),
+        rotvec=cat("rotvec", np.float32, (3,)), frame=cat("frame", np.int32),
+        info={"n_frames": len(parts), "seed": seed})
+
+
+def biwi_frames(root, step: int = 10, head_radius_m: float = 0.11) -> Iterator[LabelledFrame]:
+    """Frames of a Biwi database folder with a pose, labelled ``head`` within ``head_radius_m``
+    of the annotated head centre (the database has no per-pixel head labels here)."""
+    from headadapt_cli.headpose.biwi import iter_biwi
+
+    for k, fr in enumerate(f for f in iter_biwi(root, step=step) if f.T_cam_head is not None):
+        d = fr.depth_mm.astype(np.float32) * np.float32(0.001)
+        d[fr.depth_mm == 0] = np.nan
+        K = fr.intrinsics
+        H, W = d.shape
+        x = (np.arange(W) - K.cx) / K.fx
+        y = (np.arange(H) - K.cy) / K.fy
+        c = fr.T_cam_head[:3]
+        with np.errstate(invalid="ignore"):
+            r2 = ((x[None, :] * d - c[0]) ** 2 + (y[:, None] * d - c[1]) ** 2 + (d - c[2]) ** 2)
+            label = (r2 < head_radius_m ** 2).astype(np.uint8)
+        yield LabelledFrame(-1 - k, d, label, K, fr.T_cam_head, False)
