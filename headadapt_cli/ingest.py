@@ -35,8 +35,13 @@ from numpy.typing import NDArray
 
 from headadapt_cli.errors import InputError, UsageError
 from headadapt_cli.geometry import ema_filter, normalize_poses, pose_distance, resample_poses
-from headadapt_cli.logs.head import (HeadSamples, estimate_head_from_depth, head_from_tf,
-                                     head_from_topic, read_extrinsics)
+from headadapt_cli.logs.head import (
+    HeadSamples,
+    estimate_head_from_depth,
+    head_from_tf,
+    head_from_topic,
+    read_extrinsics,
+)
 from headadapt_cli.logs.series import Series, clean
 from headadapt_cli.model import ARMS, Demonstration, HeadTrack, arm_slice
 

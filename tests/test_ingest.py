@@ -7,14 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_logs_samples import CAM_FRAME, T_base_cam, endpoint_poses, make_recording, write_recording
 
 from headadapt_cli.cli import main
 from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.ingest import demos_from_log, head_track_from_log, load_options
 from headadapt_cli.logs.writer import open_writer
 from headadapt_cli.model import read_demoset
-from test_logs_samples import (CAM_FRAME, T_base_cam, endpoint_poses, make_recording,
-                               write_recording)
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from test_logs_samples import (
+    CONTAINERS,
+    endpoint_poses,
+    log_path,
+    make_recording,
+    with_layout,
+    write_csv_and_track,
+    write_recording,
+)
 
 from headadapt_cli.cli import group
 from headadapt_cli.geometry import ema_filter, pose_distance
 from headadapt_cli.model import read_demoset
-from test_logs_samples import (CONTAINERS, endpoint_poses, log_path, make_recording,
-                               with_layout, write_csv_and_track, write_recording)
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from test_logs_samples import make_recording, write_csv_and_track, write_recording
 
 from headadapt_cli.cli import group, main
 from headadapt_cli.errors import UsageError
 from headadapt_cli.ingest import demos_from_log, load_options
 from headadapt_cli.model import read_demoset
-from test_logs_samples import make_recording, write_csv_and_track, write_recording
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,12 @@ import sys
 
 import pytest
 from click.testing import CliRunner
+from test_logs_samples import make_recording, write_recording
 
 from headadapt_cli.cli import group
 from headadapt_cli.errors import UsageError
 from headadapt_cli.logs.base import TopicInfo
 from headadapt_cli.logs.topics import plan_topics
-from test_logs_samples import make_recording, write_recording
 
 
 @pytest.fixture(scope="module")

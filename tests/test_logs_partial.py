@@ -11,7 +11,7 @@ from headadapt_cli.logs.writer import open_writer
 
 
 def _random_messages(rng, n):
-    for i in range(n):
+    for _ in range(n):
         k = int(rng.integers(0, 20))
         names = ["".join(rng.choice(list("abcxyz_0123"), int(rng.integers(1, 12))))
                  for _ in range(k)]

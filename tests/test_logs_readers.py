@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader, AnyReaderError
+from test_logs_samples import CONTAINERS, log_path, make_recording, write_recording
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.logs import READERS, detect_kind, open_log
 from headadapt_cli.logs.fields import frame_name, stamp_ns
 from headadapt_cli.logs.writer import open_writer
-from test_logs_samples import CONTAINERS, log_path, make_recording, write_recording
 
 VARIANTS = [(c, None) for c in CONTAINERS] + [("ros1-bag", "bz2"), ("ros1-bag", "lz4"),
                                                ("mcap-ros2", "lz4"), ("mcap-ros1", "lz4")]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import struct
 
 import pytest
+from test_logs_samples import make_recording, write_recording
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.ingest import demos_from_log, load_options
 from headadapt_cli.logs import open_log
-from test_logs_samples import make_recording, write_recording
 
 
 @pytest.fixture(scope="module")

@@ -143,7 +143,8 @@ def joint_messages(rec: Recording) -> list[tuple[int, dict]]:
 
 
 def write_recording(path: Path, container: str, rec: Recording, *, compression: str | None = None,
-                    chunk_bytes: int | None = None, endpoint: bool = True, head_topic: str | None = "/head_pose",
+                    chunk_bytes: int | None = None, endpoint: bool = True,
+                    head_topic: str | None = "/head_pose",
                     head_type: str = "geometry_msgs/msg/PoseStamped", tf_static: bool = True,
                     extra: tuple = ()) -> Path:
     """Write ``rec`` as a Baxter + Kinect log. ``extra``: (topic, msgtype, [(t_ns, msg)]) more

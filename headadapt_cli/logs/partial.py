@@ -19,7 +19,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-
 from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
 

@@ -29,7 +29,7 @@ from rosbags.typesys.store import Typestore
 
 from headadapt_cli.errors import UsageError
 from headadapt_cli.logs.convert import to_store
-from headadapt_cli.logs.types import CDR, ROS1, shipped_types, normalize_msgtype, ros1_msgtype
+from headadapt_cli.logs.types import CDR, ROS1, normalize_msgtype, ros1_msgtype, shipped_types
 from headadapt_cli.logs.types import shipped_typestore as _shipped
 
 
@@ -202,8 +202,14 @@ class Rosbag2Writer(LogWriter):
 
 def _latched_qos() -> Any:
     """QoS of a latched topic as ``ros2 bag record`` stores it (transient local, depth 1)."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
 
     zero = QosTime(0, 0)
     return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,

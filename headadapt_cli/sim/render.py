@@ -39,6 +39,7 @@ from headadapt_cli.sim.person import (
 )
 
 NEAR_M = 0.01
+DEFAULT_NOISE = KinectNoise()
 _Bbox = tuple[int, int, int, int]  # r0, r1, c0, c1
 
 
@@ -374,7 +375,7 @@ def cast_primitives(camera: CameraModel, prims: list[Primitive], *, need_cos: bo
 
 def render_depth(camera: CameraModel, scene: Scene, T_cam_head: ArrayLike, *,
                  rng: np.random.Generator | None = None, noise: bool = True,
-                 kinect: KinectNoise = KinectNoise()) -> RenderedFrame:
+                 kinect: KinectNoise = DEFAULT_NOISE) -> RenderedFrame:
     """Kinect v1 depth of ``scene`` with the head at ``T_cam_head`` (7,) in the camera frame.
 
     ``noise=False`` gives the exact geometry (NaN only where the ray hits nothing, no range
