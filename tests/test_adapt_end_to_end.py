@@ -147,3 +147,15 @@ def test_cli_bad_inputs_fail_cleanly(files, tmp_path):
     assert not list(tmp_path.glob(".o*"))            # no partial output left behind
     r = run_cli("adapt", index, far, "-o", tmp_path / "o4", "--allow-unreachable", "--no-plots")
     assert r.returncode == 0 and (tmp_path / "o4" / "joints.csv").exists()
+
+
+def test_k_nearest_blend_with_hysteresis(kin, demos):
+    t, T = moving_head_track()
+    params = PARAMS.replace(knn_k=2, hysteresis_m=0.01)
+    res = adapt(build_index(demos), clean_head_track(t, T), AdaptSettings(params=params), kin)
+    m = res.metrics["metrics"]
+    assert m["completed"] and m["ik_failures"] == 0
+    assert res.plan.selected.shape[1] == 2
+    np.testing.assert_allclose(res.plan.weights.sum(axis=1), 1.0)
+    # a blend of demonstrations that all hold the same head-relative pose keeps that pose
+    assert m["task_error_mm"] <= 1.0 and m["task_error_deg"] <= 0.5
