@@ -2,18 +2,21 @@
 
 1. The frame becomes a range integral image (:mod:`.features`); cells with depth in the
    foreground range can centre a patch.
-2. Coarse pass: patches on a grid of ``coarse_stride`` cells go down the first ``coarse_trees``
-   trees; patches whose leaves say "head" (mean ``p_head ≥ coarse_p``) vote for a head centre and
-   the densest vote cluster (mean shift) is the head candidate.
+2. Coarse pass: patches on a grid of ``coarse_stride`` cells whose surroundings bulge towards
+   the camera (the mean range of the patch exceeds that of its centre by ``coarse_convex_mm``:
+   flat walls and tables drop out here) go down the first ``coarse_trees`` trees; patches whose
+   leaves say "head" (mean ``p_head ≥ coarse_p``) vote for a head centre and the densest vote
+   cluster (mean shift) is the head candidate.
 3. Dense pass: patches every ``fine_stride_m`` (metric, at the candidate's depth) within
-   ``roi_m`` of the candidate go down every tree. Leaves with ``p_head ≥ vote_p`` and small
-   spreads (``max_var_offset_m2``, ``max_var_rot_rad2``) vote; mean shift (``ms_radius_m``) from
-   the candidate gives the head centre, the votes within ``ms_radius_m`` of it give the rotation
-   (mean of their quaternions). Fewer than ``min_votes`` votes: no pose.
+   ``roi_m`` of the candidate go down every tree. Leaves with ``p_head ≥ vote_p`` and a small
+   offset spread (``max_var_offset_m2``) vote for the centre; mean shift (``ms_radius_m``) from
+   the candidate gives the head centre. Fewer than ``min_votes`` votes: no pose. The rotation is
+   the mean (of quaternions) of the cluster's votes whose leaves agreed on the rotation
+   (``max_var_rot_rad2``; the ``min_rot_votes`` most certain ones when fewer agreed).
 4. Refinement (when the model has a template): the depth points within ``refine_radius_m`` of
-   the voted centre are aligned to the template (:mod:`.refine`); the refined pose replaces the
-   voted one when the fit is good (RMS ≤ ``refine_max_rms_m``) and stays near it
-   (``refine_max_step_m``, ``refine_max_turn_deg``).
+   the voted centre are aligned to the template (:mod:`.refine`). A fit worse than
+   ``refine_max_rms_m`` means the surface is no head: no pose. The refined pose replaces the
+   voted one when it stays near it (``refine_max_step_m``, ``refine_max_turn_deg``).
 """
 
 from __future__ import annotations
@@ -44,18 +47,20 @@ if TYPE_CHECKING:
 class EstimatorParams:
     """Test-time settings of :func:`estimate_frame` (module docstring)."""
 
-    coarse_stride: int = 4
-    coarse_trees: int = 3
+    coarse_stride: int = 5
+    coarse_trees: int = 2
     coarse_p: float = 0.6
+    coarse_convex_mm: float = 12.0
     fine_stride_m: float = 0.01
     roi_m: float = 0.16
     vote_p: float = 0.9
     max_var_offset_m2: float = 0.0015
-    max_var_rot_rad2: float = 0.05
+    max_var_rot_rad2: float = 0.03
     ms_radius_m: float = 0.03
-    min_votes: int = 40
+    min_votes: int = 250
+    min_rot_votes: int = 10
     refine_radius_m: float = 0.13
-    refine_max_rms_m: float = 0.006
+    refine_max_rms_m: float = 0.0035
     refine_max_step_m: float = 0.05
     refine_max_turn_deg: float = 35.0
 
@@ -89,19 +94,32 @@ def _none(reason: str, n_votes: int = 0) -> HeadPoseEstimate:
 
 
 def _votes(forest: Forest, ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry,
-           trees: NDArray | None, p_min: float, max_var_off: float, max_var_rot: float):
+           trees: NDArray | None, p_min: float, max_var_off: float):
     """Votes (centres (N, 3) [m], leaf ids (N,)) of the patches at cells ``(v, u)``."""
     z = ri.z_m[v, u]
     unit = geom.unit_px(ri.fx, z)
     leaves = forest.apply(ri, u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5, unit,
                           trees)
-    keep = ((forest.p_head[leaves] >= p_min) & (forest.var_offset_m2[leaves] <= max_var_off)
-            & (forest.var_rot_rad2[leaves] <= max_var_rot))
+    keep = (forest.p_head[leaves] >= p_min) & (forest.var_offset_m2[leaves] <= max_var_off)
     pi, ti = np.nonzero(keep)
     lf = leaves[pi, ti]
     pts = ri.points(v[pi], u[pi])
     centres = pts + los_rotate(pts, forest.offset_m[lf])
     return centres, lf, leaves
+
+
+#: rows (RECT_ROWS order) of the test "mean range of the whole patch − that of its centre"
+_BULGE = np.array([-16, 16, -1, 1, -16, 16, -1, 1], np.float32)[:, None]
+
+
+def _bulge_mm(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry) -> NDArray:
+    """(N,) how much farther the patch around each cell is than its centre [mm]."""
+    from headadapt_cli.headpose.features import rect_feature
+
+    unit = geom.unit_px(ri.fx, ri.z_m[v, u])
+    rects = np.repeat(_BULGE, v.size, axis=1)
+    return rect_feature(ri.ii, ri.width + 1, ri.width, ri.height, u.astype(np.float32) + 0.5,
+                        v.astype(np.float32) + 0.5, unit, rects)
 
 
 def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> HeadPoseEstimate:
@@ -117,9 +135,15 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
     if cv.size == 0:
         return _none(f"no valid depth between {geom.z_min_m:g} and {geom.z_max_m:g} m")
     cv, cu = cv * s, cu * s
+    if params.coarse_convex_mm > 0:
+        bulge = _bulge_mm(ri, cv, cu, geom)
+        keep = bulge >= params.coarse_convex_mm
+        cv, cu = cv[keep], cu[keep]
+        if cv.size == 0:
+            return _none("no surface bulges like a head in the depth image")
     trees = np.arange(min(params.coarse_trees, forest.n_trees))
     centres, _, _ = _votes(forest, ri, cv, cu, geom, trees, params.coarse_p,
-                           params.max_var_offset_m2 * 4, np.inf)
+                           params.max_var_offset_m2 * 4)
     if len(centres) < 3:
         return _none("no head-like surface in the depth image")
     seed = densest_seed(centres, params.ms_radius_m * 2)
@@ -143,14 +167,19 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
     if fv.size == 0:
         return _none("no depth around the head candidate")
     centres, lf, _ = _votes(forest, ri, fv, fu, geom, None, params.vote_p,
-                            params.max_var_offset_m2, params.max_var_rot_rad2)
+                            params.max_var_offset_m2)
     if len(centres) < params.min_votes:
         return _none(f"too few head votes ({len(centres)} < {params.min_votes})", len(centres))
     c, inside = mean_shift(centres, c1, params.ms_radius_m)
     n = int(inside.sum())
     if n < params.min_votes:
         return _none(f"too few head votes in the cluster ({n} < {params.min_votes})", n)
-    q = rotvec_to_quat(forest.rotvec[lf[inside]].astype(float)).mean(0)
+    lf = lf[inside]
+    var = forest.var_rot_rad2[lf]
+    sure = var <= params.max_var_rot_rad2
+    if sure.sum() < params.min_rot_votes:
+        sure = np.argsort(var, kind="stable")[:params.min_rot_votes]
+    q = rotvec_to_quat(forest.rotvec[lf[sure]].astype(float)).mean(0)
     R = absolute_rotation(c, quat_to_matrix(q / np.linalg.norm(q)))
     T_forest = np.concatenate([c, matrix_to_quat(R)])
     conf = float(min(1.0, n / (4.0 * params.min_votes)))
@@ -177,10 +206,12 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     res = refine_pose(model.template, pts, R, c, model.refine)
+    if not res.rms_m <= params.refine_max_rms_m:
+        return _none(f"the surface at the voted head does not fit a head (RMS "
+                     f"{1000 * res.rms_m:.1f} mm > {1000 * params.refine_max_rms_m:.1f} mm)", n)
     step = float(np.linalg.norm(res.T_cam_head[:3] - c))
     turn = float(np.degrees(rotation_distance(res.T_cam_head[3:], T_forest[3:])))
-    ok = (res.rms_m <= params.refine_max_rms_m and step <= params.refine_max_step_m
-          and turn <= params.refine_max_turn_deg)
+    ok = step <= params.refine_max_step_m and turn <= params.refine_max_turn_deg
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
                             scale=res.scale)

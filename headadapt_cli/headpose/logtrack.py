@@ -136,26 +136,39 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
                  progress: Callable[[float], None] | None = None) -> DepthHeadTrack:
     """Head pose of every depth frame of the log at ``path`` (see the module docstring)."""
     from headadapt_cli.logs import open_log
+
+    with open_log(path, salvage=salvage) as log:
+        return estimate_open_log(log, depth_topic=depth_topic, info_topic=info_topic,
+                                 intrinsics=intrinsics, base_frame=base_frame,
+                                 extrinsics=extrinsics, model=model, step=step,
+                                 progress=progress)
+
+
+def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | None = None,
+                      intrinsics: Intrinsics | None = None, base_frame: str = "base",
+                      extrinsics: str | Path | None = None, model=None, step: int = 1,
+                      progress: Callable[[float], None] | None = None) -> DepthHeadTrack:
+    """:func:`estimate_log` on an open :class:`~headadapt_cli.logs.LogReader` (the hook for
+    ``ingest --head-source depth``: ``depth_topic``/``info_topic`` as its topic plan chose)."""
     from headadapt_cli.logs.head import apply_extrinsics, read_extrinsics
     from headadapt_cli.logs.tf import TfTree
 
     if step < 1:
         raise UsageError(f"--step must be at least 1, not {step}")
+    path = log.path
     tf = TfTree()
     ext = read_extrinsics(extrinsics, base_frame) if extrinsics else []
     anyframe = apply_extrinsics(tf, ext)
     counts: Counter = Counter()
     samples: list[HeadPoseSample] = []
-    with open_log(path, salvage=salvage) as log:
-        found = log.topics()
-        depth, info = choose_topics(found, depth_topic, info_topic, path)
-        n_total = max(found[depth].count // step, 1)
-        frames = depth_frames(log, depth, info, intrinsics, tf, counts, step)
-        for s in estimate_stream(_required(frames, tf), model):
-            samples.append(s)
-            if progress is not None and len(samples) % 16 == 0:
-                progress(len(samples) / n_total)
-        counts.update(log.stats.undecodable)
+    found = log.topics()
+    depth, info = choose_topics(found, depth_topic, info_topic, path)
+    n_total = max(found[depth].count // step, 1)
+    frames = depth_frames(log, depth, info, intrinsics, tf, counts, step)
+    for s in estimate_stream(_required(frames, tf), model):
+        samples.append(s)
+        if progress is not None and len(samples) % 16 == 0:
+            progress(len(samples) / n_total)
     if not samples:
         raise InputError("depth topic has no frame", path=path, topic=depth)
     t_ns = np.array([s.t_ns for s in samples], np.int64)
@@ -163,7 +176,7 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
     for i, s in enumerate(samples):
         if s.T_cam_head is not None:
             T[i] = s.T_cam_head
-    reasons = Counter(s.reason for s in samples if s.reason is not None)
+    reasons = Counter(s.reason.split(" (")[0] for s in samples if s.reason is not None)
     frames_ids = sorted({s.frame_id for s in samples})
     if len(frames_ids) > 1:
         raise InputError(f"depth frames name several optical frames ({', '.join(frames_ids)})",

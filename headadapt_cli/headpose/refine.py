@@ -33,24 +33,30 @@ class HeadTemplate:
         """Trilinear ``D`` (N,), gradient (N, 3) at head-frame points ``q`` (N, 3), and which
         points lie inside the grid."""
         g = self.grid
-        f = (q - self.origin_m) / self.voxel_m
+        f = (q - self.origin_m) * (1.0 / self.voxel_m)
         n = np.array(g.shape[:3]) - 1
         ok = np.all((f >= 0) & (f < n), axis=1)
-        f = np.clip(f, 0, n - 1e-6)
+        np.clip(f, 0, n - 1e-6, out=f)
         i = f.astype(np.intp)
         a = f - i
-        flat = g.reshape(-1, 4)
         sy, sz = g.shape[1] * g.shape[2], g.shape[2]
-        base = i[:, 0] * sy + i[:, 1] * sz + i[:, 2]
-        out = np.zeros((len(q), 4))
-        for dx in (0, 1):
-            wx = a[:, 0] if dx else 1 - a[:, 0]
-            for dy in (0, 1):
-                wy = wx * (a[:, 1] if dy else 1 - a[:, 1])
-                for dz in (0, 1):
-                    w = wy * (a[:, 2] if dz else 1 - a[:, 2])
-                    out += w[:, None] * flat[base + dx * sy + dy * sz + dz]
+        base = i @ np.array([sy, sz, 1])
+        idx = base[:, None] + self._corners                       # (N, 8)
+        ax, ay, az = a[:, 0:1], a[:, 1:2], a[:, 2:3]
+        bx, by, bz = 1 - ax, 1 - ay, 1 - az
+        w = np.concatenate([bx * by * bz, bx * by * az, bx * ay * bz, bx * ay * az,
+                            ax * by * bz, ax * by * az, ax * ay * bz, ax * ay * az], axis=1)
+        v = self._flat[idx]                                        # (N, 8, 4)
+        out = np.einsum("nk,nkc->nc", w, v)
         return out[:, 0], out[:, 1:], ok
+
+    def __post_init__(self) -> None:
+        g = self.grid
+        sy, sz = g.shape[1] * g.shape[2], g.shape[2]
+        corners = np.array([dx * sy + dy * sz + dz for dx in (0, 1) for dy in (0, 1)
+                            for dz in (0, 1)])
+        object.__setattr__(self, "_flat", g.reshape(-1, 4).astype(np.float64))
+        object.__setattr__(self, "_corners", corners)
 
 
 def template_from_solid(inside: NDArray[np.bool_], origin_m: NDArray,
@@ -99,7 +105,7 @@ class RefineParams:
     sigma_m: float = 0.006
     damping: float = 1e-6
     scale_range: tuple[float, float] = (0.85, 1.15)
-    max_points: int = 1500
+    max_points: int = 500
 
 
 @dataclass(frozen=True)
@@ -158,12 +164,17 @@ def refine_pose(template: HeadTemplate, points_cam: NDArray, R0: NDArray, t0: ND
 
 
 def refine_multi(template: HeadTemplate, points_cam: NDArray, starts: list[NDArray],
-                 t0: NDArray, params: RefineParams = RefineParams()) -> RefineResult:
-    """:func:`refine_pose` from each rotation of ``starts``; the fit of lowest ``cost``."""
-    best = None
-    for R0 in starts:
-        res = refine_pose(template, points_cam, R0, t0, params)
-        if best is None or res.cost < best.cost:
-            best = res
-    assert best is not None
-    return best
+                 t0: NDArray, params: RefineParams = RefineParams(),
+                 screen: RefineParams | None = None) -> RefineResult:
+    """The best fit from several start rotations ``starts``: each is refined briefly with
+    ``screen`` (fewer iterations and points), the one of lowest ``cost`` then fully with
+    ``params``. Without ``screen`` every start is refined fully."""
+    if screen is None or len(starts) == 1:
+        fits = [refine_pose(template, points_cam, R0, t0, params) for R0 in starts]
+        return min(fits, key=lambda r: r.cost)
+    fits = [refine_pose(template, points_cam, R0, t0, screen) for R0 in starts]
+    best = min(fits, key=lambda r: r.cost)
+    from headadapt_cli.geometry import quat_to_matrix
+
+    return refine_pose(template, points_cam, quat_to_matrix(best.T_cam_head[3:]),
+                       best.T_cam_head[:3], params, scale0=best.scale)

@@ -34,7 +34,7 @@ class TrainParams:
     """Forest hyper-parameters (see the module docstring)."""
 
     n_trees: int = 10
-    max_depth: int = 15
+    max_depth: int = 20
     min_leaf: int = 10
     n_features: int = 200
     n_thresholds: int = 8

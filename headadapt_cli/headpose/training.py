@@ -7,7 +7,6 @@ frames from ``seed + VALIDATION_SEED_OFFSET`` (other subject shapes, never used 
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -21,9 +20,12 @@ from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import (
     FrameSpec,
     PatchSampling,
+    assemble,
     biwi_frames,
-    build_training_patches,
+    cut_frame,
+    feature_pool,
     render_frames,
+    rendered_parts,
 )
 
 VALIDATION_SEED_OFFSET = 1000
@@ -36,11 +38,11 @@ TRAINING_RANGES = PoseRanges(yaw_deg=85.0, pitch_deg=70.0, roll_deg=40.0, z_min_
 class TrainingConfig:
     """Everything that decides a trained model (see the module docstring)."""
 
-    n_frames: int = 12000
+    n_frames: int = 20000
     seed: int = 1
-    n_subjects: int = 1200
+    n_subjects: int = 2000
     occlusion_prob: float = 0.15
-    empty_fraction: float = 0.04
+    empty_fraction: float = 0.12
     ranges: PoseRanges = TRAINING_RANGES
     sampling: PatchSampling = PatchSampling()
     geometry: PatchGeometry = PatchGeometry()
@@ -64,9 +66,10 @@ class TrainingConfig:
                          empty_fraction=self.val_empty_fraction)
 
 
-def train_model(config: TrainingConfig, command: str,
+def train_model(config: TrainingConfig, command: str, jobs: int = 1,
                 progress: Callable[[str, float], None] | None = None) -> HeadPoseModel:
-    """Train, validate and describe a model; ``progress(stage, fraction)``."""
+    """Train, validate and describe a model; ``jobs`` processes render the frames (the model
+    does not depend on it); ``progress(stage, fraction)``."""
     from headadapt_cli.headpose.validate import evaluate
 
     def report(stage: str, fraction: float) -> None:
@@ -75,12 +78,15 @@ def train_model(config: TrainingConfig, command: str,
 
     t0 = time.perf_counter()
     spec = config.training_spec()
-    frames = render_frames(spec)
-    n_total = spec.n_frames
+    parts = rendered_parts(spec, config.geometry, config.sampling, jobs,
+                           lambda i, n: report("frames", i / max(n, 1)))
     if config.biwi:
-        frames = itertools.chain(frames, biwi_frames(config.biwi, config.biwi_step))
-    tp = build_training_patches(frames, config.seed, config.geometry, config.sampling,
-                                n_total, lambda i, n: report("frames", i / max(n, 1)))
+        pool = feature_pool(config.seed, config.sampling)
+        for k, fr in enumerate(biwi_frames(config.biwi, config.biwi_step)):
+            parts.append(cut_frame(fr, spec.n_frames + k, config.seed, config.geometry,
+                                   config.sampling, pool))
+    tp = assemble(parts, feature_pool(config.seed, config.sampling), config.seed)
+    del parts
     t_frames = time.perf_counter() - t0
     forest = train_forest(tp, config.forest, config.seed,
                           lambda i, n: report("trees", i / n))

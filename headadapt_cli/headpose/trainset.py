@@ -148,34 +148,81 @@ def patch_features(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry,
     return np.ascontiguousarray(np.clip(np.rint(f), -32767, 32767).astype(np.int16).T)
 
 
-def build_training_patches(frames: Iterable[LabelledFrame], seed: int, geom: PatchGeometry,
-                           sampling: PatchSampling, n_frames: int | None = None,
-                           progress: Callable[[int, int], None] | None = None) -> TrainingPatches:
-    """Cut the patches of ``frames`` and compute their pool features (pool drawn from
-    ``seed``); ``n_frames`` is only for ``progress(done, total)``."""
-    pool = random_rects(np.random.default_rng([int(seed), 2 ** 31 - 1]), sampling.n_pool,
+def feature_pool(seed: int, sampling: PatchSampling) -> NDArray[np.int8]:
+    """The (n_pool, 8) rectangle pairs of a training set drawn from ``seed``."""
+    return random_rects(np.random.default_rng([int(seed), 2 ** 31 - 1]), sampling.n_pool,
                         sampling.rect_max_units, sampling.centre_fraction)
-    X, parts = [], []
-    for k, fr in enumerate(frames):
-        rng = np.random.default_rng([int(seed), k, 1])
-        ri = prepare(fr.depth_m, fr.intrinsics)
-        d = frame_patches(ri, fr.label, fr.T_cam_head, geom, sampling, rng)
-        X.append(patch_features(ri, d["v"], d["u"], geom, pool))
-        d["frame"] = np.full(d["v"].size, k, np.int32)
-        parts.append(d)
-        if progress is not None:
-            progress(k + 1, n_frames or 0)
 
+
+def cut_frame(fr: LabelledFrame, k: int, seed: int, geom: PatchGeometry,
+              sampling: PatchSampling, pool: NDArray[np.int8]) -> dict[str, NDArray]:
+    """Patches, targets and pool features (``X``) of training frame number ``k``."""
+    rng = np.random.default_rng([int(seed), k, 1])
+    ri = prepare(fr.depth_m, fr.intrinsics)
+    d = frame_patches(ri, fr.label, fr.T_cam_head, geom, sampling, rng)
+    d["X"] = patch_features(ri, d["v"], d["u"], geom, pool)
+    d["frame"] = np.full(d["v"].size, k, np.int32)
+    return d
+
+
+def assemble(parts: list[dict], pool: NDArray[np.int8], seed: int) -> TrainingPatches:
+    """One :class:`TrainingPatches` of the frames' parts (:func:`cut_frame`)."""
     def cat(key: str, dtype, shape=()) -> NDArray:
         if not parts:
             return np.zeros((0,) + shape, dtype)
         return np.concatenate([np.asarray(p[key], dtype) for p in parts])
 
     return TrainingPatches(
-        pool=pool, X=np.concatenate(X, axis=0) if X else np.zeros((0, len(pool)), np.int16),
+        pool=pool, X=cat("X", np.int16, (len(pool),)),
         is_head=cat("is_head", bool), offset_m=cat("offset_m", np.float32, (3,)),
         rotvec=cat("rotvec", np.float32, (3,)), frame=cat("frame", np.int32),
         info={"n_frames": len(parts), "seed": seed})
+
+
+def build_training_patches(frames: Iterable[LabelledFrame], seed: int, geom: PatchGeometry,
+                           sampling: PatchSampling, n_frames: int | None = None,
+                           progress: Callable[[int, int], None] | None = None) -> TrainingPatches:
+    """Cut the patches of ``frames`` and compute their pool features (pool drawn from
+    ``seed``); ``n_frames`` is only for ``progress(done, total)``."""
+    pool = feature_pool(seed, sampling)
+    parts = []
+    for k, fr in enumerate(frames):
+        parts.append(cut_frame(fr, k, seed, geom, sampling, pool))
+        if progress is not None:
+            progress(k + 1, n_frames or 0)
+    return assemble(parts, pool, seed)
+
+
+def _render_and_cut(args) -> list[dict]:
+    spec, lo, hi, geom, sampling, pool = args
+    return [cut_frame(fr, fr.index, spec.seed, geom, sampling, pool)
+            for fr in render_frames(spec, range(lo, hi))]
+
+
+def rendered_parts(spec: FrameSpec, geom: PatchGeometry, sampling: PatchSampling,
+                   jobs: int = 1, progress: Callable[[int, int], None] | None = None,
+                   chunk: int = 100) -> list[dict]:
+    """:func:`cut_frame` of every frame of ``spec`` (frame number = index), rendered in
+    ``jobs`` processes; the result does not depend on ``jobs``."""
+    pool = feature_pool(spec.seed, sampling)
+    tasks = [(spec, lo, min(lo + chunk, spec.n_frames), geom, sampling, pool)
+             for lo in range(0, spec.n_frames, chunk)]
+    parts: list[dict] = []
+    if jobs <= 1:
+        results = map(_render_and_cut, tasks)
+        for r in results:
+            parts.extend(r)
+            if progress is not None:
+                progress(len(parts), spec.n_frames)
+        return parts
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(jobs) as workers:
+        for r in workers.imap(_render_and_cut, tasks):
+            parts.extend(r)
+            if progress is not None:
+                progress(len(parts), spec.n_frames)
+    return parts
 
 
 def biwi_frames(root, step: int = 10, head_radius_m: float = 0.11) -> Iterator[LabelledFrame]:

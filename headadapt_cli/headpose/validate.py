@@ -62,7 +62,9 @@ class Figures:
     ms_per_frame: float
 
     def to_dict(self) -> dict:
-        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+        """Plain JSON values (``None`` for a figure without frames)."""
+        return {k: ((None if v != v else round(v, 4)) if isinstance(v, float) else v)
+                for k, v in asdict(self).items()}
 
 
 def evaluate(model, frames: Iterable[LabelledFrame], use_forest_only: bool = False,
