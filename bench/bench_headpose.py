@@ -78,13 +78,14 @@ def summary(label, frames, ests, times, forest_only=False):
         print(f"  time per 640x480 frame     {1000 * times.mean():6.2f} ms mean, "
               f"{1000 * np.percentile(times, 95):.2f} ms p95 -> {fps:.1f} frames/s   "
               f"target ≥ {TARGETS['fps']:g}  {'ok' if fps >= TARGETS['fps'] else 'MISSED'}")
-    reasons = {}
-    for _, e in person + empty:
-        if not e.found:
-            key = e.reason.split(" (")[0]
-            reasons[key] = reasons.get(key, 0) + 1
-    for r, n in sorted(reasons.items(), key=lambda kv: -kv[1]):
-        print(f"  no pose ({n}): {r}")
+    for what, items in (("missed head", person), ("no person", empty)):
+        reasons: dict[str, int] = {}
+        for _, e in items:
+            if not e.found:
+                key = e.reason.split(" (")[0]
+                reasons[key] = reasons.get(key, 0) + 1
+        for r, n in sorted(reasons.items(), key=lambda kv: -kv[1]):
+            print(f"  {what}, no pose ({n}): {r}")
 
 
 def main() -> None:

@@ -57,10 +57,10 @@ class EstimatorParams:
     max_var_offset_m2: float = 0.0015
     max_var_rot_rad2: float = 0.03
     ms_radius_m: float = 0.03
-    min_votes: int = 250
+    min_votes: int = 600
     min_rot_votes: int = 10
     refine_radius_m: float = 0.13
-    refine_max_rms_m: float = 0.0035
+    refine_max_rms_m: float = 0.004
     refine_max_step_m: float = 0.05
     refine_max_turn_deg: float = 35.0
 
@@ -191,7 +191,8 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
              T_forest: NDArray, n: int, conf: float) -> HeadPoseEstimate:
     """The voted pose refined on the template when the fit is good and near (step 4)."""
-    from headadapt_cli.headpose.refine import refine_pose
+    from headadapt_cli.headpose.frames import relative_rotation, rotvec_to_matrix
+    from headadapt_cli.headpose.refine import refine_multi
 
     params = model.estimator
     z = float(c[2])
@@ -205,7 +206,14 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
-    res = refine_pose(model.template, pts, R, c, model.refine)
+    rp = model.refine
+    starts = [R]
+    if rp.yaw_starts_deg:
+        R_rel = relative_rotation(c, R)
+        for yaw in rp.yaw_starts_deg:
+            turn = rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)]))
+            starts.append(absolute_rotation(c, turn @ R_rel))
+    res = refine_multi(model.template, pts, starts, c, rp)
     if not res.rms_m <= params.refine_max_rms_m:
         return _none(f"the surface at the voted head does not fit a head (RMS "
                      f"{1000 * res.rms_m:.1f} mm > {1000 * params.refine_max_rms_m:.1f} mm)", n)

@@ -124,6 +124,7 @@ def _load(path: Path) -> HeadPoseModel:
         if meta.get("refine") is not None:
             r = dict(meta["refine"])
             r["scale_range"] = tuple(r["scale_range"])
+            r["yaw_starts_deg"] = tuple(r.get("yaw_starts_deg", ()))
             refine = RefineParams(**r)
     except (KeyError, TypeError) as err:
         raise SchemaError(f"head-pose model settings are incomplete ({err})", path=path) from err

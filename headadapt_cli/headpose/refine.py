@@ -99,13 +99,19 @@ def simulator_template(voxel_m: float = 0.004, fine: int = 2) -> HeadTemplate:
 
 @dataclass(frozen=True)
 class RefineParams:
-    """Gauss-Newton settings: iterations, robust scale ``sigma_m`` [m], damping, scale range."""
+    """Gauss-Newton settings: iterations, robust scale ``sigma_m`` [m], damping, scale range,
+    points used. When the fit from the voted pose costs more than ``retry_cost`` (a wrong
+    basin: good fits cost about 0.1, wrong ones 0.3 and more), it is also tried from the voted
+    rotation turned by ``yaw_starts_deg`` about the head's vertical axis; the cheapest wins.
+    (Off by default: on rendered frames it fixed as many profile views as it broke.)"""
 
     iterations: int = 8
     sigma_m: float = 0.006
     damping: float = 1e-6
     scale_range: tuple[float, float] = (0.85, 1.15)
     max_points: int = 500
+    yaw_starts_deg: tuple[float, ...] = ()
+    retry_cost: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -164,17 +170,14 @@ def refine_pose(template: HeadTemplate, points_cam: NDArray, R0: NDArray, t0: ND
 
 
 def refine_multi(template: HeadTemplate, points_cam: NDArray, starts: list[NDArray],
-                 t0: NDArray, params: RefineParams = RefineParams(),
-                 screen: RefineParams | None = None) -> RefineResult:
-    """The best fit from several start rotations ``starts``: each is refined briefly with
-    ``screen`` (fewer iterations and points), the one of lowest ``cost`` then fully with
-    ``params``. Without ``screen`` every start is refined fully."""
-    if screen is None or len(starts) == 1:
-        fits = [refine_pose(template, points_cam, R0, t0, params) for R0 in starts]
-        return min(fits, key=lambda r: r.cost)
-    fits = [refine_pose(template, points_cam, R0, t0, screen) for R0 in starts]
-    best = min(fits, key=lambda r: r.cost)
-    from headadapt_cli.geometry import quat_to_matrix
-
-    return refine_pose(template, points_cam, quat_to_matrix(best.T_cam_head[3:]),
-                       best.T_cam_head[:3], params, scale0=best.scale)
+                 t0: NDArray, params: RefineParams = RefineParams()) -> RefineResult:
+    """:func:`refine_pose` from ``starts[0]``, and from the other rotations of ``starts`` only
+    when that fit costs more than ``params.retry_cost``; the fit of lowest ``cost``."""
+    best = refine_pose(template, points_cam, starts[0], t0, params)
+    if best.cost <= params.retry_cost:
+        return best
+    for R0 in starts[1:]:
+        res = refine_pose(template, points_cam, R0, t0, params)
+        if res.cost < best.cost:
+            best = res
+    return best

@@ -11,10 +11,12 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
+import numpy as np
+
 from headadapt_cli.headpose.estimate import EstimatorParams
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.modelio import HeadPoseModel
-from headadapt_cli.headpose.refine import RefineParams, simulator_template
+from headadapt_cli.headpose.refine import HeadTemplate, RefineParams, simulator_template
 from headadapt_cli.headpose.scenes import PoseRanges
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import (
@@ -91,7 +93,11 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
     forest = train_forest(tp, config.forest, config.seed,
                           lambda i, n: report("trees", i / n))
     t_forest = time.perf_counter() - t0 - t_frames
-    template = simulator_template() if config.refine is not None else None
+    template = None
+    if config.refine is not None:
+        t = simulator_template()       # validated as it is stored: float16 distances
+        template = HeadTemplate(t.grid.astype(np.float16).astype(np.float32), t.origin_m,
+                                t.voxel_m)
     model = HeadPoseModel(forest, config.geometry, config.estimator, template, config.refine)
     vspec = config.validation_spec()
     figures, _ = evaluate(model, render_frames(vspec),

@@ -1,0 +1,131 @@
+"""The shipped head-pose model on rendered frames: accuracy, frames without a head, bad input."""
+
+import numpy as np
+import pytest
+
+from headadapt_cli.errors import InputError
+from headadapt_cli.headpose import estimate_frame, estimate_stream, load_model
+from headadapt_cli.headpose.modelio import default_model_path
+from headadapt_cli.headpose.scenes import empty_scene
+from headadapt_cli.headpose.trainset import FrameSpec, render_frames
+from headadapt_cli.headpose.validate import evaluate, pose_errors
+
+SEED = 4711          # neither the training (1) nor the validation (1001) seed
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return list(render_frames(FrameSpec(10, SEED, n_subjects=10)))
+
+
+def test_shipped_model_is_small_and_describes_its_training(model):
+    assert default_model_path().stat().st_size <= 25e6
+    t = model.training
+    assert t["command"].startswith("headadapt train-head-model")
+    assert t["seed"] == t["config"]["seed"]
+    assert t["validation"]["seed"] == t["seed"] + 1000
+    assert model.forest.n_trees >= 5 and model.template is not None
+
+
+def test_accuracy_on_new_subjects(model, frames):
+    ests = [estimate_frame(model, f.depth_m, f.intrinsics) for f in frames]
+    assert all(e.found for e in ests), [e.reason for e in ests]
+    err = pose_errors(np.array([e.T_cam_head for e in ests]),
+                      np.array([f.T_cam_head for f in frames]))
+    assert np.median(err.geodesic_deg) < 6.0
+    assert np.median(err.centre_mm) < 12.0
+    assert np.mean(err.geodesic_deg < 15.0) >= 0.6      # profile views are the hard part
+    for e in ests:
+        assert 0.0 < e.confidence <= 1.0 and e.n_votes >= model.estimator.min_votes
+        assert abs(np.linalg.norm(e.T_cam_head[3:]) - 1.0) < 1e-9
+
+
+def test_shipped_model_reproduces_its_validation_figures(model):
+    v = model.training["validation"]
+    spec = FrameSpec(v["n_frames"], v["seed"], n_subjects=v["n_subjects"],
+                     empty_fraction=v["empty_fraction"])
+    figures, _ = evaluate(model, render_frames(spec))
+    got, want = figures.to_dict(), v["figures"]
+    for key in ("n_person_frames", "n_empty_frames", "false_poses"):
+        assert got[key] == want[key], key
+    assert got["detection_rate"] == pytest.approx(want["detection_rate"], abs=1e-9)
+    for key in ("mae_yaw_deg", "mae_pitch_deg", "mae_roll_deg", "median_geodesic_deg",
+                "median_centre_mm", "mean_centre_mm"):
+        assert got[key] == pytest.approx(want[key], abs=0.05), key
+
+
+def test_no_person_gives_no_pose_with_a_reason(model):
+    from headadapt_cli.sim.kinect import CameraModel
+    from headadapt_cli.sim.person import subject_shapes
+    from headadapt_cli.sim.render import render_depth
+
+    cam = CameraModel.kinect_depth()
+    from headadapt_cli.headpose.features import Intrinsics
+
+    K = Intrinsics(cam.fx, cam.fy, cam.cx, cam.cy)
+    subject = subject_shapes(1, SEED)[0]
+    for i in range(4):
+        rng = np.random.default_rng([SEED, i])
+        scene, T = empty_scene(rng, subject, cam)
+        est = estimate_frame(model, render_depth(cam, scene, T, rng=rng).depth_m, K)
+        assert not est.found and est.reason
+
+
+@pytest.mark.parametrize("kind", ["zeros_mm", "zeros_m", "nan", "far"])
+def test_empty_depth_images(model, frames, kind):
+    K = frames[0].intrinsics
+    depth = {"zeros_mm": np.zeros((480, 640), np.uint16),
+             "zeros_m": np.zeros((480, 640), np.float32),
+             "nan": np.full((480, 640), np.nan, np.float32),
+             "far": np.full((480, 640), 3.5, np.float32)}[kind]
+    est = estimate_frame(model, depth, K)
+    assert not est.found and "no valid depth" in est.reason
+
+
+def test_large_holes(model, frames):
+    f = frames[0]
+    K = f.intrinsics
+    c = f.T_cam_head[:3]
+    u, v = c[0] / c[2] * K.fx + K.cx, c[1] / c[2] * K.fy + K.cy
+    r = int(K.fx * 0.15 / c[2])
+    holed = f.depth_m.copy()
+    holed[max(int(v) - r, 0):int(v) + r, max(int(u) - r, 0):int(u) + r] = np.nan
+    est = estimate_frame(model, holed, K)          # the head is gone: no pose, or not there
+    assert not est.found or np.linalg.norm(est.T_cam_head[:3] - c) > 0.1
+    assert est.found or est.reason
+    rng = np.random.default_rng(0)
+    sparse = f.depth_m.copy()
+    sparse[rng.random(sparse.shape) < 0.3] = np.nan  # 30 % of the returns lost at random
+    est = estimate_frame(model, sparse, K)
+    assert est.found and np.linalg.norm(est.T_cam_head[:3] - c) < 0.03
+
+
+def test_millimetres_and_metres_agree(model, frames):
+    f = frames[1]
+    mm = np.where(np.isfinite(f.depth_m), np.rint(f.depth_m * 1000), 0).astype(np.uint16)
+    a = estimate_frame(model, mm, f.intrinsics)
+    b = estimate_frame(model, mm.astype(np.float32) / 1000, f.intrinsics)
+    assert a.found and b.found
+    np.testing.assert_allclose(a.T_cam_head, b.T_cam_head, atol=1e-4)
+
+
+def test_stream_keeps_order_and_names_bad_frames(model, frames):
+    K = frames[0].intrinsics
+    items = [(1000 + i, "cam", f.depth_m, K) for i, f in enumerate(frames[:3])]
+    items.append((2000, "cam", np.full((480, 640), np.nan, np.float32),
+                  np.array([[K.fx, 0, K.cx], [0, K.fy, K.cy], [0, 0, 1]])))
+    out = list(estimate_stream(items, model))
+    assert [s.t_ns for s in out] == [1000, 1001, 1002, 2000]
+    assert all(s.found for s in out[:3]) and not out[3].found and out[3].reason
+    bad = [(3_000_000_000, "cam", np.zeros((480, 640, 3), np.float32), K)]
+    with pytest.raises(InputError, match=r"t=3\.000 s.*2-D"):
+        list(estimate_stream(bad, model))
+    with pytest.raises(InputError, match="uint16"):
+        list(estimate_stream([(0, "cam", np.zeros((480, 640), np.int32), K)], model))
+    with pytest.raises(InputError, match="9 values"):
+        list(estimate_stream([(0, "cam", frames[0].depth_m, [1.0, 2.0])], model))
