@@ -121,14 +121,16 @@ def _matrix(T):
     return pose_to_matrix(T)
 
 
-def test_depth_head_source_is_not_available_yet(tmp_path, rec, capsys):
-    depth = [(int(t), {"header": {"stamp": int(t), "frame_id": CAM_FRAME}, "height": 2,
-                       "width": 2, "encoding": "32FC1", "step": 8, "data": bytes(16)})
+def test_depth_frames_without_a_head_are_refused(tmp_path, rec, capsys):
+    depth = [(int(t), {"header": {"stamp": int(t), "frame_id": CAM_FRAME}, "height": 48,
+                       "width": 64, "encoding": "32FC1", "step": 256,
+                       "data": np.full(48 * 64, 2.5, np.float32).tobytes()})
              for t in rec.head_t_ns[:3]]
     path = write_recording(tmp_path / "d.bag", "ros1-bag", rec, head_topic=None,
                            extra=(("/camera/depth/image", "sensor_msgs/msg/Image", depth),))
-    code, _, err = run(capsys, "ingest", path, "-o", tmp_path / "o.parquet")
-    assert code == 2 and "the depth head-pose estimator is not available yet" in err
+    code, _, err = run(capsys, "ingest", path, "-o", tmp_path / "o.parquet",
+                       "--head-source", "depth")
+    assert code == 1 and "d.bag" in err and "Traceback" not in err, err
     assert not (tmp_path / "o.parquet").exists()
 
 

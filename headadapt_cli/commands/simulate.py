@@ -27,6 +27,8 @@ def _resolution(ctx, param, value: str):
 @click.option("--tracks", default=4, show_default=True,
               help="Test head tracks (static, turn, moving, leave; first N).")
 @click.option("--seed", default=0, show_default=True, help="Seed: same seed, same files.")
+@click.option("--subject", default=0, show_default=True,
+              help="Which of the seed's person shapes sits for every recording.")
 @click.option("--format", "fmt", type=click.Choice(["bag", "mcap", "both"]), default="bag",
               show_default=True, help="ROS 1 bag, ROS 2 MCAP, or both.")
 @click.option("--depth/--no-depth", default=False, show_default=True,
@@ -43,7 +45,7 @@ def _resolution(ctx, param, value: str):
 @force_option
 @json_option
 @click.pass_context
-def command(ctx, task, output, demos, tracks, seed, fmt, depth, depth_in_demos, resolution,
+def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_in_demos, resolution,
             depth_rate, no_rgb, bag_compression, no_tracker, force, as_json):
     """Simulate a person teaching TASK to Baxter, and head tracks to adapt to.
 
@@ -69,7 +71,7 @@ def command(ctx, task, output, demos, tracks, seed, fmt, depth, depth_in_demos, 
     opts = SimulateOptions(task=task, demos=demos, tracks=TRACKS[:tracks], seed=seed,
                            formats=formats,
                            depth=depth_opts, depth_in_demos=depth_in_demos,
-                           tracker=not no_tracker,
+                           tracker=not no_tracker, subject=subject,
                            compression=None if bag_compression == "none" else bag_compression)
     show = progress_enabled(ctx) and not as_json
     manifest = simulate(output, opts, force=force,

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.errors import InputError, UsageError
+from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import matrix_to_pose, normalize_poses, pose_mul
 from headadapt_cli.logs.series import Series
 from headadapt_cli.logs.tf import TfTree
@@ -157,11 +157,19 @@ def head_from_tf(tf: TfTree, base: str, frame: str, extrinsics: list[Extrinsic],
 
 def estimate_head_from_depth(log: object, plan: object, options: object) -> HeadSamples:
     """Head poses from the depth frames of an open ``log`` (topics ``plan``) via the head-pose
-    estimator: the one hook for it. It must stream the depth topic itself, one frame at a time.
-    """
-    raise UsageError("--head-source depth: the depth head-pose estimator is not available yet; "
-                     "use a head pose topic (--head-topic), a tf frame (--head-source tf "
-                     "--head-frame FRAME) or --head-track FILE")
+    estimator (:mod:`headadapt_cli.headpose`), streamed one frame at a time; frames without a
+    pose are NaN rows, counted by reason."""
+    from headadapt_cli.headpose.logtrack import estimate_open_log
+
+    track = estimate_open_log(log, depth_topic=plan["depth"], info_topic=None,
+                              base_frame=options.base_frame, extrinsics=options.extrinsics)
+    if track.T_base_head is None:
+        raise InputError(f"depth head poses cannot be put in {options.base_frame!r}: "
+                         f"{track.base_error}", path=getattr(log, "path", None),
+                         topic=track.depth_topic)
+    counts = {f"no_pose: {reason}": n for reason, n in track.reasons.items()}
+    return _finish(track.t_ns, track.T_base_head, 0, "depth", track.depth_topic,
+                   (track.camera_frame,), counts)
 
 
 def _finish(t_ns: NDArray[np.int64], T: NDArray[np.float64], non_unit: int, source: str,

@@ -64,6 +64,8 @@ class Session:
 
     ``t_s`` (T,) [s]; ``q_rad`` (T, 14) both arms; ``gripper_pct`` (T,) of ``arm``;
     ``head_t_s`` (H,), ``T_base_head`` (H, 7) the truth at the tracker's rate.
+    ``subject_index``: which of the seed's subject shapes the person is (the same person sits
+    for the demonstrations and the test tracks); ``stream_index`` seeds this recording's noise.
     """
 
     name: str
@@ -76,6 +78,7 @@ class Session:
     T_base_head: np.ndarray
     rig: KinectRig
     subject_index: int = 0
+    stream_index: int = 0
     kind: str = "demonstration"
     meta: dict = field(default_factory=dict)
 
@@ -97,7 +100,7 @@ def _sway(t: np.ndarray, rng: np.random.Generator, amp_m: float, amp_deg: float,
                             amp_deg * s[3][k]) for k in range(len(t))])
 
 
-def demonstration_sessions(kin, task: str, n: int, seed: int) -> list[Session]:
+def demonstration_sessions(kin, task: str, n: int, seed: int, subject: int = 0) -> list[Session]:
     """``n`` demonstrations of ``task`` by ``kin.arm``, each with its own head pose and timing.
 
     Heads spread ±4 cm and ±10° yaw, ±6° pitch, ±4° roll around :func:`nominal_head`; the path
@@ -127,13 +130,14 @@ def demonstration_sessions(kin, task: str, n: int, seed: int) -> list[Session]:
         sessions.append(Session(
             name=demo.name, task=task, arm=kin.arm, t_s=demo.t_s, q_rad=demo.q_rad,
             gripper_pct=np.full(len(demo.t_s), 100.0), head_t_s=head_t,
-            T_base_head=_sway(head_t, rng, 0.004, 1.0, head), rig=rig, subject_index=i,
+            T_base_head=_sway(head_t, rng, 0.004, 1.0, head), rig=rig, subject_index=subject,
+            stream_index=i,
             meta={"T_base_head_demo": head.tolist()}))
     return sessions
 
 
 def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0,
-                  rest_q_rad: np.ndarray | None = None) -> Session:
+                  rest_q_rad: np.ndarray | None = None, subject: int = 0) -> Session:
     """A head track to adapt to, with its truth (the arm rests at ``rest_q_rad``).
 
     ``static``: offset 5 cm and turned 12° from every demonstration; ``turn``: a slow turn of 25°
@@ -177,7 +181,8 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
     q_all[:, (0 if kin.arm == "left" else 7):(7 if kin.arm == "left" else 14)] = q_rest
     return Session(name=f"{task}-track-{kind}", task=task, arm=kin.arm, t_s=ts, q_rad=q_all,
                    gripper_pct=np.full(len(ts), 100.0), head_t_s=t, T_base_head=T,
-                   rig=default_rig(H0), subject_index=100 + TRACKS.index(kind), kind="track",
+                   rig=default_rig(H0), subject_index=subject,
+                   stream_index=100 + TRACKS.index(kind), kind="track",
                    meta={"track": kind})
 
 
@@ -187,7 +192,7 @@ def tracker_observations(session: Session, model: TrackerModel, seed: int):
     Stamps are capture times; messages are logged ``latency_s`` later; a random ``dropout``
     fraction and one ``gap_s`` gap are missing; the pose is in ``camera_rgb_optical_frame``.
     """
-    rng = np.random.default_rng([seed, 3, session.subject_index])
+    rng = np.random.default_rng([seed, 3, session.stream_index])
     T_base_cam = session.rig.T_base("camera_rgb_optical_frame")
     T_cam_head = pose_mul(pose_inv(T_base_cam)[None], session.T_base_head)
     n = len(session.head_t_s)
@@ -346,7 +351,7 @@ def _depth_frames(session: Session, opts: DepthOptions, seed: int):
     scene0 = Scene.facing(subject, T_cam_head0[:3])
     # the body keeps its orientation and follows the head's translation; the head turns on it
     t_torso_head = subject.T_torso_head()[:3]
-    rng = np.random.default_rng([seed, 4, session.subject_index])
+    rng = np.random.default_rng([seed, 4, session.stream_index])
     t_frames = np.arange(0.0, session.t_s[-1], 1.0 / opts.rate_hz)
     heads = resample_poses(session.head_t_s, session.T_base_head, t_frames)
     for t, T_base_head in zip(t_frames, heads):

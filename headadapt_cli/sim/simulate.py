@@ -37,6 +37,7 @@ class SimulateOptions:
     tracker: bool = True
     arm: str = "left"
     compression: str | None = None
+    subject: int = 0
 
     def check(self) -> None:
         if self.task not in SIM_TASKS:
@@ -57,13 +58,14 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
 
     opts.check()
     kin = ArmKinematics(opts.arm)
-    sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed)
+    sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed, opts.subject)
     rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
     duration = max(s.t_s[-1] for s in sessions) + 3.0
-    tracks = [track_session(kin, opts.task, kind, opts.seed, duration, rest)
+    tracks = [track_session(kin, opts.task, kind, opts.seed, duration, rest, opts.subject)
               for kind in opts.tracks]
     tracker = TrackerModel() if opts.tracker else None
     manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
+                      "subject": opts.subject,
                       "tracker_topic": opts.tracker, "files": []}
     with atomic_dir(out, force=force) as tmp:
         for folder, group in (("demos", sessions), ("tracks", tracks)):
