@@ -12,34 +12,21 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from scenario import Q_TASK0, T_HEAD_EE_TASK, offset_head  # noqa: E402
+from scenario import long_hold_demos, swaying_head_track  # noqa: E402
 
 from headadapt_cli.adapt import AdaptSettings, adapt  # noqa: E402
 from headadapt_cli.headtrack import clean_head_track  # noqa: E402
 from headadapt_cli.index import build_index  # noqa: E402
 from headadapt_cli.kinematics import ArmKinematics  # noqa: E402
-from headadapt_cli.sim.teach import TeachingProfile, teach_demonstration  # noqa: E402
 from headadapt_cli.tasks import task_params  # noqa: E402
 
 
 def main() -> None:
     kin = ArmKinematics("left")
-    rng = np.random.default_rng(0)
-    profile = TeachingProfile(approach_s=2.5, hold_s=55.0, retreat_s=2.5)
-    demos = []
-    for i in range(10):
-        dx, dy, dz = rng.uniform(-0.04, 0.04, 3)
-        demos.append(teach_demonstration(kin, offset_head(dx, dy, dz, rng.uniform(-8, 8)),
-                                         T_HEAD_EE_TASK, name=f"d{i}", task="video",
-                                         profile=profile, q_seed=Q_TASK0))
-    index = build_index(demos)
-    t = np.arange(0.0, 60.0, 0.05)                       # 20 Hz
-    T = np.array([offset_head(0.03 * np.sin(0.2 * x), 0.03 * np.sin(0.13 * x), 0.01,
-                              6.0 * np.sin(0.1 * x)) for x in t])
+    index = build_index(long_hold_demos(kin, 10))
+    t, T = swaying_head_track(60.0, 20.0)
     track = clean_head_track(t, T, "bench")
     settings = AdaptSettings(params=task_params("generic"))
     adapt(index, track, settings, kin)                   # warm-up

@@ -15,36 +15,23 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from scenario import T_HEAD_EE_TASK, offset_head  # noqa: E402
+from scenario import long_hold_demos, swaying_head_track  # noqa: E402
 
 from headadapt_cli import pipeline  # noqa: E402
 from headadapt_cli.headtrack import clean_head_track, write_head_track  # noqa: E402
 from headadapt_cli.kinematics import ArmKinematics  # noqa: E402
 from headadapt_cli.model import write_demoset  # noqa: E402
 from headadapt_cli.report.build import write_report  # noqa: E402
-from headadapt_cli.sim.teach import TeachingProfile, teach_demonstration  # noqa: E402
 
 
 def build_run(d: Path) -> Path:
     """A 60 s adapted run in ``d/run`` (inputs beside it)."""
     kin = ArmKinematics("left")
-    rng = np.random.default_rng(0)
-    profile = TeachingProfile(approach_s=2.5, hold_s=55.0, retreat_s=2.5)
-    demos = []
-    for i in range(10):
-        dx, dy, dz = rng.uniform(-0.04, 0.04, 3)
-        demos.append(teach_demonstration(kin, offset_head(dx, dy, dz, rng.uniform(-8, 8)),
-                                         T_HEAD_EE_TASK, name=f"d{i}", task="video",
-                                         profile=profile))
-    write_demoset(d / "demos.parquet", demos)
+    write_demoset(d / "demos.parquet", long_hold_demos(kin, 10))
     pipeline.build_index_file([d / "demos.parquet"], d / "demos.index", 0.1, 2)
-    t = np.arange(0.0, 60.0, 0.05)                       # 20 Hz
-    T = np.array([offset_head(0.03 * np.sin(0.2 * x), 0.03 * np.sin(0.13 * x), 0.01,
-                              6.0 * np.sin(0.1 * x)) for x in t])
+    t, T = swaying_head_track(60.0, 20.0)
     write_head_track(d / "track.csv", clean_head_track(t, T, "bench"))
     pipeline.adapt_to_dir(d / "demos.index", d / "track.csv", d / "run", task="generic",
                           allow_unreachable=True, plots=False)

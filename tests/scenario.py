@@ -61,3 +61,26 @@ def moving_head_track(duration_s=12.0, rate_hz=30.0, shift=(0.05, -0.04, 0.03), 
     T = np.array([offset_head(0.03 + shift[0] * ui, -0.02 + shift[1] * ui, shift[2] * ui,
                               yaw_deg * ui) for ui in u])
     return t, T
+
+
+def long_hold_demos(kin, n=10, seed=0, hold_s=55.0, task="video"):
+    """``n`` demonstrations with a long hold (a minute-long task), heads spread ±4 cm, ±8°."""
+    from headadapt_cli.sim.teach import TeachingProfile
+
+    rng = np.random.default_rng(seed)
+    profile = TeachingProfile(approach_s=2.5, hold_s=hold_s, retreat_s=2.5)
+    demos = []
+    for i in range(n):
+        dx, dy, dz = rng.uniform(-0.04, 0.04, 3)
+        demos.append(teach_demonstration(kin, offset_head(dx, dy, dz, rng.uniform(-8, 8)),
+                                         T_HEAD_EE_TASK, name=f"d{i}", task=task,
+                                         profile=profile, q_seed=Q_TASK0))
+    return demos
+
+
+def swaying_head_track(duration_s=60.0, rate_hz=20.0):
+    """A seated person's slow sway, ±3 cm and ±6°: times (N,) and T_base_head (N, 7)."""
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    T = np.array([offset_head(0.03 * np.sin(0.2 * x), 0.03 * np.sin(0.13 * x), 0.01,
+                              6.0 * np.sin(0.1 * x)) for x in t])
+    return t, T

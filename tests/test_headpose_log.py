@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 import pytest
+from entry import run
 
-from headadapt_cli.cli import main
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul, rotation_distance
 from headadapt_cli.headpose.logtrack import estimate_log
@@ -66,14 +66,6 @@ def write_log(path, container, frames, *, encoding="16UC1", info=True, tf=True):
             if info:
                 w.write("/camera/depth/camera_info", stamp, _info(fr, stamp))
     return path
-
-
-def run(capsys, *args):
-    """``headadapt ARGS`` through the real entry point: (exit code, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_:
-        main([str(a) for a in args])
-    out = capsys.readouterr()
-    return exit_.value.code, out.out, out.err
 
 
 def _check_track(track, frames):

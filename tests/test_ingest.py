@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from entry import run
 from test_logs_samples import CAM_FRAME, T_base_cam, endpoint_poses, make_recording, write_recording
 
-from headadapt_cli.cli import main
 from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.ingest import demos_from_log, head_track_from_log, load_options
 from headadapt_cli.logs.writer import open_writer
@@ -19,14 +19,6 @@ from headadapt_cli.model import read_demoset
 @pytest.fixture(scope="module")
 def rec():
     return make_recording(duration_s=2.0)
-
-
-def run(capsys, *args):
-    """``headadapt ARGS`` through the real entry point: (exit code, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_:
-        main([str(a) for a in args])
-    out = capsys.readouterr()
-    return exit_.value.code, out.out, out.err
 
 
 def _truth_at(rec, t_ns):

@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from entry import run
 from test_logs_samples import make_recording, write_csv_and_track, write_recording
 
-from headadapt_cli.cli import group, main
+from headadapt_cli.cli import group
 from headadapt_cli.errors import UsageError
 from headadapt_cli.ingest import demos_from_log, load_options
 from headadapt_cli.model import read_demoset
@@ -19,13 +20,6 @@ from headadapt_cli.model import read_demoset
 def two_grasps(tmp_path_factory):
     rec = make_recording(duration_s=6.0, grasps=((0.8, 2.0), (3.5, 5.0)))
     return write_recording(tmp_path_factory.mktemp("split") / "bottle_01.bag", "ros1-bag", rec)
-
-
-def run(capsys, *args):
-    with pytest.raises(SystemExit) as exit_:
-        main([str(a) for a in args])
-    out = capsys.readouterr()
-    return exit_.value.code, out.out, out.err
 
 
 def test_split_by_gripper(two_grasps):

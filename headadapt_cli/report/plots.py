@@ -237,9 +237,13 @@ def plot_error(ax, run, tf_task: float = 0.99):
     ax2 = ax.twinx()
     ax2.plot(t, run["error_deg"], color="tab:purple", lw=1, ls="--", label="rotation error [deg]")
     ax2.set_ylabel("rotation error [deg]")
-    handles = ax.get_legend_handles_labels()
-    h2 = ax2.get_legend_handles_labels()
-    ax.legend(handles[0] + h2[0], handles[1] + h2[1], loc="upper right", fontsize=7)
+    return twin_legend(ax, ax2, "upper right")
+
+
+def twin_legend(ax, ax2, loc: str):
+    """One legend on ``ax`` for the lines of ``ax`` and its twin ``ax2``; returns ax."""
+    (h1, l1), (h2, l2) = ax.get_legend_handles_labels(), ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc=loc, fontsize=7)
     return ax
 
 
@@ -254,8 +258,7 @@ def plot_tf(ax, run):
     ax2 = ax.twinx()
     ax2.plot(t, run["d_m"], color="tab:cyan", lw=1, ls="--", label="d [m]")
     ax2.set_ylabel("distance d [m]")
-    h1, h2 = ax.get_legend_handles_labels(), ax2.get_legend_handles_labels()
-    ax.legend(h1[0] + h2[0], h1[1] + h2[1], loc="lower right", fontsize=7)
+    twin_legend(ax, ax2, "lower right")
     return ax
 
 
