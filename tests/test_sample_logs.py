@@ -1,4 +1,8 @@
-"""The committed sample_logs/ are what `make sample-logs` writes, byte for byte."""
+"""The committed sample_logs/ are what `make sample-logs` writes: every message, bit for bit.
+
+Messages are compared rather than files, so that a newer container library writing other
+framing (a version string, chunk layout) does not count as a change of the samples.
+"""
 
 import hashlib
 from pathlib import Path
@@ -12,7 +16,16 @@ SAMPLE_DIR = Path(__file__).resolve().parents[1] / "sample_logs"
 
 
 def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    """SHA-256 over every message's topic, log time and serialised bytes."""
+    from headadapt_cli.logs import open_log
+
+    h = hashlib.sha256()
+    with open_log(path) as log:
+        for m in log.raw_messages():
+            h.update(m.topic.encode())
+            h.update(int(m.log_time_ns).to_bytes(8, "little"))
+            h.update(bytes(m.data))
+    return h.hexdigest()
 
 
 @pytest.mark.parametrize("task", sorted(SAMPLES))
