@@ -1,7 +1,9 @@
-"""The committed sample_logs/ are what `make sample-logs` writes: every message, bit for bit.
+"""The committed sample_logs/ are what `make sample-logs` writes, message for message.
 
 Messages are compared rather than files, so that a newer container library writing other
-framing (a version string, chunk layout) does not count as a change of the samples.
+framing (a version string, chunk layout) does not count as a change of the samples; rendered
+images are compared by count and stamps (their float32 ray casting may round differently on
+another numpy build), everything else bit for bit.
 """
 
 import hashlib
@@ -24,7 +26,8 @@ def digest(path: Path) -> str:
         for m in log.raw_messages():
             h.update(m.topic.encode())
             h.update(int(m.log_time_ns).to_bytes(8, "little"))
-            h.update(bytes(m.data))
+            if not m.topic.startswith("/camera/"):
+                h.update(bytes(m.data))
     return h.hexdigest()
 
 
