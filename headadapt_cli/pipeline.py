@@ -11,6 +11,11 @@ from headadapt_cli.atomic import check_output_free
 from headadapt_cli.errors import UnreachableError, UsageError
 
 
+def _abs(path: str | Path) -> str:
+    """An absolute path, so the run's inputs can be found from anywhere (e.g. by ``report``)."""
+    return str(Path(path).resolve())
+
+
 def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per_rad: float,
                      knn_k: int, force: bool = False) -> dict:
     """``headadapt index``: read demonstration sets, align by phase, write the index."""
@@ -69,11 +74,11 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     summary = {
         **result.metrics,
         "version": __version__,
-        "inputs": {"index": str(index_path), "head_track": str(head_track_path),
-                   "truth": None if truth_path is None else str(truth_path),
+        "inputs": {"index": _abs(index_path), "head_track": _abs(head_track_path),
+                   "truth": None if truth_path is None else _abs(truth_path),
                    "head_topic": head_topic, "head_source": head_source,
                    "truth_topic": truth_topic if truth_path is not None else None,
-                   "urdf": str(urdf or "example-robot-data baxter"),
+                   "urdf": _abs(urdf) if urdf else "example-robot-data baxter",
                    "demonstrations": list(index.names)},
         "arm": index.arm,
         "settings": {**dataclasses.asdict(settings), "task": task},
