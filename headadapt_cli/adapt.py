@@ -35,6 +35,8 @@ FLAG_DENSIFIED = 16
 POSTURE_STEP_RAD = 0.004
 #: hold the phase when that cuts the limit violation of the step to below this fraction
 HOLD_GAIN = 0.8
+#: a joint this far [rad] from the step's solution means the arm is catching up: hold the phase
+CATCH_UP_RAD = 0.1
 #: control steps the phase may stay held before the arm is sent on regardless (1 s at 20 Hz)
 MAX_HOLD_STEPS = 20
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
@@ -348,8 +350,11 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                 chosen = tried[0]
             elif feasible:
                 chosen = max(feasible, key=lambda a: a[0])
-            elif violation(tried[1]) < HOLD_GAIN * violation(tried[0]):
-                chosen = tried[1]   # the phase's progress is what is too fast: hold, catch up
+            elif (np.max(np.abs(tried[0][3][-1] - q)) > CATCH_UP_RAD
+                  or violation(tried[1]) < HOLD_GAIN * violation(tried[0])):
+                # the arm is far behind (the head moved away), or the phase's progress is what
+                # is too fast: hold the phase and catch up (Fig. 1)
+                chosen = tried[1]
             else:
                 # holding would not help (the head alone moves, or jitters, faster than the
                 # arm may follow): keep the phase going and follow within the limits
@@ -369,8 +374,15 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                 # the path (per-joint clipping would swing it sideways)
                 v_new = c * e / dt
             else:
-                v_des = np.sign(e) * np.minimum(np.abs(e) / dt, np.sqrt(2.0 * a_lim * np.abs(e)))
-                v_new = np.clip(np.clip(v_des, v - a_lim * dt, v + a_lim * dt), -v_lim, v_lim)
+                # the braking-limited velocity along the line, reached as far as the
+                # acceleration limits allow in one step, all joints in proportion
+                with np.errstate(divide="ignore"):
+                    c_brake = np.min(np.where(np.abs(e) > 0, dt * v_brake / np.abs(e), np.inf))
+                v_des = min(1.0, c_brake) * e / dt
+                dv = v_des - v
+                with np.errstate(divide="ignore"):
+                    mu = np.min(np.where(np.abs(dv) > 0, a_lim * dt / np.abs(dv), np.inf))
+                v_new = np.clip(v + min(1.0, mu) * dv, -v_lim, v_lim)
             q_end = np.clip(q + v_new * dt, kin.lower_rad, kin.upper_rad)
             v_new = (q_end - q) / dt
             qs = [q + (k + 1) / len(chain) * (q_end - q) for k in range(len(chain))]
