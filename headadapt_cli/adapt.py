@@ -25,6 +25,7 @@ from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.model import HeadTrack, arm_slice
 from headadapt_cli.tasks import TaskParams
+from headadapt_cli.timing import TimedTrajectory, time_parameterize
 from headadapt_cli.transfer import adapt_waypoint
 
 FLAG_UNREACHABLE = 1
@@ -415,7 +416,7 @@ class AdaptResult:
     """A plan, its timed trajectory and what was measured on it."""
 
     plan: Plan
-    timed: object            # timing.TimedTrajectory of the active arm's joints
+    timed: TimedTrajectory   # the active arm's joints at the output rate
     q_all_rad: np.ndarray    # (M, 14) both arms at the output samples
     gripper_pct: np.ndarray  # (M, 2)
     T_base_ee_achieved: np.ndarray  # (M, 7) FK of the output joints
@@ -430,7 +431,6 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure (task metrics
     against ``truth``, the true head track, when given)."""
     from headadapt_cli.metrics import run_metrics
-    from headadapt_cli.timing import time_parameterize
 
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress)
