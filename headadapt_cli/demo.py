@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from headadapt_cli.errors import HeadadaptError, UnreachableError
+from headadapt_cli.errors import HeadadaptError
 
 TRUTH_TOPIC = "/sim/head_pose_truth"
 TRACKER_TOPIC = "/head_tracker/pose"
@@ -51,13 +51,10 @@ def run_task(task_dir: Path, out: Path) -> list[dict]:
         name = track.stem.split("-track-")[-1]
         run_dir = out / "runs" / name
         _log(f"[{task}] adapt to track '{name}'")
-        try:
-            summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
-                                   truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
-                                   allow_unreachable=True, **head)
-        except UnreachableError as err:  # not raised with allow_unreachable; kept for clarity
-            _log(f"[{task}] {name}: {err}")
-            continue
+        # unreachable waypoints (a head leaving the demonstrated range) are written and counted
+        summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
+                               truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
+                               allow_unreachable=True, **head)
         m = summary["metrics"]
         tm = summary.get("task_metrics") or {}
         rows.append({"task": task, "track": name, "run": str(run_dir),
@@ -79,16 +76,10 @@ def main(argv: list[str]) -> int:
     if out.exists():
         shutil.rmtree(out)
     t0 = time.perf_counter()
-    rows, skipped = [], []
+    rows = []
     try:
         for task_dir in tasks:
-            try:
-                rows += run_task(task_dir, out / task_dir.name)
-            except HeadadaptError as err:
-                if "not available" not in str(err):
-                    raise
-                skipped.append(f"{task_dir.name}: {err}")
-                _log(f"[{task_dir.name}] skipped: {err}")
+            rows += run_task(task_dir, out / task_dir.name)
         runs = [r["run"] for r in rows]
         report = _report(runs, out / "report")
     except HeadadaptError as err:
@@ -101,8 +92,6 @@ def main(argv: list[str]) -> int:
         verdict = {True: "pass", False: "FAIL", None: "-"}[r["task_pass"]]
         print(f"{r['task']:8} {r['track']:8} {r['duration_s']:9.2f} {r['demo_s']:7.2f} "
               f"{err:>11} {r['ik_failures']:7d}  {verdict}")
-    for line in skipped:
-        print(f"skipped {line}")
     print(f"\nDone in {time.perf_counter() - t0:.0f} s. Look at:")
     print(f"  {out}/<task>/runs/<track>/joints.csv          Baxter joint trajectories")
     print(f"  {out}/<task>/runs/<track>/trajectory.mcap     open in Foxglove")
