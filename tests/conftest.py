@@ -7,6 +7,7 @@ from hypothesis import settings
 os.environ.setdefault("MPLBACKEND", "Agg")
 sys.path.insert(0, str(Path(__file__).parent))
 
-# CI machines are shared: judge properties, not wall-clock time per example
-settings.register_profile("headadapt", deadline=None)
+# CI machines are shared: judge properties, not wall-clock time per example. In CI the examples
+# are drawn the same way every run (a failure there is reproducible); locally they vary.
+settings.register_profile("headadapt", deadline=None, derandomize=bool(os.environ.get("CI")))
 settings.load_profile("headadapt")
