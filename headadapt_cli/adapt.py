@@ -23,7 +23,7 @@ import numpy as np
 from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
-from headadapt_cli.model import HeadTrack, arm_slice
+from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.timing import TimedTrajectory, time_parameterize
 from headadapt_cli.transfer import adapt_waypoint
@@ -43,9 +43,6 @@ MAX_HOLD_STEPS = 20
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
               FLAG_DENSIFIED: "densified"}
-
-#: Baxter's untucked neutral posture, used for an idle arm the demonstration did not record.
-NEUTRAL_ARM_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
 
 
 @dataclass(frozen=True)
@@ -443,7 +440,7 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     idle = "right" if index.arm == "left" else "left"
     q_idle = index.q_rad[first, 0, arm_slice(idle)]
     if not np.isfinite(q_idle).all():
-        q_idle = NEUTRAL_ARM_RAD * (1 if idle == "left" else np.array([-1, 1, -1, 1, -1, 1, -1]))
+        q_idle = neutral_arm_rad(idle)   # an idle arm the demonstration did not record
     M = len(timed.t_s)
     q_all = np.empty((M, 14))
     q_all[:, arm_slice(index.arm)] = timed.q_rad

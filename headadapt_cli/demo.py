@@ -14,9 +14,7 @@ import time
 from pathlib import Path
 
 from headadapt_cli.errors import HeadadaptError
-
-TRUTH_TOPIC = "/sim/head_pose_truth"
-TRACKER_TOPIC = "/head_tracker/pose"
+from headadapt_cli.sim.session import TRACKER_TOPIC, TRUTH_TOPIC
 
 
 def _log(msg: str) -> None:

@@ -131,6 +131,12 @@ def pose_mul(T_a_b: ArrayLike, T_b_c: ArrayLike) -> Array:
     return np.concatenate([p, quat_mul(A[..., 3:], B[..., 3:])], axis=-1)
 
 
+def transform_point(T_a_b: ArrayLike, p_b: ArrayLike) -> Array:
+    """Points ``p_b`` (..., 3) given in frame ``b``, expressed in frame ``a``."""
+    T = np.asarray(T_a_b, dtype=float)
+    return T[..., :3] + quat_rotate(T[..., 3:], np.asarray(p_b, dtype=float))
+
+
 def pose_inv(T_a_b: ArrayLike) -> Array:
     """``T_b_a = (T_a_b)⁻¹``; shape ``(..., 7)``."""
     A = np.asarray(T_a_b, dtype=float)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, rotation_distance
+from headadapt_cli.geometry import pose_inv, pose_mul, rotation_distance, transform_point
 
 TASK_TF = 0.99
 #: the task metrics are taken during the hold: TF ≥ TASK_TF and the demonstration's task
@@ -24,8 +24,8 @@ def head_relative_error(T_base_head: np.ndarray, T_base_ee: np.ndarray, T_head_e
                         task_point_ee_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Task-point error [m] and rotation error [rad] of ``T_base_ee`` relative to the head."""
     T_head_ee = pose_mul(pose_inv(T_base_head), T_base_ee)
-    p = T_head_ee[..., :3] + quat_rotate(T_head_ee[..., 3:], task_point_ee_m)
-    p_demo = T_head_ee_demo[..., :3] + quat_rotate(T_head_ee_demo[..., 3:], task_point_ee_m)
+    p = transform_point(T_head_ee, task_point_ee_m)
+    p_demo = transform_point(T_head_ee_demo, task_point_ee_m)
     return (np.linalg.norm(p - p_demo, axis=-1),
             rotation_distance(T_head_ee[..., 3:], T_head_ee_demo[..., 3:]))
 
@@ -87,7 +87,6 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     flag_counts = {name: int(np.count_nonzero(plan.flags & bit))
                    for bit, name in FLAG_NAMES.items()}
     dt_ctrl = 1.0 / settings.control_rate_hz
-    step_flags = plan.flags
     metrics = {
         "final_error_mm": _f(err_m[task_idx[-1]] * 1e3) if task_idx.size else None,
         "final_error_deg": _f(np.degrees(err_rad[task_idx[-1]])) if task_idx.size else None,
@@ -105,8 +104,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
         "selection_switches": switches,
         "duration_demo_s": _f(np.mean(index.duration_s)),
         "duration_adapted_s": _f(run_s),
-        "phase_hold_s": _f(np.count_nonzero(step_flags & FLAG_PHASE_HOLD) * dt_ctrl),
-        "lagging_s": _f(np.count_nonzero(step_flags & FLAG_LAGGING) * dt_ctrl),
+        "phase_hold_s": _f(np.count_nonzero(plan.flags & FLAG_PHASE_HOLD) * dt_ctrl),
+        "lagging_s": _f(np.count_nonzero(plan.flags & FLAG_LAGGING) * dt_ctrl),
         "head_held_after_track_s": _f(max(0.0, ctrl_end - float(track.t_s[-1]))),
         "completed": bool(plan.completed),
     }

@@ -38,6 +38,16 @@ GRIPPER_COLUMNS = ("left_gripper", "right_gripper")
 Array = NDArray[np.float64]
 
 
+#: Baxter's untucked neutral posture of the left arm [rad]; the right arm mirrors s0, e0, w0, w2
+NEUTRAL_LEFT_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+_MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def neutral_arm_rad(arm: str) -> np.ndarray:
+    """Untucked neutral posture [rad] of ``arm`` (s0 … w2)."""
+    return NEUTRAL_LEFT_RAD * (1.0 if arm == "left" else _MIRROR)
+
+
 def arm_slice(arm: str) -> slice:
     """Columns of ``arm``'s seven joints in an ``ALL_ARM_JOINTS``-ordered array."""
     return slice(0, 7) if arm == "left" else slice(7, 14)

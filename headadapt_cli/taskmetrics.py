@@ -26,15 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate
+from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, transform_point
 from headadapt_cli.sim.kinect import CameraModel
 
 #: Baxter's hand camera at its default 640x400 mode (about 405 px focal length).
 HAND_CAMERA = CameraModel(640, 400, 405.0, 405.0, 320.0, 200.0)
-
-
-def _point(T: np.ndarray, p_local: np.ndarray) -> np.ndarray:
-    return T[..., :3] + quat_rotate(T[..., 3:], p_local)
 
 
 PASS_FRACTION = 0.95
@@ -55,7 +51,7 @@ def face_in_image(T_base_head: np.ndarray, T_base_cam: np.ndarray,
                   task_point_head_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The face centre in the wrist-camera image: u, v [px] (NaN behind the camera) and its
     depth z [m] in the camera frame, per sample."""
-    p_face = _point(pose_mul(pose_inv(T_base_cam), T_base_head), task_point_head_m)
+    p_face = transform_point(pose_mul(pose_inv(T_base_cam), T_base_head), task_point_head_m)
     z = p_face[:, 2]
     cam = HAND_CAMERA
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -75,8 +71,8 @@ def video_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskS
 
 
 def book_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
-    eyes = _point(T_base_head, params.task_point_head)
-    centre = _point(T_base_ee, params.task_point_ee)
+    eyes = transform_point(T_base_head, params.task_point_head)
+    centre = transform_point(T_base_ee, params.task_point_ee)
     dist = np.linalg.norm(centre - eyes, axis=1)
     normal = quat_rotate(T_base_ee[:, 3:], np.array([0.0, 0.0, 1.0]))
     gaze = quat_rotate(T_base_head[:, 3:], np.array([1.0, 0.0, 0.0]))
@@ -86,8 +82,8 @@ def book_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSa
 
 
 def bottle_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
-    mouth = _point(T_base_head, params.task_point_head)
-    tip = _point(T_base_ee, params.task_point_ee)
+    mouth = transform_point(T_base_head, params.task_point_head)
+    tip = transform_point(T_base_ee, params.task_point_ee)
     dist = np.linalg.norm(tip - mouth, axis=1)
     return {"bottle_to_mouth_m": TaskSample(dist, dist <= 0.02, "m", "<= 0.02")}
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, quat_slerp
+from headadapt_cli.geometry import pose_inv, pose_mul, quat_slerp, transform_point
 
 
 def rigid_transfer(T_base_ee: np.ndarray, T_base_head_demo: np.ndarray,
@@ -32,8 +32,8 @@ def blend(T_base_ee: np.ndarray, T_rigid: np.ndarray, tf: np.ndarray) -> np.ndar
 def task_distance(T_base_ee: np.ndarray, T_base_head: np.ndarray, task_point_ee_m: np.ndarray,
                   task_point_head_m: np.ndarray) -> np.ndarray:
     """Distance [m] between the tool's task point and the head's task point (for eq. 8)."""
-    p_ee = T_base_ee[..., :3] + quat_rotate(T_base_ee[..., 3:], task_point_ee_m)
-    p_head = T_base_head[..., :3] + quat_rotate(T_base_head[..., 3:], task_point_head_m)
+    p_ee = transform_point(T_base_ee, task_point_ee_m)
+    p_head = transform_point(T_base_head, task_point_head_m)
     return np.linalg.norm(p_ee - p_head, axis=-1)
 
 

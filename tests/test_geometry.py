@@ -63,3 +63,10 @@ def test_normalize_poses_marks_zero_quaternion_missing():
     assert non_unit == 1
     np.testing.assert_allclose(out[0, 3:], [0, 0, 0, 1])
     assert np.isnan(out[1]).all() and np.isnan(out[2]).all()
+
+
+@given(pose, st.tuples(finite, finite, finite))
+def test_transform_point_is_the_pose_applied_to_a_point(a, p):
+    M = g.pose_to_matrix(a)
+    np.testing.assert_allclose(g.transform_point(a, p), M[:3, :3] @ np.asarray(p) + M[:3, 3],
+                               atol=1e-9)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from headadapt_cli.geometry import quat_rotate
+from headadapt_cli.geometry import quat_rotate, transform_point
 
 TASK_COLUMN_PREFIX = "task_"
 _UNITS = {"m": "m", "mm": "mm", "cm": "cm", "deg": "deg", "px": "px", "pct": "%", "s": "s"}
@@ -68,10 +68,6 @@ class ImagePath:
 
 def _poses(table, prefix: str) -> np.ndarray:
     return table[[f"{prefix}_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
-
-
-def _point(T: np.ndarray, p_local) -> np.ndarray:
-    return T[:, :3] + quat_rotate(T[:, 3:], np.asarray(p_local, dtype=float))
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -136,7 +132,7 @@ def geometric_series(table, task_point_ee_m, task_point_head_m,
     t = table["t_s"].to_numpy()
     ee = _poses(table, "ee")
     head = _poses(table, "head") if T_base_head is None else T_base_head
-    p_tool, p_head = _point(ee, task_point_ee_m), _point(head, task_point_head_m)
+    p_tool, p_head = transform_point(ee, task_point_ee_m), transform_point(head, task_point_head_m)
     line = p_head - p_tool
     z_tool = quat_rotate(ee[:, 3:], _Z)
     return [TaskSeries("distance from the tool's task point to the head's", "cm", t,
@@ -209,8 +205,8 @@ def bottle_angle_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
     """The bottle axis (tool z) against the line to the mouth [deg] (a report-only figure)."""
     p = _task_params(run)
     ee = _poses(run.table, "ee")
-    mouth = _point(T_base_head, p.task_point_head)
-    tip = _point(ee, p.task_point_ee)
+    mouth = transform_point(T_base_head, p.task_point_head)
+    tip = transform_point(ee, p.task_point_ee)
     return [TaskSeries("angle between the bottle axis (tool z) and the line to the mouth", "deg",
                        run.table["t_s"].to_numpy(),
                        _angle_deg(quat_rotate(ee[:, 3:], _Z), mouth - tip), "task", "angle")]

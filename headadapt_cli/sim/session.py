@@ -19,7 +19,7 @@ import numpy as np
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, resample_poses
-from headadapt_cli.model import ALL_ARM_JOINTS, Demonstration
+from headadapt_cli.model import ALL_ARM_JOINTS, Demonstration, neutral_arm_rad
 from headadapt_cli.sim.scenario import (
     KinectRig,
     T_head_tool_task,
@@ -168,11 +168,8 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
         moves = (0.12, -0.08, 0.05, 30.0, 0.0)
     T = np.array([turned(H0, *(m * uk for m in moves[:3]), yaw_deg=moves[3] * uk,
                          pitch_deg=moves[4] * uk) for uk in u])
-    T = np.array([pose_mul(T[k], np.array([0, 0, 0, 0, 0, 0, 1.0])) for k in range(len(t))])
     sway = _sway(t, rng, 0.003, 0.8, np.array([0, 0, 0, 0, 0, 0, 1.0]))
     T = pose_mul(T, sway)
-    from headadapt_cli.sim.teach import neutral_arm_rad
-
     q_rest = neutral_arm_rad(kin.arm) if rest_q_rad is None else rest_q_rad
     ts = np.arange(0.0, duration_s, 0.01)
     q_all = np.empty((len(ts), 14))

@@ -13,16 +13,7 @@ import numpy as np
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_interp, pose_mul, quat_rotate
-from headadapt_cli.model import Demonstration, arm_slice
-
-#: Baxter's untucked neutral posture of the left arm; the right arm mirrors s0, e0, w0, w2.
-NEUTRAL_LEFT_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
-MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
-
-
-def neutral_arm_rad(arm: str) -> np.ndarray:
-    """Untucked neutral posture [rad] of ``arm`` (s0 … w2)."""
-    return NEUTRAL_LEFT_RAD * (1.0 if arm == "left" else MIRROR)
+from headadapt_cli.model import Demonstration, arm_slice, neutral_arm_rad
 
 
 @dataclass(frozen=True)
