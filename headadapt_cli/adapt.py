@@ -23,6 +23,7 @@ import numpy as np
 from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
+from headadapt_cli.metrics import RunSamples
 from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.timing import TimedTrajectory, time_parameterize
@@ -420,6 +421,7 @@ class AdaptResult:
     arm: str
     settings: AdaptSettings
     metrics: dict
+    samples: RunSamples      # the plan at every output sample
 
 
 def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
@@ -427,7 +429,7 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
           truth: HeadTrack | None = None) -> AdaptResult:
     """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure (task metrics
     against ``truth``, the true head track, when given)."""
-    from headadapt_cli.metrics import run_metrics
+    from headadapt_cli.metrics import run_metrics, run_samples
 
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress)
@@ -448,7 +450,8 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     grip = plan.gripper_pct[timed.knot]
     grip = np.where(np.isfinite(grip), grip, 100.0)
     achieved = kin.fk_batch(timed.q_rad)
-    metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, truth)
+    samples = run_samples(plan, timed, achieved, settings.params.task_point_ee)
+    metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, samples, truth)
     return AdaptResult(plan=plan, timed=timed, q_all_rad=q_all, gripper_pct=grip,
                        T_base_ee_achieved=achieved, arm=index.arm, settings=settings,
-                       metrics=metrics)
+                       metrics=metrics, samples=samples)

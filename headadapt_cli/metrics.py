@@ -9,6 +9,8 @@ figures are taken where TF ≥ ``TASK_TF`` (the arm is meant to follow the head 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from headadapt_cli.geometry import pose_inv, pose_mul, rotation_distance, transform_point
@@ -47,7 +49,32 @@ def plan_times(plan, timed) -> np.ndarray:
     return plan.t_s[timed.knot] + timed.knot_u * (plan.t_s[j] - plan.t_s[timed.knot])
 
 
-def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
+@dataclass(frozen=True)
+class RunSamples:
+    """The plan at every output sample: head used, demonstrated ``T_head_ee`` and target (M, 7)
+    (interpolated between control steps), head-relative task-point error [m] and rotation error
+    [rad] (M,), head-track time ``t_track_s`` (M,) and the hold mask ``in_hold`` (M,)."""
+
+    T_base_head: np.ndarray
+    T_head_ee_demo: np.ndarray
+    T_base_ee_target: np.ndarray
+    error_m: np.ndarray
+    error_rad: np.ndarray
+    t_track_s: np.ndarray
+    in_hold: np.ndarray
+
+
+def run_samples(plan, timed, T_base_ee_achieved, task_point_ee_m) -> RunSamples:
+    """Everything per output sample that the metrics and the trajectory table share."""
+    k = timed.knot
+    T_base_head, T_head_ee_demo, T_target = plan.sample(k, timed.knot_u)
+    err_m, err_rad = head_relative_error(T_base_head, T_base_ee_achieved, T_head_ee_demo,
+                                         task_point_ee_m)
+    return RunSamples(T_base_head, T_head_ee_demo, T_target, err_m, err_rad,
+                      plan_times(plan, timed), hold_mask(plan.tf[k], plan.d_m[k]))
+
+
+def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, samples,
                 truth=None) -> dict:
     """The summary of one run (a JSON-ready dict; flat figures under ``metrics``).
 
@@ -67,9 +94,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
 
     p = settings.params
     knot = timed.knot
-    T_base_head, T_head_ee_demo, _ = plan.sample(knot, timed.knot_u)
-    err_m, err_rad = head_relative_error(T_base_head, T_base_ee_achieved, T_head_ee_demo,
-                                         p.task_point_ee)
+    T_base_head, err_m, err_rad = samples.T_base_head, samples.error_m, samples.error_rad
     tf = plan.tf[knot]
     in_task = tf >= TASK_TF
     task_idx = np.flatnonzero(in_task)
@@ -111,11 +136,11 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings,
     }
     if truth is not None:
         ok = truth.valid
-        T_head_task = resample_poses(truth.t_s[ok], truth.T_base_head[ok], plan_times(plan, timed))
+        T_head_task = resample_poses(truth.t_s[ok], truth.T_base_head[ok], samples.t_track_s)
     else:
         T_head_task = T_base_head
     T_base_cam = kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
-    hold = hold_mask(tf, plan.d_m[knot])
+    hold = samples.in_hold
     samples = task_samples(p.name, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))

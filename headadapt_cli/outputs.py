@@ -34,20 +34,15 @@ def trajectory_table(result, index):
     """Per output sample: time, joints, target/achieved/head poses, selection, phase, TF, flags."""
     import pandas as pd
 
-    from headadapt_cli.metrics import head_relative_error, hold_mask, plan_times
-
-    plan, timed = result.plan, result.timed
+    plan, timed, smp = result.plan, result.timed, result.samples
     k = timed.knot
-    T_base_head, T_head_ee_demo, T_target = plan.sample(k, timed.knot_u)
-    err_m, err_rad = head_relative_error(T_base_head, result.T_base_ee_achieved, T_head_ee_demo,
-                                         result.settings.params.task_point_ee)
     cols: dict[str, object] = {"t_s": timed.t_s, "t_plan_s": plan.t_s[k],
-                               "t_track_s": plan_times(plan, timed)}
+                               "t_track_s": smp.t_track_s}
     cols.update({f"q_{n}": c for n, c in zip(ALL_ARM_JOINTS, result.q_all_rad.T)})
     names = ARM_JOINTS[result.arm]
     cols.update({f"qd_{n}": c for n, c in zip(names, timed.qd_rad_s.T)})
-    for prefix, T in (("target", T_target), ("ee", result.T_base_ee_achieved),
-                      ("head", T_base_head)):
+    for prefix, T in (("target", smp.T_base_ee_target), ("ee", result.T_base_ee_achieved),
+                      ("head", smp.T_base_head)):
         cols.update({f"{prefix}_{f}": c for f, c in zip(POSE_FIELDS, T.T)})
     cols["left_gripper"], cols["right_gripper"] = result.gripper_pct.T
     cols["phase"] = plan.phase[k]
@@ -56,11 +51,11 @@ def trajectory_table(result, index):
     for j in range(plan.selected.shape[1]):
         cols[f"demo_{j}"] = [index.names[i] for i in plan.selected[k, j]]
         cols[f"weight_{j}"] = plan.weights[k, j]
-    cols["error_mm"] = err_m * 1e3
-    cols["error_deg"] = np.degrees(err_rad)
+    cols["error_mm"] = smp.error_m * 1e3
+    cols["error_deg"] = np.degrees(smp.error_rad)
     cols["ik_pos_err_mm"] = plan.ik_pos_err_m[k] * 1e3
     cols["ik_rot_err_deg"] = np.degrees(plan.ik_rot_err_rad[k])
-    cols["in_hold"] = hold_mask(plan.tf[k], plan.d_m[k])
+    cols["in_hold"] = smp.in_hold
     cols["flags"] = plan.flags[k]
     return pd.DataFrame(cols)
 
