@@ -105,7 +105,7 @@ def main() -> None:
                                           empty_fraction=a.empty / max(n, 1))))
     print(f"rendered {len(frames)} frames in {time.perf_counter() - t0:.1f} s (not timed below)")
     ests, times = run(model, frames)
-    summary("full estimator (forest votes + template refinement)", frames, ests, times)
+    summary("full estimator (forest votes + head shape model fit)", frames, ests, times)
     summary("baseline: forest votes alone, same run (same detections)", frames, ests, None,
             forest_only=True)
     bare = model.with_settings(refine=False)

@@ -29,7 +29,7 @@ def test_shipped_model_is_small_and_describes_its_training(model):
     assert t["command"].startswith("headadapt train-head-model")
     assert t["seed"] == t["config"]["seed"]
     assert t["validation"]["seed"] == t["seed"] + 1000
-    assert model.forest.n_trees >= 5 and model.template is not None
+    assert model.forest.n_trees >= 5 and model.shape is not None and model.shape.n_modes >= 8
 
 
 def test_accuracy_on_new_subjects(model, frames):
@@ -37,9 +37,10 @@ def test_accuracy_on_new_subjects(model, frames):
     assert all(e.found for e in ests), [e.reason for e in ests]
     err = pose_errors(np.array([e.T_cam_head for e in ests]),
                       np.array([f.T_cam_head for f in frames]))
-    assert np.median(err.geodesic_deg) < 6.0
-    assert np.median(err.centre_mm) < 12.0
-    assert np.mean(err.geodesic_deg < 15.0) >= 0.6      # profile views are the hard part
+    assert np.median(err.geodesic_deg) < 2.5
+    assert np.median(err.centre_mm) < 6.0
+    assert np.mean(err.geodesic_deg < 5.0) >= 0.8       # profile views are the hard part
+    assert all(e.refined and e.fit_rms_m < 0.003 for e in ests)
     for e in ests:
         assert 0.0 < e.confidence <= 1.0 and e.n_votes >= model.estimator.min_votes
         assert abs(np.linalg.norm(e.T_cam_head[3:]) - 1.0) < 1e-9
@@ -111,7 +112,8 @@ def test_millimetres_and_metres_agree(model, frames):
     a = estimate_frame(model, mm, f.intrinsics)
     b = estimate_frame(model, mm.astype(np.float32) / 1000, f.intrinsics)
     assert a.found and b.found
-    np.testing.assert_allclose(a.T_cam_head, b.T_cam_head, atol=1e-4)
+    err = pose_errors(a.T_cam_head, b.T_cam_head)     # float32 metres round differently
+    assert err.geodesic_deg[0] < 0.1 and err.centre_mm[0] < 0.2
 
 
 def test_stream_keeps_order_and_names_bad_frames(model, frames):
@@ -129,3 +131,15 @@ def test_stream_keeps_order_and_names_bad_frames(model, frames):
         list(estimate_stream([(0, "cam", np.zeros((480, 640), np.int32), K)], model))
     with pytest.raises(InputError, match="9 values"):
         list(estimate_stream([(0, "cam", frames[0].depth_m, [1.0, 2.0])], model))
+
+
+def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
+    """A box held up before a wall fits a head's surface well; the head fitted there would hide
+    the wall the camera sees around the box, so there is no pose."""
+    spec = FrameSpec(240, 90210, n_subjects=240, empty_fraction=40 / 240)
+    fr = next(render_frames(spec, range(53, 54)))
+    assert fr.T_cam_head is None
+    loose = model.with_settings(max_see_through=1.0)
+    assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
+    est = estimate_frame(model, fr.depth_m, fr.intrinsics)
+    assert not est.found and "hide surfaces seen behind it" in est.reason

@@ -10,7 +10,7 @@ from headadapt_cli.geometry import matrix_to_quat
 from headadapt_cli.headpose.estimate import EstimatorParams, estimate_frame
 from headadapt_cli.headpose.features import Intrinsics, PatchGeometry
 from headadapt_cli.headpose.frames import R_FRONTAL, matrix_from_ypr
-from headadapt_cli.headpose.modelio import HeadPoseModel, load_model, save_model
+from headadapt_cli.headpose.modelio import MODEL_VERSION, HeadPoseModel, load_model, save_model
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import LabelledFrame, PatchSampling, build_training_patches
 
@@ -124,7 +124,7 @@ def test_model_file_errors(ball_model, tmp_path):
         load_model(tmp_path / "v99.npz")
     arrays.pop("meta")
     arrays["left"] = arrays["left"][:-3]
-    meta["version"] = 1
+    meta["version"] = MODEL_VERSION
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(SchemaError, match="inconsistent"):

@@ -30,7 +30,8 @@ from headadapt_cli.commands.options import PhaseProgress, force_option, json_opt
                    "OUTPUT_cam (both), or one of them at OUTPUT.")
 @click.option("--step", type=click.IntRange(1), default=1, show_default=True,
               help="Use every n-th depth frame.")
-@click.option("--no-refine", is_flag=True, help="Forest votes only, no template fit.")
+@click.option("--no-refine", is_flag=True,
+              help="Forest votes only, no fit to the head shape model.")
 @click.option("--salvage", is_flag=True, help="Read what a damaged log still holds.")
 @force_option
 @json_option

@@ -25,7 +25,7 @@ from headadapt_cli.commands.options import force_option, json_option, progress_e
               show_default=True, help="Candidate tests per node.")
 @click.option("--val-frames", type=click.IntRange(1), default=40, show_default=True,
               help="Validation frames recorded in the model.")
-@click.option("--no-refine", is_flag=True, help="No template refinement in the model.")
+@click.option("--no-refine", is_flag=True, help="No head shape model (no refinement) in the model.")
 @click.option("--biwi", type=click.Path(file_okay=False), default=None,
               help="Also train on a Biwi Kinect Head Pose Database folder.")
 @click.option("--biwi-step", type=click.IntRange(1), default=10, show_default=True,

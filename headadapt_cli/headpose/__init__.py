@@ -3,10 +3,10 @@
 Modules: :mod:`.features` (range integral images, rectangle tests), :mod:`.forest` (node
 arrays, vectorised evaluation), :mod:`.train` (growing trees), :mod:`.trainset` /
 :mod:`.scenes` (training frames rendered by the simulator), :mod:`.meanshift` (vote
-clustering), :mod:`.refine` (template fit), :mod:`.estimate` (one frame), :mod:`.stream` (a
-stream of frames), :mod:`.logtrack` (a recorded log), :mod:`.biwi` (the Biwi database layout),
-:mod:`.modelio` (the model file), :mod:`.training` / :mod:`.validate` (making and measuring a
-model).
+clustering), :mod:`.shape` (head shape model), :mod:`.refine` (fit of the head's points to
+it), :mod:`.estimate` (one frame), :mod:`.stream` (a stream of frames), :mod:`.logtrack` (a
+recorded log), :mod:`.biwi` (the Biwi database layout), :mod:`.modelio` (the model file),
+:mod:`.training` / :mod:`.validate` (making and measuring a model).
 
 Typical use::
 

@@ -8,15 +8,20 @@
    leaves say "head" (mean ``p_head ≥ coarse_p``) vote for a head centre and the densest vote
    cluster (mean shift) is the head candidate.
 3. Dense pass: patches every ``fine_stride_m`` (metric, at the candidate's depth) within
-   ``roi_m`` of the candidate go down every tree. Leaves with ``p_head ≥ vote_p`` and a small
-   offset spread (``max_var_offset_m2``) vote for the centre; mean shift (``ms_radius_m``) from
-   the candidate gives the head centre. Fewer than ``min_votes`` votes: no pose. The rotation is
-   the mean (of quaternions) of the cluster's votes whose leaves agreed on the rotation
-   (``max_var_rot_rad2``; the ``min_rot_votes`` most certain ones when fewer agreed).
-4. Refinement (when the model has a template): the depth points within ``refine_radius_m`` of
-   the voted centre are aligned to the template (:mod:`.refine`). A fit worse than
-   ``refine_max_rms_m`` means the surface is no head: no pose. The refined pose replaces the
-   voted one when it stays near it (``refine_max_step_m``, ``refine_max_turn_deg``).
+   ``roi_m`` of the candidate go down the first ``fine_trees`` trees. Leaves with
+   ``p_head ≥ vote_p`` and a small offset spread (``max_var_offset_m2``) vote for the centre;
+   mean shift (``ms_radius_m``) from the candidate gives the head centre. Fewer than
+   ``min_votes`` votes: no pose. The rotation is the mean (of quaternions) of the cluster's
+   votes whose leaves agreed on the rotation (``max_var_rot_rad2``; the ``min_rot_votes`` most
+   certain ones when fewer agreed).
+4. Refinement (when the model has a head shape model): the depth points within
+   ``refine_radius_m`` of the voted centre are fitted to it, pose, scale and shape together,
+   from several starting rotations (:mod:`.refine`). A fit worse than ``refine_max_rms_m`` or
+   ``refine_max_cost`` means the surface is no head: no pose; so does a fitted head that would
+   hide surfaces the camera sees behind it (:func:`see_through_fraction` above
+   ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the
+   voted one when its centre stays near the voted one (``refine_max_step_m``); its rotation may
+   differ by any angle (the fit's cost chooses among the starts).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix, rotation_distance
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose.features import (
     Intrinsics,
     PatchGeometry,
@@ -49,6 +54,7 @@ class EstimatorParams:
 
     coarse_stride: int = 5
     coarse_trees: int = 2
+    fine_trees: int = 10
     coarse_p: float = 0.6
     coarse_convex_mm: float = 12.0
     fine_stride_m: float = 0.01
@@ -60,9 +66,11 @@ class EstimatorParams:
     min_votes: int = 600
     min_rot_votes: int = 10
     refine_radius_m: float = 0.13
-    refine_max_rms_m: float = 0.004
+    refine_max_rms_m: float = 0.003
+    refine_max_cost: float = 0.5
+    max_see_through: float = 0.12
+    see_through_m: float = 0.05
     refine_max_step_m: float = 0.05
-    refine_max_turn_deg: float = 35.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -73,7 +81,8 @@ class HeadPoseEstimate:
     """Result for one frame: ``T_cam_head`` (7,) or ``None`` with ``reason``; ``n_votes`` in the
     winning cluster, ``confidence`` in [0, 1] (votes over ``4·min_votes``, capped);
     ``T_cam_head_forest`` the voted pose before refinement; ``refined`` whether refinement was
-    accepted, with its RMS residual ``fit_rms_m`` [m] and head ``scale``."""
+    accepted, with its RMS residual ``fit_rms_m`` [m], ``fit_cost`` (:class:`.RefineResult`)
+    and head ``scale``."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int
@@ -82,6 +91,7 @@ class HeadPoseEstimate:
     T_cam_head_forest: NDArray[np.float64] | None = None
     refined: bool = False
     fit_rms_m: float = float("nan")
+    fit_cost: float = float("nan")
     scale: float = float("nan")
 
     @property
@@ -166,7 +176,8 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
     fv, fu = fv[near], fu[near]
     if fv.size == 0:
         return _none("no depth around the head candidate")
-    centres, lf, _ = _votes(forest, ri, fv, fu, geom, None, params.vote_p,
+    fine = np.arange(min(params.fine_trees, forest.n_trees))
+    centres, lf, _ = _votes(forest, ri, fv, fu, geom, fine, params.vote_p,
                             params.max_var_offset_m2)
     if len(centres) < params.min_votes:
         return _none(f"too few head votes ({len(centres)} < {params.min_votes})", len(centres))
@@ -183,16 +194,15 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
     R = absolute_rotation(c, quat_to_matrix(q / np.linalg.norm(q)))
     T_forest = np.concatenate([c, matrix_to_quat(R)])
     conf = float(min(1.0, n / (4.0 * params.min_votes)))
-    if model.refine is None or model.template is None:
+    if model.refine is None or model.shape is None:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     return _refined(model, ri, fg, c, R, T_forest, n, conf)
 
 
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
              T_forest: NDArray, n: int, conf: float) -> HeadPoseEstimate:
-    """The voted pose refined on the template when the fit is good and near (step 4)."""
-    from headadapt_cli.headpose.frames import relative_rotation, rotvec_to_matrix
-    from headadapt_cli.headpose.refine import refine_multi
+    """The voted pose refined on the head shape model when the fit is good and near (step 4)."""
+    from headadapt_cli.headpose.refine import refine_head
 
     params = model.estimator
     z = float(c[2])
@@ -206,20 +216,43 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
-    rp = model.refine
-    starts = [R]
-    if rp.yaw_starts_deg:
-        R_rel = relative_rotation(c, R)
-        for yaw in rp.yaw_starts_deg:
-            turn = rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)]))
-            starts.append(absolute_rotation(c, turn @ R_rel))
-    res = refine_multi(model.template, pts, starts, c, rp)
-    if not res.rms_m <= params.refine_max_rms_m:
+    res = refine_head(model.shape, pts, R, c, model.refine)
+    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= params.refine_max_cost):
         return _none(f"the surface at the voted head does not fit a head (RMS "
-                     f"{1000 * res.rms_m:.1f} mm > {1000 * params.refine_max_rms_m:.1f} mm)", n)
-    step = float(np.linalg.norm(res.T_cam_head[:3] - c))
-    turn = float(np.degrees(rotation_distance(res.T_cam_head[3:], T_forest[3:])))
-    ok = step <= params.refine_max_step_m and turn <= params.refine_max_turn_deg
+                     f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
+                     f"{1000 * params.refine_max_rms_m:.1f} mm, {params.refine_max_cost:.2f})", n)
+    through = see_through_fraction(model.shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
+    if through > params.max_see_through:
+        return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
+                     f"of its cells > {100 * params.max_see_through:.0f} %)", n)
+    ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
-                            scale=res.scale)
+                            fit_cost=res.cost, scale=res.scale)
+
+
+def see_through_fraction(shape, fit, ri: RangeImage, box: tuple[int, int, int, int],
+                         margin_m: float) -> float:
+    """Of the cells in ``box`` = (u0, u1, v0, v1) whose ray passes through the fitted head
+    (the point at the head centre's depth lies a centimetre inside it), the fraction whose
+    observed depth lies more than ``margin_m`` behind that point: surfaces a head there would
+    hide (cells without a return do not count, dark hair loses returns)."""
+    from headadapt_cli.geometry import quat_to_matrix
+
+    u0, u1, v0, v1 = box
+    v, u = np.mgrid[v0:v1:2, u0:u1:2]
+    v, u = v.ravel(), u.ravel()
+    z_obs = ri.z_m[v, u]
+    seen = np.isfinite(z_obs)
+    if not seen.any():
+        return 0.0
+    v, u, z_obs = v[seen], u[seen], z_obs[seen]
+    T = fit.T_cam_head
+    zc = float(T[2])
+    x = np.stack([(u - ri.cx) / ri.fx * zc, (v - ri.cy) / ri.fy * zc, np.full(u.size, zc)], -1)
+    q = ((x - T[:3]) @ quat_to_matrix(T[3:])) / fit.scale
+    D, _, _, ok = shape.sample_nearest(q, np.ones((len(q), 1)), 1)
+    inside = ok & (D < -0.01)
+    if not inside.any():
+        return 0.0
+    return float(np.mean(z_obs[inside] > zc + margin_m))

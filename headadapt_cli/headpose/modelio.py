@@ -1,6 +1,7 @@
-"""The head-pose model file: a compressed ``.npz`` of node arrays, template and settings.
+"""The head-pose model file: a compressed ``.npz`` of node arrays, shape model and settings.
 
-Arrays: the forest's node arrays (:class:`Forest`), the refinement template grid (optional) and
+Arrays: the forest's node arrays (:class:`Forest`), the refinement's head shape model (optional:
+its distance fields as float16, grid origin and voxel size) and
 ``meta``, a JSON document: ``format`` (:data:`MODEL_FORMAT`), ``version``, the patch geometry,
 estimator and refinement settings, and ``training`` (command, seed, frame specification,
 hyper-parameters, validation figures). The package ships one model (:func:`default_model_path`).
@@ -19,10 +20,11 @@ from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.headpose.estimate import EstimatorParams
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.forest import Forest
-from headadapt_cli.headpose.refine import HeadTemplate, RefineParams
+from headadapt_cli.headpose.refine import RefineParams
+from headadapt_cli.headpose.shape import HeadShapeModel
 
 MODEL_FORMAT = "headadapt-headpose-forest"
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 _FOREST_ARRAYS = {f.name: f.type for f in fields(Forest)}
 _DTYPES = {"roots": np.int32, "left": np.int32, "rects": np.int8, "thr": np.float32,
            "p_head": np.float32, "offset_m": np.float32, "rotvec": np.float32,
@@ -32,12 +34,13 @@ _DTYPES = {"roots": np.int32, "left": np.int32, "rects": np.int8, "thr": np.floa
 @dataclass(frozen=True, eq=False)
 class HeadPoseModel:
     """A trained estimator: forest, patch geometry, test-time settings, optional refinement
-    template, and ``training`` (how it was made and its validation figures)."""
+    (head shape model and fit settings), and ``training`` (how it was made and its validation
+    figures)."""
 
     forest: Forest
     geometry: PatchGeometry
     estimator: EstimatorParams
-    template: HeadTemplate | None = None
+    shape: HeadShapeModel | None = None
     refine: RefineParams | None = None
     training: dict = field(default_factory=dict)
 
@@ -67,10 +70,10 @@ def save_model(path: str | Path, model: HeadPoseModel) -> None:
         "training": model.training,
     }
     arrays = {k: np.asarray(getattr(model.forest, k), _DTYPES[k]) for k in _DTYPES}
-    if model.template is not None:
-        arrays["template_grid"] = model.template.grid.astype(np.float16)
-        arrays["template_origin_m"] = model.template.origin_m
-        arrays["template_voxel_m"] = np.array(model.template.voxel_m)
+    if model.shape is not None:
+        arrays["shape_fields"] = model.shape.fields.astype(np.float16)
+        arrays["shape_origin_m"] = model.shape.origin_m
+        arrays["shape_voxel_m"] = np.array(model.shape.voxel_m)
     arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
     with atomic_file(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
@@ -112,25 +115,28 @@ def _load(path: Path) -> HeadPoseModel:
     arrays = {k: np.ascontiguousarray(data[k], _DTYPES[k]) for k in _DTYPES}
     _check_forest(arrays, path)
     forest = Forest(**arrays)
-    template = None
-    if "template_grid" in data:
-        template = HeadTemplate(data["template_grid"].astype(np.float32),
-                                data["template_origin_m"].astype(float),
-                                float(data["template_voxel_m"]))
+    shape = None
+    if "shape_fields" in data:
+        fields = data["shape_fields"]
+        if fields.ndim != 4 or fields.shape[3] < 1 or min(fields.shape[:3]) < 2:
+            raise SchemaError(f"head-pose model's shape fields have shape {fields.shape}, "
+                              "expected (nx, ny, nz, 1 + modes)", path=path)
+        shape = HeadShapeModel(fields.astype(np.float32), data["shape_origin_m"].astype(float),
+                               float(data["shape_voxel_m"]))
     try:
         geometry = PatchGeometry(**meta["geometry"])
         estimator = EstimatorParams(**meta["estimator"])
         refine = None
         if meta.get("refine") is not None:
             r = dict(meta["refine"])
-            r["scale_range"] = tuple(r["scale_range"])
-            r["yaw_starts_deg"] = tuple(r.get("yaw_starts_deg", ()))
-            refine = RefineParams(**r)
+            refine = RefineParams(**{k: tuple(v) if isinstance(v, list) else v
+                                     for k, v in r.items()})
     except (KeyError, TypeError) as err:
         raise SchemaError(f"head-pose model settings are incomplete ({err})", path=path) from err
-    if refine is not None and template is None:
-        raise SchemaError("head-pose model asks for refinement but has no template", path=path)
-    return HeadPoseModel(forest, geometry, estimator, template, refine, meta.get("training", {}))
+    if refine is not None and shape is None:
+        raise SchemaError("head-pose model asks for refinement but has no shape model",
+                          path=path)
+    return HeadPoseModel(forest, geometry, estimator, shape, refine, meta.get("training", {}))
 
 
 def _check_forest(a: dict, path: Path) -> None:

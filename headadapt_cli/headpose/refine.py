@@ -1,183 +1,194 @@
-"""Refinement of a head pose by aligning the head's depth points to a template's distance field.
+"""Refinement of a head pose: the head's depth points fitted to the shape model's distance field.
 
-The template is a signed distance field ``D(q)`` [m] of a head surface on a voxel grid of the
-head frame (negative inside), stored with its gradient. Given points ``p`` (camera frame) near a
-first estimate, Gauss-Newton with robust (Geman-McClure) weights minimises
-``Σ w·(s·D(q))²`` over the pose and a scale ``s`` of the head (people's heads differ in size),
-with ``q = s⁻¹·Rᵀ(p − t)``; points that map outside the grid do not count. Updates:
-``R ← R·exp(δω)``, ``t ← t + δt``, ``s ← s·exp(δs)``, ``s`` kept within ``scale_range``.
+Given points ``p`` (camera frame) near a first estimate, Gauss-Newton with robust
+(Geman-McClure) weights minimises ``Σ w·(s·D(q; β))² + λ‖β‖²`` over the pose, a scale ``s`` of
+the head (people's heads differ in size) and the shape coefficients ``β`` of
+:class:`~headadapt_cli.headpose.shape.HeadShapeModel`, with ``q = s⁻¹·Rᵀ(p − t)``; points that
+map outside the grid do not count. Updates: ``R ← R·exp(δω)``, ``t ← t + δt``,
+``s ← s·exp(δs)`` (kept within ``scale_range``), ``β ← β + δβ``.
+
+The fit is local, and the forest's rotation can be tens of degrees off on profile views, so
+:func:`refine_head` first fits the mean shape (pose and scale only, few points) from a set of
+starting rotations: the voted one turned about the head's vertical and lateral axes, and
+orientations spread over the whole pose range; the ``n_candidates`` cheapest then get the full
+fit, and the cheapest of those wins. Each stage runs all its starts at once (arrays over starts).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.headpose.frames import rotvec_to_matrix
-
-F32 = NDArray[np.float32]
-
-
-@dataclass(frozen=True, eq=False)
-class HeadTemplate:
-    """``grid`` (nx, ny, nz, 4) float32: signed distance [m] and its gradient at the voxel
-    centres ``origin_m + voxel_m·(i, j, k)`` of the head frame."""
-
-    grid: F32
-    origin_m: NDArray[np.float64]
-    voxel_m: float
-
-    def sample(self, q: NDArray) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
-        """Trilinear ``D`` (N,), gradient (N, 3) at head-frame points ``q`` (N, 3), and which
-        points lie inside the grid."""
-        g = self.grid
-        f = (q - self.origin_m) * (1.0 / self.voxel_m)
-        n = np.array(g.shape[:3]) - 1
-        ok = np.all((f >= 0) & (f < n), axis=1)
-        np.clip(f, 0, n - 1e-6, out=f)
-        i = f.astype(np.intp)
-        a = f - i
-        sy, sz = g.shape[1] * g.shape[2], g.shape[2]
-        base = i @ np.array([sy, sz, 1])
-        idx = base[:, None] + self._corners                       # (N, 8)
-        ax, ay, az = a[:, 0:1], a[:, 1:2], a[:, 2:3]
-        bx, by, bz = 1 - ax, 1 - ay, 1 - az
-        w = np.concatenate([bx * by * bz, bx * by * az, bx * ay * bz, bx * ay * az,
-                            ax * by * bz, ax * by * az, ax * ay * bz, ax * ay * az], axis=1)
-        v = self._flat[idx]                                        # (N, 8, 4)
-        out = np.einsum("nk,nkc->nc", w, v)
-        return out[:, 0], out[:, 1:], ok
-
-    def __post_init__(self) -> None:
-        g = self.grid
-        sy, sz = g.shape[1] * g.shape[2], g.shape[2]
-        corners = np.array([dx * sy + dy * sz + dz for dx in (0, 1) for dy in (0, 1)
-                            for dz in (0, 1)])
-        object.__setattr__(self, "_flat", g.reshape(-1, 4).astype(np.float64))
-        object.__setattr__(self, "_corners", corners)
-
-
-def template_from_solid(inside: NDArray[np.bool_], origin_m: NDArray,
-                        voxel_m: float) -> HeadTemplate:
-    """Signed distance field (and gradient) of an occupancy grid ``inside`` (nx, ny, nz)."""
-    from scipy.ndimage import distance_transform_edt
-
-    d_out = distance_transform_edt(~inside) * voxel_m
-    d_in = distance_transform_edt(inside) * voxel_m
-    sdf = np.where(inside, -d_in + 0.5 * voxel_m, d_out - 0.5 * voxel_m)
-    grad = np.stack(np.gradient(sdf, voxel_m), axis=-1)
-    grid = np.concatenate([sdf[..., None], grad], axis=-1).astype(np.float32)
-    return HeadTemplate(grid, np.asarray(origin_m, float), float(voxel_m))
-
-
-def simulator_template(voxel_m: float = 0.004, fine: int = 2) -> HeadTemplate:
-    """The template of the simulator's average subject (:class:`SubjectShape` defaults): its
-    head primitives voxelised at ``voxel_m / fine``, then the distance field at ``voxel_m``."""
-    from headadapt_cli.sim.person import SubjectShape, head_parts
-
-    parts = list(head_parts(SubjectShape()).values())
-    lo, hi = np.array([-0.14, -0.13, -0.17]), np.array([0.15, 0.13, 0.14])
-    h = voxel_m / fine
-    axes = [np.arange(lo[k], hi[k] + h / 2, h) for k in range(3)]
-    X, Y, Z = np.meshgrid(*axes, indexing="ij")
-    P = np.stack([X, Y, Z], -1)
-    inside = np.zeros(X.shape, bool)
-    for e in parts:
-        M = (e.R / e.axes_m ** 2) @ e.R.T
-        d = P - e.centre_m
-        q = np.einsum("...i,ij,...j->...", d, M, d) <= 1.0
-        if e.keep is not None:
-            n, o = e.keep
-            q &= P @ n <= o
-        inside |= q
-    t = template_from_solid(inside, lo, h)
-    sub = t.grid[::fine, ::fine, ::fine]
-    return HeadTemplate(np.ascontiguousarray(sub), lo, voxel_m)
+from headadapt_cli.headpose.frames import absolute_rotation, rotvec_to_matrix
+from headadapt_cli.headpose.shape import HeadShapeModel
 
 
 @dataclass(frozen=True)
 class RefineParams:
-    """Gauss-Newton settings: iterations, robust scale ``sigma_m`` [m], damping, scale range,
-    points used. When the fit from the voted pose costs more than ``retry_cost`` (a wrong
-    basin: good fits cost about 0.1, wrong ones 0.3 and more), it is also tried from the voted
-    rotation turned by ``yaw_starts_deg`` about the head's vertical axis; the cheapest wins.
-    (Off by default: on rendered frames it fixed as many profile views as it broke.)"""
+    """Fit settings. Full fit: ``iterations`` from the nearest voxels for each candidate, then
+    ``trilinear_iterations`` with trilinear sampling for the best one; ``max_points``, modes
+    ``n_modes`` with the prior weight ``shape_prior_m2`` [m²] (the squared residual that one
+    unit of a mode's coefficient is worth); robust scale ``sigma_m`` [m]; damping; scale range.
+    Starts: the voted rotation turned by every (``turn_yaw_deg``, ``turn_pitch_deg``) pair about
+    the head's own axes, plus the line-of-sight orientations of every (``grid_yaw_deg``,
+    ``grid_pitch_deg``) pair [deg], fitted (mean shape, nearest voxels) with ``start_points``
+    points for ``start_iterations``; the ``n_candidates`` cheapest go on to the full fit."""
 
-    iterations: int = 8
+    iterations: int = 5
+    trilinear_iterations: int = 3
     sigma_m: float = 0.006
     damping: float = 1e-6
     scale_range: tuple[float, float] = (0.85, 1.15)
-    max_points: int = 500
-    yaw_starts_deg: tuple[float, ...] = ()
-    retry_cost: float = 0.2
+    max_points: int = 200
+    n_modes: int = 12
+    shape_prior_m2: float = 5e-6
+    turn_yaw_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
+    turn_pitch_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)
+    grid_yaw_deg: tuple[float, ...] = (-60.0, -30.0, 0.0, 30.0, 60.0)
+    grid_pitch_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
+    start_points: int = 60
+    start_iterations: int = 4
+    n_candidates: int = 3
 
 
 @dataclass(frozen=True)
 class RefineResult:
-    """Refined ``T_cam_head`` (7,), head ``scale``, robust RMS residual [m], inlier count and
-    ``cost``: the mean Geman-McClure loss ``r²/(r² + σ²)`` over all points (1 for a point
-    outside the template's grid), the score that compares fits from different starts."""
+    """Refined ``T_cam_head`` (7,), head ``scale``, shape coefficients ``beta``, robust RMS
+    residual [m], inlier count and ``cost``: the mean Geman-McClure loss ``r²/(r² + σ²)`` over all
+    points (1 for a point outside the model's grid), the score that compares fits."""
 
     T_cam_head: NDArray[np.float64]
     scale: float
+    beta: NDArray[np.float64]
     rms_m: float
     n_inliers: int
     cost: float
 
 
-def refine_pose(template: HeadTemplate, points_cam: NDArray, R0: NDArray, t0: NDArray,
-                params: RefineParams = RefineParams(), scale0: float = 1.0) -> RefineResult:
-    """Align ``points_cam`` (N, 3) [m] to the template from the pose ``(R0, t0)``."""
+@dataclass(frozen=True)
+class _Fits:
+    """Fits from S starts: ``R`` (S, 3, 3), ``t`` (S, 3), ``s`` (S,), ``beta`` (S, K), and per
+    start ``cost``, ``rms`` [m], ``inliers``."""
+
+    R: NDArray
+    t: NDArray
+    s: NDArray
+    beta: NDArray
+    cost: NDArray
+    rms: NDArray
+    inliers: NDArray
+
+
+def _subsample(p: NDArray, n: int) -> NDArray:
+    return p if len(p) <= n else p[np.linspace(0, len(p) - 1, n).astype(np.intp)]
+
+
+def _residuals(model: HeadShapeModel, p: NDArray, R: NDArray, t: NDArray, s: NDArray,
+               beta: NDArray, nearest: bool):
+    """Head-frame points ``q`` (S, N, 3), residuals ``r = s·D`` (S, N), their gradient ``g``
+    w.r.t. ``q`` (S, N, 3), the modes' values (S, N, K) and whether inside the grid
+    (``nearest``: sampled by :meth:`HeadShapeModel.sample_nearest`, else trilinearly)."""
+    S, N, K = len(R), len(p), beta.shape[1]
+    q = ((p[None] - t[:, None]) @ R) * (1.0 / s)[:, None, None]
+    coef = np.repeat(np.concatenate([np.ones((S, 1)), beta], axis=1), N, axis=0)
+    sample = model.sample_nearest if nearest else model.sample_combined
+    D, g, V, ok = sample(q.reshape(-1, 3), coef, 1 + K)
+    V = V[:, 1:]
+    return (q, s[:, None] * D.reshape(S, N), g.reshape(S, N, 3), V.reshape(S, N, K),
+            ok.reshape(S, N))
+
+
+def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArray,
+             s0: NDArray, n_modes: int, iterations: int, params: RefineParams,
+             nearest: bool = False, beta0: NDArray | None = None) -> _Fits:
+    """Gauss-Newton from S starts ``(R0 (S, 3, 3), t0 (S, 3), s0 (S,))`` on ``points_cam``
+    (N, 3) [m], with the first ``n_modes`` shape modes from ``beta0`` (S, n_modes) (default 0)
+    (module docstring); ``nearest``: fields sampled at the nearest voxels (cheaper, coarser)."""
+    p = np.asarray(points_cam, float)
+    R, t = np.array(R0, float), np.array(t0, float)
+    s = np.array(s0, float)
+    S, K = len(R), n_modes
+    beta = np.zeros((S, K)) if beta0 is None else np.array(beta0, float)
+    lo, hi = params.scale_range
+    sig2 = params.sigma_m ** 2
+    n_par = 7 + K
+    reg = params.damping * np.eye(n_par)
+    reg[7:, 7:] += params.shape_prior_m2 * np.eye(K)
+    for _ in range(iterations):
+        q, r, g, V, ok = _residuals(model, p, R, t, s, beta, nearest)
+        w = ok * (sig2 / (sig2 + r * r)) ** 2
+        J = np.empty(r.shape + (n_par,))
+        gx, gy, gz, qx, qy, qz = g[..., 0], g[..., 1], g[..., 2], q[..., 0], q[..., 1], q[..., 2]
+        J[..., 0] = gy * qz - gz * qy                         # g × q, times s below
+        J[..., 1] = gz * qx - gx * qz
+        J[..., 2] = gx * qy - gy * qx
+        J[..., 0:3] *= s[:, None, None]
+        J[..., 3:6] = -(g @ np.swapaxes(R, 1, 2))
+        J[..., 6] = s[:, None] * (r / s[:, None] - (g * q).sum(-1))
+        J[..., 7:] = s[:, None, None] * V
+        Jw = J * w[..., None]
+        Jw_T = np.swapaxes(Jw, 1, 2)
+        A = Jw_T @ J + reg
+        b = (Jw_T @ r[..., None])[..., 0]
+        b[:, 7:] += params.shape_prior_m2 * beta
+        delta = -np.linalg.solve(A, b[..., None])[..., 0]
+        R = R @ rotvec_to_matrix(delta[:, 0:3])
+        t = t + delta[:, 3:6]
+        s = np.clip(s * np.exp(delta[:, 6]), lo, hi)
+        beta = beta + delta[:, 7:]
+        if np.abs(delta[:, :6]).max() < 1e-5:
+            break
+    _, r, _, _, ok = _residuals(model, p, R, t, s, beta, nearest)
+    w = ok * (sig2 / (sig2 + r * r)) ** 2
+    rho = np.where(ok, r * r / (r * r + sig2), 1.0)
+    rms = np.sqrt((w * r * r).sum(1) / np.maximum(w.sum(1), 1e-12))
+    return _Fits(R, t, s, beta, rho.mean(1), rms, (w > 0.25).sum(1))
+
+
+@lru_cache(maxsize=8)
+def _turns(yaw_deg: tuple[float, ...], pitch_deg: tuple[float, ...]) -> NDArray:
+    """(n, 3, 3) ``Rz(yaw)·Ry(pitch)`` of every pair [deg], read-only."""
+    y, p = np.radians(np.array([(a, b) for a in yaw_deg for b in pitch_deg]).reshape(-1, 2)).T
+    zero = np.zeros_like(y)
+    out = (rotvec_to_matrix(np.stack([zero, zero, y], -1))
+           @ rotvec_to_matrix(np.stack([zero, p, zero], -1)))
+    out.setflags(write=False)
+    return out
+
+
+def start_rotations(c_cam_m: NDArray, R_voted: NDArray, params: RefineParams) -> NDArray:
+    """(S, 3, 3) starting ``R_cam_head`` for a head at ``c_cam_m``: the voted rotation turned
+    about the head's z (yaw) and y (pitch) axes, and line-of-sight orientations over a grid."""
+    out = [R_voted @ _turns(params.turn_yaw_deg, params.turn_pitch_deg)]
+    if params.grid_yaw_deg and params.grid_pitch_deg:
+        out.append(absolute_rotation(c_cam_m, _turns(params.grid_yaw_deg,
+                                                     params.grid_pitch_deg)))
+    R0 = np.concatenate(out)
+    return R0 if len(R0) else np.array([R_voted])
+
+
+def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
+                c_voted: NDArray, params: RefineParams = RefineParams()) -> RefineResult:
+    """Fit ``points_cam`` (N, 3) [m] from the voted pose (module docstring)."""
     from headadapt_cli.geometry import matrix_to_quat
 
     p = np.asarray(points_cam, float)
-    if len(p) > params.max_points:
-        p = p[np.linspace(0, len(p) - 1, params.max_points).astype(np.intp)]
-    R, t, s = np.array(R0, float), np.array(t0, float), float(scale0)
-    lo, hi = params.scale_range
-    sig2 = params.sigma_m ** 2
-    for _ in range(params.iterations):
-        q = ((p - t) @ R) / s
-        D, g, ok = template.sample(q)
-        r = s * D
-        w = ok * (sig2 / (sig2 + r * r)) ** 2
-        J = np.empty((len(p), 7))
-        J[:, 0:3] = s * np.cross(g, q)
-        J[:, 3:6] = -(g @ R.T)
-        J[:, 6] = s * (D - (g * q).sum(1))
-        Jw = J * w[:, None]
-        A = Jw.T @ J + params.damping * np.eye(7)
-        b = Jw.T @ r
-        try:
-            delta = -np.linalg.solve(A, b)
-        except np.linalg.LinAlgError:
-            break
-        R = R @ rotvec_to_matrix(delta[0:3])
-        t = t + delta[3:6]
-        s = float(np.clip(s * np.exp(delta[6]), lo, hi))
-        if np.abs(delta[:6]).max() < 1e-5:
-            break
-    q = ((p - t) @ R) / s
-    D, _, ok = template.sample(q)
-    r = s * D
-    w = ok * (sig2 / (sig2 + r * r)) ** 2
-    rho = np.where(ok, r * r / (r * r + sig2), 1.0)
-    rms = float(np.sqrt((w * r * r).sum() / max(w.sum(), 1e-12)))
-    return RefineResult(np.concatenate([t, matrix_to_quat(R)]), s, rms,
-                        int(np.count_nonzero(w > 0.25)), float(rho.mean()))
-
-
-def refine_multi(template: HeadTemplate, points_cam: NDArray, starts: list[NDArray],
-                 t0: NDArray, params: RefineParams = RefineParams()) -> RefineResult:
-    """:func:`refine_pose` from ``starts[0]``, and from the other rotations of ``starts`` only
-    when that fit costs more than ``params.retry_cost``; the fit of lowest ``cost``."""
-    best = refine_pose(template, points_cam, starts[0], t0, params)
-    if best.cost <= params.retry_cost:
-        return best
-    for R0 in starts[1:]:
-        res = refine_pose(template, points_cam, R0, t0, params)
-        if res.cost < best.cost:
-            best = res
-    return best
+    R0 = start_rotations(np.asarray(c_voted, float), np.asarray(R_voted, float), params)
+    S = len(R0)
+    t0 = np.repeat(np.asarray(c_voted, float)[None], S, axis=0)
+    ranked = fit_from(model, _subsample(p, params.start_points), R0, t0, np.ones(S), 0,
+                      params.start_iterations, params, nearest=True)
+    pick = np.argsort(ranked.cost, kind="stable")[:max(1, params.n_candidates)]
+    K = min(params.n_modes, model.n_modes)
+    p_fine = _subsample(p, params.max_points)
+    cand = fit_from(model, p_fine, ranked.R[pick], ranked.t[pick], ranked.s[pick], K,
+                    params.iterations, params, nearest=True)
+    k = int(np.argmin(cand.cost))
+    one = slice(k, k + 1)
+    f = fit_from(model, p_fine, cand.R[one], cand.t[one], cand.s[one], K,
+                 params.trilinear_iterations, params, beta0=cand.beta[one])
+    return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0])]), float(f.s[0]),
+                        f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]))

@@ -24,7 +24,8 @@ DepthFrame = tuple[int, str, NDArray, "Intrinsics | ArrayLike"]
 @dataclass(frozen=True)
 class HeadPoseSample:
     """The head pose of one frame: ``T_cam_head`` (7,) in ``frame_id`` or ``None`` with
-    ``reason``; ``confidence`` in [0, 1], ``n_votes``, ``refined`` (template fit accepted)."""
+    ``reason``; ``confidence`` in [0, 1], ``n_votes``, ``refined`` (the fit to the head shape
+    model was accepted)."""
 
     t_ns: int
     frame_id: str

@@ -1,5 +1,5 @@
 """Training a head-pose model end to end: rendered (and Biwi) frames → patches → forest →
-template → validation figures, all recorded in the model.
+head shape model → validation figures, all recorded in the model.
 
 Reproducible from ``TrainingConfig`` alone: training frames come from ``seed``, the validation
 frames from ``seed + VALIDATION_SEED_OFFSET`` (other subject shapes, never used in training).
@@ -16,8 +16,9 @@ import numpy as np
 from headadapt_cli.headpose.estimate import EstimatorParams
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.modelio import HeadPoseModel
-from headadapt_cli.headpose.refine import HeadTemplate, RefineParams, simulator_template
+from headadapt_cli.headpose.refine import RefineParams
 from headadapt_cli.headpose.scenes import PoseRanges
+from headadapt_cli.headpose.shape import HeadShapeModel, simulator_shape_model
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import (
     FrameSpec,
@@ -51,6 +52,8 @@ class TrainingConfig:
     forest: TrainParams = TrainParams()
     estimator: EstimatorParams = EstimatorParams()
     refine: RefineParams | None = field(default_factory=RefineParams)
+    shape_subjects: int = 300
+    shape_modes: int = 12
     n_val_frames: int = 40
     val_empty_fraction: float = 0.1
     biwi: str | None = None
@@ -93,12 +96,15 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
     forest = train_forest(tp, config.forest, config.seed,
                           lambda i, n: report("trees", i / n))
     t_forest = time.perf_counter() - t0 - t_frames
-    template = None
+    shape = None
     if config.refine is not None:
-        t = simulator_template()       # validated as it is stored: float16 distances
-        template = HeadTemplate(t.grid.astype(np.float16).astype(np.float32), t.origin_m,
-                                t.voxel_m)
-    model = HeadPoseModel(forest, config.geometry, config.estimator, template, config.refine)
+        report("shape model", 0.0)
+        sm = simulator_shape_model(config.shape_subjects, config.seed, config.shape_modes)
+        # validated as it is stored: float16 fields
+        shape = HeadShapeModel(sm.fields.astype(np.float16).astype(np.float32), sm.origin_m,
+                               sm.voxel_m)
+        report("shape model", 1.0)
+    model = HeadPoseModel(forest, config.geometry, config.estimator, shape, config.refine)
     vspec = config.validation_spec()
     figures, _ = evaluate(model, render_frames(vspec),
                           progress=lambda i: report("validation", i / max(vspec.n_frames, 1)))
@@ -114,9 +120,11 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
         "n_nodes": forest.n_nodes,
         "seconds": {"frames": round(t_frames, 1), "forest": round(t_forest, 1),
                     "total": round(time.perf_counter() - t0, 1)},
-        "template": "simulator average subject" if template is not None else None,
+        "shape_model": (None if shape is None else
+                        f"PCA of {config.shape_subjects} simulator subjects (seed "
+                        f"{config.seed}), {shape.n_modes} modes"),
     }
-    return HeadPoseModel(forest, config.geometry, config.estimator, template, config.refine,
+    return HeadPoseModel(forest, config.geometry, config.estimator, shape, config.refine,
                          training)
 
 
