@@ -11,7 +11,8 @@ The fit is local, and the forest's rotation can be tens of degrees off on profil
 :func:`refine_head` first fits the mean shape (pose and scale only, few points) from a set of
 starting rotations: the voted one turned about the head's vertical and lateral axes, and
 orientations spread over the whole pose range; the ``n_candidates`` cheapest then get the full
-fit, and the cheapest of those wins. Each stage runs all its starts at once (arrays over starts).
+fit (scale and shape too) sampled at the nearest voxels, and the cheapest of those is polished
+with trilinear sampling. Each stage runs all its starts at once (arrays over starts).
 """
 
 from __future__ import annotations
