@@ -8,7 +8,9 @@ noise; subjects from a seed no model was trained on. Prints, for the shipped mod
 full estimator and, as the baseline in the same process, for the forest votes alone; then the
 same on frames with a hand or an object in front of the face.
 
-Run: ``.venv/bin/python bench/bench_headpose.py [--frames 300] [--empty 60] [--model FILE]``.
+Run: ``.venv/bin/python bench/bench_headpose.py [--frames 1000] [--empty 200] [--model FILE]``
+(about 3 minutes; the figures of a few hundred frames swing by a degree with a handful of
+profile views).
 """
 
 from __future__ import annotations
@@ -90,8 +92,8 @@ def summary(label, frames, ests, times, forest_only=False):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--empty", type=int, default=60)
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--empty", type=int, default=200)
     ap.add_argument("--occluded", type=int, default=100)
     ap.add_argument("--model", default=None)
     a = ap.parse_args()

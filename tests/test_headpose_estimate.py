@@ -135,11 +135,12 @@ def test_stream_keeps_order_and_names_bad_frames(model, frames):
 
 def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
     """A box held up before a wall fits a head's surface well; the head fitted there would hide
-    the wall the camera sees around the box, so there is no pose."""
+    the wall the camera sees around the box, so there is no pose (whatever the fit's cost)."""
     spec = FrameSpec(240, 90210, n_subjects=240, empty_fraction=40 / 240)
     fr = next(render_frames(spec, range(53, 54)))
     assert fr.T_cam_head is None
-    loose = model.with_settings(max_see_through=1.0)
+    loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0)
     assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
-    est = estimate_frame(model, fr.depth_m, fr.intrinsics)
+    est = estimate_frame(model.with_settings(refine_max_cost=1.0), fr.depth_m, fr.intrinsics)
     assert not est.found and "hide surfaces seen behind it" in est.reason
+    assert not estimate_frame(model, fr.depth_m, fr.intrinsics).found

@@ -16,8 +16,10 @@
    certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
    ``refine_radius_m`` of the voted centre are fitted to it, pose, scale and shape together,
-   from several starting rotations (:mod:`.refine`). A fit worse than ``refine_max_rms_m`` or
-   ``refine_max_cost`` means the surface is no head: no pose; so does a fitted head that would
+   from several starting rotations (:mod:`.refine`). A fit worse than ``refine_max_rms_m``, or
+   costing more than ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more
+   surely a head is there, occluded or odd-shaped perhaps), means the surface is no head (or
+   the fit found no head's pose in it): no pose; so does a fitted head that would
    hide surfaces the camera sees behind it (:func:`see_through_fraction` above
    ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the
    voted one when its centre stays near the voted one (``refine_max_step_m``); its rotation may
@@ -64,10 +66,11 @@ class EstimatorParams:
     max_var_rot_rad2: float = 0.03
     ms_radius_m: float = 0.03
     min_votes: int = 600
-    min_rot_votes: int = 10
+    min_rot_votes: int = 50
     refine_radius_m: float = 0.13
     refine_max_rms_m: float = 0.003
-    refine_max_cost: float = 0.5
+    refine_max_cost: float = 0.12
+    refine_cost_per_vote: float = 1e-4
     max_see_through: float = 0.12
     see_through_m: float = 0.05
     refine_max_step_m: float = 0.05
@@ -217,10 +220,11 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     res = refine_head(model.shape, pts, R, c, model.refine)
-    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= params.refine_max_cost):
+    max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
+    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         return _none(f"the surface at the voted head does not fit a head (RMS "
                      f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
-                     f"{1000 * params.refine_max_rms_m:.1f} mm, {params.refine_max_cost:.2f})", n)
+                     f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)", n)
     through = see_through_fraction(model.shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
     if through > params.max_see_through:
         return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
