@@ -124,11 +124,6 @@ class HeadShapeModel:
         grad = np.matmul(dw, vc[:, :, None])[..., 0] * (1.0 / self.voxel_m)
         return D, grad, values, ok
 
-    def truncated(self, n_modes: int) -> HeadShapeModel:
-        """The same model with only its first ``n_modes`` modes."""
-        return HeadShapeModel(np.ascontiguousarray(self.fields[..., :1 + n_modes]),
-                              self.origin_m, self.voxel_m)
-
 
 def grid_points(voxel_m: float) -> tuple[NDArray, NDArray]:
     """Voxel centres (nx, ny, nz, 3) [m] of the head-frame box, and its origin."""
@@ -137,10 +132,10 @@ def grid_points(voxel_m: float) -> tuple[NDArray, NDArray]:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1), lo
 
 
-def head_distance(subject, points: NDArray, truncation_m: float = TRUNCATION_M) -> NDArray:
+def head_distance(subject, points: NDArray) -> NDArray:
     """Approximate signed distance [m] of head-frame ``points`` (..., 3) to the head of the
     simulator subject ``subject`` (its head primitives: the union of ellipsoids, some cut by a
-    plane), clipped to ± ``truncation_m``. Per ellipsoid ``k₀(k₀ − 1)/k₁`` with
+    plane), clipped to ± :data:`TRUNCATION_M`. Per ellipsoid ``k₀(k₀ − 1)/k₁`` with
     ``k₀ = |p/a|``, ``k₁ = |p/a²|`` in its own axes (exact on the surface, close near it)."""
     from headadapt_cli.sim.person import head_parts
 
@@ -154,7 +149,7 @@ def head_distance(subject, points: NDArray, truncation_m: float = TRUNCATION_M) 
             n, o = e.keep
             de = np.maximum(de, points @ n - o)
         np.minimum(d, de, out=d)
-    return np.clip(d, -truncation_m, truncation_m)
+    return np.clip(d, -TRUNCATION_M, TRUNCATION_M)
 
 
 def simulator_shape_model(n_subjects: int = 300, seed: int = 1, n_modes: int = 12,
