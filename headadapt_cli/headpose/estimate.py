@@ -48,6 +48,8 @@ from headadapt_cli.headpose.meanshift import densest_seed, mean_shift
 
 if TYPE_CHECKING:
     from headadapt_cli.headpose.modelio import HeadPoseModel
+    from headadapt_cli.headpose.refine import RefineResult
+    from headadapt_cli.headpose.shape import HeadShapeModel
 
 
 @dataclass(frozen=True)
@@ -235,9 +237,9 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
                             fit_cost=res.cost, scale=res.scale)
 
 
-def see_through_fraction(shape, fit, ri: RangeImage, box: tuple[int, int, int, int],
-                         margin_m: float) -> float:
-    """Of the cells in ``box`` = (u0, u1, v0, v1) whose ray passes through the fitted head
+def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImage,
+                         box: tuple[int, int, int, int], margin_m: float) -> float:
+    """Of every second cell in ``box`` = (u0, u1, v0, v1) whose ray passes through the fitted head
     (the point at the head centre's depth lies a centimetre inside it), the fraction whose
     observed depth lies more than ``margin_m`` behind that point: surfaces a head there would
     hide (cells without a return do not count, dark hair loses returns)."""
