@@ -168,10 +168,7 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
         return _none("no head-like surface in the depth image")
     # dense pass around the candidate
     step = max(1, int(round(ri.fx * params.fine_stride_m / z1)))
-    uc1, vc1 = c1[0] / z1 * ri.fx + ri.cx, c1[1] / z1 * ri.fy + ri.cy
-    rad = ri.fx * params.roi_m / z1
-    u0, u1 = max(int(uc1 - rad), 0), min(int(uc1 + rad) + 1, ri.width)
-    v0, v1 = max(int(vc1 - rad), 0), min(int(vc1 + rad) + 1, ri.height)
+    u0, u1, v0, v1 = ri.box_around(c1, params.roi_m)
     if u0 >= u1 or v0 >= v1:
         return _none("head candidate outside the image")
     fv, fu = np.nonzero(fg[v0:v1:step, u0:u1:step])
@@ -210,13 +207,8 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     from headadapt_cli.headpose.refine import refine_head
 
     params = model.estimator
-    z = float(c[2])
-    rad = ri.fx * params.refine_radius_m / z
-    uc, vc = c[0] / z * ri.fx + ri.cx, c[1] / z * ri.fy + ri.cy
-    u0, u1 = max(int(uc - rad), 0), min(int(uc + rad) + 1, ri.width)
-    v0, v1 = max(int(vc - rad), 0), min(int(vc + rad) + 1, ri.height)
-    box = fg[v0:v1, u0:u1]
-    rv, ru = np.nonzero(box)
+    u0, u1, v0, v1 = ri.box_around(c, params.refine_radius_m)
+    rv, ru = np.nonzero(fg[v0:v1, u0:u1])
     pts = ri.points(rv + v0, ru + u0)
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
@@ -243,8 +235,6 @@ def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImag
     (the point at the head centre's depth lies a centimetre inside it), the fraction whose
     observed depth lies more than ``margin_m`` behind that point: surfaces a head there would
     hide (cells without a return do not count, dark hair loses returns)."""
-    from headadapt_cli.geometry import quat_to_matrix
-
     u0, u1, v0, v1 = box
     v, u = np.mgrid[v0:v1:2, u0:u1:2]
     v, u = v.ravel(), u.ravel()

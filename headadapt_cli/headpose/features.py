@@ -83,6 +83,16 @@ class RangeImage:
     def height(self) -> int:
         return int(self.z_m.shape[0])
 
+    def box_around(self, c_m: NDArray, radius_m: float) -> tuple[int, int, int, int]:
+        """Cell bounds ``(u0, u1, v0, v1)`` (end-exclusive, clipped to the image) of the square
+        that holds a ball of ``radius_m`` [m] about the camera-frame point ``c_m``, at its
+        depth; empty (u0 ≥ u1 or v0 ≥ v1) when the ball projects outside the image."""
+        z = float(c_m[2])
+        uc, vc = c_m[0] / z * self.fx + self.cx, c_m[1] / z * self.fy + self.cy
+        rad = self.fx * radius_m / z
+        return (max(int(uc - rad), 0), min(int(uc + rad) + 1, self.width),
+                max(int(vc - rad), 0), min(int(vc + rad) + 1, self.height))
+
     def points(self, v: NDArray, u: NDArray) -> NDArray[np.float64]:
         """(N, 3) camera-frame points [m] of cells ``(v, u)`` at their mean z-depth."""
         z = self.z_m[v, u].astype(float)
