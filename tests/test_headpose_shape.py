@@ -66,11 +66,11 @@ def test_modes_explain_new_subjects_better_than_the_mean(small_model):
 def test_trilinear_gradient_matches_finite_differences(small_model, q, beta):
     q = np.array([q])
     coef = np.array([[1.0] + beta])
-    D, g, V, ok = small_model.sample_combined(q, coef, 7)
+    D, g, V, ok = small_model.sample_trilinear(q, coef, 7)
     assert np.isclose(D[0], V[0] @ coef[0])
     h = 1e-6
-    fd = [(small_model.sample_combined(q + h * e, coef, 7)[0][0]
-           - small_model.sample_combined(q - h * e, coef, 7)[0][0]) / (2 * h)
+    fd = [(small_model.sample_trilinear(q + h * e, coef, 7)[0][0]
+           - small_model.sample_trilinear(q - h * e, coef, 7)[0][0]) / (2 * h)
           for e in np.eye(3)]
     cell = np.abs(((q[0] - small_model.origin_m) / small_model.voxel_m + 1e-9) % 1.0)
     if np.all((cell > 1e-4) & (cell < 1 - 1e-4)):       # not on a cell face (kinks there)
@@ -86,7 +86,7 @@ def test_nearest_sampling_agrees_near_the_surface(shipped_shape):
     q = q + rng.uniform(-0.5, 0.5, q.shape) * shipped_shape.voxel_m
     coef = np.ones((len(q), 1))
     a = shipped_shape.sample_nearest(q, coef, 1)
-    b = shipped_shape.sample_combined(q, coef, 1)
+    b = shipped_shape.sample_trilinear(q, coef, 1)
     assert np.median(np.abs(a[0] - b[0])) < 2e-4 and np.percentile(np.abs(a[0] - b[0]), 95) < 6e-4
 
 
@@ -95,7 +95,7 @@ def mean_surface(shipped_shape):
     """Head-frame points of the mean head surface (|D| < 1 mm) and their outward normals."""
     P, _ = grid_points(shipped_shape.voxel_m / 2)
     q = P.reshape(-1, 3)
-    D, g, _, _ = shipped_shape.sample_combined(q, np.ones((len(q), 1)), 1)
+    D, g, _, _ = shipped_shape.sample_trilinear(q, np.ones((len(q), 1)), 1)
     on = np.abs(D) < 0.001
     return q[on], g[on]
 

@@ -95,7 +95,7 @@ def _residuals(model: HeadShapeModel, p: NDArray, R: NDArray, t: NDArray, s: NDA
     S, N, K = len(R), len(p), beta.shape[1]
     q = ((p[None] - t[:, None]) @ R) * (1.0 / s)[:, None, None]
     coef = np.repeat(np.concatenate([np.ones((S, 1)), beta], axis=1), N, axis=0)
-    sample = model.sample_nearest if nearest else model.sample_combined
+    sample = model.sample_nearest if nearest else model.sample_trilinear
     D, g, V, ok = sample(q.reshape(-1, 3), coef, 1 + K)
     V = V[:, 1:]
     return (q, s[:, None] * D.reshape(S, N), g.reshape(S, N, 3), V.reshape(S, N, K),

@@ -83,7 +83,7 @@ class HeadShapeModel:
         g = np.matmul(coef[:, None, :], t[..., 1:])[:, 0]
         return (values * coef).sum(1), g, values, ok
 
-    def sample_combined(self, q: NDArray, coef: NDArray, n_fields: int
+    def sample_trilinear(self, q: NDArray, coef: NDArray, n_fields: int
                         ) -> tuple[NDArray, NDArray, NDArray, NDArray[np.bool_]]:
         """At head-frame points ``q`` (M, 3) [m], trilinearly: the combined field
         ``D = Σ_c coef_c·field_c`` (M,) of the first ``n_fields`` fields with per-point
