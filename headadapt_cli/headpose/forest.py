@@ -1,4 +1,4 @@
-"""The regression forest: node arrays and vectorised evaluation of many patches at once.
+"""The regression forest: node arrays and the evaluation of many patches at once.
 
 All trees live in one set of node arrays. An internal node ``i`` holds a binary test (two
 rectangles ``rects[i]`` in patch units and a threshold ``thr[i]`` [mm]: go right when
@@ -9,8 +9,9 @@ rectangles ``rects[i]`` in patch units and a threshold ``thr[i]`` [mm]: go right
 (:mod:`headadapt_cli.headpose.frames`), and the spreads ``var_offset_m2`` / ``var_rot_rad2``
 (traces of the covariances) of the head patches.
 
-Evaluation walks all (patch, tree) pairs down level by level with numpy fancy indexing (one
-gather of a (10, N) node table per level), dropping the pairs that have reached a leaf.
+Evaluation (:func:`headadapt_cli.headpose.kernels.forest_leaves`, compiled) walks each patch
+down all trees, the trees in lockstep, reading one 9-float row per node (its rectangles and
+threshold).
 """
 
 from __future__ import annotations
@@ -20,7 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.headpose.features import RECT_ROWS, RangeImage, rect_feature
+from headadapt_cli.headpose.features import (
+    COUNT_SCALE,
+    EMPTY_MM,
+    INV_COUNT_SCALE,
+    RECT_ROWS,
+    RangeImage,
+)
 
 F32 = NDArray[np.float32]
 
@@ -41,11 +48,10 @@ class Forest:
     n_samples: NDArray[np.int32]
 
     def __post_init__(self) -> None:
-        # one (10, N) float32 table per node: rectangle rows, threshold, left child (exact)
-        table = np.empty((10, self.left.size), np.float32)
-        table[:8] = self.rects.T[RECT_ROWS]
-        table[8] = self.thr
-        table[9] = self.left
+        # one row of 9 float32 per node (36 bytes read together): rectangle rows, threshold
+        table = np.empty((self.left.size, 9), np.float32)
+        table[:, :8] = self.rects[:, RECT_ROWS]
+        table[:, 8] = self.thr
         object.__setattr__(self, "_table", table)
 
     @property
@@ -71,27 +77,11 @@ class Forest:
 
         ``uc, vc`` (P,) patch centres in cell coordinates, ``unit`` (P,) cells per patch unit.
         """
+        from headadapt_cli.headpose.kernels import forest_leaves
+
         roots = self.roots if trees is None else self.roots[np.asarray(trees)]
-        P, T = uc.size, roots.size
-        out = np.empty(P * T, np.int32)
-        node = np.tile(roots, P).astype(np.intp)
-        slot = np.arange(P * T, dtype=np.intp)
-        pid = np.repeat(np.arange(P, dtype=np.intp), T)
-        a_uc, a_vc, a_unit = uc[pid], vc[pid], unit[pid]
-        row, W, H = ri.width + 1, ri.width, ri.height
-        table, left = self._table, self.left
-        internal = left[node] >= 0
-        while True:
-            if not internal.all():               # pairs at a leaf leave the active set
-                done = ~internal
-                out[slot[done]] = node[done]
-                node, slot = node[internal], slot[internal]
-                a_uc, a_vc, a_unit = a_uc[internal], a_vc[internal], a_unit[internal]
-            if node.size == 0:
-                break
-            t = np.take(table, node, axis=1)
-            f = rect_feature(ri.ii, row, W, H, a_uc, a_vc, a_unit, t[:8])
-            nxt = t[9] + (f >= t[8])
-            node = nxt.astype(np.intp)
-            internal = np.take(left, node) >= 0
-        return out.reshape(P, T)
+        return forest_leaves(ri.ii, ri.width, ri.height, np.ascontiguousarray(uc, np.float32),
+                             np.ascontiguousarray(vc, np.float32),
+                             np.ascontiguousarray(unit, np.float32),
+                             np.ascontiguousarray(roots, np.int32), self.left, self._table,
+                             COUNT_SCALE, INV_COUNT_SCALE, float(EMPTY_MM))

@@ -11,8 +11,9 @@ The fit is local, and the forest's rotation can be tens of degrees off on profil
 :func:`refine_head` first fits the mean shape (pose and scale only, few points) from a set of
 starting rotations: the voted one turned about the head's vertical and lateral axes, and
 orientations spread over the whole pose range; the ``n_candidates`` cheapest then get the full
-fit (scale and shape too) sampled at the nearest voxels, and the cheapest of those is polished
-with trilinear sampling. Each stage runs all its starts at once (arrays over starts).
+fit (scale and shape too) sampled at the nearest voxels (the compiled
+:func:`~headadapt_cli.headpose.kernels.fit_nearest`), and the cheapest of those is polished
+with trilinear sampling.
 """
 
 from __future__ import annotations
@@ -115,6 +116,14 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
     beta = np.zeros((S, K)) if beta0 is None else np.array(beta0, float)
     lo, hi = params.scale_range
     sig2 = params.sigma_m ** 2
+    if nearest:
+        from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, fit_nearest
+
+        cost, rms, inliers = fit_nearest(
+            p, R, t, s, beta, iterations, model.taylor_bits(1 + K), HALF_TO_FLOAT,
+            model.origin_m, model.voxel_m, model.max_index, model.voxel_strides, sig2,
+            params.damping, params.shape_prior_m2, lo, hi)
+        return _Fits(R, t, s, beta, cost, rms, inliers)
     n_par = 7 + K
     reg = params.damping * np.eye(n_par)
     reg[7:, 7:] += params.shape_prior_m2 * np.eye(K)

@@ -59,6 +59,22 @@ class HeadShapeModel:
         object.__setattr__(self, "_corners", corners)
         object.__setattr__(self, "_strides", np.array([sy, sz, 1]))
 
+    def taylor_bits(self, n_fields: int) -> NDArray[np.uint16]:
+        """(voxels, ≥ n_fields, 4) float16 bit patterns of each field's value and gradient (the
+        mean's alone, compact, for ``n_fields == 1``)."""
+        table = self._taylor0[:, None] if n_fields == 1 else self._taylor
+        return table.view(np.uint16)
+
+    @property
+    def max_index(self) -> NDArray[np.int64]:
+        """(3,) largest voxel index along each axis."""
+        return np.array(self.fields.shape[:3], np.int64) - 1
+
+    @property
+    def voxel_strides(self) -> NDArray[np.int64]:
+        """(3,) flat-index step of each axis."""
+        return self._strides.astype(np.int64)
+
     def sample_nearest(self, q: NDArray, coef: NDArray, n_fields: int
                        ) -> tuple[NDArray, NDArray, NDArray, NDArray[np.bool_]]:
         """At head-frame points ``q`` (M, 3) [m], cheaply, from each point's nearest voxel

@@ -1,0 +1,244 @@
+"""Compiled inner loops of the head-pose estimator (numba, compiled on first use and cached).
+
+- :func:`fit_nearest`: the Gauss-Newton fit of :func:`headadapt_cli.headpose.refine.fit_from`
+  with the fields sampled at the nearest voxel (:meth:`HeadShapeModel.sample_nearest`): one
+  pass over the points per iteration accumulates the normal equations, with no (starts ×
+  points × parameters) arrays. Each start stops on its own once its step is below 1e-5.
+- :func:`forest_leaves`: :meth:`Forest.apply` (the leaf of each patch in each tree, with the
+  rectangle tests of :func:`headadapt_cli.headpose.features.rect_feature`), patch by patch.
+
+Both compute what their numpy counterparts compute, in the same arithmetic (tests compare).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: float16 bit pattern → float32 value (numba has no float16 arrays on the CPU)
+HALF_TO_FLOAT = np.arange(65536, dtype=np.uint16).view(np.float16).astype(np.float32)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rotate_by(R: np.ndarray, wx: float, wy: float, wz: float) -> None:
+    """``R ← R·exp([w]×)`` in place (Rodrigues)."""
+    th2 = wx * wx + wy * wy + wz * wz
+    th = math.sqrt(th2)
+    if th < 1e-12:
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    # E = I + a·K + b·K², K = [w]×, K² = w·wᵀ − θ²·I
+    e00, e11, e22 = 1.0 + b * (wx * wx - th2), 1.0 + b * (wy * wy - th2), 1.0 + b * (wz * wz - th2)
+    e01, e10 = b * wx * wy - a * wz, b * wx * wy + a * wz
+    e02, e20 = b * wx * wz + a * wy, b * wx * wz - a * wy
+    e12, e21 = b * wy * wz - a * wx, b * wy * wz + a * wx
+    for i in range(3):
+        r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+        R[i, 0] = r0 * e00 + r1 * e10 + r2 * e20
+        R[i, 1] = r0 * e01 + r1 * e11 + r2 * e21
+        R[i, 2] = r0 * e02 + r1 * e12 + r2 * e22
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _cholesky_solve(A: np.ndarray, b: np.ndarray, L: np.ndarray, x: np.ndarray) -> None:
+    """``x ← A⁻¹·b`` for a symmetric positive definite ``A`` (n, n); ``L`` (n, n) scratch."""
+    n = A.shape[0]
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        d = math.sqrt(max(d, 1e-300))
+        L[j, j] = d
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / d
+    for i in range(n):
+        v = b[i]
+        for k in range(i):
+            v -= L[i, k] * x[k]
+        x[i] = v / L[i, i]
+    for i in range(n - 1, -1, -1):
+        v = x[i]
+        for k in range(i + 1, n):
+            v -= L[k, i] * x[k]
+        x[i] = v / L[i, i]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.ndarray,
+              table: np.ndarray, h2f: np.ndarray, origin: np.ndarray, voxel: float,
+              nmax: np.ndarray, strides: np.ndarray, q: np.ndarray, g: np.ndarray,
+              V: np.ndarray) -> tuple[float, bool]:
+    """Residual ``s·D`` of one point; fills its head-frame ``q``, gradient ``g`` and the
+    modes' values ``V`` (K,); whether it lies inside the grid."""
+    K = beta.size
+    for j in range(3):
+        q[j] = ((p[0] - t[0]) * R[0, j] + (p[1] - t[1]) * R[1, j]
+                + (p[2] - t[2]) * R[2, j]) / s
+    vox = 0
+    ok = True
+    s0 = s1 = s2 = 0.0
+    for j in range(3):
+        f = (q[j] - origin[j]) / voxel
+        i = np.rint(f)
+        if i < 0 or i > nmax[j]:
+            ok = False
+        i = min(max(i, 0.0), float(nmax[j]))
+        if j == 0:
+            s0 = (f - i) * voxel
+        elif j == 1:
+            s1 = (f - i) * voxel
+        else:
+            s2 = (f - i) * voxel
+        vox += int(i) * strides[j]
+    D = 0.0
+    g[0] = g[1] = g[2] = 0.0
+    for c in range(K + 1):
+        v = h2f[table[vox, c, 0]]
+        gx, gy, gz = h2f[table[vox, c, 1]], h2f[table[vox, c, 2]], h2f[table[vox, c, 3]]
+        v = v + s0 * gx + s1 * gy + s2 * gz
+        w = 1.0 if c == 0 else beta[c - 1]
+        if c > 0:
+            V[c - 1] = v
+        D += w * v
+        g[0] += w * gx
+        g[1] += w * gy
+        g[2] += w * gz
+    return s * D, ok
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta: np.ndarray,
+                iterations: int, table: np.ndarray, h2f: np.ndarray, origin: np.ndarray,
+                voxel: float, nmax: np.ndarray, strides: np.ndarray, sig2: float,
+                damping: float, prior: float, lo: float, hi: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Newton (see :mod:`headadapt_cli.headpose.refine`) from S starts on points ``p``
+    (N, 3) [m], updating ``R`` (S, 3, 3), ``t`` (S, 3), ``s`` (S,), ``beta`` (S, K) in place;
+    ``table`` (voxels, fields, 4) float16 bits of every field's value and gradient. Returns
+    per start the cost (mean Geman-McClure loss, 1 outside the grid), the robust RMS [m] and
+    the inlier count."""
+    S, N, K = R.shape[0], p.shape[0], beta.shape[1]
+    n_par = 7 + K
+    cost, rms = np.empty(S), np.empty(S)
+    inliers = np.zeros(S, np.int64)
+    q, g, V, J = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par)
+    A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
+        np.empty(n_par)
+    for k in range(S):
+        Rk, tk, bk = R[k], t[k], beta[k]
+        for _ in range(iterations):
+            sk = s[k]
+            A[:, :] = 0.0
+            b[:] = 0.0
+            for n in range(N):
+                r, ok = _residual(p[n], Rk, tk, sk, bk, table, h2f, origin, voxel, nmax,
+                                  strides, q, g, V)
+                if not ok:
+                    continue
+                w = sig2 / (sig2 + r * r)
+                w *= w
+                J[0] = sk * (g[1] * q[2] - g[2] * q[1])
+                J[1] = sk * (g[2] * q[0] - g[0] * q[2])
+                J[2] = sk * (g[0] * q[1] - g[1] * q[0])
+                for i in range(3):
+                    J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
+                J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
+                for i in range(K):
+                    J[7 + i] = sk * V[i]
+                for i in range(n_par):
+                    wi = w * J[i]
+                    b[i] += wi * r
+                    for j in range(i + 1):
+                        A[i, j] += wi * J[j]
+            for i in range(n_par):
+                A[i, i] += damping
+                for j in range(i):
+                    A[j, i] = A[i, j]
+            for i in range(K):
+                A[7 + i, 7 + i] += prior
+                b[7 + i] += prior * bk[i]
+            _cholesky_solve(A, b, L, delta)
+            _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
+            for i in range(3):
+                tk[i] -= delta[3 + i]
+            s[k] = min(max(sk * math.exp(-delta[6]), lo), hi)
+            for i in range(K):
+                bk[i] -= delta[7 + i]
+            big = 0.0
+            for i in range(6):
+                big = max(big, abs(delta[i]))
+            if big < 1e-5:
+                break
+        rho, wsum, wr2 = 0.0, 0.0, 0.0
+        for n in range(N):
+            r, ok = _residual(p[n], Rk, tk, s[k], bk, table, h2f, origin, voxel, nmax,
+                              strides, q, g, V)
+            if not ok:
+                rho += 1.0
+                continue
+            r2 = r * r
+            rho += r2 / (r2 + sig2)
+            w = sig2 / (sig2 + r2)
+            w *= w
+            wsum += w
+            wr2 += w * r2
+            if w > 0.25:
+                inliers[k] += 1
+        cost[k] = rho / N
+        rms[k] = math.sqrt(wr2 / max(wsum, 1e-12))
+    return cost, rms, inliers
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _mean_mm(s: float, count_scale: float, inv_count_scale: float, empty_mm: float) -> float:
+    """Mean range [mm] of one packed rectangle sum (``empty_mm`` without a valid cell)."""
+    n = math.floor(s * inv_count_scale)
+    if n <= 0:
+        return empty_mm
+    return (s - n * count_scale) / n
+
+
+@numba.njit(cache=True, error_model="numpy")
+def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray,
+                  unit: np.ndarray, roots: np.ndarray, left: np.ndarray, table: np.ndarray,
+                  count_scale: float, inv_count_scale: float, empty_mm: float) -> np.ndarray:
+    """(P, T) leaf reached by each patch (centres ``uc, vc`` (P,) float32 [cells], ``unit``
+    (P,) float32 cells per patch unit) in each tree of ``roots`` (T,); ``ii`` the packed
+    integral image of a ``W`` × ``H`` cell grid (flat, rows of W + 1); ``table`` (nodes, 9)
+    float32: the rectangle rows of :data:`~headadapt_cli.headpose.features.RECT_ROWS` and the
+    threshold [mm]; ``left`` (nodes,) the left child (−1 at a leaf)."""
+    P, T = uc.size, roots.size
+    row = W + 1
+    out = np.empty((P, T), np.int32)
+    c = np.empty(8, np.int64)
+    node = np.empty(T, np.int64)
+    for p in range(P):
+        u, x0, y0 = unit[p], uc[p], vc[p]
+        for k in range(T):
+            node[k] = roots[k]
+        active = T
+        while active:              # the trees in lockstep: their memory reads overlap
+            active = 0
+            for k in range(T):
+                nd = node[k]
+                if left[nd] < 0:
+                    continue
+                active += 1
+                for j in range(8):
+                    v = np.floor(table[nd, j] * u + (x0 if j < 4 else y0))
+                    iv = min(max(int(v) + (j & 1), 0), W if j < 4 else H)
+                    c[j] = iv * row if j >= 4 else iv
+                sa = ii[c[5] + c[1]] - ii[c[5] + c[0]] - ii[c[4] + c[1]] + ii[c[4] + c[0]]
+                sb = ii[c[7] + c[3]] - ii[c[7] + c[2]] - ii[c[6] + c[3]] + ii[c[6] + c[2]]
+                f = (_mean_mm(sa, count_scale, inv_count_scale, empty_mm)
+                     - _mean_mm(sb, count_scale, inv_count_scale, empty_mm))
+                node[k] = left[nd] + (1 if f >= table[nd, 8] else 0)
+        for k in range(T):
+            out[p, k] = node[k]
+    return out

@@ -1,0 +1,79 @@
+"""The compiled kernels against their numpy counterparts."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from headadapt_cli.headpose.features import prepare, rect_feature
+from headadapt_cli.headpose.frames import matrix_from_ypr, rotvec_to_matrix
+from headadapt_cli.headpose.refine import RefineParams, _residuals, fit_from
+from headadapt_cli.headpose.shape import grid_points
+from headadapt_cli.headpose.trainset import FrameSpec, render_frames
+
+
+@pytest.fixture(scope="module")
+def model():
+    from headadapt_cli.headpose import load_model
+
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def frame():
+    """One rendered Kinect frame with a person (a subject no training saw)."""
+    return next(f for f in render_frames(FrameSpec(4, 4242, n_subjects=4))
+                if f.T_cam_head is not None)
+
+
+@settings(max_examples=25)
+@given(st.floats(-70, 70), st.floats(-50, 50), st.floats(-30, 30),
+       st.lists(st.floats(-2.0, 2.0), min_size=12, max_size=12), st.floats(0.9, 1.1))
+def test_compiled_fit_costs_what_numpy_sampling_gives(model, yaw, pitch, roll, beta, scale):
+    """With no iteration the kernel only scores the start: the same cost, robust RMS and
+    inliers as the numpy nearest-voxel sampling of the shape model."""
+    shape = model.shape
+    P, _ = grid_points(shape.voxel_m)
+    band = np.abs(shape.fields[..., 0]) < 0.006
+    rng = np.random.default_rng(1)
+    q = P[band][rng.choice(band.sum(), 150, replace=False)]
+    R = matrix_from_ypr(*np.radians([yaw, pitch, roll]))
+    t = np.array([0.05, -0.03, 1.1])
+    p = (scale * q) @ R.T + t + rng.normal(0, 0.002, q.shape)
+    R0 = np.stack([R, R @ rotvec_to_matrix(np.array([0.2, -0.1, 0.3]))])
+    t0, s0 = np.stack([t, t + 0.01]), np.array([scale, 1.0])
+    b0 = np.stack([beta, np.zeros(12)])
+    params = RefineParams()
+    fit = fit_from(shape, p, R0, t0, s0, 12, 0, params, nearest=True, beta0=b0)
+    _, r, _, _, ok = _residuals(shape, p, R0, t0, s0, b0, nearest=True)
+    sig2 = params.sigma_m ** 2
+    w = ok * (sig2 / (sig2 + r * r)) ** 2
+    np.testing.assert_allclose(fit.cost, np.where(ok, r * r / (r * r + sig2), 1.0).mean(1),
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fit.rms, np.sqrt((w * r * r).sum(1) / w.sum(1)), rtol=1e-9)
+    np.testing.assert_array_equal(fit.inliers, (w > 0.25).sum(1))
+    np.testing.assert_array_equal(fit.R, R0)                     # no iteration: no step
+
+
+def test_compiled_forest_reaches_the_leaves_of_a_walk_with_rect_feature(model, frame):
+    """Every (patch, tree) leaf of the kernel equals a plain walk down the node arrays that
+    evaluates each test with the numpy rectangle feature."""
+    forest, geom = model.forest, model.geometry
+    ri = prepare(frame.depth_m, frame.intrinsics)
+    rng = np.random.default_rng(2)
+    v = rng.integers(0, ri.height, 60)
+    u = rng.integers(0, ri.width, 60)
+    z = np.nan_to_num(ri.z_m[v, u], nan=1.0)
+    unit = geom.unit_px(ri.fx, z)
+    uc, vc = u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5
+    leaves = forest.apply(ri, uc, vc, unit)
+    from headadapt_cli.headpose.features import RECT_ROWS
+
+    for i in range(len(u)):
+        for k, node in enumerate(forest.roots):
+            while forest.left[node] >= 0:
+                rects = forest.rects[node, RECT_ROWS].astype(np.float32)[:, None]
+                f = rect_feature(ri.ii, ri.width + 1, ri.width, ri.height, uc[i:i + 1],
+                                 vc[i:i + 1], unit[i:i + 1], rects)[0]
+                node = forest.left[node] + int(f >= forest.thr[node])
+            assert leaves[i, k] == node, (i, k)
