@@ -1,4 +1,4 @@
-"""The compiled kernels against their numpy counterparts."""
+"""The compiled kernels against their numpy counterparts, and the rotation-vote support."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,13 @@ from hypothesis import strategies as st
 
 from headadapt_cli.headpose.features import prepare, rect_feature
 from headadapt_cli.headpose.frames import matrix_from_ypr, rotvec_to_matrix
-from headadapt_cli.headpose.refine import RefineParams, _residuals, fit_from
+from headadapt_cli.headpose.refine import (
+    RefineParams,
+    _residuals,
+    fit_from,
+    vote_mode,
+    vote_support,
+)
 from headadapt_cli.headpose.shape import grid_points
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames
 
@@ -77,3 +83,35 @@ def test_compiled_forest_reaches_the_leaves_of_a_walk_with_rect_feature(model, f
                                  vc[i:i + 1], unit[i:i + 1], rects)[0]
                 node = forest.left[node] + int(f >= forest.thr[node])
             assert leaves[i, k] == node, (i, k)
+
+
+@settings(max_examples=30)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+       st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3))
+def test_vote_support_counts_votes_within_the_angle_and_ignores_the_frame(w, x):
+    """Votes 10°–40° about a rotation: all within 45°, none within 5°; turning the rotation
+    and every vote by the same rotation changes no count (a bi-invariant distance)."""
+    rng = np.random.default_rng(3)
+    R = rotvec_to_matrix(np.array(w))
+    axes = rng.normal(size=(50, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    votes = R @ rotvec_to_matrix(axes * np.radians(rng.uniform(10, 40, 50))[:, None])
+    assert vote_support(R[None], votes, 45.0)[0] == 1.0
+    assert vote_support(R[None], votes, 5.0)[0] == 0.0
+    X = rotvec_to_matrix(np.array(x))
+    for angle in (15.0, 25.0, 35.0):
+        assert vote_support((X @ R)[None], X @ votes, angle)[0] == \
+            vote_support(R[None], votes, angle)[0]
+
+
+def test_vote_mode_picks_the_dense_cluster_over_the_mean():
+    """Two thirds of the votes near one rotation, a third scattered: the mode lies in the
+    cluster although the scattered votes pull a mean away."""
+    rng = np.random.default_rng(4)
+    R = matrix_from_ypr(*np.radians([60.0, -20.0, 10.0]))
+    near = R @ rotvec_to_matrix(rng.normal(0, np.radians(5), (80, 3)))
+    far = rotvec_to_matrix(rng.normal(0, 1.5, (40, 3)))
+    votes = np.concatenate([near, far])[rng.permutation(120)]
+    mode = vote_mode(votes, 64, 20.0)
+    angle = np.degrees(np.arccos(np.clip((np.trace(R.T @ mode) - 1) / 2, -1, 1)))
+    assert angle < 12.0

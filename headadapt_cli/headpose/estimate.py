@@ -16,14 +16,17 @@
    certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
    ``refine_radius_m`` of the voted centre are fitted to it, pose, scale and shape together,
-   from several starting rotations (:mod:`.refine`). A fit worse than ``refine_max_rms_m``, or
-   costing more than ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more
-   surely a head is there, occluded or odd-shaped perhaps), means the surface is no head (or
-   the fit found no head's pose in it): no pose; so does a fitted head that would
-   hide surfaces the camera sees behind it (:func:`see_through_fraction` above
-   ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the
-   voted one when its centre stays near the voted one (``refine_max_step_m``); its rotation may
-   differ by any angle (the fit's cost chooses among the starts).
+   from several starting rotations, the candidates scored by their cost and by how many of the
+   cluster's rotation votes agree with them (every vote, or ``max_support_votes`` spread over
+   them) (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more
+   than ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a
+   head is there, occluded or odd-shaped perhaps): the surface is no head, or the fit found no
+   head's pose in it; when fewer than ``min_vote_support`` of the votes agree with the fitted
+   orientation (votes scattered over all orientations: no head's surface); or when the fitted
+   head would hide surfaces the camera sees behind it (:func:`see_through_fraction` above
+   ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the voted
+   one when its centre stays near the voted one (``refine_max_step_m``); its rotation may
+   differ by any angle.
 """
 
 from __future__ import annotations
@@ -43,7 +46,12 @@ from headadapt_cli.headpose.features import (
     prepare,
 )
 from headadapt_cli.headpose.forest import Forest
-from headadapt_cli.headpose.frames import absolute_rotation, los_rotate, rotvec_to_quat
+from headadapt_cli.headpose.frames import (
+    absolute_rotation,
+    los_rotate,
+    rotvec_to_matrix,
+    rotvec_to_quat,
+)
 from headadapt_cli.headpose.meanshift import densest_seed, mean_shift
 
 if TYPE_CHECKING:
@@ -75,6 +83,8 @@ class EstimatorParams:
     refine_cost_per_vote: float = 1e-4
     max_see_through: float = 0.12
     see_through_m: float = 0.05
+    min_vote_support: float = 0.08
+    max_support_votes: int = 400
     refine_max_step_m: float = 0.05
 
     def to_dict(self) -> dict:
@@ -198,11 +208,13 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> He
     conf = float(min(1.0, n / (4.0 * params.min_votes)))
     if model.refine is None or model.shape is None:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
-    return _refined(model, ri, fg, c, R, T_forest, n, conf)
+    every = max(1, n // params.max_support_votes)
+    R_votes = absolute_rotation(c, rotvec_to_matrix(forest.rotvec[lf[::every]].astype(float)))
+    return _refined(model, ri, fg, c, R, T_forest, n, conf, R_votes)
 
 
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
-             T_forest: NDArray, n: int, conf: float) -> HeadPoseEstimate:
+             T_forest: NDArray, n: int, conf: float, R_votes: NDArray) -> HeadPoseEstimate:
     """The voted pose refined on the head shape model when the fit is good and near (step 4)."""
     from headadapt_cli.headpose.refine import refine_head
 
@@ -213,12 +225,15 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
-    res = refine_head(model.shape, pts, R, c, model.refine)
+    res = refine_head(model.shape, pts, R, c, model.refine, R_votes)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         return _none(f"the surface at the voted head does not fit a head (RMS "
                      f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
                      f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)", n)
+    if res.vote_support < params.min_vote_support:
+        return _none(f"the fitted head's orientation agrees with too few rotation votes "
+                     f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)", n)
     through = see_through_fraction(model.shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
     if through > params.max_see_through:
         return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "

@@ -9,16 +9,21 @@ map outside the grid do not count. Updates: ``R ← R·exp(δω)``, ``t ← t + 
 
 The fit is local, and the forest's rotation can be tens of degrees off on profile views, so
 :func:`refine_head` first fits the mean shape (pose and scale only, few points) from a set of
-starting rotations: the voted one turned about the head's vertical and lateral axes, and
-orientations spread over the whole pose range; the ``n_candidates`` cheapest then get the full
-fit (scale and shape too) sampled at the nearest voxels (the compiled
-:func:`~headadapt_cli.headpose.kernels.fit_nearest`), and the cheapest of those is polished
-with trilinear sampling.
+starting rotations: the voted one and the vote with most votes near it (:func:`vote_mode`),
+each turned about the head's vertical and lateral axes, and orientations spread over the pose
+range; the ``n_candidates`` cheapest then get the full fit (scale and shape too) sampled at the
+nearest voxels (the compiled :func:`~headadapt_cli.headpose.kernels.fit_nearest`). When the best
+of them still costs more than ``retry_cost``, a second search runs from a denser grid of
+orientations (yaw, pitch and roll, a wider robust scale while ranking: a wider basin). A
+candidate's score is its cost minus ``vote_weight`` times its :func:`vote_support` (capped at
+``vote_cap``): the fraction of the forest's rotation votes that agree with it, evidence the
+surface fit lacks on profile views, where a head turned the other way can fit the same surface
+nearly as well. The best-scoring candidate is polished with trilinear sampling.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -34,10 +39,15 @@ class RefineParams:
     ``trilinear_iterations`` with trilinear sampling for the best one; ``max_points``, modes
     ``n_modes`` with the prior weight ``shape_prior_m2`` [m²] (the squared residual that one
     unit of a mode's coefficient is worth); robust scale ``sigma_m`` [m]; damping; scale range.
-    Starts: the voted rotation turned by every (``turn_yaw_deg``, ``turn_pitch_deg``) pair about
-    the head's own axes, plus the line-of-sight orientations of every (``grid_yaw_deg``,
-    ``grid_pitch_deg``) pair [deg], fitted (mean shape, nearest voxels) with ``start_points``
-    points for ``start_iterations``; the ``n_candidates`` cheapest go on to the full fit."""
+    Starts: the voted rotation (and the mode of ``mode_samples`` votes, ``mode_angle_deg``)
+    turned by every (``turn_yaw_deg``, ``turn_pitch_deg``) pair about the head's own axes, plus
+    the line-of-sight orientations of every (``grid_yaw_deg``, ``grid_pitch_deg``) pair [deg],
+    fitted (mean shape, nearest voxels) with ``start_points`` points for ``start_iterations``;
+    the ``n_candidates`` cheapest go on to the full fit. Second search (best cost above
+    ``retry_cost``; 0: never): the ``retry_grid_*`` orientations ranked with ``retry_points``
+    points, ``retry_iterations`` and robust scale ``retry_sigma_m``, ``retry_candidates`` full
+    fits. Candidates are scored by cost − ``vote_weight``·min(support, ``vote_cap``), the
+    support counting votes within ``vote_angle_deg``."""
 
     iterations: int = 5
     trilinear_iterations: int = 3
@@ -51,16 +61,31 @@ class RefineParams:
     turn_pitch_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)
     grid_yaw_deg: tuple[float, ...] = (-60.0, -30.0, 0.0, 30.0, 60.0)
     grid_pitch_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
+    mode_samples: int = 64
+    mode_angle_deg: float = 30.0
     start_points: int = 60
     start_iterations: int = 4
     n_candidates: int = 3
+    retry_cost: float = 0.1
+    retry_grid_yaw_deg: tuple[float, ...] = (-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0,
+                                             80.0)
+    retry_grid_pitch_deg: tuple[float, ...] = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
+    retry_grid_roll_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)
+    retry_sigma_m: float = 0.015
+    retry_points: int = 100
+    retry_iterations: int = 8
+    retry_candidates: int = 4
+    vote_weight: float = 0.5
+    vote_cap: float = 0.4
+    vote_angle_deg: float = 50.0
 
 
 @dataclass(frozen=True)
 class RefineResult:
     """Refined ``T_cam_head`` (7,), head ``scale``, shape coefficients ``beta``, robust RMS
-    residual [m], inlier count and ``cost``: the mean Geman-McClure loss ``r²/(r² + σ²)`` over all
-    points (1 for a point outside the model's grid), the score that compares fits."""
+    residual [m], inlier count, ``cost``: the mean Geman-McClure loss ``r²/(r² + σ²)`` over all
+    points (1 for a point outside the model's grid), and ``vote_support``: the fraction of the
+    rotation votes that agree with the fit (:func:`vote_support`; NaN without votes)."""
 
     T_cam_head: NDArray[np.float64]
     scale: float
@@ -68,6 +93,7 @@ class RefineResult:
     rms_m: float
     n_inliers: int
     cost: float
+    vote_support: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -120,9 +146,9 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
         from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, fit_nearest
 
         cost, rms, inliers = fit_nearest(
-            p, R, t, s, beta, iterations, model.taylor_bits(1 + K), HALF_TO_FLOAT,
-            model.origin_m, model.voxel_m, model.max_index, model.voxel_strides, sig2,
-            params.damping, params.shape_prior_m2, lo, hi)
+            p, R, t, s, beta, iterations, model.taylor_bits(1 + K), HALF_TO_FLOAT, model.origin_m,
+            model.voxel_m, model.max_index, model.voxel_strides, sig2, params.damping,
+            params.shape_prior_m2, lo, hi)
         return _Fits(R, t, s, beta, cost, rms, inliers)
     n_par = 7 + K
     reg = params.damping * np.eye(n_par)
@@ -159,12 +185,15 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
 
 
 @lru_cache(maxsize=8)
-def _turns(yaw_deg: tuple[float, ...], pitch_deg: tuple[float, ...]) -> NDArray:
-    """(n, 3, 3) ``Rz(yaw)·Ry(pitch)`` of every pair [deg], read-only."""
-    y, p = np.radians(np.array([(a, b) for a in yaw_deg for b in pitch_deg]).reshape(-1, 2)).T
+def _turns(yaw_deg: tuple[float, ...], pitch_deg: tuple[float, ...],
+           roll_deg: tuple[float, ...] = (0.0,)) -> NDArray:
+    """(n, 3, 3) ``Rz(yaw)·Ry(pitch)·Rx(roll)`` of every triple [deg], read-only."""
+    y, p, r = np.radians(np.array([(a, b, c) for a in yaw_deg for b in pitch_deg
+                                   for c in roll_deg]).reshape(-1, 3)).T
     zero = np.zeros_like(y)
     out = (rotvec_to_matrix(np.stack([zero, zero, y], -1))
-           @ rotvec_to_matrix(np.stack([zero, p, zero], -1)))
+           @ rotvec_to_matrix(np.stack([zero, p, zero], -1))
+           @ rotvec_to_matrix(np.stack([r, zero, zero], -1)))
     out.setflags(write=False)
     return out
 
@@ -180,25 +209,80 @@ def start_rotations(c_cam_m: NDArray, R_voted: NDArray, params: RefineParams) ->
     return R0 if len(R0) else np.array([R_voted])
 
 
+def _take(f: _Fits, k) -> _Fits:
+    return _Fits(*(getattr(f, n)[k] for n in _Fits.__dataclass_fields__))
+
+
+def _join(a: _Fits, b: _Fits) -> _Fits:
+    return _Fits(*(np.concatenate([getattr(a, n), getattr(b, n)])
+                   for n in _Fits.__dataclass_fields__))
+
+
+def vote_support(R_cam_head: NDArray, R_votes: NDArray, angle_deg: float) -> NDArray:
+    """(S,) fraction of the rotation votes ``R_votes`` (M, 3, 3) within ``angle_deg`` of each
+    of the rotations ``R_cam_head`` (S, 3, 3)."""
+    if len(R_votes) == 0:
+        return np.zeros(len(R_cam_head))
+    tr = np.einsum("sij,mij->sm", R_cam_head, R_votes)
+    return (tr > 1.0 + 2.0 * np.cos(np.radians(angle_deg))).mean(1)
+
+
+def vote_mode(R_votes: NDArray, n_samples: int, angle_deg: float) -> NDArray:
+    """The vote (3, 3), among ``n_samples`` spread over ``R_votes`` (M, 3, 3), with the most
+    votes within ``angle_deg`` of it."""
+    pick = R_votes[np.linspace(0, len(R_votes) - 1, min(n_samples, len(R_votes))).astype(int)]
+    return pick[int(np.argmax(vote_support(pick, R_votes, angle_deg)))]
+
+
+def _search(model: HeadShapeModel, p: NDArray, R0: NDArray, c: NDArray,
+            rank_params: RefineParams, rank_points: int, rank_iterations: int,
+            n_candidates: int, full: RefineParams | None = None) -> _Fits:
+    """Full fits (``full``'s settings, default ``rank_params``; nearest voxels) from the
+    ``n_candidates`` starts among ``R0`` whose mean-shape fit (``rank_points`` points,
+    ``rank_iterations``, ``rank_params``) costs least; all start at the head centre ``c``."""
+    full = rank_params if full is None else full
+    S = len(R0)
+    ranked = fit_from(model, _subsample(p, rank_points), R0, np.repeat(c[None], S, axis=0),
+                      np.ones(S), 0, rank_iterations, rank_params, nearest=True)
+    pick = np.argsort(ranked.cost, kind="stable")[:max(1, n_candidates)]
+    K = min(full.n_modes, model.n_modes)
+    return fit_from(model, _subsample(p, full.max_points), ranked.R[pick], ranked.t[pick],
+                    ranked.s[pick], K, full.iterations, full, nearest=True)
+
+
 def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
-                c_voted: NDArray, params: RefineParams = RefineParams()) -> RefineResult:
-    """Fit ``points_cam`` (N, 3) [m] from the voted pose (module docstring)."""
+                c_voted: NDArray, params: RefineParams = RefineParams(),
+                R_votes: NDArray | None = None) -> RefineResult:
+    """Fit ``points_cam`` (N, 3) [m] from the voted pose; ``R_votes`` (M, 3, 3) the forest's
+    rotation votes ``R_cam_head`` (module docstring)."""
     from headadapt_cli.geometry import matrix_to_quat
 
     p = np.asarray(points_cam, float)
-    R0 = start_rotations(np.asarray(c_voted, float), np.asarray(R_voted, float), params)
-    S = len(R0)
-    t0 = np.repeat(np.asarray(c_voted, float)[None], S, axis=0)
-    ranked = fit_from(model, _subsample(p, params.start_points), R0, t0, np.ones(S), 0,
-                      params.start_iterations, params, nearest=True)
-    pick = np.argsort(ranked.cost, kind="stable")[:max(1, params.n_candidates)]
-    K = min(params.n_modes, model.n_modes)
-    p_fine = _subsample(p, params.max_points)
-    cand = fit_from(model, p_fine, ranked.R[pick], ranked.t[pick], ranked.s[pick], K,
-                    params.iterations, params, nearest=True)
-    k = int(np.argmin(cand.cost))
-    one = slice(k, k + 1)
-    f = fit_from(model, p_fine, cand.R[one], cand.t[one], cand.s[one], K,
-                 params.trilinear_iterations, params, beta0=cand.beta[one])
+    c = np.asarray(c_voted, float)
+    R_votes = np.zeros((0, 3, 3)) if R_votes is None else np.asarray(R_votes, float)
+
+    def score(f: _Fits) -> NDArray:
+        support = vote_support(f.R, R_votes, params.vote_angle_deg)
+        return f.cost - params.vote_weight * np.minimum(support, params.vote_cap)
+
+    R0 = start_rotations(c, np.asarray(R_voted, float), params)
+    if params.mode_samples and len(R_votes):
+        R_mode = vote_mode(R_votes, params.mode_samples, params.mode_angle_deg)
+        R0 = np.concatenate([R0, R_mode @ _turns(params.turn_yaw_deg, params.turn_pitch_deg)])
+    cand = _search(model, p, R0, c, params, params.start_points, params.start_iterations,
+                   params.n_candidates)
+    k = int(np.argmin(score(cand)))
+    if params.retry_cost > 0 and cand.cost[k] > params.retry_cost:
+        wide = absolute_rotation(c, _turns(params.retry_grid_yaw_deg, params.retry_grid_pitch_deg,
+                                           params.retry_grid_roll_deg))
+        cand = _join(cand, _search(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
+                                   params.retry_points, params.retry_iterations,
+                                   params.retry_candidates, full=params))
+        k = int(np.argmin(score(cand)))
+    best = _take(cand, slice(k, k + 1))
+    f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
+                 best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
+    support = vote_support(f.R, R_votes, params.vote_angle_deg)[0] if len(R_votes) else np.nan
     return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0])]), float(f.s[0]),
-                        f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]))
+                        f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]),
+                        float(support))
