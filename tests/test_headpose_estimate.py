@@ -2,9 +2,14 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.headpose import estimate_frame, estimate_stream, load_model
+from headadapt_cli.headpose.estimate import planar_fraction, sphere_fraction
+from headadapt_cli.headpose.features import foreground, prepare
+from headadapt_cli.headpose.frames import rotvec_to_matrix
 from headadapt_cli.headpose.modelio import default_model_path
 from headadapt_cli.headpose.scenes import empty_scene
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames
@@ -139,8 +144,57 @@ def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
     spec = FrameSpec(240, 90210, n_subjects=240, empty_fraction=40 / 240)
     fr = next(render_frames(spec, range(53, 54)))
     assert fr.T_cam_head is None
-    loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0)
+    loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0,
+                                max_planar_fraction=1.0, max_sphere_fraction=1.0)
     assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
-    est = estimate_frame(model.with_settings(refine_max_cost=1.0), fr.depth_m, fr.intrinsics)
+    est = estimate_frame(model.with_settings(refine_max_cost=1.0, max_planar_fraction=1.0,
+                                             max_sphere_fraction=1.0), fr.depth_m, fr.intrinsics)
     assert not est.found and "hide surfaces seen behind it" in est.reason
     assert not estimate_frame(model, fr.depth_m, fr.intrinsics).found
+
+
+def test_a_flat_surface_is_no_head_and_a_head_is_neither_flat_nor_a_ball(model, frames):
+    """The box of the frame above shows one to three planes: most of its points lie on two of
+    them, so it is refused before any fit; the rendered heads stay far below both limits."""
+    spec = FrameSpec(240, 90210, n_subjects=240, empty_fraction=40 / 240)
+    fr = next(render_frames(spec, range(53, 54)))
+    est = estimate_frame(model.with_settings(refine_max_cost=1.0, max_see_through=1.0),
+                         fr.depth_m, fr.intrinsics)
+    assert not est.found and "flat" in est.reason
+    limit = model.estimator.max_planar_fraction
+    for f in frames[:20]:
+        if f.T_cam_head is None:
+            continue
+        ri = prepare(f.depth_m, f.intrinsics)
+        c = f.T_cam_head[:3]
+        u0, u1, v0, v1 = ri.box_around(c, model.estimator.refine_radius_m)
+        v, u = np.nonzero(foreground(ri, model.geometry)[v0:v1, u0:u1])
+        p = ri.points(v + v0, u + u0)
+        p = p[((p - c) ** 2).sum(1) < model.estimator.refine_radius_m ** 2]
+        tol = model.estimator.shape_tolerance_m
+        assert planar_fraction(p, tol) < 0.85 * limit
+        assert sphere_fraction(p, tol) < 0.9 * model.estimator.max_sphere_fraction
+
+
+@settings(max_examples=25)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+       st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3), st.floats(0.0, 0.5))
+def test_plane_and_sphere_fractions_in_any_pose(w, t, plane_share):
+    """Points on a plane, or on two faces of a box: all on two planes; a ball of a head's size:
+    all on one sphere, under a fifth near two planes (a 6 mm band holds 1/30 of a 18 cm sphere,
+    more by chance in 400 points); moving the points rigidly changes neither fraction."""
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(400, 3))
+    ball = 0.09 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    flat = np.c_[rng.uniform(-0.1, 0.1, (300, 2)), np.zeros(300)]
+    box = np.concatenate([flat[:150], flat[150:, [2, 0, 1]]])       # two faces at right angles
+    n = int(round(plane_share * 400))
+    mix = np.concatenate([flat[:n], ball[n:]])
+    R, x = rotvec_to_matrix(np.array(w)), np.array(t)
+    assert planar_fraction(flat @ R.T + x, 0.003) == 1.0
+    assert planar_fraction(box @ R.T + x, 0.003) == 1.0
+    assert planar_fraction(ball @ R.T + x, 0.003) < 0.2
+    assert sphere_fraction(ball @ R.T + x, 0.003) == 1.0
+    assert sphere_fraction(box @ R.T + x, 0.003) < 0.5
+    for f in (planar_fraction, sphere_fraction):
+        assert abs(f(mix @ R.T + x, 0.003) - f(mix, 0.003)) <= 0.01

@@ -21,7 +21,10 @@
    them) (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more
    than ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a
    head is there, occluded or odd-shaped perhaps): the surface is no head, or the fit found no
-   head's pose in it; when fewer than ``min_vote_support`` of the votes agree with the fitted
+   head's pose in it; before the fit, when more than ``max_planar_fraction`` of the points lie
+   within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box, a wall) or more
+   than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball); when
+   fewer than ``min_vote_support`` of the votes agree with the fitted
    orientation (votes scattered over all orientations: no head's surface); or when the fitted
    head would hide surfaces the camera sees behind it (:func:`see_through_fraction` above
    ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the voted
@@ -84,6 +87,9 @@ class EstimatorParams:
     max_see_through: float = 0.12
     see_through_m: float = 0.05
     min_vote_support: float = 0.08
+    max_planar_fraction: float = 0.75
+    max_sphere_fraction: float = 0.85
+    shape_tolerance_m: float = 0.003
     max_support_votes: int = 400
     refine_max_step_m: float = 0.05
 
@@ -225,6 +231,14 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
+    flat = planar_fraction(pts, params.shape_tolerance_m)
+    if flat > params.max_planar_fraction:
+        return _none(f"the surface at the voted head is flat ({100 * flat:.0f} % of its points "
+                     f"on two planes > {100 * params.max_planar_fraction:.0f} %)", n)
+    ball = sphere_fraction(pts, params.shape_tolerance_m)
+    if ball > params.max_sphere_fraction:
+        return _none(f"the surface at the voted head is a ball ({100 * ball:.0f} % of its points "
+                     f"on one sphere > {100 * params.max_sphere_fraction:.0f} %)", n)
     res = refine_head(model.shape, pts, R, c, model.refine, R_votes)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
@@ -242,6 +256,50 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
                             fit_cost=res.cost, scale=res.scale)
+
+
+def _spread(points_m: NDArray, max_points: int) -> NDArray:
+    p = np.asarray(points_m, float)
+    return p[::max(1, len(p) // max_points)]
+
+
+def planar_fraction(points_m: NDArray, tolerance_m: float, n_planes: int = 2,
+                    n_trials: int = 60, max_points: int = 400) -> float:
+    """The fraction of ``points_m`` (N, 3) [m] (at most ``max_points`` of them, spread) within
+    ``tolerance_m`` of ``n_planes`` planes, each the best of ``n_trials`` planes through three
+    of the points for the points the earlier ones left (the same draws every call:
+    deterministic). A head's surface curves everywhere (about a third of its points near two
+    planes, at most about 0.55); a box shows one to three planes."""
+    p = _spread(points_m, max_points)
+    if len(p) < 3:
+        return 0.0
+    tri = np.random.default_rng(0).integers(0, len(p), (n_trials, 3))
+    a = p[tri[:, 0]]
+    normal = np.cross(p[tri[:, 1]] - a, p[tri[:, 2]] - a)
+    length = np.linalg.norm(normal, axis=1)
+    good = length > 1e-12
+    if not good.any():
+        return 1.0                          # every triple on one line: no surface at all
+    normal = normal[good] / length[good, None]
+    near = np.abs(p @ normal.T - (a[good] * normal).sum(1)) < tolerance_m   # (points, planes)
+    left = np.ones(len(p), bool)
+    for _ in range(n_planes):
+        k = int(np.argmax((near & left[:, None]).sum(0)))
+        left &= ~near[:, k]
+    return float(1.0 - left.mean())
+
+
+def sphere_fraction(points_m: NDArray, tolerance_m: float, max_points: int = 400) -> float:
+    """The fraction of ``points_m`` (N, 3) [m] (at most ``max_points``, spread) within
+    ``tolerance_m`` of the sphere fitted to them (linear least squares on |p|² = 2c·p + k):
+    near 1 for a ball, at most about 0.7 for a head (nose, eye sockets, ears, chin)."""
+    p = _spread(points_m, max_points)
+    if len(p) < 4:
+        return 0.0
+    x, *_ = np.linalg.lstsq(np.c_[2.0 * p, np.ones(len(p))], (p * p).sum(1), rcond=None)
+    c = x[:3]
+    r = np.sqrt(max(float(x[3] + c @ c), 0.0))
+    return float(np.mean(np.abs(np.linalg.norm(p - c, axis=1) - r) < tolerance_m))
 
 
 def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImage,
