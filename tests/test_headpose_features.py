@@ -117,6 +117,30 @@ def test_millimetres_and_metres_give_the_same_integral_image():
     np.testing.assert_allclose(a.z_m, b.z_m, rtol=1e-6, equal_nan=True)
 
 
+def test_returns_without_a_usable_depth_do_not_count():
+    """Negative, infinite and ≥ 65 m pixels are no return; a cell whose mean range exceeds
+    10 m is dropped whole; the rest of a cell keeps its valid pixels' mean depth."""
+    rng = np.random.default_rng(2)
+    d = rng.uniform(0.5, 3.0, (32, 48)).astype(np.float32)
+    bad = rng.random(d.shape) < 0.3
+    d[bad] = rng.choice(np.array([-1.0, np.inf, -np.inf, 70.0, 65.0, np.nan], np.float32),
+                        bad.sum())
+    d[:2, :2] = 12.0                              # one cell beyond the 10 m range
+    ri = F.prepare(d, INTR)
+    ok = np.isfinite(d) & (d > 0) & (d < 65.0)
+    cnt = ok.reshape(16, 2, 24, 2).sum((1, 3))
+    cnt[0, 0] = 0
+    np.testing.assert_array_equal(ri.count, cnt)
+    mean = np.where(ok, d, 0).reshape(16, 2, 24, 2).sum((1, 3)) / np.maximum(cnt, 1)
+    np.testing.assert_allclose(ri.z_m, np.where(cnt > 0, mean, np.nan), rtol=1e-6,
+                               equal_nan=True)
+    sums, _ = _brute_means(np.where(ok, d, np.nan), INTR)
+    sums[0, 0] = 0
+    packed = cnt * F.COUNT_SCALE + sums
+    np.testing.assert_allclose(ri.ii.reshape(17, 25)[1:, 1:], packed.cumsum(0).cumsum(1),
+                               rtol=0, atol=packed.size)
+
+
 @pytest.mark.parametrize("bad, what", [
     (np.zeros((480, 640, 3), np.float32), "2-D"),
     (np.zeros(640, np.float32), "2-D"),

@@ -136,39 +136,15 @@ def check_depth(depth: object, what: str = "depth image") -> NDArray:
 
 def prepare(depth: ArrayLike, intr: Intrinsics) -> RangeImage:
     """:class:`RangeImage` of a depth frame: float [m] (NaN or ≤ 0 = no return) or uint16 [mm]."""
+    from headadapt_cli.headpose.kernels import range_cells
+
     a = check_depth(depth)
     H, W = (a.shape[0] // 2) * 2, (a.shape[1] // 2) * 2
-    a = a[:H, :W]
-    if a.dtype == np.uint16:
-        valid = a > 0
-        z = a.astype(np.float32)
-        scale = np.float32(1.0)
-    else:
-        z = np.fmin(np.fmax(a.astype(np.float32, copy=False), np.float32(0.0)),
-                    np.float32(65.0))         # NaN → 0, inf → 65 (then dropped)
-        valid = (z > 0) & (z < np.float32(65.0))
-        z *= valid
-        scale = np.float32(1000.0)
-    zr = z[0::2] + z[1::2]
-    zsum_mm = (zr[:, 0::2] + zr[:, 1::2]) * scale
-    v8 = valid.view(np.uint8)
-    vr = v8[0::2] + v8[1::2]
-    count = (vr[:, 0::2] + vr[:, 1::2]).astype(np.int64)
-    h, w = H // 2, W // 2
-    norm = _ray_norm(h, w, intr)
-    rsum = zsum_mm * norm
-    with np.errstate(invalid="ignore", divide="ignore"):
-        far = rsum > np.float32(MAX_RANGE_MM) * count
-    if far.any():
-        count = np.where(far, 0, count)
-        rsum = np.where(far, 0, rsum)
-    packed = count * COUNT_SCALE + np.rint(rsum).astype(np.float64)
-    ii = np.zeros((h + 1, w + 1), np.float64)
-    np.cumsum(packed, axis=0, out=ii[1:, 1:])
-    np.cumsum(ii[1:, 1:], axis=1, out=ii[1:, 1:])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z_m = np.where(count > 0, zsum_mm / (1000.0 * np.maximum(count, 1)), np.nan)
-    return RangeImage(ii.reshape(-1), z_m.astype(np.float32), count.astype(np.uint8),
+    mm = a.dtype == np.uint16
+    a = np.ascontiguousarray(a[:H, :W] if mm else a[:H, :W].astype(np.float32, copy=False))
+    ii, z_m, count = range_cells(a, mm, _ray_norm(H // 2, W // 2, intr), COUNT_SCALE,
+                                 float(MAX_RANGE_MM))
+    return RangeImage(ii.reshape(-1), z_m, count,
                       intr.fx / 2, intr.fy / 2, (intr.cx - 0.5) / 2, (intr.cy - 0.5) / 2)
 
 

@@ -242,3 +242,55 @@ def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray
         for k in range(T):
             out[p, k] = node[k]
     return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def range_cells(depth: np.ndarray, millimetres: bool, norm: np.ndarray, count_scale: float,
+                max_range_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 2x2-pixel cells of a depth image (H, W) (even sizes; float [m], NaN or ≤ 0 or ≥ 65 m
+    = no return, or uint16 [mm], 0 = none), in the float32 arithmetic of
+    :func:`headadapt_cli.headpose.features.prepare`: the packed range integral image
+    (h + 1, w + 1) (``count·count_scale + range sum [mm]`` per cell, ``norm`` (h, w) the ray
+    lengths turning z-depth into range; cells farther than ``max_range_mm`` dropped), the mean
+    z-depth [m] (h, w) float32 (NaN without a valid pixel) and the valid pixels per cell."""
+    h, w = depth.shape[0] // 2, depth.shape[1] // 2
+    ii = np.zeros((h + 1, w + 1))
+    z_m = np.empty((h, w), np.float32)
+    count = np.empty((h, w), np.uint8)
+    scale = np.float32(1.0) if millimetres else np.float32(1000.0)
+    zero, top = np.float32(0.0), np.float32(65.0)
+    z = np.empty(4, np.float32)
+    for i in range(h):
+        for j in range(w):
+            n = 0
+            for k in range(4):
+                d = depth[2 * i + (k >> 1), 2 * j + (k & 1)]
+                if millimetres:
+                    v = np.float32(d)
+                    ok = d > 0
+                else:
+                    v = np.float32(d)
+                    if not v >= zero:          # NaN or negative
+                        v = zero
+                    if v > top:
+                        v = top
+                    ok = v > zero and v < top
+                    if not ok:
+                        v = zero
+                z[k] = v
+                n += 1 if ok else 0
+            zs = (np.float32(z[0] + z[2]) + np.float32(z[1] + z[3])) * scale
+            r = zs * norm[i, j]
+            if np.float64(r) > max_range_mm * n:
+                n = 0
+                r = zero
+            ii[i + 1, j + 1] = n * count_scale + np.float64(np.rint(r))
+            count[i, j] = n
+            z_m[i, j] = np.float32(zs / (1000.0 * max(n, 1))) if n > 0 else np.float32(np.nan)
+    for i in range(1, h + 1):
+        for j in range(1, w + 1):
+            ii[i, j] += ii[i - 1, j]
+    for i in range(1, h + 1):
+        for j in range(1, w + 1):
+            ii[i, j] += ii[i, j - 1]
+    return ii, z_m, count
