@@ -6,8 +6,11 @@
   points × parameters) arrays. Each start stops on its own once its step is below 1e-5.
 - :func:`forest_leaves`: :meth:`Forest.apply` (the leaf of each patch in each tree, with the
   rectangle tests of :func:`headadapt_cli.headpose.features.rect_feature`), patch by patch.
+- :func:`range_cells`: the cells and range integral image of
+  :func:`headadapt_cli.headpose.features.prepare`, in one pass over the pixels.
 
-Both compute what their numpy counterparts compute, in the same arithmetic (tests compare).
+Each computes what the numpy code it stands for computes, in the same arithmetic (the tests
+compare them with numpy sampling, rectangle features and brute-force sums).
 """
 
 from __future__ import annotations
