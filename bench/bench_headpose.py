@@ -119,6 +119,11 @@ def main() -> None:
     frames = list(render_frames(FrameSpec(n, BENCH_SEED, n_subjects=n,
                                           empty_fraction=a.empty / max(n, 1))))
     print(f"rendered {len(frames)} frames in {time.perf_counter() - t0:.1f} s (not timed below)")
+    t0 = time.perf_counter()
+    for fr in frames[:3]:
+        estimate_frame(model, fr.depth_m, fr.intrinsics)
+    print(f"compiled loops loaded (or compiled, the first time) in {time.perf_counter() - t0:.1f} s"
+          f" (not timed below)")
     ests, times = run(model, frames, REPEATS)
     summary("full estimator (forest votes + head shape model fit)", frames, ests, times)
     summary("baseline: forest votes alone, same run (same detections)", frames, ests, None,
