@@ -15,21 +15,20 @@
    votes whose leaves agreed on the rotation (``max_var_rot_rad2``; the ``min_rot_votes`` most
    certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
-   ``refine_radius_m`` of the voted centre are fitted to it, pose, scale and shape together,
-   from several starting rotations, the candidates scored by their cost and by how many of the
-   cluster's rotation votes agree with them (every vote, or ``max_support_votes`` spread over
-   them) (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more
-   than ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a
-   head is there, occluded or odd-shaped perhaps): the surface is no head, or the fit found no
-   head's pose in it; before the fit, when more than ``max_planar_fraction`` of the points lie
-   within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box, a wall) or more
-   than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball); when
-   fewer than ``min_vote_support`` of the votes agree with the fitted
-   orientation (votes scattered over all orientations: no head's surface); or when the fitted
-   head would hide surfaces the camera sees behind it (:func:`see_through_fraction` above
-   ``max_see_through``, with ``see_through_m`` of margin). The fitted pose replaces the voted
-   one when its centre stays near the voted one (``refine_max_step_m``); its rotation may
-   differ by any angle.
+   ``refine_radius_m`` of the voted centre give no pose when more than ``max_planar_fraction``
+   of them lie within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box) or
+   more than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball).
+   Otherwise they are fitted to the shape model, pose, scale and shape together, from several
+   starting rotations, the candidates scored by their cost and by how many of the cluster's
+   rotation votes agree with them (every vote, or ``max_support_votes`` spread over them)
+   (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more than
+   ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a head is
+   there, occluded or odd-shaped perhaps); when fewer than ``min_vote_support`` of the votes
+   agree with the fitted orientation (votes scattered over all orientations: no head's
+   surface); or when the fitted head would hide surfaces the camera sees behind it
+   (:func:`see_through_fraction` above ``max_see_through``, with ``see_through_m`` of margin).
+   The fitted pose replaces the voted one when its centre stays near the voted one
+   (``refine_max_step_m``); its rotation may differ by any angle.
 """
 
 from __future__ import annotations
