@@ -90,7 +90,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     )
     from headadapt_cli.geometry import resample_poses
     from headadapt_cli.kinematics import camera_frame
-    from headadapt_cli.taskmetrics import task_metrics, task_samples
+    from headadapt_cli.taskmetrics import CAMERA_TASKS, task_metrics, task_samples
 
     p = settings.params
     knot = timed.knot
@@ -139,7 +139,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
         T_head_task = resample_poses(truth.t_s[ok], truth.T_base_head[ok], samples.t_track_s)
     else:
         T_head_task = T_base_head
-    T_base_cam = kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
+    T_base_cam = (kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
+                  if p.name in CAMERA_TASKS else None)
     hold = samples.in_hold
     samples = task_samples(p.name, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)

@@ -88,13 +88,16 @@ def bottle_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, Task
     return {"bottle_to_mouth_m": TaskSample(dist, dist <= 0.02, "m", "<= 0.02")}
 
 
+#: tasks whose figures need the wrist camera's poses (the others get ``None``)
+CAMERA_TASKS = frozenset({"video"})
+
 #: task -> its figures per sample (head, tool and wrist-camera poses (M, 7) in ``base``)
 TASK_SAMPLES: dict[str, Callable[..., dict[str, TaskSample]]] = {
     "video": video_samples, "book": book_samples, "bottle": bottle_samples}
 
 
 def task_samples(task: str, T_base_head: np.ndarray, T_base_ee: np.ndarray,
-                 T_base_cam: np.ndarray, params) -> dict[str, TaskSample] | None:
+                 T_base_cam: np.ndarray | None, params) -> dict[str, TaskSample] | None:
     """The figures of ``task`` at every sample (None for a task without its own metrics)."""
     fn = TASK_SAMPLES.get(task)
     return None if fn is None else fn(T_base_head, T_base_ee, T_base_cam, params)
