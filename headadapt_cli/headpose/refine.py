@@ -50,7 +50,7 @@ class RefineParams:
     support counting votes within ``vote_angle_deg``."""
 
     iterations: int = 5
-    trilinear_iterations: int = 3
+    trilinear_iterations: int = 2
     sigma_m: float = 0.006
     damping: float = 1e-6
     scale_range: tuple[float, float] = (0.85, 1.15)
@@ -65,7 +65,7 @@ class RefineParams:
     mode_angle_deg: float = 30.0
     start_points: int = 60
     start_iterations: int = 4
-    n_candidates: int = 3
+    n_candidates: int = 6
     retry_cost: float = 0.1
     retry_grid_yaw_deg: tuple[float, ...] = (-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0,
                                              80.0)
