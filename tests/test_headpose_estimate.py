@@ -198,3 +198,14 @@ def test_plane_and_sphere_fractions_in_any_pose(w, t, plane_share):
     assert sphere_fraction(box @ R.T + x, 0.003) < 0.5
     for f in (planar_fraction, sphere_fraction):
         assert abs(f(mix @ R.T + x, 0.003) - f(mix, 0.003)) <= 0.01
+
+
+def test_a_fitted_shape_far_from_every_head_is_no_head(model, frames):
+    """Rendered heads of unseen subjects fit within 6 standard deviations of the shape modes
+    (all found under that tighter limit); a limit no head's shape meets refuses them, naming
+    the reason."""
+    tight = model.with_settings(max_shape_norm=6.0)
+    assert all(estimate_frame(tight, f.depth_m, f.intrinsics).found for f in frames)
+    est = estimate_frame(model.with_settings(max_shape_norm=0.05), frames[0].depth_m,
+                         frames[0].intrinsics)
+    assert not est.found and "unlike any head" in est.reason

@@ -23,7 +23,9 @@
    rotation votes agree with them (every vote, or ``max_support_votes`` spread over them)
    (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more than
    ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a head is
-   there, occluded or odd-shaped perhaps); when fewer than ``min_vote_support`` of the votes
+   there, occluded or odd-shaped perhaps); when the fitted shape coefficients lie farther than
+   ``max_shape_norm`` from the mean (each mode is scaled to unit spread over the subjects it was
+   built from: 7.5 is far outside any head); when fewer than ``min_vote_support`` of the votes
    agree with the fitted orientation (votes scattered over all orientations: no head's
    surface); or when the fitted head would hide surfaces the camera sees behind it
    (:func:`see_through_fraction` above ``max_see_through``, with ``see_through_m`` of margin).
@@ -86,6 +88,7 @@ class EstimatorParams:
     max_see_through: float = 0.12
     see_through_m: float = 0.05
     min_vote_support: float = 0.08
+    max_shape_norm: float = 7.5
     max_planar_fraction: float = 0.75
     max_sphere_fraction: float = 0.85
     shape_tolerance_m: float = 0.003
@@ -244,6 +247,10 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
         return _none(f"the surface at the voted head does not fit a head (RMS "
                      f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
                      f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)", n)
+    shape_norm = float(np.linalg.norm(res.beta))
+    if shape_norm > params.max_shape_norm:
+        return _none(f"the fitted shape is unlike any head ({shape_norm:.1f} standard deviations "
+                     f"of the shape modes from the mean > {params.max_shape_norm:g})", n)
     if res.vote_support < params.min_vote_support:
         return _none(f"the fitted head's orientation agrees with too few rotation votes "
                      f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)", n)
