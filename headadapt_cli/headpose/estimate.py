@@ -20,7 +20,7 @@
    more than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball).
    Otherwise they are fitted to the shape model, pose, scale and shape together, from several
    starting rotations, the candidates scored by their cost and by how many of the cluster's
-   rotation votes agree with them (every vote, or ``max_support_votes`` spread over them)
+   rotation votes agree with them (every vote, or every k-th, k = votes // ``max_support_votes``)
    (:mod:`.refine`). No pose when the fit is worse than ``refine_max_rms_m`` or costs more than
    ``refine_max_cost + refine_cost_per_vote·votes`` (the more votes, the more surely a head is
    there, occluded or odd-shaped perhaps); when the fitted shape coefficients lie farther than
@@ -265,15 +265,17 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
 
 
 def _spread(points_m: NDArray, max_points: int) -> NDArray:
+    """Every k-th point, k = N // ``max_points`` (at least 1): between ``max_points`` and
+    twice that many of N ≥ ``max_points`` points."""
     p = np.asarray(points_m, float)
     return p[::max(1, len(p) // max_points)]
 
 
 def planar_fraction(points_m: NDArray, tolerance_m: float, n_planes: int = 2,
                     n_trials: int = 60, max_points: int = 400) -> float:
-    """The fraction of ``points_m`` (N, 3) [m] (at most ``max_points`` of them, spread) within
-    ``tolerance_m`` of ``n_planes`` planes, each the best of ``n_trials`` planes through three
-    of the points for the points the earlier ones left (the same draws every call:
+    """The fraction of ``points_m`` (N, 3) [m] (about ``max_points`` of them, :func:`_spread`)
+    within ``tolerance_m`` of ``n_planes`` planes, each the best of ``n_trials`` planes through
+    three of the points for the points the earlier ones left (the same draws every call:
     deterministic). A head's surface curves everywhere (about a third of its points near two
     planes, at most about 0.55); a box shows one to three planes."""
     p = _spread(points_m, max_points)
@@ -296,7 +298,7 @@ def planar_fraction(points_m: NDArray, tolerance_m: float, n_planes: int = 2,
 
 
 def sphere_fraction(points_m: NDArray, tolerance_m: float, max_points: int = 400) -> float:
-    """The fraction of ``points_m`` (N, 3) [m] (at most ``max_points``, spread) within
+    """The fraction of ``points_m`` (N, 3) [m] (about ``max_points``, :func:`_spread`) within
     ``tolerance_m`` of the sphere fitted to them (linear least squares on |p|² = 2c·p + k):
     near 1 for a ball, at most about 0.7 for a head (nose, eye sockets, ears, chin)."""
     p = _spread(points_m, max_points)
