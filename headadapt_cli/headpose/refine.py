@@ -153,8 +153,8 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
     n_par = 7 + K
     reg = params.damping * np.eye(n_par)
     reg[7:, 7:] += params.shape_prior_m2 * np.eye(K)
-    for _ in range(iterations):
-        q, r, g, V, ok = _residuals(model, p, R, t, s, beta, nearest)
+    for _ in range(iterations):                  # trilinear sampling (nearest: the kernel above)
+        q, r, g, V, ok = _residuals(model, p, R, t, s, beta, nearest=False)
         w = ok * (sig2 / (sig2 + r * r)) ** 2
         J = np.empty(r.shape + (n_par,))
         gx, gy, gz, qx, qy, qz = g[..., 0], g[..., 1], g[..., 2], q[..., 0], q[..., 1], q[..., 2]
@@ -177,7 +177,7 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
         beta = beta + delta[:, 7:]
         if np.abs(delta[:, :6]).max() < 1e-5:
             break
-    _, r, _, _, ok = _residuals(model, p, R, t, s, beta, nearest)
+    _, r, _, _, ok = _residuals(model, p, R, t, s, beta, nearest=False)
     w = ok * (sig2 / (sig2 + r * r)) ** 2
     rho = np.where(ok, r * r / (r * r + sig2), 1.0)
     rms = np.sqrt((w * r * r).sum(1) / np.maximum(w.sum(1), 1e-12))
