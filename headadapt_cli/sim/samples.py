@@ -38,7 +38,8 @@ def readme(manifests: dict[str, dict]) -> str:
     lines = ["# Sample logs", "",
              "Simulated sessions of a person teaching Baxter the paper's three tasks, and head "
              "tracks to adapt to. Regenerate with `make sample-logs` (deterministic: the same "
-             "files byte for byte). `make demo` runs the whole pipeline on them.", "",
+             "messages; numbers equal to 1e-9 of their scale on another machine or library "
+             "build). `make demo` runs the whole pipeline on them.", "",
              "Every log has `/robot/joint_states` (100 Hz, the real robot's 17-name layout plus "
              "the gripper fingers as separate one-name messages), "
              "`/robot/limb/left/endpoint_state` (100 Hz), "
