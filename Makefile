@@ -8,11 +8,18 @@ export MPLBACKEND := Agg
 
 .PHONY: install demo test bench lint sample-logs clean
 
+LOG    := $(VENV)/install.log
+
+# One line per step; pip's own output (and its warnings) goes to $(LOG), shown on failure.
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	@echo "install: creating $(VENV) with $(PYTHON)"
+	@$(PYTHON) -m venv $(VENV) && : > $(LOG)
+	@echo "install: upgrading pip (log: $(LOG))"
+	@$(BIN)/pip install --upgrade pip >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@echo "install: headadapt and its dependencies (log: $(LOG))"
+	@$(BIN)/pip install -e '.[test]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@touch $(STAMP)
+	@echo "install: done"
 
 install: $(STAMP)
 
@@ -26,7 +33,7 @@ bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 lint: $(STAMP)
-	$(BIN)/pip install --quiet ruff
+	@$(BIN)/pip install ruff >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	$(BIN)/ruff check headadapt_cli tests bench
 
 sample-logs: $(STAMP)
