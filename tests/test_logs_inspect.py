@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from test_logs_samples import make_recording, write_recording
 
 from headadapt_cli.cli import group
-from headadapt_cli.errors import UsageError
+from headadapt_cli.errors import InputError
 from headadapt_cli.logs.base import TopicInfo
 from headadapt_cli.logs.topics import plan_topics
 
@@ -94,8 +94,10 @@ def test_head_is_not_guessed_between_candidates():
     plan = plan_topics(found)
     assert plan["head"] is None and plan.how["head"] == "ambiguous"
     assert plan_topics(found, {"head": "/b/head"})["head"] == "/b/head"
-    with pytest.raises(UsageError, match="--head-topic /c: no such topic.*topics found: /a/head"):
-        plan_topics(found, {"head": "/c"})
-    with pytest.raises(UsageError, match="type is geometry_msgs/msg/PoseStamped, expected "
-                                         "sensor_msgs/msg/JointState"):
-        plan_topics(found, {"joints": "/a/head"})
+    # a topic the user named is checked against the log: bad input (exit 1), naming the file
+    with pytest.raises(InputError, match="x.bag: --head-topic /c: no such topic.*topics found: "
+                                         "/a/head"):
+        plan_topics(found, {"head": "/c"}, "x.bag")
+    with pytest.raises(InputError, match="topic /a/head: .*of type geometry_msgs/msg/PoseStamped; "
+                                         "the joints role accepts sensor_msgs/msg/JointState"):
+        plan_topics(found, {"joints": "/a/head"}, "x.bag")

@@ -64,7 +64,7 @@ def choose_topics(found: dict, depth_topic: str | None, info_topic: str | None,
     """The depth topic and its camera_info topic (given, or found by the log's roles)."""
     from headadapt_cli.logs.topics import describe, plan_topics
 
-    plan = plan_topics(found, {"depth": depth_topic, "camera_info": info_topic})
+    plan = plan_topics(found, {"depth": depth_topic, "camera_info": info_topic}, path)
     depth = plan["depth"]
     if depth is None:
         raise InputError(f"log has no depth image topic ({describe(found)}); choose one with "
@@ -83,6 +83,7 @@ def depth_frames(log, depth_topic: str, info_topic: str | None,
     transforms on the way. Every ``step``-th frame is kept.
     """
     from headadapt_cli.logs.fields import camera_matrix, depth_m, frame_name, stamp_ns, transform7
+    from headadapt_cli.logs.topics import TF_TYPES
 
     counts = counts if counts is not None else Counter()
     topics = [depth_topic] + ([info_topic] if info_topic else [])
@@ -118,7 +119,7 @@ def depth_frames(log, depth_topic: str, info_topic: str | None,
                 for item in waiting:
                     yield (*item, K)
                 waiting.clear()
-        elif tf is not None and msgtype == "tf2_msgs/msg/TFMessage":
+        elif tf is not None and msgtype in TF_TYPES:
             static = topic == "/tf_static"
             for tr in msg.transforms:
                 tf.add(frame_name(tr.header.frame_id), frame_name(tr.child_frame_id),
@@ -224,7 +225,8 @@ def _to_base(tf, base: str, cam: str, t_ns: NDArray, T_cam_head: NDArray,
 def write_tracks(out: str | Path, track: DepthHeadTrack, frame: str = "both") -> list[Path]:
     """Write the head track(s): ``frame`` ``base`` (``out``), ``camera`` (``out``) or ``both``
     (base at ``out``, camera at ``<stem>_cam<suffix>``; camera only at ``out`` when the base
-    frame is unknown). Columns ``time,x,y,z,qx,qy,qz,qw``, time [s] from the first frame."""
+    frame is unknown). Columns ``time,x,y,z,qx,qy,qz,qw``, time [s] in the log's clock (the
+    frames' stamps, as recorded)."""
     from headadapt_cli.headtrack import write_head_track
     from headadapt_cli.model import HeadTrack
 
@@ -245,5 +247,6 @@ def write_tracks(out: str | Path, track: DepthHeadTrack, frame: str = "both") ->
     else:
         written.append((out, track.T_cam_head, f"depth head pose in {track.camera_frame}"))
     for p, T, source in written:
-        write_head_track(p, HeadTrack(t_s=t_s, T_base_head=T, source=source, counts=counts))
+        write_head_track(p, HeadTrack(t_s=t_s, T_base_head=T, source=source, counts=counts,
+                                      t_origin_ns=int(track.t_ns[0])))
     return [p for p, _, _ in written]

@@ -13,7 +13,7 @@ from typing import Any
 from headadapt_cli.logs import CSV_KIND, detect_kind, open_log
 from headadapt_cli.logs.base import TopicInfo
 from headadapt_cli.logs.fields import frame_name, has_field
-from headadapt_cli.logs.topics import ROLES, plan_topics
+from headadapt_cli.logs.topics import ROLES, TF_TYPES, plan_topics
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ def _detail(msgtype: str, msg: Any) -> tuple[str | None, str]:
         return frame, f"{msg.width}x{msg.height}"
     if msgtype == "sensor_msgs/msg/JointState":
         return frame, f"{len(msg.name)} joint names"
-    if msgtype == "tf2_msgs/msg/TFMessage":
+    if msgtype in TF_TYPES:
         edges = [f"{frame_name(t.header.frame_id)}->{frame_name(t.child_frame_id)}"
                  for t in msg.transforms]
         return None, ", ".join(edges[:6]) + (" ..." if len(edges) > 6 else "")

@@ -18,6 +18,8 @@ from headadapt_cli.logs.fields import STAMPED_POSES
 
 POSE_TYPES = tuple(STAMPED_POSES)
 IMAGE = ("sensor_msgs/msg/Image",)
+#: tf messages: ROS 2 and newer ROS 1 stacks (tf2_msgs), older ROS 1 stacks (tf, same layout)
+TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,8 @@ ROLES: dict[str, Role] = {r.name: r for r in (
          ("/robot/end_effector/right_gripper/state",), ("right",), need_keyword=True),
     Role("head", POSE_TYPES, ("/head_pose", "/head/pose", "/face_pose"), ("head", "face"),
          option="--head-topic", guess=False),
-    Role("tf", ("tf2_msgs/msg/TFMessage",), ("/tf",), avoid=("static",)),
-    Role("tf_static", ("tf2_msgs/msg/TFMessage",), ("/tf_static",), ("static",),
+    Role("tf", TF_TYPES, ("/tf",), avoid=("static",)),
+    Role("tf_static", TF_TYPES, ("/tf_static",), ("static",),
          need_keyword=True),
     Role("depth", IMAGE, ("/camera/depth_registered/image_raw", "/camera/depth_registered/image",
                           "/camera/depth/image_raw", "/camera/depth/image"), ("depth",),
@@ -81,8 +83,12 @@ class TopicPlan:
 
 
 def plan_topics(found: Mapping[str, TopicInfo],
-                overrides: Mapping[str, str | None] | None = None) -> TopicPlan:
-    """Choose a topic for every role among ``found`` (topic -> info)."""
+                overrides: Mapping[str, str | None] | None = None,
+                path: object | None = None) -> TopicPlan:
+    """Choose a topic for every role among ``found`` (topic -> info) of the log at ``path``.
+
+    A topic the user named that the log lacks, or whose type the role does not accept, is bad
+    input (exit 1) naming the file, the topic, its type and the types accepted."""
     overrides = {k: v for k, v in (overrides or {}).items() if v}
     unknown = set(overrides) - set(ROLES)
     if unknown:
@@ -96,20 +102,22 @@ def plan_topics(found: Mapping[str, TopicInfo],
                        if info.msgtype in role.msgtypes and info.count > 0)
         candidates[role.name] = tuple(typed)
         if role.name in overrides:
-            topics[role.name] = _checked_override(role, overrides[role.name], found)
+            topics[role.name] = _checked_override(role, overrides[role.name], found, path)
             how[role.name] = "chosen"
             continue
         topics[role.name], how[role.name] = _choose(role, typed)
     return TopicPlan(topics, how, candidates)
 
 
-def _checked_override(role: Role, topic: str, found: Mapping[str, TopicInfo]) -> str:
+def _checked_override(role: Role, topic: str, found: Mapping[str, TopicInfo],
+                      path: object | None) -> str:
     if topic not in found:
-        raise UsageError(f"{role.hint} {topic}: no such topic in the log; topics found: "
-                         f"{describe(found)}")
+        raise InputError(f"{role.hint} {topic}: no such topic in the log; topics found: "
+                         f"{describe(found)}", path=path)
     if found[topic].msgtype not in role.msgtypes:
-        raise UsageError(f"{role.hint} {topic}: type is {found[topic].msgtype}, expected "
-                         f"{' or '.join(role.msgtypes)}")
+        raise InputError(f"{role.hint} {topic}: the topic is of type {found[topic].msgtype}; "
+                         f"the {role.name} role accepts {' or '.join(role.msgtypes)}",
+                         path=path, topic=topic)
     return topic
 
 
