@@ -3,7 +3,8 @@
 Head-track file: columns ``time,x,y,z,qx,qy,qz,qw`` — seconds, metres, ``T_base_head`` (the
 head frame of METHOD.md in the robot base frame). Cleaning, counted in ``HeadTrack.counts``:
 NaN rows and zero quaternions are missing samples; non-unit quaternions are normalised; repeated
-stamps keep the last sample. Time going backwards, or no valid sample, is refused.
+stamps keep the last sample. Time going backwards, or no valid sample, is refused. Times are
+kept in the file's own clock (:mod:`headadapt_cli.clock`): a track is never re-based.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ TRACK_COLUMNS = ("time", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
                      counts: dict[str, int] | None = None) -> HeadTrack:
-    """Validate and clean raw samples (see the module docstring); ``t_s`` is made relative."""
+    """Validate and clean raw samples (see the module docstring); the times are kept as given
+    (``t_origin_ns`` the first row's, ``t_s`` from it)."""
     t_s = np.asarray(t_s, dtype=float)
     counts = dict(counts or {})
     if len(t_s) == 0:
@@ -46,7 +48,8 @@ def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
     if not valid.any():
         raise InputError("head track has no valid sample (all NaN or zero quaternions)",
                          path=source)
-    return HeadTrack(t_s=t_s - t_s[0], T_base_head=T, source=source, counts=counts)
+    return HeadTrack(t_s=t_s - t_s[0], T_base_head=T, source=source, counts=counts,
+                     t_origin_ns=int(round(float(t_s[0]) * 1e9)))
 
 
 def read_head_track(path: str | Path, **log_options: object) -> HeadTrack:
@@ -85,16 +88,19 @@ def _read_table(path: Path, kind: str) -> HeadTrack:
 
 
 def write_head_track(path: str | Path, track: HeadTrack) -> None:
-    """Write ``track`` as a head-track CSV or Parquet (by suffix), atomically."""
+    """Write ``track`` as a head-track CSV or Parquet (by suffix), atomically, its times in the
+    track's own clock."""
     import pandas as pd
 
     from headadapt_cli.atomic import atomic_file
 
-    df = pd.DataFrame(np.column_stack([track.t_s, track.T_base_head]), columns=TRACK_COLUMNS)
+    t_s = track.t_origin_ns * 1e-9 + np.asarray(track.t_s)   # the track's own clock
+    df = pd.DataFrame(np.column_stack([t_s, track.T_base_head]), columns=TRACK_COLUMNS)
     with atomic_file(path) as tmp:
         if Path(path).suffix.lower() == ".parquet":
             df.to_parquet(tmp, index=False)
-        else:
+        else:  # times to the nanosecond (epoch stamps need 19 digits), the rest to 9 digits
+            df["time"] = [f"{t:.9f}" for t in t_s]
             df.to_csv(tmp, index=False, float_format="%.9g")
 
 

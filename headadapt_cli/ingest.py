@@ -16,8 +16,11 @@ and tf (:mod:`headadapt_cli.logs.streams`); the head is put in the base frame
 - ``split``: ``gripper`` cuts one demonstration per grasp (closing to opening of the arm's
   gripper, padded by ``split_pad_s``), or ``A:B,C:D`` time ranges [s from the first stamp].
 
-A Baxter joint CSV is read with its head track (``head_track``): both clocks start at 0.
-A head track given for a log starts at the log's first arm stamp.
+A head track given as a file (``head_track``: beside a Baxter joint CSV, or replacing a log's
+own head) is used in its own clock, as the joint stamps are (:mod:`headadapt_cli.clock`): the
+two are aligned on their overlap, and ranges that do not overlap are an error naming both
+files, unless ``head_time_offset_s`` states the offset or ``align="start"`` lines up the starts.
+The alignment used is in the log's report and in the demonstration set's settings.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.clock import ALIGN_MODES, Alignment, align
 from headadapt_cli.errors import InputError, UsageError
 from headadapt_cli.geometry import ema_filter, normalize_poses, pose_distance, resample_poses
 from headadapt_cli.logs.head import (
@@ -75,6 +79,8 @@ class IngestOptions:
     split_pad_s: float = 0.5
     min_duration_s: float = 1.0
     urdf: str | None = None
+    head_time_offset_s: float = 0.0
+    align: str = "clock"
 
     def __post_init__(self) -> None:
         checks = [
@@ -94,6 +100,19 @@ class IngestOptions:
                 raise UsageError(msg)
         if self.split not in (None, "gripper"):
             parse_ranges(self.split)
+        if self.align not in ALIGN_MODES:
+            raise UsageError(f"--align must be one of {', '.join(ALIGN_MODES)}")
+        if not np.isfinite(self.head_time_offset_s):
+            raise UsageError("--head-time-offset must be a finite number of seconds")
+
+    def head_log_options(self) -> dict[str, Any]:
+        """The options that read a head track from a log given with ``--head-track``: the head
+        source, topic and frames, and the topic roles that carry the head (not the arm's)."""
+        roles = ("head", "tf", "tf_static", "depth", "camera_info")
+        return {"head_source": self.head_source, "head_topic": self.head_topic,
+                "head_frame": self.head_frame, "base_frame": self.base_frame,
+                "extrinsics": self.extrinsics, "clock": self.clock, "salvage": self.salvage,
+                "topics": tuple((r, t) for r, t in self.topics if r in roles)}
 
     @property
     def topic_overrides(self) -> dict[str, str]:
@@ -200,6 +219,8 @@ class LogReport:
     gaps: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     salvage: dict[str, Any] | None = None
+    head_track: str | None = None
+    head_alignment: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -244,7 +265,7 @@ def _read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
         found = log.topics()
         if log.start_ns is None or not any(i.count for i in found.values()):
             raise InputError("log has no messages", path=path)
-        plan = plan_topics(found, options.topic_overrides)
+        plan = plan_topics(found, options.topic_overrides, path)
         source = _head_source(options, plan, found, path) if head else ""
         if arm:
             require(plan, "joints", found, path, "joint state")
@@ -302,7 +323,7 @@ def _head_samples(source: str, streams, plan, options: IngestOptions,
 
 def head_track_from_log(path: str | Path, **options: Any) -> HeadTrack:
     """The raw head track of a log: ``T_base_head`` at the head's stamps, unfiltered, with NaN
-    rows for invalid detections; ``t_s`` from the first sample.
+    rows for invalid detections; in the log's clock (``t_origin_ns`` the first sample's stamp).
 
     ``options``: any :class:`IngestOptions` field (``head_source``, ``head_topic``,
     ``head_frame``, ``base_frame``, ``extrinsics``, ``clock``, ``salvage``, ``topics`` …).
@@ -311,7 +332,7 @@ def head_track_from_log(path: str | Path, **options: Any) -> HeadTrack:
     data = _read_log(path, load_options(**options), head=True, arm=False, progress=None)
     t_ns, T, counts = _clean_head(data.head, path)
     return HeadTrack(t_s=(t_ns - t_ns[0]) * 1e-9, T_base_head=T, source=str(path),
-                     counts=counts)
+                     counts=counts, t_origin_ns=int(t_ns[0]))
 
 
 def _clean_head(head: HeadSamples, path: Path) -> tuple[NDArray[np.int64], NDArray, dict]:
@@ -335,18 +356,26 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
     warnings: list[str] = []
     counts: dict[str, Any] = {}
     salvage = None
+    alignment: Alignment | None = None
     if kind == CSV_KIND:
         if head_track is None:
             raise UsageError("a Baxter joint CSV has no head pose: give --head-track FILE",
                              path=path)
         arm = _csv_streams(path)
-        head = _track_samples(head_track, 0)
+        alignment = _align_track(head_track, arm, path, options)
+        head = _track_samples(head_track, alignment)
         topics: dict[str, str | None] = {"joints": "(joint CSV)"}
     else:
         data = _read_log(path, options, head=head_track is None, arm=True, progress=progress)
         s = data.streams
         arm = ArmStreams(s.joints, s.endpoint, _grippers(s))
-        head = data.head if head_track is None else _track_samples(head_track, _first_stamp(arm))
+        if not any(x is not None and len(x) for x in (arm.joints, *arm.endpoint.values())):
+            raise InputError(_no_arm_message(data), path=path)
+        if head_track is None:
+            head = data.head
+        else:
+            alignment = _align_track(head_track, arm, path, options)
+            head = _track_samples(head_track, alignment)
         counts.update(s.counts)
         if s.joint_layouts:
             counts["joint_layouts"] = {str(k): v for k, v in s.joint_layouts.items()}
@@ -361,8 +390,42 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         arm_reason=info["arm_reason"], head_source=head.source, head_topic=head.topic,
         head_frames=list(head.frames), ee_source=info["ee_source"],
         ee_disagreement=info["ee_disagreement"], topics=topics, counts=counts,
-        gaps=info["gaps"], warnings=warnings + info["warnings"], salvage=salvage)
+        gaps=info["gaps"], warnings=warnings + info["warnings"], salvage=salvage,
+        head_track=None if head_track is None else head_track.source,
+        head_alignment=None if alignment is None else alignment.to_dict())
     return demos, report
+
+
+def _no_arm_message(data: _LogData) -> str:
+    """Why a log gave no joint state and no endpoint_state: absent, or nothing decoded."""
+    stats = data.streams.stats
+    roles = [r for r in ARM_ROLES if data.topics.get(r)]
+    failed = [f"{data.topics[r]}: {stats.undecodable[data.topics[r]]} message(s) did not decode"
+              for r in roles if stats.undecodable.get(data.topics[r])]
+    if failed:
+        return "no usable joint state or endpoint_state (" + "; ".join(failed) + ")"
+    have = ", ".join(str(data.topics[r]) for r in roles) or "no arm topic"
+    return f"no joint state and no endpoint_state message ({have})"
+
+
+def _arm_span(arm: ArmStreams) -> tuple[int, int, str]:
+    """(first, last) stamp [ns] of the arm's joint and endpoint streams, and their topic."""
+    series = [s for s in (arm.joints, *arm.endpoint.values()) if s is not None and len(s)]
+    if not series:
+        raise InputError("no joint state and no endpoint_state message")
+    return (int(min(s.t_ns[0] for s in series)), int(max(s.t_ns[-1] for s in series)),
+            series[0].topic)
+
+
+def _align_track(track: HeadTrack, arm: ArmStreams, path: Path,
+                 options: IngestOptions) -> Alignment:
+    """The head track's times in the log's clock (see the module docstring)."""
+    start, end, topic = _arm_span(arm)
+    name = f"{path} ({topic})" if topic and not topic.startswith("(") else str(path)
+    return align((start, end), name, track.span_ns, f"head track {track.source}",
+                 mode=options.align, offset_s=options.head_time_offset_s,
+                 offset_option="--head-time-offset", align_option="--align start",
+                 min_overlap_ns=int(NS / options.rate_hz))
 
 
 def _grippers(streams) -> dict[str, Series | None]:
@@ -393,17 +456,10 @@ def _csv_streams(path: Path) -> ArmStreams:
     return ArmStreams(joints, {a: None for a in ARMS}, gripper)
 
 
-def _track_samples(track: HeadTrack, origin_ns: int) -> HeadSamples:
-    t_ns = origin_ns + np.round(np.asarray(track.t_s) * NS).astype(np.int64)
+def _track_samples(track: HeadTrack, alignment: Alignment) -> HeadSamples:
+    t_ns = track.t_clock_ns + alignment.shift_ns
     return HeadSamples(t_ns, np.asarray(track.T_base_head, dtype=float), "head-track", None,
                        (), dict(track.counts))
-
-
-def _first_stamp(arm: ArmStreams) -> int:
-    firsts = [s.t_ns[0] for s in (arm.joints, *arm.endpoint.values()) if s is not None and len(s)]
-    if not firsts:
-        raise InputError("no joint states and no endpoint_state in the log")
-    return int(min(firsts))
 
 
 def _rel_s(t_ns: int, origin_ns: int) -> float:
@@ -689,14 +745,15 @@ def _unique_names(paths: Sequence[Path]) -> list[str]:
 
 def _one(args: tuple) -> tuple[list[Demonstration], LogReport]:
     path, options, track_path, name = args
-    track = _head_track(track_path) if track_path else None
+    track = _head_track(track_path, options) if track_path else None
     return demos_from_log(path, options, head_track=track, name=name)
 
 
-def _head_track(path: str | Path) -> HeadTrack:
+def _head_track(path: str | Path, options: IngestOptions) -> HeadTrack:
+    """A ``--head-track`` file; a log is read with the head options (topic, source, tf, ...)."""
     from headadapt_cli.headtrack import read_head_track
 
-    return read_head_track(path)
+    return read_head_track(path, **options.head_log_options())
 
 
 def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptions, *,
@@ -725,8 +782,8 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     if jobs == 1 or len(paths) == 1:
         for i, (p, opts, t, n) in enumerate(work):
             cb = None if progress is None else (lambda f, i=i: progress(i, f))
-            results.append(demos_from_log(p, opts, head_track=_head_track(t) if t else None,
-                                          name=n, progress=cb))
+            track = _head_track(t, opts) if t else None
+            results.append(demos_from_log(p, opts, head_track=track, name=n, progress=cb))
     else:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -738,6 +795,7 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     demos = [d for ds, _ in results for d in ds]
     reports = [r for _, r in results]
     settings = {"ingest": options.to_dict(), "logs": [str(p) for p in paths],
-                "head_tracks": [str(t) for t in head_tracks]}
+                "head_tracks": [str(t) for t in head_tracks],
+                "head_alignment": [r.head_alignment for r in reports]}
     write_demoset(output, demos, settings)
     return IngestResult(str(output), demos, reports)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,8 @@ POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 HEAD_COLUMNS = tuple(f"head_{f}" for f in POSE_FIELDS)
 EE_COLUMNS = tuple(f"ee_{f}" for f in POSE_FIELDS)
 GRIPPER_COLUMNS = ("left_gripper", "right_gripper")
+#: the EndEffectorId written with gripper states (baxter_core_msgs/EndEffectorState)
+GRIPPER_ID = 65538
 
 Array = NDArray[np.float64]
 
@@ -95,14 +97,38 @@ class Demonstration:
 class HeadTrack:
     """A head track in the robot base frame.
 
-    ``t_s`` (N,) seconds, increasing; ``T_base_head`` (N, 7), rows of NaN where the head was not
-    detected. ``counts`` says what cleaning did (missing, normalised, duplicates dropped, ...).
+    ``t_s`` (N,) seconds from the first row, increasing; ``t_origin_ns`` the first row's time in
+    the track's own clock (a file's time column as given, a log's stamps: never re-based), so
+    ``t_origin_ns * 1e-9 + t_s`` are the times as recorded. ``T_base_head`` (N, 7), rows of NaN
+    where the head was not detected. ``counts`` says what cleaning did (missing, normalised,
+    duplicates dropped, ...).
     """
 
     t_s: Array
     T_base_head: Array
     source: str = ""
     counts: dict[str, int] = field(default_factory=dict)
+    t_origin_ns: int = 0
+
+    @property
+    def t_clock_ns(self) -> NDArray[np.int64]:
+        """(N,) the rows' times in the track's own clock [ns]."""
+        return self.t_origin_ns + np.round(np.asarray(self.t_s) * 1e9).astype(np.int64)
+
+    @property
+    def span_ns(self) -> tuple[int, int]:
+        """(first, last) row time in the track's own clock [ns]."""
+        t = self.t_clock_ns
+        return int(t[0]), int(t[-1])
+
+    def shifted(self, shift_ns: int) -> HeadTrack:
+        """The same track with ``shift_ns`` added to its times (another clock)."""
+        return replace(self, t_origin_ns=int(self.t_origin_ns) + int(shift_ns))
+
+    def counted_from(self, origin_ns: int) -> HeadTrack:
+        """The same times, ``t_s`` counted from ``origin_ns`` of the clock (may be negative)."""
+        offset_s = (int(self.t_origin_ns) - int(origin_ns)) * 1e-9
+        return replace(self, t_s=np.asarray(self.t_s) + offset_s, t_origin_ns=int(origin_ns))
 
     @property
     def valid(self) -> NDArray[np.bool_]:

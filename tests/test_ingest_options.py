@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from entry import run
-from test_logs_samples import make_recording, write_csv_and_track, write_recording
+from test_logs_samples import make_recording, write_csv_and_track, write_recording, write_track_csv
 
 from headadapt_cli.cli import group
 from headadapt_cli.errors import UsageError
@@ -102,12 +102,14 @@ def test_head_track_pairing(tmp_path, capsys):
     assert code == 2 and "1 --head-track file(s) for 2 log(s)" in err
     bag = write_recording(tmp_path / "book_01.bag", "ros1-bag", rec, head_topic=None)
     out = tmp_path / "b.parquet"
-    assert run(capsys, "ingest", bag, "--head-track", track, "-o", out)[0] == 0
+    in_log_clock = write_track_csv(tmp_path / "epoch_head.csv", rec)
+    assert run(capsys, "ingest", bag, "--head-track", in_log_clock, "-o", out)[0] == 0
     ref = tmp_path / "ref.parquet"
     assert run(capsys, "ingest", write_recording(tmp_path / "r" / "book_01.bag", "ros1-bag",
                                                  rec), "-o", ref)[0] == 0
     (a,), (b,) = read_demoset(out), read_demoset(ref)
-    np.testing.assert_allclose(a.T_base_head, b.T_base_head, atol=1e-9)
+    # epoch seconds in a CSV resolve 0.24 µs: the same head within a micrometre
+    np.testing.assert_allclose(a.T_base_head, b.T_base_head, atol=1e-6)
 
 
 def test_no_progress_bar_when_piped(tmp_path):

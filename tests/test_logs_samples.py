@@ -26,6 +26,7 @@ SIM_NAMES = tuple(sorted(("head_pan", "l_gripper_l_finger_joint", "l_gripper_r_f
 FINGERS = {"left": ("l_gripper_l_finger_joint", "l_gripper_r_finger_joint"),
            "right": ("r_gripper_l_finger_joint", "r_gripper_r_finger_joint")}
 CAM_FRAME = "camera_rgb_optical_frame"
+TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 #: the Kinect chain base -> camera_link -> camera_rgb_frame -> camera_rgb_optical_frame
 TF_CHAIN = (
     ("base", "camera_link", np.concatenate(
@@ -146,9 +147,10 @@ def write_recording(path: Path, container: str, rec: Recording, *, compression: 
                     chunk_bytes: int | None = None, endpoint: bool = True,
                     head_topic: str | None = "/head_pose",
                     head_type: str = "geometry_msgs/msg/PoseStamped", tf_static: bool = True,
-                    extra: tuple = ()) -> Path:
+                    tf_type: str = "tf2_msgs/msg/TFMessage", extra: tuple = ()) -> Path:
     """Write ``rec`` as a Baxter + Kinect log. ``extra``: (topic, msgtype, [(t_ns, msg)]) more
-    topics. Log times trail the stamps by 2 ms."""
+    topics. ``tf_type``: ``tf/msg/tfMessage`` writes /tf_static as older ROS 1 stacks did. Log
+    times trail the stamps by 2 ms."""
     kw = {} if compression is None else {"compression": compression}
     if chunk_bytes:
         kw["chunk_bytes"] = chunk_bytes
@@ -181,7 +183,8 @@ def write_recording(path: Path, container: str, rec: Recording, *, compression: 
                     msg = {"header": _stamp(t, CAM_FRAME), "pose": _pose(T)}
                 msgs.append((int(t) + lag, head_topic, msg))
         if tf_static:
-            w.add_topic("/tf_static", "tf2_msgs/msg/TFMessage", latched=True)
+            w.add_topic("/tf_static", tf_type, latched=True,
+                        definition=TF_MESSAGE_DEFINITION if tf_type.startswith("tf/") else None)
             msgs.append((int(rec.t_ns[0]), "/tf_static", {"transforms": [
                 {"header": _stamp(rec.t_ns[0], parent), "child_frame_id": child,
                  "transform": {"translation": dict(zip("xyz", T[:3])),
@@ -208,12 +211,18 @@ def write_csv_and_track(tmp: Path, rec: Recording, stem: str = "book_01") -> tup
                             for k in range(2)])
     csv_path = tmp / f"{stem}.csv"
     write_joint_csv(csv_path, t_s, rec.q_rad, grip)
-    track = tmp / f"{stem}_head.csv"
-    th = (rec.head_t_ns - rec.head_t_ns[0]) * 1e-9
-    rows = np.column_stack([th, rec.T_base_head])
-    np.savetxt(track, rows, delimiter=",", header="time,x,y,z,qx,qy,qz,qw", comments="",
-               fmt="%.17g")
+    track = write_track_csv(tmp / f"{stem}_head.csv", rec, origin_ns=int(rec.t_ns[0]))
     return csv_path, track
+
+
+def write_track_csv(path: Path, rec: Recording, origin_ns: int = 0) -> Path:
+    """The session's head as a head-track CSV, its times [s] counted from ``origin_ns`` of the
+    log's clock (0: the log's own stamps; the joint CSV's first stamp: the CSV's clock)."""
+    th = (rec.head_t_ns - origin_ns) * 1e-9
+    rows = np.column_stack([th, rec.T_base_head])
+    np.savetxt(path, rows, delimiter=",", header="time,x,y,z,qx,qy,qz,qw", comments="",
+               fmt="%.17g")
+    return path
 
 
 def with_layout(rec: Recording, layout: str) -> Recording:

@@ -39,6 +39,12 @@ def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
 @click.option("--head-track", "head_tracks", multiple=True, type=click.Path(),
               help="Head-track file (CSV time,x,y,z,qx,qy,qz,qw or a log), one per log; "
                    "needed for a Baxter joint CSV.")
+@click.option("--head-time-offset", "head_time_offset_s", type=float,
+              help="Seconds added to the --head-track times to put them in the log's clock "
+                   "(0: both are used as recorded).")
+@click.option("--align", type=click.Choice(["clock", "start"]),
+              help="clock: the --head-track times as recorded (default); start: line up its "
+                   "first time with the log's first arm stamp on purpose.")
 @click.option("--base-frame", help="Robot base frame (base).")
 @click.option("--extrinsics", type=click.Path(dir_okay=False),
               help="YAML/JSON T_base_cam (parent, child, translation, rotation); wins over tf.")
@@ -72,6 +78,7 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
       headadapt ingest book_01.bag book_02.bag -o book.parquet
       headadapt ingest demo.mcap -o demos.parquet --head-topic /tracker/head --arm left
       headadapt ingest rec.csv --head-track rec_head.csv -o demos.parquet
+      headadapt ingest rec.csv --head-track head.bag --head-topic /tracker/head -o d.parquet
       headadapt ingest long.bag -o demos.parquet --split gripper --json
     Exit codes: 0 ok, 1 bad input (unreadable log, missing topic, no overlap, ...), 2 usage.
     Nothing is written unless every log is ingested.
@@ -104,8 +111,16 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
         return
     for r in result.reports:
         head = r.head_topic or r.head_source
+        if r.head_track is not None:
+            head = f"track {r.head_track}"
         click.echo(f"{r.path}: {', '.join(r.demos)}; {r.arm} arm ({r.arm_reason}); head "
                    f"{head}; end-effector {r.ee_source}")
+        if r.head_alignment is not None:
+            a = r.head_alignment
+            shift = (f"shifted by {a['shift_s']:+.3f} s ({a['mode']})" if a["shift_s"]
+                     else "as recorded, in the log's clock")
+            click.echo(f"  head track {shift}; overlap {a['overlap_s'][0]:.3f}–"
+                       f"{a['overlap_s'][1]:.3f} s")
     for w in summary["warnings"]:
         click.echo(f"warning: {w}", err=True)
     c = summary["counts"]
