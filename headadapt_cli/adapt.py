@@ -422,6 +422,7 @@ class AdaptResult:
     settings: AdaptSettings
     metrics: dict
     samples: RunSamples      # the plan at every output sample
+    t_origin_ns: int = 0     # the head track's first time in its own clock: the run's start
 
 
 def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
@@ -454,4 +455,4 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, samples, truth)
     return AdaptResult(plan=plan, timed=timed, q_all_rad=q_all, gripper_pct=grip,
                        T_base_ee_achieved=achieved, arm=index.arm, settings=settings,
-                       metrics=metrics, samples=samples)
+                       metrics=metrics, samples=samples, t_origin_ns=int(track.t_origin_ns))

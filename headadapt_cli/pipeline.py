@@ -8,6 +8,7 @@ from pathlib import Path
 
 from headadapt_cli import __version__
 from headadapt_cli.atomic import check_output_free
+from headadapt_cli.clock import align
 from headadapt_cli.errors import UnreachableError, UsageError
 
 
@@ -38,11 +39,14 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  force: bool = False, allow_unreachable: bool = False, plots: bool = True,
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
-                 head_source: str | None = None, truth_topic: str | None = None) -> dict:
+                 head_source: str | None = None, truth_topic: str | None = None,
+                 truth_align: str = "clock", truth_time_offset_s: float = 0.0) -> dict:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
     ``allow_unreachable``; then the outputs are written and the failures are in the summary.
+    The truth is put in the head track's clock (:func:`headadapt_cli.clock.align`: as recorded,
+    or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
     """
     from headadapt_cli.adapt import AdaptSettings, adapt
     from headadapt_cli.headtrack import read_head_track
@@ -68,7 +72,14 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
                                               if v is not None})
     track = read_head_track(head_track_path, head_topic=head_topic, head_source=head_source)
-    truth = None if truth_path is None else read_head_track(truth_path, head_topic=truth_topic)
+    truth, truth_alignment = None, None
+    if truth_path is not None:
+        raw = read_head_track(truth_path, head_topic=truth_topic)
+        truth_alignment = align(track.span_ns, f"head track {head_track_path}", raw.span_ns,
+                                f"truth {truth_path}", mode=truth_align,
+                                offset_s=truth_time_offset_s,
+                                offset_option="--truth-time-offset", align_option="--align start")
+        truth = raw.shifted(truth_alignment.shift_ns).counted_from(track.t_origin_ns)
     kin = ArmKinematics(index.arm, urdf)
     result = adapt(index, track, settings, kin, progress, truth)
     summary = {
@@ -82,6 +93,9 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                    "demonstrations": list(index.names)},
         "arm": index.arm,
         "settings": {**dataclasses.asdict(settings), "task": task},
+        "clock": {"stamps": "head track", "head_track_origin_ns": int(track.t_origin_ns),
+                  "truth_alignment": (None if truth_alignment is None
+                                      else truth_alignment.to_dict())},
     }
     failures = result.metrics["metrics"]["ik_failures"]
     if failures and not allow_unreachable:

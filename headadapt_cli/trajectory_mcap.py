@@ -1,9 +1,13 @@
 """The adapted run as a ROS 2 (cdr) MCAP file, readable by rosbags and viewable in Foxglove.
 
-Topics: ``/robot/joint_states`` (sensor_msgs/JointState, both arms), ``/headadapt/head``,
-``/headadapt/ee_target``, ``/headadapt/ee_achieved`` (geometry_msgs/PoseStamped in ``base``),
-``/tf`` (base→head, base→ee_target) and one ``/headadapt/joint_trajectory``
-(trajectory_msgs/JointTrajectory of the active arm). Stamps: seconds from the run's start.
+Topics: ``/robot/joint_states`` (sensor_msgs/JointState, both arms' 14 joints, as Baxter
+publishes them), ``/robot/end_effector/<side>_gripper/state`` (baxter_core_msgs/EndEffectorState,
+position in % as in joints.csv), ``/headadapt/head``, ``/headadapt/ee_target``,
+``/headadapt/ee_achieved`` (geometry_msgs/PoseStamped in ``base``), ``/tf`` (base→head,
+base→ee_target) and one ``/headadapt/joint_trajectory`` (trajectory_msgs/JointTrajectory of the
+active arm). Stamps are in the head track's clock: the run starts at the track's first time
+(``AdaptResult.t_origin_ns``; a CSV track that starts at 0 s stays at 0), so the file overlays
+the session log the track came from.
 """
 
 from __future__ import annotations
@@ -12,10 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
+from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, GRIPPER_ID, POSE_FIELDS
 
 _TYPES = ("sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped",
           "tf2_msgs/msg/TFMessage", "trajectory_msgs/msg/JointTrajectory")
+_GRIPPER = "baxter_core_msgs/msg/EndEffectorState"
+
 
 
 def _stamp(t_ns: int) -> dict:
@@ -32,8 +38,11 @@ def write_trajectory_mcap(path: Path, result, table) -> None:
     from mcap_ros2.writer import Writer
     from rosbags.typesys import Stores, get_typestore
 
+    from headadapt_cli.logs.types import CDR, shipped_typestore
+
     store = get_typestore(Stores.ROS2_HUMBLE)
-    t_ns = np.round(result.timed.t_s * 1e9).astype(np.int64)
+    t0 = int(result.t_origin_ns)
+    t_ns = t0 + np.round(result.timed.t_s * 1e9).astype(np.int64)
     poses = {name: table[[f"{name}_{f}" for f in POSE_FIELDS]].to_numpy()
              for name in ("head", "target", "ee")}
     names = list(ALL_ARM_JOINTS)
@@ -45,12 +54,21 @@ def write_trajectory_mcap(path: Path, result, table) -> None:
         schema = {t: w.register_msgdef(t, store.generate_msgdef(t, ros_version=2)[0])
                   for t in _TYPES}
         js, ps, tf = (schema[t] for t in _TYPES[:3])
+        gripper = w.register_msgdef(_GRIPPER, shipped_typestore(CDR).generate_msgdef(
+            _GRIPPER, ros_version=2)[0])
         for i, t in enumerate(t_ns.tolist()):
             hdr = {"stamp": _stamp(t), "frame_id": "base"}
             w.write_message("/robot/joint_states", js, {
                 "header": {"stamp": _stamp(t), "frame_id": ""}, "name": names,
                 "position": result.q_all_rad[i].tolist(), "velocity": qd_all[i].tolist(),
                 "effort": []}, log_time=t, publish_time=t)
+            for k, side in enumerate(("left", "right")):
+                w.write_message(f"/robot/end_effector/{side}_gripper/state", gripper, {
+                    "timestamp": _stamp(t), "id": GRIPPER_ID, "enabled": 1,
+                    "calibrated": 1, "ready": 1, "moving": 0, "gripping": 0, "missed": 0,
+                    "error": 0, "reverse": 0, "position": float(result.gripper_pct[i, k]),
+                    "force": 0.0, "state": "", "command": "", "command_sender": "",
+                    "command_sequence": 0}, log_time=t, publish_time=t)
             for topic, key in (("/headadapt/head", "head"), ("/headadapt/ee_target", "target"),
                                ("/headadapt/ee_achieved", "ee")):
                 w.write_message(topic, ps, {"header": hdr, "pose": _pose(poses[key][i])},
@@ -64,11 +82,10 @@ def write_trajectory_mcap(path: Path, result, table) -> None:
             w.write_message("/tf", tf, {"transforms": transforms}, log_time=t, publish_time=t)
         points = [{"positions": result.timed.q_rad[i].tolist(),
                    "velocities": result.timed.qd_rad_s[i].tolist(), "accelerations": [],
-                   "effort": [], "time_from_start": {"sec": int(t // 1_000_000_000),
-                                                     "nanosec": int(t % 1_000_000_000)}}
+                   "effort": [], "time_from_start": _stamp(t - t0)}
                   for i, t in enumerate(t_ns.tolist())]
         w.write_message("/headadapt/joint_trajectory", schema[_TYPES[3]], {
-            "header": {"stamp": _stamp(0), "frame_id": "base"},
+            "header": {"stamp": _stamp(t0), "frame_id": "base"},
             "joint_names": list(ARM_JOINTS[result.arm]), "points": points},
-            log_time=0, publish_time=0)
+            log_time=t0, publish_time=t0)
         w.finish()

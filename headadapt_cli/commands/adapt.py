@@ -49,6 +49,13 @@ from headadapt_cli.tasks import PRESETS
               help="True head track (CSV/Parquet, or a simulated log) for the task metrics.")
 @click.option("--truth-topic", default="/sim/head_pose_truth", show_default=True,
               help="Head-pose topic of the truth when --truth is a log.")
+@click.option("--truth-time-offset", "truth_time_offset_s", type=float, default=0.0,
+              show_default=True,
+              help="Seconds added to the --truth times to put them in the head track's clock.")
+@click.option("--align", "truth_align", type=click.Choice(["clock", "start"]), default="clock",
+              show_default=True,
+              help="clock: --truth and HEAD_TRACK as recorded, in one clock; start: line up "
+                   "the truth's first time with the track's on purpose.")
 @click.option("--allow-unreachable", is_flag=True,
               help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
@@ -58,13 +65,15 @@ from headadapt_cli.tasks import PRESETS
 @click.pass_context
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
-            control_rate, head_topic, head_source, truth_path, truth_topic, allow_unreachable,
-            no_plots, urdf, force, as_json):
+            control_rate, head_topic, head_source, truth_path, truth_topic, truth_time_offset_s,
+            truth_align, allow_unreachable, no_plots, urdf, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
     same columns, or a robot log that `ingest` reads. Writes joints.csv (Baxter SDK format),
-    trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT.
+    trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT. Times are used as
+    recorded: the outputs are stamped in HEAD_TRACK's clock, and --truth must share it (or be
+    put in it with --truth-time-offset or --align start).
     Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints.
 
     \b
@@ -85,7 +94,8 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                allow_unreachable=allow_unreachable, plots=not no_plots,
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,
-                               truth_topic=truth_topic)
+                               truth_topic=truth_topic, truth_align=truth_align,
+                               truth_time_offset_s=truth_time_offset_s)
     m = summary["metrics"]
     if as_json:
         click.echo(json.dumps(summary))

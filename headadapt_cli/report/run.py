@@ -203,6 +203,11 @@ def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str 
     except HeadadaptError as err:
         missing.append(f"{what} not shown: {err}")
         return None
+    clock = summary.get("clock") or {}
+    if key != "head_track" and clock.get("truth_alignment"):
+        # the truth in the clock of the run's head track, as adapt put it there
+        shift_ns = int(clock["truth_alignment"]["shift_ns"])
+        track = track.shifted(shift_ns).counted_from(int(clock["head_track_origin_ns"]))
     settings = summary.get("settings", {})
     sampler = HeadSampler.from_track(track, float(settings.get("alpha", 0.2)),
                                      float(settings.get("max_gap_s", 0.5)))

@@ -19,7 +19,7 @@ import numpy as np
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, resample_poses
-from headadapt_cli.model import ALL_ARM_JOINTS, Demonstration, neutral_arm_rad
+from headadapt_cli.model import ALL_ARM_JOINTS, GRIPPER_ID, Demonstration, neutral_arm_rad
 from headadapt_cli.sim.scenario import (
     KinectRig,
     T_head_tool_task,
@@ -277,7 +277,7 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
                                                 "name": [name], "position": [sign * finger],
                                                 "velocity": [0.0], "effort": [0.0]})
             emit(t, f"/robot/end_effector/{arm}_gripper/state", {
-                "timestamp": stamp, "id": 65538, "enabled": 1, "calibrated": 1, "ready": 1,
+                "timestamp": stamp, "id": GRIPPER_ID, "enabled": 1, "calibrated": 1, "ready": 1,
                 "moving": 0, "gripping": 0, "missed": 0, "error": 0, "reverse": 0,
                 "position": float(session.gripper_pct[k]), "force": 0.0, "state": "{}",
                 "command": "", "command_sender": "", "command_sequence": 0})
