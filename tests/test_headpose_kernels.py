@@ -57,7 +57,9 @@ def test_compiled_fit_costs_what_numpy_sampling_gives(model, yaw, pitch, roll, b
     np.testing.assert_allclose(fit.cost, np.where(ok, r * r / (r * r + sig2), 1.0).mean(1),
                                rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(fit.rms, np.sqrt((w * r * r).sum(1) / w.sum(1)), rtol=1e-9)
-    np.testing.assert_array_equal(fit.inliers, (w > 0.25).sum(1))
+    # a count over a float threshold: a weight within rounding of 0.25 may fall either way
+    assert ((w > 0.25 + 1e-9).sum(1) <= fit.inliers).all()
+    assert (fit.inliers <= (w > 0.25 - 1e-9).sum(1)).all()
     np.testing.assert_array_equal(fit.R, R0)                     # no iteration: no step
 
 
