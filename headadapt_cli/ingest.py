@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from headadapt_cli.errors import InputError, UsageError
 from headadapt_cli.geometry import ema_filter, normalize_poses, pose_distance, resample_poses
+from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
 from headadapt_cli.logs.head import (
     HeadSamples,
     estimate_head_from_depth,
@@ -75,6 +76,7 @@ class IngestOptions:
     split_pad_s: float = 0.5
     min_duration_s: float = 1.0
     urdf: str | None = None
+    max_message_mb: float = DEFAULT_MAX_MESSAGE_MB
 
     def __post_init__(self) -> None:
         checks = [
@@ -86,6 +88,8 @@ class IngestOptions:
              f"--head-source must be one of {', '.join(HEAD_SOURCES)}"),
             (self.clock in CLOCKS, f"--clock must be one of {', '.join(CLOCKS)}"),
             (self.split_pad_s >= 0, "--split-pad must not be negative"),
+            (0 < self.max_message_mb < float("inf"),
+             f"--max-message-mb must be a positive number of MB, not {self.max_message_mb}"),
         ]
         checks.append((self.head_source != "tf" or bool(self.head_frame),
                        "--head-source tf needs --head-frame FRAME"))
@@ -240,7 +244,7 @@ def _read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
     from headadapt_cli.logs.topics import plan_topics, require
 
     depth_head = None
-    with open_log(path, salvage=options.salvage) as log:
+    with open_log(path, salvage=options.salvage, max_message_mb=options.max_message_mb) as log:
         found = log.topics()
         if log.start_ns is None or not any(i.count for i in found.values()):
             raise InputError("log has no messages", path=path)

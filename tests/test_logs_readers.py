@@ -135,7 +135,7 @@ def test_mcap_channel_with_bad_schema_is_skipped(tmp_path):
 
 
 def test_kinds_are_detected(tmp_path, recording):
-    assert set(READERS) == set(CONTAINERS)
+    assert set(READERS) == set(CONTAINERS) | {"mcap"}  # any other MCAP profile: read only
     for container in CONTAINERS:
         path = write_recording(log_path(tmp_path, container, f"k_{container}"), container,
                                recording)

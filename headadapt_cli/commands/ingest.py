@@ -54,6 +54,9 @@ def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
               help="Shorter split pieces are dropped [s] (1).")
 @click.option("--salvage", is_flag=True, default=None,
               help="Read truncated .bag/.mcap files up to their last complete chunk.")
+@click.option("--max-message-mb", type=float,
+              help="Largest message read [MB] (64); larger ones are refused on the topics "
+              "used, skipped elsewhere.")
 @click.option("-j", "--jobs", type=int, default=1, show_default=True,
               help="Logs read in parallel.")
 @urdf_option

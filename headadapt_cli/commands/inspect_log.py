@@ -8,6 +8,7 @@ from datetime import UTC, datetime
 import click
 
 from headadapt_cli.commands.options import json_option
+from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
 
 
 def _when(t_s: float | None) -> str:
@@ -26,10 +27,13 @@ def _size(n: int) -> str:
 
 def format_summary(s) -> str:
     """The text report of one :class:`~headadapt_cli.logs.summary.LogSummary`."""
+    profile = f"profile {s.profile}" if s.profile else "no profile stated"
+    n = len(s.topics)
     lines = [
         f"path:       {s.path}",
-        f"container:  {s.container}" + (f" (profile {s.profile})" if s.profile else "")
-        + f", {_size(s.size_bytes)}",
+        f"container:  {s.container} ({profile}), {_size(s.size_bytes)}",
+        f"encoding:   {', '.join(s.encodings) or '-'}; {s.decodable_topics} of {n} topic(s) "
+        "can be decoded",
         f"duration:   {s.duration_s:.3f} s",
         f"start:      {_when(s.start_s)} UTC" if s.start_s else "start:      -",
         f"messages:   {s.messages}",
@@ -60,8 +64,11 @@ def format_summary(s) -> str:
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @click.option("--salvage", is_flag=True, help="Read truncated files up to their last complete "
               "chunk.")
+@click.option("--max-message-mb", type=float, default=DEFAULT_MAX_MESSAGE_MB,
+              show_default=True, help="Largest message read [MB]; larger ones are skipped and "
+              "counted (from the index).")
 @json_option
-def command(logs: tuple[str, ...], salvage: bool, as_json: bool) -> None:
+def command(logs: tuple[str, ...], salvage: bool, max_message_mb: float, as_json: bool) -> None:
     """Summarise LOGS: container, duration, topics (type, count, rate, frame) and the topics
     ingest would use for head, joints, end-effector, gripper, depth, RGB, camera info and tf.
 
@@ -69,11 +76,11 @@ def command(logs: tuple[str, ...], salvage: bool, as_json: bool) -> None:
     Example:
       headadapt inspect demo1.bag demo2.mcap
       headadapt inspect --json rosbag2_dir/
-    Exit codes: 0 ok, 1 unreadable or unrecognised log.
+    Exit codes: 0 ok, 1 unreadable or unrecognised log, 2 bad option.
     """
     from headadapt_cli.logs.summary import inspect_log
 
-    summaries = [inspect_log(p, salvage=salvage) for p in logs]
+    summaries = [inspect_log(p, salvage=salvage, max_message_mb=max_message_mb) for p in logs]
     if as_json:
         click.echo(json.dumps([s.to_dict() for s in summaries], indent=1))
         return

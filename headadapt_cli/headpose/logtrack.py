@@ -133,11 +133,14 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
                  info_topic: str | None = None, intrinsics: Intrinsics | None = None,
                  base_frame: str = "base", extrinsics: str | Path | None = None, model=None,
                  step: int = 1, salvage: bool = False,
-                 progress: Callable[[float], None] | None = None) -> DepthHeadTrack:
-    """Head pose of every depth frame of the log at ``path`` (see the module docstring)."""
+                 progress: Callable[[float], None] | None = None,
+                 max_message_mb: float | None = None) -> DepthHeadTrack:
+    """Head pose of every depth frame of the log at ``path`` (see the module docstring);
+    ``max_message_mb``: the reader's message size limit (its default when ``None``)."""
     from headadapt_cli.logs import open_log
 
-    with open_log(path, salvage=salvage) as log:
+    limit = {} if max_message_mb is None else {"max_message_mb": max_message_mb}
+    with open_log(path, salvage=salvage, **limit) as log:
         return estimate_open_log(log, depth_topic=depth_topic, info_topic=info_topic,
                                  intrinsics=intrinsics, base_frame=base_frame,
                                  extrinsics=extrinsics, model=model, step=step,

@@ -1,8 +1,8 @@
 """Open any recorded log as one message stream.
 
 ``open_log(path)`` detects the container (ROS 1 bag, rosbag2 directory with sqlite3 or mcap
-storage, standalone MCAP with the ``ros1`` or ``ros2`` profile) and returns its reader, a
-context manager::
+storage, standalone MCAP: ``mcap-ros1``/``mcap-ros2`` by their profile, ``mcap`` for any other
+profile) and returns its reader, a context manager::
 
     with open_log("demo.bag") as log:
         for topic, msgtype, log_time_ns, msg in log.messages(["/robot/joint_states"]):
@@ -17,7 +17,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.logs.base import LogMessage, LogReader, RawMessage, ReadStats, TopicInfo
+from headadapt_cli.logs.base import (
+    DEFAULT_MAX_MESSAGE_MB,
+    LogMessage,
+    LogReader,
+    RawMessage,
+    ReadStats,
+    TopicInfo,
+)
 from headadapt_cli.logs.mcap_file import McapLogReader, read_profile
 from headadapt_cli.logs.ros1 import Ros1BagReader
 from headadapt_cli.logs.rosbag2 import Rosbag2Reader
@@ -31,8 +38,8 @@ ROS1_MAGIC = b"#ROSBAG V"
 MCAP_MAGIC = b"\x89MCAP"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
-__all__ = ["READERS", "LogMessage", "LogReader", "RawMessage", "ReadStats", "TopicInfo",
-           "detect_kind", "open_log"]
+__all__ = ["DEFAULT_MAX_MESSAGE_MB", "READERS", "LogMessage", "LogReader", "RawMessage",
+           "ReadStats", "TopicInfo", "detect_kind", "open_log"]
 
 
 def detect_kind(path: str | Path) -> tuple[Path, str]:
@@ -56,7 +63,7 @@ def detect_kind(path: str | Path) -> tuple[Path, str]:
         return path, "ros1-bag"
     if head.startswith(MCAP_MAGIC):
         profile = read_profile(path)
-        return path, "mcap-ros1" if profile == "ros1" else "mcap-ros2"
+        return path, {"ros1": "mcap-ros1", "ros2": "mcap-ros2"}.get(profile, "mcap")
     if head.startswith(SQLITE_MAGIC):
         return path, "rosbag2-sqlite3"
     if head.lstrip().lower().startswith(b"time,"):
@@ -86,10 +93,12 @@ def _rosbag2_kind(path: Path) -> str:
     return kind
 
 
-def open_log(path: str | Path, *, salvage: bool = False) -> LogReader:
-    """The reader of the log at ``path`` (not yet opened: use it in a ``with`` block)."""
+def open_log(path: str | Path, *, salvage: bool = False,
+             max_message_mb: float = DEFAULT_MAX_MESSAGE_MB) -> LogReader:
+    """The reader of the log at ``path`` (not yet opened: use it in a ``with`` block).
+    ``max_message_mb``: messages (and ROS 1 record headers) declaring more are not read."""
     path, kind = detect_kind(path)
     if kind == CSV_KIND:
         raise InputError("a Baxter joint CSV holds no message stream (read it as a joint CSV)",
                          path=path)
-    return READERS[kind](path, kind, salvage=salvage)
+    return READERS[kind](path, kind, salvage=salvage, max_message_mb=max_message_mb)

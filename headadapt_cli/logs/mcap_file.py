@@ -9,12 +9,14 @@ chunk.
 
 from __future__ import annotations
 
+import os
 import struct
 from collections import Counter
 from collections.abc import Collection, Iterator
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.logs.base import Connection, LogReader, RawMessage, Salvage
+from headadapt_cli.logs.capped import ChunkDataError, ChunkStream
 from headadapt_cli.logs.types import CDR, ROS1, make_decoder, normalize_msgtype
 
 #: MCAP message encoding -> serialisation; schema encoding -> definition format
@@ -30,7 +32,7 @@ def _mcap_errors() -> tuple[type[BaseException], ...]:
 
 
 class McapLogReader(LogReader):
-    kinds = ("mcap-ros1", "mcap-ros2")
+    kinds = ("mcap-ros1", "mcap-ros2", "mcap")
 
     def open(self) -> None:
         from mcap.reader import SeekingReader
@@ -63,6 +65,7 @@ class McapLogReader(LogReader):
     def _set_channels(self, schemas: dict, channels: dict, counts: Counter,
                       spans: dict[int, list[int]]) -> None:
         self._msgtypes = {}
+        self._topic_of = {cid: ch.topic for cid, ch in channels.items()}
         for cid, ch in sorted(channels.items()):
             schema = schemas.get(ch.schema_id)
             msgtype = normalize_msgtype(schema.name) if schema else "unknown/msg/Unknown"
@@ -75,7 +78,8 @@ class McapLogReader(LogReader):
             self.connections.append(Connection(
                 cid, ch.topic, msgtype, counts.get(cid, 0), decoder, why,
                 ch.metadata.get("latching") == "1" or "transient_local" in
-                ch.metadata.get("offered_qos_profiles", ""), span[0], span[1]))
+                ch.metadata.get("offered_qos_profiles", ""), span[0], span[1],
+                ch.message_encoding))
             self._msgtypes[cid] = msgtype
 
     def _scan(self, reason: str) -> None:
@@ -133,24 +137,58 @@ class McapLogReader(LogReader):
             if isinstance(rec, Footer):
                 return
 
-    def _chunk_walk(self, wanted: set[int]) -> Iterator[RawMessage]:
-        """File order, chunk by chunk: only chunks holding a wanted channel are decompressed,
-        and only the wanted messages are sliced out of them."""
-        from mcap.data_stream import ReadDataStream
-        from mcap.records import Chunk
-        from mcap.stream_reader import get_chunk_data_stream
+    def _chunk_messages(self, ci, wanted: set[int]) -> Iterator[RawMessage]:
+        """The wanted messages of the chunk ``ci`` (a chunk index) in record order, its data
+        streamed: no message over the size limit is read, and the chunk is never held."""
+        topic_of = self._topic_of
+        msgtypes = self._msgtypes
+        limit = self.max_message_bytes
+        fd = self._file.fileno()
+        head = os.pread(fd, 9 + 32, ci.chunk_start_offset)
+        try:
+            (n,) = _U32.unpack_from(head, 9 + 28)
+            datapos = ci.chunk_start_offset + 9 + 32 + n + 8
+            stream = ChunkStream(fd, datapos, ci.compressed_size, ci.compression or "none",
+                                 ci.compressed_size if not ci.compression
+                                 else ci.uncompressed_size)
+            while stream.remaining() > 0:
+                op, length = _REC_HEAD.unpack(stream.read(9))
+                if op != _OPCODE_MESSAGE or length < 22:
+                    stream.skip(length)
+                    continue
+                channel, _, log_time, _ = _MSG_HEAD.unpack(stream.read(22))
+                size = length - 22
+                if channel not in wanted:
+                    stream.skip(size)
+                elif size > limit:
+                    self.stats.too_big(topic_of[channel], size)
+                    stream.skip(size)
+                else:
+                    yield RawMessage(topic_of[channel], msgtypes[channel], log_time,
+                                     stream.read(size), channel)
+        except (ChunkDataError, struct.error, KeyError) as err:
+            raise InputError(f"chunk at byte {ci.chunk_start_offset} is damaged ({err})",
+                             path=self.path) from err
+
+    def _indexed(self, wanted: set[int], ordered: bool) -> Iterator[RawMessage]:
+        """File order, chunk by chunk, or log-time order (chunks merged as their times
+        overlap; a chunk's wanted messages sorted in memory): only chunks holding a wanted
+        channel are read."""
+        from headadapt_cli.logs.ros1 import _merge_chunks
 
         summary = self._reader.get_summary()
-        topic_of = {c.conn: c.topic for c in self.connections}
-        msgtypes = self._msgtypes
-        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-            if ci.message_index_offsets and not wanted.intersection(ci.message_index_offsets):
-                continue
-            self._file.seek(ci.chunk_start_offset + 9)  # past opcode and record length
-            stream, size = get_chunk_data_stream(Chunk.read(ReadDataStream(self._file)))
-            for channel, log_time, payload in _walk_chunk(stream.read(size), wanted):
-                yield RawMessage(topic_of[channel], msgtypes[channel], log_time, payload,
-                                 channel)
+        chunks = [ci for ci in summary.chunk_indexes
+                  if not ci.message_index_offsets or wanted.intersection(ci.message_index_offsets)]
+        if not ordered:
+            for ci in sorted(chunks, key=lambda c: c.chunk_start_offset):
+                yield from self._chunk_messages(ci, wanted)
+            return
+        chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        by_offset = {ci.chunk_start_offset: ci for ci in chunks}
+        yield from _merge_chunks(
+            [(ci.message_start_time, ci.chunk_start_offset) for ci in chunks],
+            lambda off: iter(sorted(self._chunk_messages(by_offset[off], wanted),
+                                    key=lambda r: r.log_time_ns)))
 
     def close(self) -> None:
         self._file.close()
@@ -161,14 +199,8 @@ class McapLogReader(LogReader):
         if not wanted:
             return
         msgtypes = self._msgtypes
-        if self._reader is not None and not ordered:
-            yield from self._chunk_walk(wanted)
-            return
         if self._reader is not None:
-            names = None if topics is None else list({c.topic for c in self.connections
-                                                      if c.conn in wanted})
-            for _, ch, m in self._reader.iter_messages(topics=names, log_time_order=True):
-                yield RawMessage(ch.topic, msgtypes[ch.id], m.log_time, m.data, ch.id)
+            yield from self._indexed(wanted, ordered)
             return
         from mcap.records import Message
 
@@ -176,29 +208,17 @@ class McapLogReader(LogReader):
         for _, records in self._records():
             for rec in records:
                 if isinstance(rec, Message) and rec.channel_id in wanted:
+                    if len(rec.data) > self.max_message_bytes:
+                        self.stats.too_big(topic_of[rec.channel_id], len(rec.data))
+                        continue
                     yield RawMessage(topic_of[rec.channel_id], msgtypes[rec.channel_id],
                                      rec.log_time, rec.data, rec.channel_id)
 
 
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_REC_HEAD = struct.Struct("<BQ")  # opcode, record length
+_U32 = struct.Struct("<I")
 _OPCODE_MESSAGE = 0x05
-
-
-def _walk_chunk(data: bytes, wanted: set[int]) -> Iterator[tuple[int, int, memoryview]]:
-    """(channel, log time, payload) of the wanted channels' messages in an uncompressed chunk,
-    stepping over the other records without copying them."""
-    view = memoryview(data)
-    pos, end = 0, len(data)
-    unpack_len = struct.Struct("<Q").unpack_from
-    while pos < end:
-        op = data[pos]
-        (length,) = unpack_len(data, pos + 1)
-        body = pos + 9
-        if op == _OPCODE_MESSAGE:
-            channel, _, log_time, _ = _MSG_HEAD.unpack_from(data, body)
-            if channel in wanted:
-                yield channel, log_time, view[body + 22:body + length]
-        pos = body + length
 
 
 def read_profile(path) -> str:

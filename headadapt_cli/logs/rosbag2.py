@@ -46,7 +46,7 @@ class Rosbag2Reader(LogReader):
             latched = any(q.durability.name == "TRANSIENT_LOCAL"
                           for q in rc.ext.offered_qos_profiles)
             self.connections.append(Connection(rc.id, rc.topic, rc.msgtype, rc.msgcount,
-                                               decoder, why, latched))
+                                               decoder, why, latched, encoding=CDR))
             self._rconns[rc.id] = rc
         if reader.message_count:
             self.start_ns, self.end_ns = reader.start_time, reader.end_time - 1
@@ -78,6 +78,36 @@ class Rosbag2Reader(LogReader):
         self.start_ns = min(starts) if starts else None
         self.end_ns = max(ends) if ends else None
 
+    def _sqlite_rows(self, rconns: list) -> Iterator[RawMessage]:
+        """Messages of the ``.db3`` files in time order, each row's ``length(data)`` checked
+        against the limit before its data is fetched."""
+        limit = self.max_message_bytes
+        outer = self._reader.storage
+        for storage in getattr(outer, "storages", [outer]):
+            by_name = {(c.topic, c.msgtype): c for c in storage.connections}
+            mine = {by_name[(rc.topic, rc.msgtype)].id: rc for rc in rconns
+                    if (rc.topic, rc.msgtype) in by_name}
+            if not mine:
+                continue
+            marks = ",".join("?" * len(mine))
+            db = sqlite3.connect(f"file:{storage.path}?immutable=1", uri=True)
+            try:
+                rows = db.execute(f"SELECT topic_id, timestamp, length(data), CASE WHEN "
+                                  f"length(data) <= ? THEN data END FROM messages WHERE "
+                                  f"topic_id IN ({marks}) ORDER BY timestamp",
+                                  (limit, *mine))
+                for tid, t_ns, size, data in rows:
+                    rc = mine[tid]
+                    if data is None and size is not None and size > limit:
+                        self.stats.too_big(rc.topic, size)
+                        continue
+                    yield RawMessage(rc.topic, rc.msgtype, t_ns, data or b"", rc.id)
+            except sqlite3.DatabaseError as err:
+                raise InputError(f"rosbag2 sqlite3 storage is damaged ({err}); a damaged "
+                                 "sqlite3 file cannot be salvaged", path=self.path) from err
+            finally:
+                db.close()
+
     def close(self) -> None:
         if self._reader is not None:
             self._reader.close()
@@ -96,8 +126,14 @@ class Rosbag2Reader(LogReader):
         rconns = [rc for rc in self._rconns.values() if topics is None or rc.topic in topics]
         if not rconns:
             return
+        if self.kind == "rosbag2-sqlite3" and self._reader.compression_mode != "message":
+            yield from self._sqlite_rows(rconns)
+            return
         try:
             for rc, t_ns, data in self._reader.messages(connections=rconns):
+                if len(data) > self.max_message_bytes:
+                    self.stats.too_big(rc.topic, len(data))
+                    continue
                 yield RawMessage(rc.topic, rc.msgtype, t_ns, data, rc.id)
         except sqlite3.DatabaseError as err:
             raise InputError(f"rosbag2 sqlite3 storage is damaged ({err}); a damaged sqlite3 "

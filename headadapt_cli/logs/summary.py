@@ -1,7 +1,9 @@
 """``headadapt inspect``: what a log holds, like ``rosbag info``, and what ingest would use.
 
-One pass over the raw messages counts each topic and its log-time range; only the first message
-of each topic is decoded (header frame, image encoding and size, tf frames).
+Counts and log-time ranges come from the container's index where it has them (ROS 1 bags, the
+salvage scans); otherwise one pass over the raw messages counts them. Only the first message of
+each topic is decoded (header frame, image encoding and size, tf frames), and no message over
+the size limit is read.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from headadapt_cli.logs import CSV_KIND, detect_kind, open_log
-from headadapt_cli.logs.base import TopicInfo
+from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB, TopicInfo
 from headadapt_cli.logs.fields import frame_name, has_field
 from headadapt_cli.logs.topics import ROLES, plan_topics
 
@@ -27,6 +29,7 @@ class TopicSummary:
     frame: str | None = None
     detail: str = ""
     decodable: bool = True
+    encoding: str = ""  # message encoding as the file states it (ros1, cdr, json, ...)
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,8 @@ class LogSummary:
     roles: dict[str, str | None] = field(default_factory=dict)
     role_how: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    encodings: list[str] = field(default_factory=list)  # message encodings in the file
+    decodable_topics: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -65,27 +70,45 @@ def _detail(msgtype: str, msg: Any) -> tuple[str | None, str]:
     return frame, ""
 
 
-def inspect_log(path: str | Path, *, salvage: bool = False) -> LogSummary:
-    """Summarise one log (any container, or a Baxter joint CSV)."""
+def inspect_log(path: str | Path, *, salvage: bool = False,
+                max_message_mb: float = DEFAULT_MAX_MESSAGE_MB) -> LogSummary:
+    """Summarise one log (any container, or a Baxter joint CSV). Counts and time ranges come
+    from the container's index where it has them; only each topic's first message is then
+    read. ``profile`` is the file's own (``''`` when it states none)."""
     path, kind = detect_kind(path)
     if kind == CSV_KIND:
         return _inspect_csv(path)
-    with open_log(path, salvage=salvage) as log:
+    with open_log(path, salvage=salvage, max_message_mb=max_message_mb) as log:
         decoders = {c.conn: c.decoder for c in log.connections}
         first: dict[str, tuple[str | None, str]] = {}
+        msgtypes = {c.topic: c.msgtype for c in log.connections}
+        encodings: dict[str, set[str]] = {}
+        for c in log.connections:
+            encodings.setdefault(c.topic, set()).add(c.encoding)
         counts: dict[str, int] = {}
         spans: dict[str, list[int]] = {}
-        msgtypes = {c.topic: c.msgtype for c in log.connections}
-        for raw in log.raw_messages():
-            counts[raw.topic] = counts.get(raw.topic, 0) + 1
-            span = spans.setdefault(raw.topic, [raw.log_time_ns, raw.log_time_ns])
-            span[0] = min(span[0], raw.log_time_ns)
-            span[1] = max(span[1], raw.log_time_ns)
+        if log.indexed_spans():  # counts and ranges from the index: only first messages read
+            for t, info in log.topics().items():
+                counts[t] = info.count
+                if info.start_ns is not None:
+                    spans[t] = [info.start_ns, info.end_ns]
+            raws = log.first_messages()
+        else:
+            raws = log.raw_messages()
+        for raw in raws:
+            if not log.indexed_spans():
+                counts[raw.topic] = counts.get(raw.topic, 0) + 1
+                span = spans.setdefault(raw.topic, [raw.log_time_ns, raw.log_time_ns])
+                span[0] = min(span[0], raw.log_time_ns)
+                span[1] = max(span[1], raw.log_time_ns)
             if raw.topic not in first and decoders.get(raw.conn) is not None:
                 try:
                     first[raw.topic] = _detail(raw.msgtype, decoders[raw.conn](raw.data))
                 except Exception:  # counted below as a topic that does not decode
                     log.stats.undecodable[raw.topic] += 1
+        if not log.indexed_spans():
+            for t, n in log.stats.oversized.items():
+                counts[t] = counts.get(t, 0) + n
         t0 = min((s for s, _ in spans.values()), default=None)
         decodable = {t: i.decodable for t, i in log.topics().items()}
         topics = []
@@ -98,10 +121,11 @@ def inspect_log(path: str | Path, *, salvage: bool = False) -> LogSummary:
                 topic, msgtypes[topic], n,
                 None if span is None else (span[0] - t0) * 1e-9,
                 None if span is None else (span[1] - t0) * 1e-9,
-                info.rate_hz, frame, detail, decodable.get(topic, True)))
+                info.rate_hz, frame, detail, decodable.get(topic, True),
+                ",".join(sorted(e for e in encodings.get(topic, ()) if e))))
         found = {t.topic: TopicInfo(t.topic, t.msgtype, t.count) for t in topics}
         plan = plan_topics(found)
-        warnings = [f"{c.topic}: {c.msgtype} cannot be decoded ({c.why})"
+        warnings = [f"topic {c.topic}: {c.msgtype} {c.why}; skipped"
                     for c in log.connections if c.decoder is None]
         warnings += log.stats.warnings()
         end = max((e for _, e in spans.values()), default=None)
@@ -109,7 +133,9 @@ def inspect_log(path: str | Path, *, salvage: bool = False) -> LogSummary:
             str(path), kind, log.profile, log.size_bytes,
             None if t0 is None else t0 * 1e-9,
             0.0 if t0 is None else (end - t0) * 1e-9,
-            sum(counts.values()), topics, dict(plan.topics), dict(plan.how), warnings)
+            sum(counts.values()), topics, dict(plan.topics), dict(plan.how), warnings,
+            sorted({e for c in log.connections for e in [c.encoding] if e}),
+            sum(1 for t in topics if t.decodable))
 
 
 def _inspect_csv(path: Path) -> LogSummary:

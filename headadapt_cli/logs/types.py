@@ -12,12 +12,15 @@ Type names are normalised to the ROS 2 form ``pkg/msg/Type`` everywhere.
 from __future__ import annotations
 
 import functools
+import logging
 from dataclasses import dataclass
 from importlib import resources
 
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _rosbags_typestore
 from rosbags.typesys.store import Typestore
+
+log = logging.getLogger(__name__)
 
 #: serialisation formats: ROS 1 wire format, CDR (ROS 2)
 ROS1 = "ros1"
@@ -114,21 +117,23 @@ class Decoder:
 
 def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: str = "msg",
                  digest: str = "") -> tuple[Decoder | None, str]:
-    """A decoder for one connection, and why there is none when it is ``None``.
+    """A decoder for one connection, and why there is none when it is ``None`` (one line; the
+    parser's own text goes to the debug log, ``-vv``).
 
     The log's ``definition`` is used when it parses; otherwise the shipped type of that name,
     unless ``digest`` (ROS 1 md5sum or RIHS01 hash) shows the log's type is a different one.
     """
     msgtype = normalize_msgtype(msgtype)
     if serialization not in (ROS1, CDR):
-        return None, f"serialization {serialization!r} is not ROS 1 or CDR"
+        return None, f"message encoding {serialization!r} is not ros1 or cdr"
     reason = "no definition in the log"
     if definition.strip():
         try:
             return Decoder(msgtype, serialization,
                            _store_from_definition(msgtype, definition, fmt), "log"), ""
         except (TypesysError, ValueError, KeyError) as err:
-            reason = f"definition in the log does not parse ({err})"
+            reason = "definition does not parse"
+            log.debug("%s: definition in the log does not parse: %s", msgtype, err)
     store = shipped_typestore(serialization)
     if msgtype not in store.fielddefs:
         return None, f"{reason}, and {msgtype} is not a shipped type"
