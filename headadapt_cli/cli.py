@@ -9,12 +9,13 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import logging
+import signal
 import sys
 
 import click
 
 from headadapt_cli import __version__
-from headadapt_cli.errors import EXIT_USAGE, HeadadaptError
+from headadapt_cli.errors import EXIT_USAGE, HeadadaptError, Interrupted
 
 EXIT_INTERNAL = 70
 
@@ -68,16 +69,63 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
     ctx.obj["traceback"] = traceback
 
 
+def _on_signal(signum: int, frame: object) -> None:
+    """SIGINT/SIGTERM: unwind the run (its ``finally`` blocks remove temporary outputs)."""
+    global _interrupted
+    if _interrupted:  # the clean-up of the first one is running: let it finish
+        return
+    _interrupted = True
+    raise Interrupted(signum)
+
+
+_interrupted = False
+
+
+def _install_signal_handlers() -> dict:
+    global _interrupted
+    _interrupted = False
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, _on_signal)
+        except ValueError:  # not the main thread: leave the signals alone
+            pass
+    return old
+
+
+def _finish(old_handlers: dict) -> None:
+    atomic = sys.modules.get("headadapt_cli.atomic")
+    if atomic is not None:  # claims of a run that failed before writing its output
+        atomic.release_claims()
+    for sig, handler in old_handlers.items():
+        signal.signal(sig, handler)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the group; map known errors to one line and an exit code."""
+    """Entry point: run the group; map known errors to one line and an exit code.
+
+    SIGINT and SIGTERM raise :class:`Interrupted`: temporary outputs and locks are removed on the
+    way out, and the exit code is 130 or 143.
+    """
     args = sys.argv[1:] if argv is None else argv
     show_traceback = "--traceback" in args
+    old_handlers = _install_signal_handlers()
+    try:
+        _run(args, show_traceback)
+    finally:
+        _finish(old_handlers)
+
+
+def _run(args: list[str], show_traceback: bool) -> None:
     try:
         group.main(args=args, prog_name="headadapt", standalone_mode=False)
     except HeadadaptError as err:
         if show_traceback:
             raise
         click.echo(f"headadapt: error: {err}", err=True)
+        sys.exit(err.exit_code)
+    except Interrupted as err:
+        click.echo(f"headadapt: {err}", err=True)
         sys.exit(err.exit_code)
     except click.exceptions.Abort:
         click.echo("headadapt: aborted", err=True)

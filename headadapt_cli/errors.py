@@ -3,10 +3,13 @@
 Every error a user can cause is a :class:`HeadadaptError`; the command line prints its message on
 one line and exits with ``exit_code``. Anything else is a bug and gets a traceback.
 
-Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed.
+Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed; 130 and 143
+when SIGINT or SIGTERM stopped the run (:class:`Interrupted`, 128 + the signal's number).
 """
 
 from __future__ import annotations
+
+import signal
 
 EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
@@ -53,3 +56,15 @@ class UnreachableError(HeadadaptError):
     """Waypoints that inverse kinematics could not reach within tolerance (exit 3)."""
 
     exit_code = EXIT_UNREACHABLE
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: unwinds like ``KeyboardInterrupt`` (so ``finally`` blocks remove
+    temporary outputs and locks, and ``except Exception`` does not swallow it); exit 128 + signal.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.exit_code = 128 + signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}; unfinished outputs "
+                         "were removed")

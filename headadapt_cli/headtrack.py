@@ -88,10 +88,10 @@ def write_head_track(path: str | Path, track: HeadTrack) -> None:
     """Write ``track`` as a head-track CSV or Parquet (by suffix), atomically."""
     import pandas as pd
 
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import HEAD_TRACK, atomic_file
 
     df = pd.DataFrame(np.column_stack([track.t_s, track.T_base_head]), columns=TRACK_COLUMNS)
-    with atomic_file(path) as tmp:
+    with atomic_file(path, kind=HEAD_TRACK) as tmp:
         if Path(path).suffix.lower() == ".parquet":
             df.to_parquet(tmp, index=False)
         else:

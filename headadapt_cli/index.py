@@ -126,13 +126,13 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 def write_index(path: str | Path, index: DemoIndex) -> None:
     """Write ``index`` atomically (schema ``headadapt.index/1``)."""
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import INDEX, atomic_file
 
     arrays = {name: np.asarray(getattr(index, name)) for name in _ARRAYS}
     meta = {"schema": INDEX_SCHEMA, "names": index.names, "tasks": index.tasks,
             "sources": index.sources, "arm": index.arm, "beta_m_per_rad": index.beta_m_per_rad,
             "knn_k": index.knn_k, "sha256": _digest(arrays)}
-    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+    with atomic_file(path, kind=INDEX) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
 
 

@@ -705,7 +705,7 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     """Ingest ``paths`` into the demonstration set ``output`` (written only when every log
     succeeded). ``head_tracks``: one per log, or one for a single log. ``jobs``: logs read in
     parallel processes. ``progress(log_index, fraction)``."""
-    from headadapt_cli.atomic import check_output_free
+    from headadapt_cli.atomic import DEMOSET, claim_output
     from headadapt_cli.model import write_demoset
 
     output = Path(output)
@@ -717,7 +717,7 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     if head_tracks and len(head_tracks) != len(paths):
         raise UsageError(f"{len(head_tracks)} --head-track file(s) for {len(paths)} log(s): give "
                          "one per log, in the same order")
-    check_output_free(output, force)
+    claim_output(output, kind=DEMOSET, force=force, inputs=[*paths, *head_tracks])
     names = _unique_names(paths)
     tracks = list(head_tracks) or [None] * len(paths)
     work = [(p, options, t, n) for p, t, n in zip(paths, tracks, names)]

@@ -131,7 +131,7 @@ def write_demoset(path: str | Path, demos: Sequence[Demonstration],
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import DEMOSET, atomic_file
 
     if not demos:
         raise InputError("no demonstration to write", path=path)
@@ -143,7 +143,7 @@ def write_demoset(path: str | Path, demos: Sequence[Demonstration],
     meta[SCHEMA_KEY] = DEMOSET_SCHEMA.encode()
     meta[b"headadapt.settings"] = json.dumps(settings or {}).encode()
     table = table.replace_schema_metadata(meta)
-    with atomic_file(path) as tmp:
+    with atomic_file(path, kind=DEMOSET) as tmp:
         pq.write_table(table, tmp)
 
 

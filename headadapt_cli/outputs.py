@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from headadapt_cli.atomic import atomic_dir
+from headadapt_cli.atomic import ADAPT_RUN, atomic_dir
 from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
 
 #: Baxter SDK joint CSV header (joint_recorder.py / joint_trajectory_file_playback.py)
@@ -94,7 +94,7 @@ def write_run(outdir: str | Path, result, index, kin, summary: dict, force: bool
     from headadapt_cli.trajectory_mcap import write_trajectory_mcap
 
     outdir = Path(outdir)
-    with atomic_dir(outdir, force=force) as tmp:
+    with atomic_dir(outdir, force=force, kind=ADAPT_RUN) as tmp:
         sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct).to_csv(
             tmp / "joints.csv", index=False, float_format="%.6f")
         table = trajectory_table(result, index)

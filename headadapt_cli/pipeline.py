@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from headadapt_cli import __version__
-from headadapt_cli.atomic import check_output_free
+from headadapt_cli.atomic import ADAPT_RUN, INDEX, claim_output
 from headadapt_cli.errors import UnreachableError, UsageError
 
 
@@ -22,7 +22,7 @@ def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per
     from headadapt_cli.index import build_index, write_index
     from headadapt_cli.model import read_demoset
 
-    check_output_free(Path(out), force)
+    claim_output(out, kind=INDEX, force=force, inputs=demosets)
     demos = [d for path in demosets for d in read_demoset(path)]
     index = build_index(demos, beta_m_per_rad=beta_m_per_rad, knn_k=knn_k)
     write_index(out, index)
@@ -52,7 +52,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     from headadapt_cli.tasks import PRESETS, task_params
 
     outdir = Path(outdir)
-    check_output_free(outdir, force)
+    claim_output(outdir, kind=ADAPT_RUN, force=force,
+                 inputs=(index_path, head_track_path, truth_path, urdf))
     index = read_index(index_path)
     if task is None:
         known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]

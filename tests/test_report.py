@@ -457,11 +457,16 @@ def test_cli_passing_checks_exit_0_and_force_replaces(runs, tmp_path):
     r = run_cli("report", runs / "follow", "-o", out, "--fail-on", "ik_failures>0",
                 "--fail-on", "completed==false", "--fail-on", "task_error_mm>=2")
     assert r.returncode == 2 and "exists" in r.stderr
+    # --force does not delete a file headadapt did not write ...
+    r = run_cli("report", runs / "follow", "-o", out, "--force")
+    assert r.returncode == 2 and "stale.txt" in r.stderr and (out / "stale.txt").exists()
+    (out / "stale.txt").unlink()
+    assert run_cli("report", runs / "follow", "-o", out, "--force").returncode == 0
+    # ... and replaces a report it wrote
     r = run_cli("report", runs / "follow", "-o", out, "--force", "--fail-on", "ik_failures>0",
                 "--fail-on", "completed==false", "--fail-on", "task_error_mm>=2")
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and (out / "index.html").exists()
-    assert not (out / "stale.txt").exists()
     assert json.loads((out / "metrics.json").read_text())["passed"] is True
 
 
@@ -471,7 +476,8 @@ def test_cli_usage_and_input_errors_write_nothing(runs, tmp_path):
     assert r.returncode == 2 and "final_eror_mm" in r.stderr and "ik_failures" in r.stderr
     r = run_cli("report", runs / "follow", "-o", out, "--fail-on", "final_error_mm~2")
     assert r.returncode == 2 and "METRIC OP VALUE" in r.stderr
-    r = run_cli("report", tmp_path, "-o", out)
+    (tmp_path / "not_a_run").mkdir()
+    r = run_cli("report", tmp_path / "not_a_run", "-o", out)
     assert r.returncode == 1 and "summary.json" in r.stderr
     broken = tmp_path / "broken"
     shutil.copytree(runs / "follow", broken)

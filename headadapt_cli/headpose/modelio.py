@@ -61,7 +61,7 @@ def default_model_path() -> Path:
 
 def save_model(path: str | Path, model: HeadPoseModel) -> None:
     """Write ``model`` atomically as a compressed ``.npz``."""
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import HEADPOSE_MODEL, atomic_file
 
     meta = {
         "format": MODEL_FORMAT, "version": MODEL_VERSION,
@@ -75,7 +75,7 @@ def save_model(path: str | Path, model: HeadPoseModel) -> None:
         arrays["shape_origin_m"] = model.shape.origin_m
         arrays["shape_voxel_m"] = np.array(model.shape.voxel_m)
     arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
-    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+    with atomic_file(path, kind=HEADPOSE_MODEL) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
 
 

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from headadapt_cli.atomic import check_output_free
+from headadapt_cli.atomic import HEAD_TRACK, HEADPOSE_MODEL, claim_output
 
 
 def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed: int,
@@ -19,7 +19,7 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
     from headadapt_cli.headpose.modelio import save_model
     from headadapt_cli.headpose.training import TrainingConfig, train_model
 
-    check_output_free(Path(output), force)
+    claim_output(output, kind=HEADPOSE_MODEL, force=force, inputs=[biwi])
     base = TrainingConfig()
     config = replace(base, n_frames=n_frames, n_subjects=n_subjects, seed=seed,
                      forest=replace(base.forest, n_trees=trees, max_depth=max_depth,
@@ -64,9 +64,11 @@ def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str |
     out = Path(output)
     if out.suffix.lower() not in (".csv", ".parquet"):
         raise UsageError(f"head track output must end in .csv or .parquet, not {out.name!r}")
-    check_output_free(out, force)
+    inputs = (log, model_path, extrinsics)
+    claim_output(out, kind=HEAD_TRACK, force=force, inputs=inputs)
     if frame == "both":
-        check_output_free(out.with_name(f"{out.stem}_cam{out.suffix}"), force)
+        claim_output(out.with_name(f"{out.stem}_cam{out.suffix}"), kind=HEAD_TRACK, force=force,
+                     inputs=inputs)
     model = load_model(model_path)
     if not refine:
         model = model.with_settings(refine=False)

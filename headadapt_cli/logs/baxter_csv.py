@@ -76,12 +76,12 @@ def write_joint_csv(path: str | Path, t_s: NDArray[np.float64], q_rad: NDArray[n
                     gripper_pct: NDArray[np.float64]) -> None:
     """Write rows (``q_rad`` (N, 14) ``ALL_ARM_JOINTS`` order, ``gripper_pct`` (N, 2)) in the
     column order of ``joint_recorder.py``, atomically."""
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import JOINT_CSV, atomic_file
 
     q = np.asarray(q_rad, dtype=float)
     g = np.asarray(gripper_pct, dtype=float)
     table = np.column_stack([t_s, q[:, :7], g[:, 0], q[:, 7:], g[:, 1]])
-    with atomic_file(path) as tmp, tmp.open("w", newline="") as f:
+    with atomic_file(path, kind=JOINT_CSV) as tmp, tmp.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         w.writerows([[repr(float(v)) for v in row] for row in table])

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from headadapt_cli.atomic import atomic_dir, check_output_free
+from headadapt_cli.atomic import REPORT, atomic_dir, claim_output
 from headadapt_cli.errors import UsageError
 from headadapt_cli.report.checks import (
     CheckResult,
@@ -66,15 +66,6 @@ def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("._") or "run"
 
 
-def _refuse_overlap(outdir: Path, run_dirs: Sequence[Path]) -> None:
-    out = outdir.resolve()
-    for p in run_dirs:
-        rp = Path(p).resolve()
-        if rp == out or out in rp.parents:
-            raise UsageError("the report directory must not be or contain a run directory",
-                             path=outdir)
-
-
 def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
                  fail_on: Sequence[str] = (), force: bool = False,
                  keep_out_radius_m: float = KEEP_OUT_RADIUS_M,
@@ -92,8 +83,7 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
         raise UsageError("no run directories given")
     if not keep_out_radius_m > 0:
         raise UsageError(f"--keep-out must be positive, not {keep_out_radius_m:g}")
-    _refuse_overlap(outdir, run_paths)
-    check_output_free(outdir, force)
+    claim_output(outdir, kind=REPORT, force=force, inputs=run_paths)
     runs = [load_run(p, lb) for p, lb in zip(run_paths, run_labels(run_paths), strict=True)]
     metrics = {r.label: run_metrics(r, keep_out_radius_m) for r in runs}
     specs = {k: v for r in runs for k, v in task_metric_specs(r.summary).items()}
@@ -108,7 +98,7 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     done = 0
     page_figures: list[PageFigure] = []
     figure_files: dict[str, tuple[str, ...]] = {}
-    with atomic_dir(outdir, force=force) as tmp:
+    with atomic_dir(outdir, force=force, kind=REPORT) as tmp:
         (tmp / "figures").mkdir()
         for n, run in enumerate(runs, start=1):
             sub = Path("figures") / f"{n}_{_safe(run.label)}"

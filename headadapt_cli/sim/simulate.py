@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from headadapt_cli.atomic import atomic_dir
+from headadapt_cli.atomic import SIMULATION, atomic_dir, claim_output
 from headadapt_cli.errors import UsageError
 from headadapt_cli.sim.session import (
     TRACKS,
@@ -57,6 +57,7 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
     from headadapt_cli.kinematics import ArmKinematics
 
     opts.check()
+    claim_output(out, kind=SIMULATION, force=force)
     kin = ArmKinematics(opts.arm)
     sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed, opts.subject)
     rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
@@ -67,7 +68,7 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
     manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
                       "subject": opts.subject,
                       "tracker_topic": opts.tracker, "files": []}
-    with atomic_dir(out, force=force) as tmp:
+    with atomic_dir(out, force=force, kind=SIMULATION) as tmp:
         for folder, group in (("demos", sessions), ("tracks", tracks)):
             (tmp / folder).mkdir()
             for session in group:

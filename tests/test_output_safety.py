@@ -1,0 +1,355 @@
+"""Output ownership, one writer per output, signals: the real commands on real files.
+
+``--force`` replaces only what headadapt wrote; an output that is, contains or lies inside an input
+is refused; a second run on a locked output fails at once naming the PID; SIGINT/SIGTERM leave
+nothing of the unfinished run; odd output paths are refused before any work.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from scenario import make_demos, moving_head_track
+
+from headadapt_cli import atomic
+from headadapt_cli.atomic import ADAPT_RUN, INDEX, STAMP_NAME, atomic_dir, claim_output
+from headadapt_cli.errors import UsageError
+from headadapt_cli.headtrack import clean_head_track, write_head_track
+from headadapt_cli.index import build_index, read_index, write_index
+from headadapt_cli.kinematics import ArmKinematics
+from headadapt_cli.model import write_demoset
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+BAG = ROOT / "sample_logs" / "book" / "demos" / "book-demo0.bag"
+
+
+def run_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, env=ENV)
+
+
+def start_cli(*args, cwd=ROOT):
+    return subprocess.Popen([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
+                            env=ENV)
+
+
+def leftovers(folder: Path) -> list[str]:
+    """Temporary outputs, locks and set-aside old outputs in ``folder``."""
+    return sorted(p.name for p in folder.iterdir()
+                  if p.name.endswith((".tmp-part", ".lock")) or ".old-" in p.name)
+
+
+def wait_for(folder: Path, pattern: str, proc: subprocess.Popen) -> bool:
+    """Poll until ``folder`` holds a ``pattern`` entry (True) or ``proc`` ended (False)."""
+    while proc.poll() is None:
+        if list(folder.glob(pattern)):
+            return True
+        time.sleep(0.002)
+    return False
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    """demos.parquet, demos.index and track.csv in a folder of their own."""
+    d = tmp_path_factory.mktemp("inputs")
+    demos = make_demos(ArmKinematics("left"), 2)
+    write_demoset(d / "demos.parquet", demos)
+    write_index(d / "demos.index", build_index(demos))
+    t, T = moving_head_track(duration_s=6.0)
+    write_head_track(d / "track.csv", clean_head_track(t, T, "track"))
+    return d
+
+
+def adapt(inputs, out, *extra, cwd=ROOT):
+    return run_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out,
+                   "--no-plots", *extra, cwd=cwd)
+
+
+def stamp(out: Path) -> dict:
+    return json.loads((out / STAMP_NAME).read_text())
+
+
+# --- ownership -----------------------------------------------------------------------------------
+
+
+def test_force_refuses_a_directory_holding_a_foreign_file(inputs, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "important.txt").write_text("k\n")
+    r = adapt(inputs, out, "--force")
+    assert r.returncode == 2, r.stderr
+    assert "important.txt" in r.stderr and "did not write" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["important.txt"]
+    assert (out / "important.txt").read_text() == "k\n"
+    assert leftovers(tmp_path) == []
+
+
+def test_force_replaces_a_previous_run_only_while_it_holds_only_its_files(inputs, tmp_path):
+    out = tmp_path / "run"
+    assert adapt(inputs, out).returncode == 0
+    first = stamp(out)
+    assert first["command"] == "adapt" and "joints.csv" in first["files"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([STAMP_NAME, *first["files"]])
+    r = adapt(inputs, out)                                   # no --force: refused, unchanged
+    assert r.returncode == 2 and "output exists (use --force" in r.stderr
+    r = run_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out, "--force")
+    assert r.returncode == 0, r.stderr                       # replaced, now with plots
+    assert "joints.png" in stamp(out)["files"] and (out / "joints.png").exists()
+    assert adapt(inputs, out, "--force").returncode == 0      # the plots were its own: gone
+    assert not (out / "joints.png").exists() and stamp(out)["files"] == first["files"]
+    (out / "notes").mkdir()                                  # a folder of the user's
+    r = adapt(inputs, out, "--force")
+    assert r.returncode == 2 and "notes" in r.stderr and (out / "notes").is_dir()
+    assert leftovers(tmp_path) == []
+
+
+def test_force_refuses_a_directory_of_another_command(inputs, tmp_path):
+    out = tmp_path / "run"
+    assert adapt(inputs, out).returncode == 0
+    r = run_cli("report", out, "-o", tmp_path / "rep")
+    assert r.returncode == 0, r.stderr
+    r = adapt(inputs, tmp_path / "rep", "--force")
+    assert r.returncode == 2 and "written by `headadapt report`" in r.stderr
+    assert (tmp_path / "rep" / "index.html").exists()
+
+
+def test_output_that_contains_the_inputs_is_refused(inputs, tmp_path):
+    d = tmp_path / "work"
+    shutil.copytree(inputs, d)
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    for out in (d, tmp_path):                                # the inputs' folder and its parent
+        r = adapt(d, out, "--force")
+        assert r.returncode == 2 and "contains the input" in r.stderr, r.stderr
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before
+    r = adapt(d, d / "demos.index" / "run", "--force")       # under an input file
+    assert r.returncode == 2 and "not a directory" in r.stderr
+
+
+def test_output_that_is_an_input_is_refused(inputs, tmp_path):
+    bag = tmp_path / "demo.bag"
+    shutil.copyfile(BAG, bag)
+    r = run_cli("ingest", bag, "-o", bag, "--force")
+    assert r.returncode == 2 and "is the input" in r.stderr, r.stderr
+    assert bag.read_bytes() == BAG.read_bytes()
+    parquet = tmp_path / "x.parquet"
+    shutil.copyfile(inputs / "demos.parquet", parquet)
+    r = run_cli("index", parquet, "-o", parquet, "--force")
+    assert r.returncode == 2 and "is the input" in r.stderr
+    assert parquet.read_bytes() == (inputs / "demos.parquet").read_bytes()
+    link = tmp_path / "link.parquet"                         # through a symbolic link too
+    link.symlink_to(parquet)
+    r = run_cli("index", link, "-o", parquet, "--force")
+    assert r.returncode == 2 and "is the input" in r.stderr
+    assert leftovers(tmp_path) == []
+
+
+def test_force_replaces_a_file_only_of_its_own_kind(inputs, tmp_path):
+    track = tmp_path / "track.csv"
+    shutil.copyfile(inputs / "track.csv", track)
+    r = run_cli("index", inputs / "demos.parquet", "-o", track, "--force")
+    assert r.returncode == 2 and "not an index headadapt wrote" in r.stderr
+    assert track.read_bytes() == (inputs / "track.csv").read_bytes()
+    notes = tmp_path / "notes.parquet"
+    notes.write_text("my notes\n")
+    r = run_cli("ingest", BAG, "-o", notes, "--force")
+    assert r.returncode == 2 and "not a demonstration set headadapt wrote" in r.stderr
+    assert notes.read_text() == "my notes\n"
+    index = tmp_path / "x.index"                             # an index over an index: replaced
+    assert run_cli("index", inputs / "demos.parquet", "-o", index).returncode == 0
+    r = run_cli("index", inputs / "demos.parquet", "-o", index, "--force", "--k", "2")
+    assert r.returncode == 0, r.stderr
+    assert read_index(index).knn_k == 2
+    assert leftovers(tmp_path) == []
+
+
+def test_report_force_replaces_its_own_report_only(inputs, tmp_path):
+    run = tmp_path / "run"
+    assert adapt(inputs, run).returncode == 0
+    rep = tmp_path / "rep"
+    assert run_cli("report", run, "-o", rep).returncode == 0
+    r = run_cli("report", run, "-o", rep, "--force")
+    assert r.returncode == 0, r.stderr
+    assert stamp(rep)["command"] == "report" and "metrics.json" in stamp(rep)["files"]
+    (rep / "mine.html").write_text("x")
+    r = run_cli("report", run, "-o", rep, "--force")
+    assert r.returncode == 2 and "mine.html" in r.stderr and (rep / "mine.html").exists()
+    r = run_cli("report", run, "-o", run / "rep", "--force")   # inside its input
+    assert r.returncode == 2 and "lies inside the input" in r.stderr
+    assert leftovers(tmp_path) == []
+
+
+# --- odd output paths, before any work -----------------------------------------------------------
+
+
+def test_odd_output_paths_are_refused_before_any_work(inputs, tmp_path):
+    missing = tmp_path / "missing.index"        # never read: the output is refused first
+    cases = {
+        ".": "current directory",
+        "..": "current directory",
+        "dangling": "dangling symbolic link",
+        "link": "a symbolic link (to ",
+        "file.txt/run": "not a directory",
+        "/proc/headadapt-run": "cannot write in /proc",
+    }
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    (tmp_path / "file.txt").write_text("x")
+    for out, message in cases.items():
+        r = run_cli("adapt", missing, inputs / "track.csv", "-o", out, "--force", cwd=tmp_path)
+        assert r.returncode == 2 and message in r.stderr, (out, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "file.txt", "link",
+                                                          "real"]
+    assert list((tmp_path / "real").iterdir()) == []
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_read_only_output_directory_is_refused_before_any_work(inputs, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        r = run_cli("adapt", tmp_path / "missing.index", inputs / "track.csv", "-o", ro / "run")
+        assert r.returncode == 2 and "cannot write in" in r.stderr, r.stderr
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o755)
+
+
+def test_force_over_a_symbolic_link_leaves_link_and_target(inputs, tmp_path):
+    target = tmp_path / "target"
+    assert adapt(inputs, target).returncode == 0
+    files = sorted(p.name for p in target.iterdir())
+    link = tmp_path / "out"
+    link.symlink_to(target)
+    r = adapt(inputs, link, "--force")
+    assert r.returncode == 2 and "symbolic link" in r.stderr
+    assert link.is_symlink() and sorted(p.name for p in target.iterdir()) == files
+    assert leftovers(tmp_path) == []
+
+
+# --- one writer per output -----------------------------------------------------------------------
+
+HOLDER = """
+import sys
+from headadapt_cli.atomic import ADAPT_RUN, claim_output
+claim_output(sys.argv[1], kind=ADAPT_RUN, force=False)
+print("locked", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_second_run_on_a_locked_output_fails_at_once_naming_the_pid(inputs, tmp_path):
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, out], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, cwd=ROOT, env=ENV)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert (tmp_path / ".out.lock").read_text().strip() == str(holder.pid)
+        r = adapt(inputs, out, "--force")
+        assert r.returncode == 2, r.stderr
+        assert f"being written by another headadapt run (PID {holder.pid})" in r.stderr
+        assert not out.exists()
+    finally:
+        holder.stdin.close()
+        holder.wait(30)
+    assert leftovers(tmp_path) == []                         # the holder removed its lock
+    assert adapt(inputs, out).returncode == 0
+
+
+def test_a_stale_lock_file_does_not_block(inputs, tmp_path):
+    (tmp_path / ".out.lock").write_text("999999\n")          # left by a run killed with -9
+    r = adapt(inputs, tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert leftovers(tmp_path) == []
+
+
+def test_two_runs_started_together_one_writes_the_other_is_refused(inputs, tmp_path):
+    out = tmp_path / "out"
+    procs = [start_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out,
+                       "--no-plots") for _ in range(2)]
+    results = [(p.wait(120), *p.communicate()) for p in procs]
+    codes = sorted(code for code, _, _ in results)
+    assert codes == [0, 2], results
+    (loser,) = [err for code, _, err in results if code == 2]
+    assert "being written by another headadapt run (PID" in loser or "output exists" in loser
+    assert sorted(p.name for p in out.iterdir()) == sorted([STAMP_NAME, *stamp(out)["files"]])
+    assert leftovers(tmp_path) == []
+
+
+def test_the_final_rename_never_replaces_a_path_that_appeared(tmp_path):
+    out = tmp_path / "run"
+    claim_output(out, kind=ADAPT_RUN, force=False)
+    out.mkdir()                                             # another program, meanwhile
+    with pytest.raises(UsageError, match="appeared while this run was writing"):
+        with atomic_dir(out, kind=ADAPT_RUN) as tmp:
+            (tmp / "joints.csv").write_text("new\n")
+    assert out.is_dir() and list(out.iterdir()) == []
+    index = tmp_path / "x.index"
+    claim_output(index, kind=INDEX, force=True)
+    index.write_text("theirs\n")
+    demos = make_demos(ArmKinematics("left"), 1)
+    with pytest.raises(UsageError, match="appeared while this run was writing"):
+        write_index(index, build_index(demos))
+    assert index.read_text() == "theirs\n"
+    assert leftovers(tmp_path) == []
+
+
+def test_replacing_without_renameat2_leaves_no_old_copy(tmp_path, monkeypatch):
+    monkeypatch.setattr(atomic, "_renameat2", None)
+    out = tmp_path / "run"
+    for text in ("one\n", "two\n"):
+        with atomic_dir(out, force=True, kind=ADAPT_RUN) as tmp:
+            (tmp / "joints.csv").write_text(text)
+    assert (out / "joints.csv").read_text() == "two\n"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FileExistsError):                    # not onto an empty directory either
+        atomic.rename_noreplace(out, empty)
+    assert leftovers(tmp_path) == []
+
+
+# --- signals -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sig, code, pattern", [
+    (signal.SIGTERM, 143, ".out.*.tmp-part"),     # while the outputs are being written
+    (signal.SIGINT, 130, ".out.lock"),            # while computing
+])
+def test_signal_mid_run_leaves_nothing(inputs, tmp_path, sig, code, pattern):
+    out = tmp_path / "out"
+    proc = start_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out)
+    try:
+        assert wait_for(tmp_path, pattern, proc), "the run ended before it could be signalled"
+        proc.send_signal(sig)
+        rc = proc.wait(60)
+    finally:
+        proc.kill()
+    _, err = proc.communicate()
+    assert rc == code, err
+    assert f"interrupted by {sig.name}" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []                 # no temporary, no lock, no output
+
+
+def test_sigterm_while_a_report_is_written_leaves_nothing(inputs, tmp_path):
+    run = tmp_path / "run"
+    assert adapt(inputs, run).returncode == 0
+    proc = start_cli("report", run, "-o", tmp_path / "rep")
+    try:
+        assert wait_for(tmp_path, ".rep.*.tmp-part", proc)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(60)
+    finally:
+        proc.kill()
+    assert rc == 143, proc.communicate()[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
