@@ -112,14 +112,22 @@ def test_force_replaces_a_previous_run_only_while_it_holds_only_its_files(inputs
     assert leftovers(tmp_path) == []
 
 
-def test_force_refuses_a_directory_of_another_command(inputs, tmp_path):
-    out = tmp_path / "run"
-    assert adapt(inputs, out).returncode == 0
-    r = run_cli("report", out, "-o", tmp_path / "rep")
+@pytest.fixture(scope="module")
+def report_dir(inputs, tmp_path_factory):
+    """An adapt run and a report on it (rendering a report takes a while: made once)."""
+    d = tmp_path_factory.mktemp("report")
+    assert adapt(inputs, d / "run").returncode == 0
+    r = run_cli("report", d / "run", "-o", d / "rep")
     assert r.returncode == 0, r.stderr
-    r = adapt(inputs, tmp_path / "rep", "--force")
+    return d
+
+
+def test_force_refuses_a_directory_of_another_command(inputs, report_dir, tmp_path):
+    rep = tmp_path / "rep"
+    shutil.copytree(report_dir / "rep", rep)
+    r = adapt(inputs, rep, "--force")
     assert r.returncode == 2 and "written by `headadapt report`" in r.stderr
-    assert (tmp_path / "rep" / "index.html").exists()
+    assert (rep / "index.html").exists() and stamp(rep)["command"] == "report"
 
 
 def test_output_that_contains_the_inputs_is_refused(inputs, tmp_path):
@@ -171,19 +179,21 @@ def test_force_replaces_a_file_only_of_its_own_kind(inputs, tmp_path):
     assert leftovers(tmp_path) == []
 
 
-def test_report_force_replaces_its_own_report_only(inputs, tmp_path):
-    run = tmp_path / "run"
-    assert adapt(inputs, run).returncode == 0
-    rep = tmp_path / "rep"
-    assert run_cli("report", run, "-o", rep).returncode == 0
-    r = run_cli("report", run, "-o", rep, "--force")
-    assert r.returncode == 0, r.stderr
-    assert stamp(rep)["command"] == "report" and "metrics.json" in stamp(rep)["files"]
+def test_report_force_replaces_its_own_report_only(report_dir, tmp_path):
+    run, rep = tmp_path / "run", tmp_path / "rep"
+    shutil.copytree(report_dir / "run", run)
+    shutil.copytree(report_dir / "rep", rep)
+    assert "metrics.json" in stamp(rep)["files"]
     (rep / "mine.html").write_text("x")
     r = run_cli("report", run, "-o", rep, "--force")
     assert r.returncode == 2 and "mine.html" in r.stderr and (rep / "mine.html").exists()
     r = run_cli("report", run, "-o", run / "rep", "--force")   # inside its input
     assert r.returncode == 2 and "lies inside the input" in r.stderr
+    (rep / "mine.html").unlink()
+    old = (rep / "metrics.json").stat().st_ino
+    r = run_cli("report", run, "-o", rep, "--force")
+    assert r.returncode == 0, r.stderr
+    assert (rep / "metrics.json").stat().st_ino != old and stamp(rep)["command"] == "report"
     assert leftovers(tmp_path) == []
 
 
@@ -341,10 +351,8 @@ def test_signal_mid_run_leaves_nothing(inputs, tmp_path, sig, code, pattern):
     assert list(tmp_path.iterdir()) == []                 # no temporary, no lock, no output
 
 
-def test_sigterm_while_a_report_is_written_leaves_nothing(inputs, tmp_path):
-    run = tmp_path / "run"
-    assert adapt(inputs, run).returncode == 0
-    proc = start_cli("report", run, "-o", tmp_path / "rep")
+def test_sigterm_while_a_report_is_written_leaves_nothing(report_dir, tmp_path):
+    proc = start_cli("report", report_dir / "run", "-o", tmp_path / "rep")
     try:
         assert wait_for(tmp_path, ".rep.*.tmp-part", proc)
         proc.send_signal(signal.SIGTERM)
@@ -352,4 +360,4 @@ def test_sigterm_while_a_report_is_written_leaves_nothing(inputs, tmp_path):
     finally:
         proc.kill()
     assert rc == 143, proc.communicate()[1]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert list(tmp_path.iterdir()) == []

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-force_option = click.option("--force", is_flag=True, help="Replace an existing output.")
+force_option = click.option("--force", is_flag=True,
+                            help="Replace an existing output headadapt wrote (never other files).")
 json_option = click.option("--json", "as_json", is_flag=True,
                            help="Print the result as one JSON object on stdout.")
 urdf_option = click.option("--urdf", type=click.Path(dir_okay=False), default=None,
