@@ -21,8 +21,9 @@ never replaced), onto the verified old output by an atomic exchange. The tempora
 lock and any directory the claim created are removed however the run ends, on SIGINT and SIGTERM
 too (``cli.main`` turns them into :class:`~headadapt_cli.errors.Interrupted`).
 
-A claim not taken over by a writer (the run failed first) is released by the command line's error
-boundary, by the next claim of the same path in the process, or at exit.
+A claim not taken over by a writer (the run failed first) is released when the function that made
+it returns (:func:`holds_outputs`), by the command line's error boundary, by the next claim of the
+same path in the process, or at exit.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import atexit
 import contextlib
 import ctypes
 import errno
+import functools
 import json
 import os
 import shutil
@@ -40,8 +42,12 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ParamSpec, TypeVar
 
 from headadapt_cli.errors import UsageError
+
+P = ParamSpec("P")
+T = TypeVar("T")
 
 #: the stamp file of a directory output
 STAMP_NAME = ".headadapt"
@@ -357,6 +363,7 @@ class Claim:
         self.path, self.kind, self.force = path, kind, force
         self.lock = path.with_name(f".{path.name}.lock")
         self.existed = False
+        self._pid = os.getpid()  # a forked worker must not release its parent's lock
         self._fd: int | None = None
         self._made: list[Path] = []
 
@@ -441,6 +448,8 @@ class Claim:
 
     def release(self) -> None:
         """Remove the lock (and any directory made for the output that stayed empty)."""
+        if os.getpid() != self._pid:
+            return
         _CLAIMS.pop(_key(self.path), None)
         if self._fd is not None:
             with contextlib.suppress(OSError):
@@ -487,6 +496,24 @@ def release_claims() -> None:
 
 
 atexit.register(release_claims)
+
+
+def holds_outputs(fn: Callable[P, T]) -> Callable[P, T]:
+    """Decorate a function that claims outputs: the claims it made and did not use up (it failed
+    first, or wrote nothing there) are released when it returns or raises."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> T:
+        before = set(_CLAIMS)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            for key in set(_CLAIMS) - before:
+                claim = _CLAIMS.get(key)
+                if claim is not None:
+                    claim.release()
+
+    return wrapper
 
 
 @contextlib.contextmanager

@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from headadapt_cli import __version__
-from headadapt_cli.atomic import ADAPT_RUN, INDEX, claim_output
+from headadapt_cli.atomic import ADAPT_RUN, INDEX, claim_output, holds_outputs
 from headadapt_cli.errors import UnreachableError, UsageError
 
 
@@ -16,6 +16,7 @@ def _abs(path: str | Path) -> str:
     return str(Path(path).resolve())
 
 
+@holds_outputs
 def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per_rad: float,
                      knn_k: int, force: bool = False) -> dict:
     """``headadapt index``: read demonstration sets, align by phase, write the index."""
@@ -32,6 +33,7 @@ def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per
             "beta_m_per_rad": index.beta_m_per_rad, "k": index.knn_k}
 
 
+@holds_outputs
 def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: str | Path, *,
                  task: str | None = None, overrides: dict | None = None,
                  settings_overrides: dict | None = None, urdf: str | None = None,

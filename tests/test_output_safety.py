@@ -315,6 +315,17 @@ def test_the_final_rename_never_replaces_a_path_that_appeared(tmp_path):
     assert leftovers(tmp_path) == []
 
 
+def test_a_library_call_that_fails_releases_its_claim(tmp_path):
+    from headadapt_cli.errors import SchemaError
+    from headadapt_cli.pipeline import build_index_file
+
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("not parquet\n")
+    with pytest.raises(SchemaError):
+        build_index_file([bad], tmp_path / "x.index", 0.1, 1)
+    assert leftovers(tmp_path) == [] and not (tmp_path / "x.index").exists()
+
+
 def test_replacing_without_renameat2_leaves_no_old_copy(tmp_path, monkeypatch):
     monkeypatch.setattr(atomic, "_renameat2", None)
     out = tmp_path / "run"

@@ -7,9 +7,10 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from headadapt_cli.atomic import HEAD_TRACK, HEADPOSE_MODEL, claim_output
+from headadapt_cli.atomic import HEAD_TRACK, HEADPOSE_MODEL, claim_output, holds_outputs
 
 
+@holds_outputs
 def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed: int,
                      trees: int, max_depth: int, n_features: int, val_frames: int,
                      refine: bool, biwi: str | None, biwi_step: int, jobs: int, force: bool,
@@ -50,6 +51,7 @@ def parse_intrinsics(text: str | None):
     return Intrinsics(fx, fy, cx, cy)
 
 
+@holds_outputs
 def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str | None = None,
                        depth_topic: str | None = None, info_topic: str | None = None,
                        intrinsics: str | None = None, base_frame: str = "base",

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from headadapt_cli.atomic import REPORT, atomic_dir, claim_output
+from headadapt_cli.atomic import REPORT, atomic_dir, claim_output, holds_outputs
 from headadapt_cli.errors import UsageError
 from headadapt_cli.report.checks import (
     CheckResult,
@@ -66,6 +66,7 @@ def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("._") or "run"
 
 
+@holds_outputs
 def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
                  fail_on: Sequence[str] = (), force: bool = False,
                  keep_out_radius_m: float = KEEP_OUT_RADIUS_M,

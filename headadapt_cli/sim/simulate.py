@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from headadapt_cli.atomic import SIMULATION, atomic_dir, claim_output
+from headadapt_cli.atomic import SIMULATION, atomic_dir, claim_output, holds_outputs
 from headadapt_cli.errors import UsageError
 from headadapt_cli.sim.session import (
     TRACKS,
@@ -51,6 +51,7 @@ class SimulateOptions:
             raise UsageError("without the tracker topic the logs need --depth for the head")
 
 
+@holds_outputs
 def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
              progress: Callable[[str], None] | None = None) -> dict:
     """Write ``demos/`` and ``tracks/`` logs and ``manifest.json`` into ``out``; return it."""
