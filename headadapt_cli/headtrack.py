@@ -92,11 +92,11 @@ def write_head_track(path: str | Path, track: HeadTrack) -> None:
     track's own clock."""
     import pandas as pd
 
-    from headadapt_cli.atomic import atomic_file
+    from headadapt_cli.atomic import HEAD_TRACK, atomic_file
 
     t_s = track.t_origin_ns * 1e-9 + np.asarray(track.t_s)   # the track's own clock
     df = pd.DataFrame(np.column_stack([t_s, track.T_base_head]), columns=TRACK_COLUMNS)
-    with atomic_file(path) as tmp:
+    with atomic_file(path, kind=HEAD_TRACK) as tmp:
         if Path(path).suffix.lower() == ".parquet":
             df.to_parquet(tmp, index=False)
         else:  # times to the nanosecond (epoch stamps need 19 digits), the rest to 9 digits

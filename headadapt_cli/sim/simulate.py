@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from headadapt_cli.atomic import atomic_dir
+from headadapt_cli.atomic import SIMULATION, atomic_dir, claim_output, holds_outputs
 from headadapt_cli.errors import UsageError
 from headadapt_cli.sim.session import (
     TRACKS,
@@ -51,12 +51,14 @@ class SimulateOptions:
             raise UsageError("without the tracker topic the logs need --depth for the head")
 
 
+@holds_outputs
 def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
              progress: Callable[[str], None] | None = None) -> dict:
     """Write ``demos/`` and ``tracks/`` logs and ``manifest.json`` into ``out``; return it."""
     from headadapt_cli.kinematics import ArmKinematics
 
     opts.check()
+    claim_output(out, kind=SIMULATION, force=force)
     kin = ArmKinematics(opts.arm)
     sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed, opts.subject)
     rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
@@ -67,7 +69,7 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
     manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
                       "subject": opts.subject,
                       "tracker_topic": opts.tracker, "files": []}
-    with atomic_dir(out, force=force) as tmp:
+    with atomic_dir(out, force=force, kind=SIMULATION) as tmp:
         for folder, group in (("demos", sessions), ("tracks", tracks)):
             (tmp / folder).mkdir()
             for session in group:
