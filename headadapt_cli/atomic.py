@@ -122,25 +122,13 @@ def _is_model(path: Path) -> str | None:
     return None
 
 
-def _first_line(path: Path) -> str:
-    with open(path, "rb") as f:
-        return f.readline(4096).decode(errors="replace").strip()
-
-
 def _is_head_track(path: Path) -> str | None:
-    from headadapt_cli.headtrack import TRACK_COLUMNS
+    from headadapt_cli.headtrack import HEAD_TRACK_SCHEMA, written_by_headadapt
 
-    if path.suffix.lower() == ".parquet":
-        import pyarrow.parquet as pq
-
-        try:
-            names = pq.read_schema(path).names
-        except Exception:  # not Parquet
-            return "not a Parquet file"
-        ok = tuple(n for n in names if not n.startswith("__")) == TRACK_COLUMNS
-    else:
-        ok = _first_line(path) == ",".join(TRACK_COLUMNS)
-    return None if ok else f"its columns are not {','.join(TRACK_COLUMNS)}"
+    if written_by_headadapt(path):
+        return None
+    return (f"it carries no mark {HEAD_TRACK_SCHEMA!r} (headadapt marks the head tracks it "
+            "writes: Parquet metadata, a CSV's extended attribute)")
 
 
 def _never(path: Path) -> str | None:
@@ -149,8 +137,7 @@ def _never(path: Path) -> str | None:
 
 DEMOSET = OutputKind("a demonstration set", recognise=_is_demoset)
 INDEX = OutputKind("an index", recognise=_is_index)
-#: a head-track file has no marker: one whose columns are exactly ``time,x,y,z,qx,qy,qz,qw``
-#: (the CSV's header line, the Parquet's columns) counts as headadapt's
+#: a head track headadapt wrote carries its mark (``headtrack.written_by_headadapt``)
 HEAD_TRACK = OutputKind("a head track", recognise=_is_head_track)
 HEADPOSE_MODEL = OutputKind("a head-pose model", recognise=_is_model)
 JOINT_CSV = OutputKind("a joint CSV", recognise=_never)

@@ -19,6 +19,10 @@ from headadapt_cli.geometry import ema_filter, normalize_poses
 from headadapt_cli.model import HeadTrack
 
 TRACK_COLUMNS = ("time", "x", "y", "z", "qx", "qy", "qz", "qw")
+#: the mark of a head track headadapt wrote: Parquet key-value metadata, a CSV's attribute
+HEAD_TRACK_SCHEMA = "headadapt.headtrack/1"
+SCHEMA_KEY = "headadapt.schema"
+XATTR = "user.headadapt.schema"
 
 
 def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
@@ -98,10 +102,47 @@ def write_head_track(path: str | Path, track: HeadTrack) -> None:
     df = pd.DataFrame(np.column_stack([t_s, track.T_base_head]), columns=TRACK_COLUMNS)
     with atomic_file(path, kind=HEAD_TRACK) as tmp:
         if Path(path).suffix.lower() == ".parquet":
-            df.to_parquet(tmp, index=False)
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(df, preserve_index=False)
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                                   SCHEMA_KEY: HEAD_TRACK_SCHEMA.encode()})
+            pq.write_table(table, tmp)
         else:  # times to the nanosecond (epoch stamps need 19 digits), the rest to 9 digits
             df["time"] = [f"{t:.9f}" for t in t_s]
             df.to_csv(tmp, index=False, float_format="%.9g")
+            mark_written(tmp)
+
+
+def mark_written(path: Path) -> None:
+    """Mark a head-track CSV as headadapt's (an extended attribute: a CSV has no room for one),
+    so that ``--force`` may replace it later; where the file system keeps no extended
+    attributes the file stays unmarked, and ``--force`` will refuse to replace it."""
+    import os
+
+    try:
+        os.setxattr(path, XATTR, HEAD_TRACK_SCHEMA.encode())
+    except OSError:
+        pass
+
+
+def written_by_headadapt(path: Path) -> bool:
+    """Whether a head-track file carries headadapt's mark (Parquet metadata, CSV attribute)."""
+    import os
+
+    if path.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        try:
+            meta = pq.read_schema(path).metadata or {}
+        except Exception:  # pyarrow raises many types for files that are not Parquet
+            return False
+        return meta.get(SCHEMA_KEY.encode()) == HEAD_TRACK_SCHEMA.encode()
+    try:
+        return os.getxattr(path, XATTR) == HEAD_TRACK_SCHEMA.encode()
+    except OSError:
+        return False
 
 
 @dataclass(frozen=True)

@@ -372,3 +372,32 @@ def test_sigterm_while_a_report_is_written_leaves_nothing(report_dir, tmp_path):
         proc.kill()
     assert rc == 143, proc.communicate()[1]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_force_replaces_only_head_tracks_headadapt_marked(tmp_path):
+    """A head track in headadapt's columns that a user wrote is never replaced; one that
+    headadapt wrote (CSV attribute, Parquet metadata) is."""
+    from headadapt_cli.errors import UsageError
+    from headadapt_cli.headtrack import written_by_headadapt
+
+    t, T = moving_head_track(duration_s=1.0)
+    track = clean_head_track(t, T, "t")
+    users = tmp_path / "users.csv"
+    users.write_text("time,x,y,z,qx,qy,qz,qw\n0,1,0,0,0,0,0,1\n")
+    assert not written_by_headadapt(users)
+    with pytest.raises(UsageError, match="carries no mark"):
+        write_head_track_forced(users, track)
+    assert users.read_text() == "time,x,y,z,qx,qy,qz,qw\n0,1,0,0,0,0,0,1\n"
+    for name in ("ours.csv", "ours.parquet"):
+        ours = tmp_path / name
+        write_head_track(ours, track)
+        assert written_by_headadapt(ours)
+        write_head_track_forced(ours, track)      # replaced, no error
+        assert written_by_headadapt(ours)
+
+
+def write_head_track_forced(path, track):
+    from headadapt_cli.atomic import HEAD_TRACK, claim_output
+
+    with claim_output(path, kind=HEAD_TRACK, force=True):
+        write_head_track(path, track)
