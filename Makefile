@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m headadapt_cli.demo sample_logs out
+	$(BIN)/headadapt demo sample_logs -o out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

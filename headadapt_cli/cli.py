@@ -29,6 +29,7 @@ COMMANDS = {
     "estimate-head": "estimate_head",
     "train-head-model": "train_head_model",
     "report": "report",
+    "demo": "demo",
 }
 
 

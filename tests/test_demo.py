@@ -1,8 +1,10 @@
-"""`make demo`'s pipeline on a small simulated set: ingest, index, adapt, report."""
+"""`headadapt demo` (`make demo`'s pipeline) on a small simulated set: ingest, index, adapt,
+report — through the command's real entry point."""
 
 import json
 
-from headadapt_cli.demo import main
+from entry import run
+
 from headadapt_cli.sim.simulate import SimulateOptions, simulate
 
 
@@ -10,16 +12,23 @@ def test_demo_pipeline_writes_runs_and_report(tmp_path, capsys):
     src = tmp_path / "logs"
     simulate(src / "bottle", SimulateOptions(task="bottle", demos=2, tracks=("moving",),
                                              formats=("mcap",), seed=4))
-    assert main([str(src), str(tmp_path / "out")]) == 0
-    out = capsys.readouterr().out
-    assert "bottle" in out and "report/index.html" in out
-    run = tmp_path / "out" / "bottle" / "runs" / "moving"
-    summary = json.loads((run / "summary.json").read_text())
+    out_dir = tmp_path / "out"
+    code, out, err = run(capsys, "demo", src, "-o", out_dir)
+    assert code == 0, err
+    assert "bottle" in out and "report/index.html" in out and "[bottle] adapt" in err
+    run_dir = out_dir / "bottle" / "runs" / "moving"
+    summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task_metrics"]["head"] == "truth"
-    assert (run / "joints.csv").exists() and (run / "trajectory.mcap").exists()
-    assert (tmp_path / "out" / "report" / "index.html").stat().st_size > 10_000
+    assert (run_dir / "joints.csv").exists() and (run_dir / "trajectory.mcap").exists()
+    assert (out_dir / "report" / "index.html").stat().st_size > 10_000
+    # a second demo into the same folder replaces what the first wrote, and a file of the
+    # user's beside the runs stays
+    (out_dir / "notes.txt").write_text("mine")
+    code, _, err = run(capsys, "-q", "demo", src, "-o", out_dir)
+    assert code == 0, err
+    assert (out_dir / "notes.txt").read_text() == "mine" and err == ""
 
 
 def test_demo_refuses_a_folder_without_tasks(tmp_path, capsys):
-    assert main([str(tmp_path), str(tmp_path / "out")]) == 1
-    assert "no task folders" in capsys.readouterr().err
+    code, _, err = run(capsys, "demo", tmp_path, "-o", tmp_path / "out")
+    assert code == 1 and "no task folders" in err and len(err.strip().splitlines()) == 1
