@@ -20,11 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from headadapt_cli.errors import UnreachableError, UsageError
 from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.metrics import RunSamples
 from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
+from headadapt_cli.ranges import ALPHA, CONTROL_RATE_HZ, OUTPUT_RATE_HZ, POSITIVE, Range, check_fields
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.timing import TimedTrajectory, time_parameterize
 from headadapt_cli.transfer import adapt_waypoint
@@ -41,6 +43,13 @@ HOLD_GAIN = 0.8
 CATCH_UP_RAD = 0.1
 #: control steps the phase may stay held before the arm is sent on regardless (1 s at 20 Hz)
 MAX_HOLD_STEPS = 20
+#: at most this many poses per control step between two targets: a jump of the target (a head
+#: far away) costs bounded work, its steps then longer than ``densify_step_m``/``_rad``
+MAX_DENSIFY_POSES = 100
+#: an IK residual this large [m] means the target is far outside the arm's reach, not near its
+#: edge; when that lasts ``GIVE_UP_S`` of control time the run stops (UnreachableError)
+FAR_OUTSIDE_M = 1.0
+GIVE_UP_S = 2.0
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
               FLAG_DENSIFIED: "densified"}
@@ -58,6 +67,29 @@ class AdaptSettings:
     pos_tol_m: float = 1e-3
     rot_tol_rad: float = 0.01
     max_duration_factor: float = 10.0
+
+    def __post_init__(self) -> None:
+        """Every value within its range (:data:`SETTING_RANGES`), else a UsageError naming it."""
+        from headadapt_cli.tasks import TaskParams
+
+        if not isinstance(self.params, TaskParams):
+            raise UsageError(f"params must be TaskParams, not {type(self.params).__name__}")
+        check_fields(self, SETTING_RANGES)
+        if self.control_rate_hz > self.output_rate_hz:
+            raise UsageError(f"--control-rate {self.control_rate_hz:g}: must be at most the "
+                             f"output rate (--rate {self.output_rate_hz:g} Hz)")
+
+
+#: field of :class:`AdaptSettings` -> (command-line option, accepted range)
+SETTING_RANGES: dict[str, tuple[str, Range]] = {
+    "control_rate_hz": ("--control-rate", CONTROL_RATE_HZ),
+    "output_rate_hz": ("--rate", OUTPUT_RATE_HZ),
+    "alpha": ("--alpha", ALPHA),
+    "max_gap_s": ("--max-gap", POSITIVE),
+    "pos_tol_m": ("pos_tol_m", POSITIVE),
+    "rot_tol_rad": ("rot_tol_rad", POSITIVE),
+    "max_duration_factor": ("max_duration_factor", Range(1.0, 1000.0)),
+}
 
 
 @dataclass(frozen=True)
@@ -234,11 +266,13 @@ def _attempt(ctx: _StepContext, st: _StepState, lam: float, wp: Waypoint | None 
 
 
 def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
-    """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes."""
+    """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes, at
+    most :data:`MAX_DENSIFY_POSES` of them (longer steps then)."""
     dp = math.dist(T0[:3].tolist(), T1[:3].tolist())
     dot = min(1.0, abs(float(T0[3:] @ T1[3:])))
     dr = 2.0 * math.acos(dot)
-    n = max(1, math.ceil(max(dp / step_m, dr / step_rad)))
+    steps = max(dp / step_m, dr / step_rad)
+    n = max(1, math.ceil(steps)) if steps < MAX_DENSIFY_POSES else MAX_DENSIFY_POSES
     return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]
 
 
@@ -278,8 +312,12 @@ def _feasible_fraction(v0: np.ndarray, v1: np.ndarray, v: np.ndarray, v_lim: np.
 
 
 def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettings, kin,
-                   progress: Callable[[float], None] | None = None) -> Plan:
-    """Simulate the adapted execution (see the module docstring); ``kin`` is an ArmKinematics."""
+                   progress: Callable[[float], None] | None = None, source: str = "") -> Plan:
+    """Simulate the adapted execution (see the module docstring); ``kin`` is an ArmKinematics.
+
+    Raises UnreachableError (naming ``source``, the head track) when the target stays farther
+    than :data:`FAR_OUTSIDE_M` beyond the arm's reach for :data:`GIVE_UP_S`: the head left the
+    workspace, and following it would only cost time."""
     p = settings.params
     dt = 1.0 / settings.control_rate_hz
     T_nom = float(np.mean(index.duration_s))
@@ -316,6 +354,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     held = 0
     current = int(wp.ids[0])
     completed = False
+    far_since: float | None = None   # control time from which the target is far out of reach
+    far_worst_m = 0.0
     for n in range(1, max_steps + 1):
         t = n * dt
         h = heads[n]
@@ -390,6 +430,16 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
             flags |= FLAG_DENSIFIED
         worst = max(results, key=lambda r: (not r.ok, r.pos_err_m))
         record(t, s_new, qs[-1], wp, h, worst, flags, len(chain) - 1)
+        if not worst.ok and not worst.pos_err_m <= FAR_OUTSIDE_M:   # NaN counts as far
+            far_since = t if far_since is None else far_since
+            far_worst_m = max(far_worst_m, float(worst.pos_err_m))
+            if t - far_since >= GIVE_UP_S - 1e-9:
+                raise UnreachableError(
+                    f"the target stayed more than {FAR_OUTSIDE_M:g} m out of the arm's reach "
+                    f"from t={far_since:.2f} s to t={t:.2f} s (worst {far_worst_m:.3g} m): the "
+                    "head left the reachable workspace; stopped, nothing written", path=source)
+        else:
+            far_since, far_worst_m = None, 0.0
         q, v, s = qs[-1], v_new, s_new
         prev_target = wp.T_base_ee_target
         current = int(wp.ids[0])
@@ -432,7 +482,7 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     from headadapt_cli.metrics import run_metrics, run_samples
 
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
-    plan = plan_execution(index, sampler, settings, kin, progress)
+    plan = plan_execution(index, sampler, settings, kin, progress, track.source)
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
                               accel_limits(kin.velocity_limit_rad_s,
                                            settings.params.accel_limit_rad_s2),

@@ -4,6 +4,10 @@ Head-track file: columns ``time,x,y,z,qx,qy,qz,qw`` — seconds, metres, ``T_bas
 head frame of METHOD.md in the robot base frame). Cleaning, counted in ``HeadTrack.counts``:
 NaN rows and zero quaternions are missing samples; non-unit quaternions are normalised; repeated
 stamps keep the last sample. Time going backwards, or no valid sample, is refused.
+
+Values are checked before any work (:func:`validate_track_values`): a text cell in a number
+column, infinite values, a head farther than ``WORKSPACE_M`` from the base, and times whose
+steps say they are in nanoseconds or milliseconds are refused, naming the row, column and value.
 """
 
 from __future__ import annotations
@@ -16,8 +20,90 @@ import numpy as np
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import ema_filter, normalize_poses
 from headadapt_cli.model import HeadTrack
+from headadapt_cli.ranges import WORKSPACE_M
 
 TRACK_COLUMNS = ("time", "x", "y", "z", "qx", "qy", "qz", "qw")
+#: a median time step at least this large is nanoseconds (in seconds: a sample a day)
+NS_STEP_MIN = 1e5
+#: a median time step at least this large (and below NS_STEP_MIN) is milliseconds: a head
+#: tracked once in 2 s or less often cannot be followed
+MS_STEP_MIN = 2.0
+#: a time this large is a nanosecond stamp (in seconds: 30 million years)
+NS_TIME_MIN = 1e15
+
+
+# --- value checks (before any cleaning) --------------------------------------------------------
+
+def validate_track_values(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "") -> None:
+    """Refuse values no cleaning can make sense of, naming the row (1-based), column and value:
+    infinite times, positions or quaternions; a head farther than ``WORKSPACE_M`` from the base;
+    times in nanoseconds or milliseconds (by the magnitude of their median step). NaN stays a
+    missing sample."""
+    t = np.asarray(t_s, dtype=float)
+    T = np.asarray(T_base_head, dtype=float)
+    if T.ndim != 2 or T.shape != (len(t), 7):
+        raise InputError(f"head track poses have shape {T.shape}, expected ({len(t)}, 7)",
+                         path=source)
+    no_time = np.flatnonzero(np.isnan(t))
+    if no_time.size:
+        raise InputError(f"row {int(no_time[0]) + 1}, column time: empty or NaN (every row "
+                         "needs a time; a missing sample has NaN poses)", path=source)
+    with np.errstate(invalid="ignore", over="ignore"):
+        inf = np.isinf(np.column_stack([t, T]))
+        if inf.any():
+            i, j = np.argwhere(inf)[0]
+            value = t[i] if j == 0 else T[i, j - 1]
+            raise InputError(f"row {i + 1}, column {TRACK_COLUMNS[j]}: {value} is not a finite "
+                             "number", path=source)
+        dist = np.hypot(np.hypot(T[:, 0], T[:, 1]), T[:, 2])
+        far = np.flatnonzero(dist > WORKSPACE_M)
+    if far.size:
+        i = int(far[0])
+        x, y, z = T[i, :3]
+        raise InputError(f"row {i + 1}: head position ({x:.6g}, {y:.6g}, {z:.6g}) m is "
+                         f"{dist[i]:.3g} m from the base, beyond {WORKSPACE_M:g} m (positions "
+                         "must be in metres, in the robot base frame)", path=source)
+    unit = time_unit_problem(t)
+    if unit is not None:
+        raise InputError(unit, path=source)
+
+
+def time_unit_problem(t_s: np.ndarray) -> str | None:
+    """Why times ``t_s`` look like nanoseconds or milliseconds rather than seconds, or None."""
+    t = np.asarray(t_s, dtype=float)
+    t = t[np.isfinite(t)]
+    steps = np.diff(t)
+    steps = steps[steps > 0]
+    step = float(np.median(steps)) if steps.size else 0.0
+    if step >= NS_STEP_MIN or (t.size and float(np.max(np.abs(t))) >= NS_TIME_MIN):
+        unit, factor = "nanoseconds", "1e9"
+    elif step >= MS_STEP_MIN:
+        unit, factor = "milliseconds", "1000"
+    else:
+        return None
+    return (f"column time looks like {unit} (median step {step:.6g}, largest "
+            f"{float(np.max(np.abs(t))):.6g}); times must be in seconds: divide them by {factor}")
+
+
+def _numeric_table(df, path: Path) -> np.ndarray:
+    """The track columns as floats; a cell that is not a number (nor empty, nor NaN) is an
+    error naming its row (1-based, header excluded), column and value."""
+    import pandas as pd
+
+    out = np.empty((len(df), len(TRACK_COLUMNS)))
+    for j, name in enumerate(TRACK_COLUMNS):
+        col = df[name]
+        num = pd.to_numeric(col, errors="coerce")
+        text = num.isna().to_numpy() & col.notna().to_numpy()
+        if text.any():
+            i = int(np.flatnonzero(text)[0])
+            raise InputError(f"row {i + 1}, column {name}: {col.iloc[i]!r} is not a number "
+                             "(a missing sample is an empty cell or NaN)", path=path)
+        try:
+            out[:, j] = num.to_numpy(dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"column {name}: not numbers ({err})", path=path) from err
+    return out
 
 
 def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
@@ -27,6 +113,7 @@ def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
     counts = dict(counts or {})
     if len(t_s) == 0:
         raise InputError("head track has no samples", path=source)
+    validate_track_values(t_s, T_base_head, source)
     if not np.isfinite(t_s).all():
         raise InputError("head track has non-finite times", path=source)
     back = np.flatnonzero(np.diff(t_s) < 0)
@@ -77,10 +164,8 @@ def _read_table(path: Path, kind: str) -> HeadTrack:
     if missing:
         raise InputError(f"head track lacks column(s) {', '.join(missing)}; expected "
                          f"{','.join(TRACK_COLUMNS)}", path=path)
-    try:
-        data = df[list(TRACK_COLUMNS)].apply(pd.to_numeric, errors="coerce").to_numpy(float)
-    except ValueError as err:
-        raise InputError(f"non-numeric head-track values ({err})", path=path) from err
+    data = _numeric_table(df, path)
+    validate_track_values(data[:, 0], data[:, 1:], str(path))
     return clean_head_track(data[:, 0], data[:, 1:], source=str(path))
 
 

@@ -18,6 +18,31 @@ from dataclasses import dataclass
 import numpy as np
 
 from headadapt_cli.errors import UsageError
+from headadapt_cli.ranges import (
+    ANY_FINITE,
+    FRACTION,
+    KNN_K,
+    NON_NEGATIVE,
+    POSITIVE,
+    Range,
+    check_fields,
+    check_point,
+)
+
+#: field of :class:`TaskParams` -> (command-line option, accepted range)
+PARAM_RANGES: dict[str, tuple[str, Range]] = {
+    "beta_m_per_rad": ("--beta", NON_NEGATIVE),
+    "knn_k": ("--k", KNN_K),
+    "hysteresis_m": ("--hysteresis", NON_NEGATIVE),
+    "tf_slope_per_m": ("--tf-slope", ANY_FINITE),
+    "tf_midpoint_m": ("--tf-midpoint", ANY_FINITE),
+    "accel_limit_rad_s2": ("--accel-limit", POSITIVE),
+    "speed_fraction": ("--speed-fraction", FRACTION),
+    "densify_step_m": ("densify_step_m", POSITIVE),
+    "densify_step_rad": ("densify_step_rad", POSITIVE),
+}
+#: task points are on the tool or the head: within this distance of its frame's origin [m]
+TASK_POINT_LIMIT_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -38,25 +63,19 @@ class TaskParams:
     densify_step_rad: float = 0.05
     description: str = ""
 
+    def __post_init__(self) -> None:
+        """Every value within its range (:data:`PARAM_RANGES`), else a UsageError naming it."""
+        check_fields(self, PARAM_RANGES)
+        check_point("--task-point-ee", self.task_point_ee_m, TASK_POINT_LIMIT_M)
+        check_point("--task-point-head", self.task_point_head_m, TASK_POINT_LIMIT_M)
+
     def replace(self, **overrides: object) -> TaskParams:
-        """A copy with the non-``None`` overrides applied."""
+        """A copy with the non-``None`` overrides applied (checked as any TaskParams)."""
         changes = {k: v for k, v in overrides.items() if v is not None}
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
             raise UsageError(f"unknown task parameter(s): {', '.join(sorted(unknown))}")
-        out = dataclasses.replace(self, **changes)
-        out.check()
-        return out
-
-    def check(self) -> None:
-        if self.knn_k < 1:
-            raise UsageError(f"--k must be at least 1, not {self.knn_k}")
-        if self.beta_m_per_rad < 0 or self.hysteresis_m < 0:
-            raise UsageError("--beta and --hysteresis must not be negative")
-        if not 0 < self.speed_fraction <= 1:
-            raise UsageError("--speed-fraction must be in (0, 1]")
-        if self.accel_limit_rad_s2 <= 0:
-            raise UsageError("--accel-limit must be positive")
+        return dataclasses.replace(self, **changes)
 
     @property
     def task_point_ee(self) -> np.ndarray:
