@@ -5,7 +5,9 @@ and resampled on one phase grid of ``P`` points (P = the longest demonstration's
 
 Index file, schema ``headadapt.index/1``: a NumPy ``.npz`` with the arrays of :class:`DemoIndex`
 and a ``meta`` JSON string (schema, names, arm, tasks, sources, parameters and a SHA-256 of the
-arrays, so a damaged file is refused rather than half-read).
+arrays and of the rest of ``meta``, so a damaged file is refused rather than half-read). Reading
+also checks every value: shapes against the names, finite poses within the workspace, β and k in
+their ranges, so a file edited with its checksum recomputed is refused too.
 """
 
 from __future__ import annotations
@@ -20,10 +22,14 @@ import numpy as np
 
 from headadapt_cli.errors import InputError, SchemaError, UsageError
 from headadapt_cli.geometry import head_distance, pose_interp, resample_poses
-from headadapt_cli.model import Demonstration, arm_slice
+from headadapt_cli.model import ARMS, Demonstration, arm_slice
+from headadapt_cli.ranges import WORKSPACE_M, fmt_value
 
 INDEX_SCHEMA = "headadapt.index/1"
 _ARRAYS = ("phase", "duration_s", "T_base_head", "T_base_ee", "q_rad", "gripper_pct")
+_META_KEYS = ("schema", "names", "tasks", "sources", "arm", "beta_m_per_rad", "knn_k")
+#: quaternions of an index are unit to within this (they are normalised when it is built)
+UNIT_QUAT_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -83,8 +89,22 @@ class DemoIndex:
 def build_index(demos: Sequence[Demonstration], beta_m_per_rad: float = 0.1,
                 knn_k: int = 1, n_phase: int | None = None) -> DemoIndex:
     """Align ``demos`` by phase; all must be of one arm and have valid poses."""
+    from headadapt_cli.tasks import PARAM_RANGES
+
     if not demos:
         raise InputError("no demonstrations to index")
+    for name, value in (("beta_m_per_rad", beta_m_per_rad), ("knn_k", knn_k)):
+        option, accepted = PARAM_RANGES[name]
+        problem = accepted.problem(value)
+        if problem is not None:
+            raise UsageError(f"{option} {fmt_value(value)}: {problem}")
+    seen: dict[str, Demonstration] = {}
+    for d in demos:
+        if d.name in seen:
+            raise InputError(f"demonstration id {d.name!r} is given twice (from "
+                             f"{seen[d.name].source} and {d.source}): ids must be unique; "
+                             "rename one or index the sets separately")
+        seen[d.name] = d
     arms = sorted({d.arm for d in demos})
     if len(arms) > 1:
         raise UsageError(f"demonstrations use both arms ({', '.join(arms)}); index each arm's "
@@ -117,10 +137,15 @@ def build_index(demos: Sequence[Demonstration], beta_m_per_rad: float = 0.1,
         beta_m_per_rad=float(beta_m_per_rad), knn_k=int(knn_k))
 
 
-def _digest(arrays: dict[str, np.ndarray]) -> str:
+def _digest(arrays: dict[str, np.ndarray], meta: dict) -> str:
+    """SHA-256 of the arrays (dtype, shape, bytes) and of ``meta`` without its checksum."""
     h = hashlib.sha256()
     for name in _ARRAYS:
-        h.update(np.ascontiguousarray(arrays[name]).tobytes())
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    core = {k: v for k, v in meta.items() if k != "sha256"}
+    h.update(json.dumps(core, sort_keys=True, separators=(",", ":")).encode())
     return h.hexdigest()
 
 
@@ -129,21 +154,26 @@ def write_index(path: str | Path, index: DemoIndex) -> None:
     from headadapt_cli.atomic import atomic_file
 
     arrays = {name: np.asarray(getattr(index, name)) for name in _ARRAYS}
-    meta = {"schema": INDEX_SCHEMA, "names": index.names, "tasks": index.tasks,
-            "sources": index.sources, "arm": index.arm, "beta_m_per_rad": index.beta_m_per_rad,
-            "knn_k": index.knn_k, "sha256": _digest(arrays)}
+    meta = {"schema": INDEX_SCHEMA, "names": list(index.names), "tasks": list(index.tasks),
+            "sources": list(index.sources), "arm": index.arm,
+            "beta_m_per_rad": float(index.beta_m_per_rad), "knn_k": int(index.knn_k)}
+    meta["sha256"] = _digest(arrays, json.loads(json.dumps(meta)))
     with atomic_file(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
 
 
 def read_index(path: str | Path) -> DemoIndex:
-    """Read an index; refuse another schema version or a damaged file."""
+    """Read an index; refuse another schema version, a damaged file, or values out of range
+    (:func:`check_index_values`), each as a one-line SchemaError naming the file."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such index file", path=path)
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
+            if not isinstance(meta, dict):
+                raise SchemaError("index meta is not a JSON object; rebuild it with "
+                                  "`headadapt index`", path=path)
             if meta.get("schema") != INDEX_SCHEMA:
                 raise SchemaError(f"index schema is {meta.get('schema')!r}, expected "
                                   f"{INDEX_SCHEMA!r}; rebuild it with `headadapt index`",
@@ -154,12 +184,99 @@ def read_index(path: str | Path) -> DemoIndex:
     except Exception as err:  # zipfile, zlib, KeyError, ValueError: all mean "damaged"
         raise SchemaError(f"not a readable headadapt index ({type(err).__name__}: {err})",
                           path=path) from err
-    if meta.get("sha256") != _digest(arrays):
-        raise SchemaError("index content does not match its checksum (damaged file)", path=path)
+    if meta.get("sha256") != _digest(arrays, meta):
+        raise SchemaError("checksum mismatch (damaged or edited file, or written by an older "
+                          "headadapt): rebuild with `headadapt index`", path=path)
+    check_index_values(meta, arrays, path)
     return DemoIndex(names=tuple(meta["names"]), tasks=tuple(meta["tasks"]),
                      sources=tuple(meta["sources"]), arm=meta["arm"],
                      beta_m_per_rad=float(meta["beta_m_per_rad"]), knn_k=int(meta["knn_k"]),
-                     **arrays)
+                     **{k: np.asarray(v, dtype=float) for k, v in arrays.items()})
+
+
+def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Path) -> None:
+    """Refuse an index whose meta or arrays do not fit together or hold values out of range:
+    one SchemaError naming the file, the entry, the value and what was expected."""
+    from headadapt_cli.tasks import PARAM_RANGES
+
+    def bad(message: str) -> SchemaError:
+        return SchemaError(f"{message}; rebuild it with `headadapt index`", path=path)
+
+    missing = [k for k in _META_KEYS if k not in meta]
+    if missing:
+        raise bad(f"index meta lacks {', '.join(missing)}")
+    for key in ("names", "tasks", "sources"):
+        v = meta[key]
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise bad(f"meta {key} is not a list of strings")
+    N = len(meta["names"])
+    if N < 1:
+        raise bad("index has no demonstration names")
+    if len(set(meta["names"])) != N:
+        raise bad("meta names are not unique")
+    for key in ("tasks", "sources"):
+        if len(meta[key]) != N:
+            raise bad(f"meta {key} has {len(meta[key])} entries for {N} demonstration names")
+    if meta["arm"] not in ARMS:
+        raise bad(f"meta arm = {meta['arm']!r}: must be one of {', '.join(ARMS)}")
+    for key, field in (("beta_m_per_rad", "beta_m_per_rad"), ("knn_k", "knn_k")):
+        problem = PARAM_RANGES[field][1].problem(meta[key])
+        if problem is None and key == "knn_k" and meta[key] > N:
+            problem = f"must be at most the {N} demonstrations"
+        if problem is not None:
+            short = "β" if key == "beta_m_per_rad" else "k"
+            raise bad(f"index {short} = {fmt_value(meta[key])}: {problem}")
+    P = int(np.shape(arrays["phase"])[0]) if np.ndim(arrays["phase"]) == 1 else -1
+    shapes = {"phase": (P,), "duration_s": (N,), "T_base_head": (N, P, 7),
+              "T_base_ee": (N, P, 7), "q_rad": (N, P, 14), "gripper_pct": (N, P, 2)}
+    for name, shape in shapes.items():
+        a = arrays[name]
+        if not np.issubdtype(a.dtype, np.floating) or a.shape != shape or P < 2:
+            raise bad(f"array {name} is {a.dtype} {a.shape}, expected float "
+                      f"{(*shape[:-1], 'P ≥ 2') if name == 'phase' else shape} "
+                      f"for {N} demonstration names")
+    phase = arrays["phase"]
+    if (not np.isfinite(phase).all() or np.any(np.diff(phase) <= 0)
+            or abs(phase[0]) > 1e-9 or abs(phase[-1] - 1.0) > 1e-9):
+        raise bad("array phase is not increasing from 0 to 1")
+    dur = arrays["duration_s"]
+    if not (np.isfinite(dur) & (dur > 0)).all():
+        i = int(np.flatnonzero(~(np.isfinite(dur) & (dur > 0)))[0])
+        raise bad(f"duration_s[{i}] = {dur[i]:g}: must be finite and positive")
+    active = arm_slice(meta["arm"])
+    checks = (("T_base_head", np.s_[...]), ("T_base_ee", np.s_[...]),
+              ("q_rad", np.s_[..., active]))
+    for name, cols in checks:
+        a = arrays[name]
+        _first_bad(name, ~np.isfinite(a) & _mask(a, cols), a, "must be finite", bad)
+    # what may be NaN (an idle arm or a gripper not recorded) must not be infinite
+    for name in ("q_rad", "gripper_pct"):
+        _first_bad(name, np.isinf(arrays[name]), arrays[name], "must be finite or NaN", bad)
+    for name in ("T_base_head", "T_base_ee"):
+        a = arrays[name]
+        dist = np.hypot(np.hypot(a[..., 0], a[..., 1]), a[..., 2])
+        far = dist > WORKSPACE_M
+        if far.any():
+            i, j = np.argwhere(far)[0]
+            raise bad(f"{name}[{i}, {j}] is {dist[i, j]:.3g} m from the base, beyond "
+                      f"{WORKSPACE_M:g} m")
+        n = np.linalg.norm(a[..., 3:], axis=-1)
+        off = np.abs(n - 1.0) > UNIT_QUAT_TOL
+        if off.any():
+            i, j = np.argwhere(off)[0]
+            raise bad(f"{name}[{i}, {j}] has a quaternion of norm {n[i, j]:.6g}, expected 1")
+
+
+def _mask(a: np.ndarray, cols: object) -> np.ndarray:
+    m = np.zeros(a.shape, dtype=bool)
+    m[cols] = True
+    return m
+
+
+def _first_bad(name: str, wrong: np.ndarray, a: np.ndarray, expected: str, bad) -> None:
+    if wrong.any():
+        where = tuple(int(x) for x in np.argwhere(wrong)[0])
+        raise bad(f"{name}[{', '.join(map(str, where))}] = {a[where]}: {expected}")
 
 
 @dataclass(frozen=True)

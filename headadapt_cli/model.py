@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from headadapt_cli.errors import InputError, SchemaError
+from headadapt_cli.ranges import WORKSPACE_M
 
 DEMOSET_SCHEMA = "headadapt.demoset/1"
 SCHEMA_KEY = b"headadapt.schema"
@@ -168,8 +169,12 @@ def read_demoset(path: str | Path) -> list[Demonstration]:
     missing = [c for c in required if c not in df.columns]
     if missing:
         raise SchemaError(f"columns missing: {', '.join(missing)}", path=path)
+    if len(df) == 0:
+        raise InputError("holds no demonstration (no rows)", path=path)
+    df = df.reset_index(drop=True)
     demos = []
     for name, g in df.groupby("demo", sort=False):
+        _check_demo_rows(str(name), g, path)
         t = g["t_s"].to_numpy(float)
         if len(t) < 2 or np.any(np.diff(t) <= 0):
             raise SchemaError(f"demonstration {name!r}: time is not increasing", path=path)
@@ -184,3 +189,47 @@ def read_demoset(path: str | Path) -> list[Demonstration]:
         except ValueError as err:
             raise SchemaError(f"demonstration {name!r}: {err}", path=path) from err
     return demos
+
+
+def _check_demo_rows(name: str, g, path: Path) -> None:
+    """Refuse what would make one demonstration of the rows ``g`` wrong, naming the Parquet
+    file, the row (1-based, in the file) and the column: rows of one id that are not one run
+    (two demonstrations sharing an id), rows that disagree on task, source or arm, times that
+    are not finite, and missing, infinite, far (beyond ``WORKSPACE_M``) or zero-quaternion poses
+    or joints of the demonstrating arm."""
+    rows = g.index.to_numpy()
+    if rows[-1] - rows[0] + 1 != len(rows):
+        gap = int(np.flatnonzero(np.diff(rows) > 1)[0])
+        raise SchemaError(f"demonstration id {name!r} is used by two runs of rows (rows "
+                          f"{rows[0] + 1}–{rows[gap] + 1} and from {rows[gap + 1] + 1}): "
+                          "demonstration ids must be unique", path=path)
+    for col in ("task", "source", "arm"):
+        values = g[col].astype(str).unique()
+        if len(values) > 1:
+            raise SchemaError(f"demonstration id {name!r}: rows disagree on {col} "
+                              f"({', '.join(map(repr, values[:3]))}): demonstration ids must be "
+                              "unique", path=path)
+    arm = str(g["arm"].iloc[0])
+    columns = ["t_s", *HEAD_COLUMNS, *EE_COLUMNS, *ARM_JOINTS.get(arm, ())]
+    values = g[columns].to_numpy(float)
+    wrong = ~np.isfinite(values)
+    if wrong.any():
+        i, j = np.argwhere(wrong)[0]
+        raise SchemaError(f"demonstration {name!r}, row {rows[i] + 1}, column {columns[j]}: "
+                          f"{values[i, j]} (every sample needs a time, finite head and tool "
+                          f"poses and the {arm} arm's joints)", path=path)
+    for prefix, cols in (("head", HEAD_COLUMNS), ("ee", EE_COLUMNS)):
+        T = g[list(cols)].to_numpy(float)
+        dist = np.hypot(np.hypot(T[:, 0], T[:, 1]), T[:, 2])
+        far = np.flatnonzero(dist > WORKSPACE_M)
+        if far.size:
+            i = int(far[0])
+            raise SchemaError(f"demonstration {name!r}, row {rows[i] + 1}, columns "
+                              f"{prefix}_x…{prefix}_z: {dist[i]:.3g} m from the base, beyond "
+                              f"{WORKSPACE_M:g} m", path=path)
+        zero = np.flatnonzero(np.linalg.norm(T[:, 3:], axis=1) < 1e-6)
+        if zero.size:
+            i = int(zero[0])
+            raise SchemaError(f"demonstration {name!r}, row {rows[i] + 1}, columns "
+                              f"{prefix}_qx…{prefix}_qw: zero quaternion (not a rotation)",
+                              path=path)
