@@ -52,13 +52,23 @@ class HeadSamples:
     counts: dict[str, int] = field(default_factory=dict)
 
 
+#: a rotation matrix of an extrinsics file is orthonormal (RᵀR = I, det R = 1) to within this
+ROTATION_TOL = 1e-6
+
+
 def read_extrinsics(path: str | Path, base_frame: str) -> list[Extrinsic]:
-    """Parse an extrinsics file (see the module docstring)."""
+    """Parse an extrinsics file (see the module docstring). Every problem is one line naming
+    the file and the transform: bad syntax (with its line), a shape that is not a transform or
+    a list of them, a non-orthonormal rotation matrix (tolerance ``ROTATION_TOL``), a zero or
+    non-finite quaternion, a translation beyond ``WORKSPACE_M``."""
+    from headadapt_cli.ranges import WORKSPACE_M
+
     path = Path(path)
     try:
         text = path.read_text()
-    except OSError as err:
-        raise InputError(f"cannot read extrinsics file ({err.strerror})", path=path) from err
+    except (OSError, UnicodeDecodeError) as err:
+        why = err.strerror if isinstance(err, OSError) else "not UTF-8 text"
+        raise InputError(f"cannot read extrinsics file ({why})", path=path) from err
     try:
         if path.suffix.lower() == ".json":
             data = json.loads(text)
@@ -67,29 +77,73 @@ def read_extrinsics(path: str | Path, base_frame: str) -> list[Extrinsic]:
 
             data = YAML(typ="safe").load(text)
     except Exception as err:  # json and ruamel raise several types for bad syntax
-        raise InputError(f"extrinsics file does not parse ({err})", path=path) from err
+        raise InputError(f"extrinsics file does not parse ({_parse_error(err)})",
+                         path=path) from err
     items = data.get("transforms", [data]) if isinstance(data, dict) else None
-    if not items:
-        raise InputError("extrinsics file must hold a transform or 'transforms: [...]'",
+    if not isinstance(items, list) or not items:
+        got = type(items).__name__ if isinstance(data, dict) else type(data).__name__
+        raise InputError("extrinsics file must hold a transform (parent, child, translation, "
+                         f"rotation or matrix) or 'transforms: [...]' a list of them, not {got}",
                          path=path)
     out = []
     for i, item in enumerate(items):
+        where = f"transform {i + 1}"
+        if not isinstance(item, dict):
+            raise InputError(f"{where}: expected a mapping with translation and rotation (or "
+                             f"matrix), not {type(item).__name__}", path=path)
         try:
             if "matrix" in item:
-                pose = matrix_to_pose(np.asarray(item["matrix"], dtype=float).reshape(4, 4))
+                M = np.asarray(item["matrix"], dtype=float).reshape(4, 4)
+                problem = _rigid_matrix_problem(M)
+                if problem is not None:
+                    raise InputError(f"{where}: matrix {problem}", path=path)
+                pose = matrix_to_pose(M)
             else:
                 pose = np.concatenate([np.asarray(item["translation"], dtype=float).reshape(3),
                                        np.asarray(item["rotation"], dtype=float).reshape(4)])
         except (KeyError, TypeError, ValueError) as err:
-            raise InputError(f"transform {i + 1}: needs translation [x,y,z] and rotation "
-                             f"[qx,qy,qz,qw], or a 4x4 matrix ({err})", path=path) from err
-        pose, _ = normalize_poses(pose)
+            raise InputError(f"{where}: needs translation [x,y,z] and rotation "
+                             f"[qx,qy,qz,qw], or a 4x4 matrix ({type(err).__name__}: {err})",
+                             path=path) from err
         if not np.isfinite(pose).all():
-            raise InputError(f"transform {i + 1}: not a valid rigid transform", path=path)
+            raise InputError(f"{where}: values must be finite numbers", path=path)
+        if np.linalg.norm(pose[3:]) < 1e-6:
+            raise InputError(f"{where}: rotation is a zero quaternion", path=path)
+        if np.linalg.norm(pose[:3]) > WORKSPACE_M:
+            raise InputError(f"{where}: translation {pose[:3].tolist()} is beyond "
+                             f"{WORKSPACE_M:g} m (metres expected)", path=path)
+        pose, _ = normalize_poses(pose)
         out.append(Extrinsic(str(item.get("parent", base_frame)).lstrip("/"),
                              str(item.get("child", ANY_FRAME)).lstrip("/"),
                              tuple(float(v) for v in pose)))
     return out
+
+
+def _rigid_matrix_problem(M: NDArray[np.float64]) -> str | None:
+    """Why the 4x4 ``M`` is not a rigid transform, or None."""
+    if not np.isfinite(M).all():
+        return "has values that are not finite"
+    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=ROTATION_TOL):
+        return f"last row is {M[3].tolist()}, expected [0, 0, 0, 1]"
+    R = M[:3, :3]
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    if err > ROTATION_TOL:
+        return (f"rotation is not orthonormal (|RᵀR − I| up to {err:.2g}, tolerance "
+                f"{ROTATION_TOL:g}: sheared or scaled)")
+    if np.linalg.det(R) < 0:
+        return "rotation is a reflection (det R = −1)"
+    return None
+
+
+def _parse_error(err: Exception) -> str:
+    """A syntax error of json or ruamel as one line: where, and what."""
+    if isinstance(err, json.JSONDecodeError):
+        return f"line {err.lineno}, column {err.colno}: {err.msg}"
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or getattr(err, "context", None)
+    if mark is not None and problem:
+        return f"line {mark.line + 1}, column {mark.column + 1}: {problem}"
+    return " ".join(str(err).split())
 
 
 def apply_extrinsics(tf: TfTree, extrinsics: list[Extrinsic]) -> dict[str, Extrinsic]:
