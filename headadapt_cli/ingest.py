@@ -77,10 +77,11 @@ class IngestOptions:
     urdf: str | None = None
 
     def __post_init__(self) -> None:
+        from headadapt_cli.ranges import ALPHA, INGEST_RATE_HZ, POSITIVE, check_fields
+
+        check_fields(self, {"rate_hz": ("--rate", INGEST_RATE_HZ), "alpha": ("--alpha", ALPHA),
+                            "max_gap_s": ("--max-gap", POSITIVE)})
         checks = [
-            (self.rate_hz > 0, "--rate must be positive"),
-            (0 < self.alpha <= 1, "--alpha must be in (0, 1]"),
-            (self.max_gap_s > 0, "--max-gap must be positive"),
             (self.arm in ARM_CHOICES, f"--arm must be one of {', '.join(ARM_CHOICES)}"),
             (self.head_source in HEAD_SOURCES,
              f"--head-source must be one of {', '.join(HEAD_SOURCES)}"),
@@ -123,7 +124,13 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
         if unknown:
             raise UsageError(f"unknown config table(s) {', '.join(sorted(unknown))}; "
                              "expected [ingest] and [topics]", path=path)
-        values.update(data.get("ingest", {}))
+        table = data.get("ingest", {})
+        if not isinstance(table, dict):
+            raise UsageError("ingest must be a table ([ingest])", path=path)
+        _check_config_types(table, path)
+        values.update(table)
+        if not isinstance(data.get("topics", {}), dict):
+            raise UsageError("topics must be a table ([topics])", path=path)
         topics.update({str(k): str(v) for k, v in data.get("topics", {}).items()})
     topics.update(dict(given.pop("topics", None) or ()))
     values.update({k: v for k, v in given.items() if v is not None})
@@ -142,6 +149,27 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
         return IngestOptions(topics=tuple(sorted(topics.items())), **values)
     except TypeError as err:
         raise UsageError(f"bad ingest setting ({err})") from err
+
+
+def _check_config_types(table: dict[str, Any], path: Path) -> None:
+    """Each ``[ingest]`` value of a config file of its field's type: one line naming the file,
+    the key, the value and the type expected (unknown keys are reported by the caller)."""
+    expected = {f.name: str(f.type) for f in dataclasses.fields(IngestOptions)}
+    for key, value in table.items():
+        kind = expected.get(key)
+        if kind is None or key == "topics":
+            continue
+        if kind == "float":
+            ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+        elif kind == "bool":
+            ok, want = isinstance(value, bool), "true or false"
+        elif kind in ("str", "str | None"):
+            ok, want = isinstance(value, str), "a string"
+        else:
+            continue
+        if not ok:
+            raise UsageError(f"[ingest] {key} = {value!r}: expected {want}, not "
+                             f"{type(value).__name__}", path=path)
 
 
 def parse_ranges(text: str) -> list[tuple[float, float]]:
