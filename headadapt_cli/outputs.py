@@ -84,8 +84,28 @@ def write_plots(out: Path, table, kin) -> list[str]:
     return list(figures)
 
 
+def finite_json(obj: object) -> object:
+    """``obj`` with every non-finite float (NaN, ±inf) replaced by ``None``, so that it is valid
+    JSON (which has no NaN); dicts, lists and tuples are walked, numpy scalars made Python."""
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def dumps_json(obj: object, **kwargs: object) -> str:
+    """``json.dumps`` of :func:`finite_json` ``(obj)``: always valid JSON, ``null`` for NaN."""
+    return json.dumps(finite_json(obj), allow_nan=False, **kwargs)
+
+
 def write_json(path: Path, obj: dict) -> None:
-    path.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    """``obj`` as valid JSON (non-finite numbers as ``null``) at ``path``."""
+    path.write_text(dumps_json(obj, indent=2, sort_keys=False) + "\n")
 
 
 def write_run(outdir: str | Path, result, index, kin, summary: dict, force: bool = False,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
@@ -88,7 +86,9 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                truth_topic=truth_topic)
     m = summary["metrics"]
     if as_json:
-        click.echo(json.dumps(summary))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(summary))
         return
     click.echo(f"wrote {output}: {m['duration_adapted_s']:.2f} s adapted "
                f"(demo {m['duration_demo_s']:.2f} s), task-point error "

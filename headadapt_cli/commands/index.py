@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import force_option, json_option
@@ -30,7 +28,9 @@ def command(demosets, output, beta, knn_k, force, as_json):
 
     info = build_index_file(demosets, output, beta, knn_k, force)
     if as_json:
-        click.echo(json.dumps(info))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(info))
     else:
         click.echo(f"wrote {output}: {len(info['demonstrations'])} demonstration(s), "
                    f"{info['arm']} arm, {info['phase_points']} phase points")

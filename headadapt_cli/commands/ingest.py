@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled, urdf_option
@@ -100,7 +98,9 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
         result = ingest(logs, output, options, head_tracks=head_tracks, jobs=jobs, force=force)
     summary = result.summary()
     if as_json:
-        click.echo(json.dumps(summary, indent=1))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(summary, indent=1))
         return
     for r in result.reports:
         head = r.head_topic or r.head_source

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option
@@ -69,7 +67,9 @@ def command(ctx, runs, output, fail_on, keep_out, force, as_json):
         result = write_report(runs, output, fail_on=fail_on, force=force,
                               keep_out_radius_m=keep_out, progress=progress)
     if as_json:
-        click.echo(json.dumps(result.to_json()))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(result.to_json()))
     else:
         n_checks = len(result.checks)
         missing = sum(len(m) for m in result.missing.values())

@@ -8,7 +8,6 @@ names checked before anything is written; a failing check does not stop the repo
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -138,7 +137,9 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
             outdir=outdir, labels=tuple(r.label for r in runs),
             paths=tuple(str(r.path) for r in runs), metrics=metrics,
             missing={r.label: r.missing for r in runs}, figures=figure_files, checks=results)
-        (tmp / "metrics.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        from headadapt_cli.outputs import write_json
+
+        write_json(tmp / "metrics.json", result.to_json())
         (tmp / "index.html").write_text(
             build_page(runs, metrics, names, results, page_figures, FIGURES, compare,
                        __version__, specs), encoding="utf-8")
