@@ -26,7 +26,14 @@ from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.metrics import RunSamples
 from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
-from headadapt_cli.ranges import ALPHA, CONTROL_RATE_HZ, OUTPUT_RATE_HZ, POSITIVE, Range, check_fields
+from headadapt_cli.ranges import (
+    ALPHA,
+    CONTROL_RATE_HZ,
+    OUTPUT_RATE_HZ,
+    POSITIVE,
+    Range,
+    check_fields,
+)
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.timing import TimedTrajectory, time_parameterize
 from headadapt_cli.transfer import adapt_waypoint
@@ -242,6 +249,7 @@ class _StepState:
     current: int | None
     prev_target: np.ndarray
     q: np.ndarray
+    far: bool = False   # the previous target was far out of reach: do not densify toward this
 
 
 def _attempt(ctx: _StepContext, st: _StepState, lam: float, wp: Waypoint | None = None,
@@ -255,7 +263,8 @@ def _attempt(ctx: _StepContext, st: _StepState, lam: float, wp: Waypoint | None 
         s_try = min(1.0, st.s + lam * ctx.ds)
     if wp is None:
         wp = waypoint_at(ctx.index, s_try, st.T_base_head, p, st.current)
-    chain = _densify(st.prev_target, wp.T_base_ee_target, p.densify_step_m, p.densify_step_rad)
+    chain = (wp.T_base_ee_target[None] if st.far else
+             _densify(st.prev_target, wp.T_base_ee_target, p.densify_step_m, p.densify_step_rad))
     qs, results, qc = [], [], st.q
     for T in chain:
         r = ctx.kin.solve(T, qc, wp.q_posture_rad, **ctx.ik_options)
@@ -361,7 +370,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         h = heads[n]
         flags = FLAG_HEAD_STALE if ages[n] > settings.max_gap_s else 0
 
-        state = _StepState(s=s, T_base_head=h, current=current, prev_target=prev_target, q=q)
+        state = _StepState(s=s, T_base_head=h, current=current, prev_target=prev_target, q=q,
+                           far=far_since is not None)
 
         def attempt(lam: float, wp: Waypoint | None = None, s_try: float | None = None,
                     state: _StepState = state):

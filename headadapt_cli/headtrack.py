@@ -34,11 +34,13 @@ NS_TIME_MIN = 1e15
 
 # --- value checks (before any cleaning) --------------------------------------------------------
 
-def validate_track_values(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "") -> None:
+def validate_track_values(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "", *,
+                          time_unit: bool = True) -> None:
     """Refuse values no cleaning can make sense of, naming the row (1-based), column and value:
     infinite times, positions or quaternions; a head farther than ``WORKSPACE_M`` from the base;
-    times in nanoseconds or milliseconds (by the magnitude of their median step). NaN stays a
-    missing sample."""
+    times in nanoseconds or milliseconds (by the magnitude of their median step; not checked
+    when ``time_unit`` is off, for times converted from a log's stamps). NaN stays a missing
+    sample."""
     t = np.asarray(t_s, dtype=float)
     T = np.asarray(T_base_head, dtype=float)
     if T.ndim != 2 or T.shape != (len(t), 7):
@@ -61,9 +63,9 @@ def validate_track_values(t_s: np.ndarray, T_base_head: np.ndarray, source: str 
         i = int(far[0])
         x, y, z = T[i, :3]
         raise InputError(f"row {i + 1}: head position ({x:.6g}, {y:.6g}, {z:.6g}) m is "
-                         f"{dist[i]:.3g} m from the base, beyond {WORKSPACE_M:g} m (positions "
+                         f"{dist[i]:.6g} m from the base, beyond {WORKSPACE_M:g} m (positions "
                          "must be in metres, in the robot base frame)", path=source)
-    unit = time_unit_problem(t)
+    unit = time_unit_problem(t) if time_unit else None
     if unit is not None:
         raise InputError(unit, path=source)
 
@@ -150,7 +152,9 @@ def read_head_track(path: str | Path, **log_options: object) -> HeadTrack:
     from headadapt_cli import ingest  # a robot log
 
     options = {k: v for k, v in log_options.items() if v is not None}
-    return ingest.head_track_from_log(path, **options)
+    track = ingest.head_track_from_log(path, **options)
+    validate_track_values(track.t_s, track.T_base_head, track.source, time_unit=False)
+    return track
 
 
 def _read_table(path: Path, kind: str) -> HeadTrack:

@@ -159,7 +159,7 @@ def _track_lines(n=40, rate_hz=20.0, scale=1.0, x=0.6):
     (lambda r: r[:2] + ["0.10,1e300,0.1,0.3,0,0,0,1"] + r[3:],
      "row 3: head position (1e+300, 0.1, 0.3) m is 1e+300 m from the base, beyond 100 m"),
     (lambda r: [x.replace(",0.6,", ",10000,") for x in r],
-     "row 1: head position (10000, 0.1, 0.3) m is 1e+04 m from the base"),
+     "row 1: head position (10000, 0.1, 0.3) m is 10000 m from the base"),
     (lambda r: r[:2] + ["0.10,0.6,inf,0.3,0,0,0,1"] + r[3:],
      "row 3, column y: inf is not a finite number"),
     (lambda r: r[:2] + ["0.10,0.6,0.1,0.3,0,-inf,0,1"] + r[3:],
