@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option
@@ -57,7 +55,9 @@ def command(ctx, log, output, model_path, depth_topic, info_topic, intrinsics, b
                                   step=step, refine=not no_refine, salvage=salvage,
                                   force=force, progress=bar)
     if as_json:
-        click.echo(json.dumps(info))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(info))
         return
     click.echo(f"wrote {', '.join(info['outputs'])}: head found in {info['found']} of "
                f"{info['frames']} depth frame(s) of {info['depth_topic']}")

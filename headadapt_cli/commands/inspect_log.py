@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from datetime import UTC, datetime
 
 import click
@@ -75,6 +74,8 @@ def command(logs: tuple[str, ...], salvage: bool, as_json: bool) -> None:
 
     summaries = [inspect_log(p, salvage=salvage) for p in logs]
     if as_json:
-        click.echo(json.dumps([s.to_dict() for s in summaries], indent=1))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json([s.to_dict() for s in summaries], indent=1))
         return
     click.echo("\n\n".join(format_summary(s) for s in summaries))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled
@@ -78,6 +76,8 @@ def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_i
                         progress=(lambda f: click.echo(f"  writing {f}", err=True)) if show
                         else None)
     if as_json:
-        click.echo(json.dumps(manifest))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(manifest))
     else:
         click.echo(f"wrote {output}: {len(manifest['files'])} log(s) of task {task}")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled
@@ -65,7 +63,9 @@ def command(ctx, output, n_frames, n_subjects, seed, trees, max_depth, n_feature
                             command=command_line, progress=bar)
     bar.close()
     if as_json:
-        click.echo(json.dumps(info))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(info))
     else:
         f = info["validation"]["figures"]
         click.echo(f"wrote {output} ({info['size_mb']:.1f} MB, {info['n_nodes']} nodes); "
