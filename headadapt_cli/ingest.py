@@ -114,6 +114,7 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
     overridden by the ``given`` values that are not ``None``."""
     values: dict[str, Any] = {}
     topics: dict[str, str] = {}
+    path = None
     if config is not None:
         path = Path(config)
         try:
@@ -148,7 +149,15 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
     try:
         return IngestOptions(topics=tuple(sorted(topics.items())), **values)
     except TypeError as err:
-        raise UsageError(f"bad ingest setting ({err})") from err
+        raise UsageError(f"bad ingest setting ({err})", path=path) from err
+    except UsageError as err:
+        field = getattr(err, "field", None)
+        if path is not None and field is not None and given.get(field) is None \
+                and field in (data.get("ingest") or {}):
+            # the value came from the config file, not from the command line: say so
+            raise UsageError(f"[ingest] {field} = {err.value!r}: {err.problem}",
+                             path=path) from None
+        raise
 
 
 def _check_config_types(table: dict[str, Any], path: Path) -> None:

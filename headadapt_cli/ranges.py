@@ -94,7 +94,9 @@ def check_fields(obj: object, table: dict[str, tuple[str, Range]]) -> None:
         value = getattr(obj, name)
         problem = accepted.problem(value)
         if problem is not None:
-            raise UsageError(f"{option} {fmt_value(value)}: {problem}")
+            err = UsageError(f"{option} {fmt_value(value)}: {problem}")
+            err.field, err.value, err.problem = name, value, problem  # for callers to rephrase
+            raise err
 
 
 def check_point(option: str, value: object, limit_m: float = WORKSPACE_M) -> None:

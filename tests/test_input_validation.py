@@ -439,3 +439,15 @@ def test_one_id_in_two_demonstration_sets_is_refused(files, tmp_path, capsys):
                        tmp_path / "x.index")
     assert code == 1 and "demonstration id 'demo0' is given twice" in one_line_error(err)
     assert_nothing_written(tmp_path, "x.index")
+
+
+def test_out_of_range_value_from_the_config_names_the_file_and_key(tmp_path):
+    f = tmp_path / "ingest.toml"
+    f.write_text("[ingest]\nrate_hz = 0.001\n")
+    with pytest.raises(UsageError) as err:
+        load_options(f)
+    assert str(err.value) == f"{f}: [ingest] rate_hz = 0.001: must be in [1, 1000] Hz"
+    with pytest.raises(UsageError) as err:   # the command line wins, and is named
+        load_options(f, rate_hz=5000.0)
+    assert str(err.value) == "--rate 5000: must be in [1, 1000] Hz"
+    assert load_options(f, rate_hz=50.0).rate_hz == 50.0
