@@ -451,3 +451,9 @@ def test_out_of_range_value_from_the_config_names_the_file_and_key(tmp_path):
         load_options(f, rate_hz=5000.0)
     assert str(err.value) == "--rate 5000: must be in [1, 1000] Hz"
     assert load_options(f, rate_hz=50.0).rate_hz == 50.0
+
+
+def test_options_are_checked_before_the_inputs_are_read(tmp_path, capsys):
+    code, _, err = run(capsys, "adapt", tmp_path / "missing.index", tmp_path / "missing.csv",
+                       "-o", tmp_path / "out", "--alpha", "5")
+    assert code == 2 and "--alpha 5: must be in (0, 1]" in one_line_error(err)

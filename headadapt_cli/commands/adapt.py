@@ -77,6 +77,7 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                  "accel_limit_rad_s2": accel_limit, "speed_fraction": speed_fraction}
     settings = {"alpha": alpha, "max_gap_s": max_gap, "output_rate_hz": rate,
                 "control_rate_hz": control_rate}
+    _check_options(task, overrides, settings)
     with PhaseProgress(ctx, "adapting", enabled=not as_json) as progress:
         summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
                                settings_overrides=settings, urdf=urdf, force=force,
@@ -95,6 +96,16 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
                f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
+
+
+def _check_options(task: str | None, overrides: dict, settings: dict) -> None:
+    """Every option in its range before any file is read (UsageError, exit 2); the same checks
+    run again once the index's β and k are known."""
+    from headadapt_cli.adapt import AdaptSettings
+    from headadapt_cli.tasks import task_params
+
+    params = task_params(task or "generic").replace(**overrides)
+    AdaptSettings(params=params, **{k: v for k, v in settings.items() if v is not None})
 
 
 def _fmt(x) -> str:
