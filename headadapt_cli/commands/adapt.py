@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
@@ -88,6 +86,7 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                  "accel_limit_rad_s2": accel_limit, "speed_fraction": speed_fraction}
     settings = {"alpha": alpha, "max_gap_s": max_gap, "output_rate_hz": rate,
                 "control_rate_hz": control_rate}
+    _check_options(task, overrides, settings)
     with PhaseProgress(ctx, "adapting", enabled=not as_json) as progress:
         summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
                                settings_overrides=settings, urdf=urdf, force=force,
@@ -98,13 +97,25 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                truth_time_offset_s=truth_time_offset_s)
     m = summary["metrics"]
     if as_json:
-        click.echo(json.dumps(summary))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json(summary))
         return
     click.echo(f"wrote {output}: {m['duration_adapted_s']:.2f} s adapted "
                f"(demo {m['duration_demo_s']:.2f} s), task-point error "
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
                f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
+
+
+def _check_options(task: str | None, overrides: dict, settings: dict) -> None:
+    """Every option in its range before any file is read (UsageError, exit 2); the same checks
+    run again once the index's β and k are known."""
+    from headadapt_cli.adapt import AdaptSettings
+    from headadapt_cli.tasks import task_params
+
+    params = task_params(task or "generic").replace(**overrides)
+    AdaptSettings(params=params, **{k: v for k, v in settings.items() if v is not None})
 
 
 def _fmt(x) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from datetime import UTC, datetime
 
 import click
@@ -82,6 +81,8 @@ def command(logs: tuple[str, ...], salvage: bool, max_message_mb: float, as_json
 
     summaries = [inspect_log(p, salvage=salvage, max_message_mb=max_message_mb) for p in logs]
     if as_json:
-        click.echo(json.dumps([s.to_dict() for s in summaries], indent=1))
+        from headadapt_cli.outputs import dumps_json
+
+        click.echo(dumps_json([s.to_dict() for s in summaries], indent=1))
         return
     click.echo("\n\n".join(format_summary(s) for s in summaries))
