@@ -90,7 +90,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     )
     from headadapt_cli.geometry import resample_poses
     from headadapt_cli.kinematics import camera_frame
-    from headadapt_cli.taskmetrics import CAMERA_TASKS, task_metrics, task_samples
+    from headadapt_cli.taskmetrics import task_metrics, task_samples
+    from headadapt_cli.tasks import TASKS
 
     p = settings.params
     knot = timed.knot
@@ -139,10 +140,12 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
         T_head_task = resample_poses(truth.t_s[ok], truth.T_base_head[ok], samples.t_track_s)
     else:
         T_head_task = T_base_head
+    spec = TASKS.get(p.name)
+    metric = spec.metric if spec is not None else None
     T_base_cam = (kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
-                  if p.name in CAMERA_TASKS else None)
+                  if metric is not None and metric.needs_hand_camera else None)
     hold = samples.in_hold
-    samples = task_samples(p.name, T_head_task, T_base_ee_achieved, T_base_cam, p)
+    samples = task_samples(metric, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))
     if tm is not None:

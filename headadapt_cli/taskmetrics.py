@@ -34,6 +34,52 @@ HAND_CAMERA = CameraModel(640, 400, 405.0, 405.0, 320.0, 200.0)
 
 
 PASS_FRACTION = 0.95
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of a task metric: ``key`` (its name in summary.json), ``unit``, the report's
+    ``label`` and axis label ``short``, and its target as numbers: met where ``lo <= value <=
+    hi``. ``in_summary`` false: a figure the report plots but the summary does not judge."""
+
+    key: str
+    unit: str
+    label: str
+    short: str
+    lo: float = -np.inf
+    hi: float = np.inf
+    in_summary: bool = True
+
+    @property
+    def target_text(self) -> str:
+        """The target as summary.json states it: ``'0.35 ± 0.05'`` or ``'<= 5'``."""
+        if np.isfinite(self.lo) and np.isfinite(self.hi):
+            return f"{(self.lo + self.hi) / 2:g} ± {(self.hi - self.lo) / 2:g}"
+        if np.isfinite(self.hi):
+            return f"<= {self.hi:g}"
+        return f">= {self.lo:g}" if np.isfinite(self.lo) else ""
+
+    @property
+    def band(self) -> tuple[float, float] | None:
+        """The target band the report shades (a one-sided target starts at 0)."""
+        if not (np.isfinite(self.lo) or np.isfinite(self.hi)):
+            return None
+        return (float(self.lo) if np.isfinite(self.lo) else 0.0, float(self.hi))
+
+    def meets(self, values: np.ndarray) -> np.ndarray:
+        return (values >= self.lo) & (values <= self.hi)
+
+
+@dataclass(frozen=True)
+class TaskMetric:
+    """How a task is judged: its figures, and ``values(T_base_head, T_base_ee, T_base_cam,
+    params)`` giving each figure per sample (poses (M, 7) in ``base``; ``params`` a TaskParams
+    for the task points). ``needs_hand_camera``: the values use the wrist camera's poses."""
+
+    figures: tuple[Figure, ...]
+    values: Callable[..., dict[str, np.ndarray]]
+    needs_hand_camera: bool = False
 
 
 @dataclass(frozen=True)
@@ -60,47 +106,72 @@ def face_in_image(T_base_head: np.ndarray, T_base_cam: np.ndarray,
     return u, v, z
 
 
-def video_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
+def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle [deg] between the rows of ``a`` and ``b`` (N, 3)."""
+    cos = np.einsum("ij,ij->i", a, b) / np.maximum(
+        np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _video_values(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, np.ndarray]:
     u, v, z = face_in_image(T_base_head, T_base_cam, params.task_point_head)
     cam = HAND_CAMERA
     offset_px = np.where(z > 0, np.hypot(u - cam.cx, v - cam.cy), np.inf)
-    pct = 100.0 * offset_px / cam.width
-    ok = pct <= 5.0
-    return {"face_offset_pct_width": TaskSample(pct, ok, "% of width", "<= 5"),
-            "face_offset_px": TaskSample(offset_px, ok, "px", f"<= {0.05 * cam.width:g}")}
+    return {"face_offset_pct_width": 100.0 * offset_px / cam.width, "face_offset_px": offset_px}
 
 
-def book_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
+def _book_values(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, np.ndarray]:
     eyes = transform_point(T_base_head, params.task_point_head)
     centre = transform_point(T_base_ee, params.task_point_ee)
-    dist = np.linalg.norm(centre - eyes, axis=1)
-    normal = quat_rotate(T_base_ee[:, 3:], np.array([0.0, 0.0, 1.0]))
+    normal = quat_rotate(T_base_ee[:, 3:], _Z)
     gaze = quat_rotate(T_base_head[:, 3:], np.array([1.0, 0.0, 0.0]))
     angle = np.degrees(np.arccos(np.clip(np.sum(-normal * gaze, axis=1), -1.0, 1.0)))
-    return {"eyes_to_book_m": TaskSample(dist, np.abs(dist - 0.35) <= 0.05, "m", "0.35 ± 0.05"),
-            "book_gaze_angle_deg": TaskSample(angle, angle <= 10.0, "deg", "<= 10")}
+    return {"eyes_to_book_m": np.linalg.norm(centre - eyes, axis=1),
+            "book_gaze_angle_deg": angle}
 
 
-def bottle_samples(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, TaskSample]:
+def _bottle_values(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, np.ndarray]:
     mouth = transform_point(T_base_head, params.task_point_head)
     tip = transform_point(T_base_ee, params.task_point_ee)
-    dist = np.linalg.norm(tip - mouth, axis=1)
-    return {"bottle_to_mouth_m": TaskSample(dist, dist <= 0.02, "m", "<= 0.02")}
+    return {"bottle_to_mouth_m": np.linalg.norm(tip - mouth, axis=1),
+            "bottle_axis_to_mouth_deg": angle_deg(quat_rotate(T_base_ee[:, 3:], _Z),
+                                                  mouth - tip)}
 
 
-#: tasks whose figures need the wrist camera's poses (the others get ``None``)
-CAMERA_TASKS = frozenset({"video"})
+#: the video task: the face within 5 % of the image width of the wrist camera's centre
+VIDEO = TaskMetric((
+    Figure("face_offset_pct_width", "% of width", "face-centre offset from the image centre",
+           "offset", hi=5.0),
+    Figure("face_offset_px", "px", "face-centre offset from the image centre", "offset",
+           hi=0.05 * HAND_CAMERA.width),
+), _video_values, needs_hand_camera=True)
+#: the book task: the book centre 0.35 ± 0.05 m from the eyes, its normal within 10° of the gaze
+BOOK = TaskMetric((
+    Figure("eyes_to_book_m", "m", "distance from the eyes to the book centre", "distance",
+           lo=0.30, hi=0.40),
+    Figure("book_gaze_angle_deg", "deg", "angle between the book normal and the reversed gaze",
+           "angle", hi=10.0),
+), _book_values)
+#: the bottle task: its mouth within 2 cm of the person's mouth
+BOTTLE = TaskMetric((
+    Figure("bottle_to_mouth_m", "m", "distance from the bottle's mouth to the person's mouth",
+           "distance", hi=0.02),
+    Figure("bottle_axis_to_mouth_deg", "deg",
+           "angle between the bottle axis (tool z) and the line to the mouth", "angle",
+           in_summary=False),
+), _bottle_values)
 
-#: task -> its figures per sample (head, tool and wrist-camera poses (M, 7) in ``base``)
-TASK_SAMPLES: dict[str, Callable[..., dict[str, TaskSample]]] = {
-    "video": video_samples, "book": book_samples, "bottle": bottle_samples}
 
-
-def task_samples(task: str, T_base_head: np.ndarray, T_base_ee: np.ndarray,
-                 T_base_cam: np.ndarray | None, params) -> dict[str, TaskSample] | None:
-    """The figures of ``task`` at every sample (None for a task without its own metrics)."""
-    fn = TASK_SAMPLES.get(task)
-    return None if fn is None else fn(T_base_head, T_base_ee, T_base_cam, params)
+def task_samples(metric: TaskMetric | None, T_base_head: np.ndarray, T_base_ee: np.ndarray,
+                 T_base_cam: np.ndarray | None, params, *,
+                 summary_only: bool = True) -> dict[str, TaskSample] | None:
+    """The figures of ``metric`` at every sample (None for a task without its own metric);
+    ``summary_only`` false adds the figures only the report plots."""
+    if metric is None:
+        return None
+    values = metric.values(T_base_head, T_base_ee, T_base_cam, params)
+    return {f.key: TaskSample(values[f.key], f.meets(values[f.key]), f.unit, f.target_text)
+            for f in metric.figures if f.in_summary or not summary_only}
 
 
 def _summary(s: TaskSample) -> dict:

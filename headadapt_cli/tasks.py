@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from headadapt_cli import taskmetrics
 from headadapt_cli.errors import UsageError
 from headadapt_cli.ranges import (
     ANY_FINITE,
@@ -28,6 +29,7 @@ from headadapt_cli.ranges import (
     check_fields,
     check_point,
 )
+from headadapt_cli.taskmetrics import TaskMetric
 
 #: field of :class:`TaskParams` -> (command-line option, accepted range)
 PARAM_RANGES: dict[str, tuple[str, Range]] = {
@@ -86,29 +88,63 @@ class TaskParams:
         return np.asarray(self.task_point_head_m, dtype=float)
 
 
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task, defined once: its adaptation parameters (task points, TF, β, k: ``params``, the
+    defaults every option overrides), how it is judged (``metric``: figures with numeric
+    targets, whether they need the hand camera; ``None``: no task metric) and, for the
+    simulator, how far the tool's task point is from the head's along the gaze when the task
+    is done (``sim_distance_m``; ``None``: not simulated). Adapt, metrics, report and simulator
+    all derive from it: a new task is one entry of :data:`TASKS`."""
+
+    params: TaskParams
+    metric: TaskMetric | None = None
+    sim_distance_m: float | None = None
+
+    @property
+    def name(self) -> str:
+        return self.params.name
+
+    @property
+    def needs_hand_camera(self) -> bool:
+        return self.metric is not None and self.metric.needs_hand_camera
+
+
 #: The paper's three tasks. Task points: book centre 10 cm along the gripper's z and the eyes'
 #: centre; Baxter's hand camera (``<side>_hand_camera_link`` in the gripper frame) and the face
 #: centre; the bottle's mouth 15 cm along z and the mouth.
-PRESETS: dict[str, TaskParams] = {
-    "book": TaskParams(
+TASKS: dict[str, TaskSpec] = {spec.name: spec for spec in (
+    TaskSpec(TaskParams(
         name="book", tf_midpoint_m=0.50, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0, 0.0, 0.10), task_point_head_m=(0.085, 0.0, 0.03),
         description="hold a book open at reading distance, facing the eyes"),
-    "video": TaskParams(
+        taskmetrics.BOOK, sim_distance_m=0.35),
+    TaskSpec(TaskParams(
         name="video", tf_midpoint_m=0.65, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0383, 0.012, -0.1423), task_point_head_m=(0.09, 0.0, 0.0),
         description="keep the wrist camera pointed at the face"),
-    "bottle": TaskParams(
+        taskmetrics.VIDEO, sim_distance_m=0.50),
+    TaskSpec(TaskParams(
         name="bottle", tf_midpoint_m=0.165, tf_slope_per_m=40.0,
         task_point_ee_m=(0.0, 0.0, 0.15), task_point_head_m=(0.09, 0.0, -0.05),
         description="bring the bottle's mouth close to the person's mouth"),
-    "generic": TaskParams(name="generic", description="head-centre distance, d̂ = 0.6 m"),
-}
+        taskmetrics.BOTTLE, sim_distance_m=0.010),
+    TaskSpec(TaskParams(name="generic", description="head-centre distance, d̂ = 0.6 m")),
+)}
+#: task -> its default parameters
+PRESETS: dict[str, TaskParams] = {name: spec.params for name, spec in TASKS.items()}
+#: the tasks the simulator can teach
+SIM_TASKS: tuple[str, ...] = tuple(n for n, s in TASKS.items() if s.sim_distance_m is not None)
+
+
+def task_spec(name: str) -> TaskSpec:
+    """The task called ``name``."""
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise UsageError(f"unknown task {name!r}; presets: {', '.join(TASKS)}") from None
 
 
 def task_params(name: str) -> TaskParams:
-    """The preset called ``name``."""
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise UsageError(f"unknown task {name!r}; presets: {', '.join(PRESETS)}") from None
+    """The default parameters of the task called ``name``."""
+    return task_spec(name).params

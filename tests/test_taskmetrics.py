@@ -5,7 +5,7 @@ from scipy.spatial.transform import Rotation
 
 from headadapt_cli.geometry import pose_mul
 from headadapt_cli.taskmetrics import HAND_CAMERA, task_metrics, task_samples
-from headadapt_cli.tasks import task_params
+from headadapt_cli.tasks import TASKS, task_params
 
 HEAD = np.array([[1.0, 0.3, 0.4, *Rotation.from_euler("z", 180, degrees=True).as_quat()]])
 
@@ -26,7 +26,7 @@ def tool_facing_head(params, distance, tilt_deg=0.0, lateral=0.0):
 def run(task, tool):
     p = task_params(task)
     cam = pose_mul(tool, np.array([*p.task_point_ee_m, 0, 0, 0, 1.0]))
-    samples = task_samples(task, HEAD, tool, cam, p)
+    samples = task_samples(TASKS[task].metric, HEAD, tool, cam, p)
     return task_metrics(task, samples, np.array([True]), truth=True)
 
 
@@ -54,3 +54,14 @@ def test_bottle_distance():
     p = task_params("bottle")
     assert run("bottle", tool_facing_head(p, 0.015))["pass"]
     assert not run("bottle", tool_facing_head(p, 0.03))["pass"]
+
+
+def test_targets_are_numbers_once_and_read_as_before():
+    """Each figure's target is one pair of numbers; the summary's text derives from it."""
+    texts = {f.key: f.target_text for spec in TASKS.values() if spec.metric
+             for f in spec.metric.figures if f.in_summary}
+    assert texts == {"face_offset_pct_width": "<= 5", "face_offset_px": "<= 32",
+                     "eyes_to_book_m": "0.35 ± 0.05", "book_gaze_angle_deg": "<= 10",
+                     "bottle_to_mouth_m": "<= 0.02"}
+    assert [n for n, s in TASKS.items() if s.needs_hand_camera] == ["video"]
+    assert TASKS["generic"].metric is None and TASKS["generic"].sim_distance_m is None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled
+from headadapt_cli.tasks import SIM_TASKS
 
 
 def _resolution(ctx, param, value: str):
@@ -18,7 +19,7 @@ def _resolution(ctx, param, value: str):
 
 
 @click.command("simulate")
-@click.argument("task", type=click.Choice(["book", "video", "bottle"]))
+@click.argument("task", type=click.Choice(SIM_TASKS))
 @click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
               help="Output directory (demos/, tracks/, manifest.json).")
 @click.option("--demos", default=3, show_default=True, help="Demonstrations to record.")

@@ -258,7 +258,7 @@ def fig_task(run, opt: FigureOptions):
 
     series = task_series(run)
     head, head_kind = task_head(run)
-    img = face_in_image(run, head) if run.task == "video" else None
+    img = face_in_image(run, head)
     hold = task_hold(run.table)
     fig = new_figure(12, 2.6 * len(series) + 0.8 + (4.5 if img is not None else 0))
     if img is not None:

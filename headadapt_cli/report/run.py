@@ -229,7 +229,7 @@ def _load_kinematics(summary: dict, run_dir: Path, arm: str, table, missing: lis
     limits = JointLimits(tuple(kin.joint_names), np.array(kin.lower_rad),
                          np.array(kin.upper_rad), np.array(kin.velocity_limit_rad_s))
     T_base_cam = None
-    if summary.get("settings", {}).get("task") == "video":
+    if _needs_hand_camera(summary.get("settings", {}).get("task")):
         try:
             q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
             T_base_cam = kin.fk_batch(q, frame=camera_frame(arm))
@@ -269,3 +269,11 @@ def run_labels(paths: list[Path]) -> list[str]:
         seen[n] = seen.get(n, 0) + 1
         out.append(n if names.count(n) == 1 else f"{n}#{seen[n]}")
     return out
+
+
+def _needs_hand_camera(task: str | None) -> bool:
+    """Whether the task's figures need the wrist camera's poses (its TaskSpec says)."""
+    from headadapt_cli.tasks import TASKS
+
+    spec = TASKS.get(task or "")
+    return spec is not None and spec.needs_hand_camera

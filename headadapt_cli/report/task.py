@@ -1,17 +1,11 @@
 """The task metric through the run: what the task figure of the report plots.
 
-Per task, with the definitions of :mod:`headadapt_cli.taskmetrics` (whose summary over the
-hold — :func:`task_hold` — is in summary.json), here sample by sample:
-
-* ``video``: the face centre (``task_point_head_m``) in the wrist-camera image
-  (``<side>_hand_camera_link``, :data:`~headadapt_cli.taskmetrics.HAND_CAMERA`) and its offset
-  from the image centre [% of width, px]; target ≤ 5 % of the width.
-* ``book``: distance from the eyes to the book centre [m] (target 0.35 ± 0.05 m) and the angle
-  between the book's normal (tool z) and the reversed gaze axis (−x of the head) [deg] (≤ 10°).
-* ``bottle``: distance from the bottle's mouth to the person's mouth [m] (≤ 0.02 m), and the
-  angle between the tool's z axis and the line to the mouth [deg].
-* any other task: distance between the tool's and the head's task points [cm] and the angle
-  between the tool's z axis and the line joining them [deg].
+Per task, the figures its :class:`~headadapt_cli.tasks.TaskSpec` defines (the definitions the
+summary's ``task_metrics`` over the hold — :func:`task_hold` — come from, with their numeric
+targets shaded), here sample by sample; for a task that needs the hand camera also the face
+centre's path in the wrist-camera image. A task without its own metric shows the distance
+between the tool's and the head's task points [cm] and the angle between the tool's z axis and
+the line joining them [deg].
 
 The head is the ground truth when the run had one (``inputs.truth``), else the head the run
 used. **Hook**: every ``trajectory.parquet`` column named ``task_<name>_<unit>`` (e.g.
@@ -26,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from headadapt_cli.geometry import quat_rotate, transform_point
+from headadapt_cli.taskmetrics import angle_deg
 
 TASK_COLUMN_PREFIX = "task_"
 _UNITS = {"m": "m", "mm": "mm", "cm": "cm", "deg": "deg", "px": "px", "pct": "%", "s": "s"}
@@ -68,12 +63,6 @@ class ImagePath:
 
 def _poses(table, prefix: str) -> np.ndarray:
     return table[[f"{prefix}_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    cos = np.einsum("ij,ij->i", a, b) / np.maximum(
-        np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12)
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def task_hold(table) -> np.ndarray:
@@ -138,7 +127,7 @@ def geometric_series(table, task_point_ee_m, task_point_head_m,
     return [TaskSeries("distance from the tool's task point to the head's", "cm", t,
                        np.linalg.norm(line, axis=1) * 100.0, "geometry", "distance"),
             TaskSeries("angle between the tool's z axis and the line to the head's task point",
-                       "deg", t, _angle_deg(z_tool, line), "geometry", "angle")]
+                       "deg", t, angle_deg(z_tool, line), "geometry", "angle")]
 
 
 def _task_params(run):
@@ -154,62 +143,42 @@ def _task_params(run):
 
 
 def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
-    """The face centre projected into the wrist camera (``video``), or None without FK."""
+    """The face centre projected into the wrist camera (tasks that need the hand camera), or
+    None for the others and without FK."""
     from headadapt_cli import taskmetrics
+    from headadapt_cli.tasks import TASKS
 
-    if run.T_base_cam is None:
+    spec = TASKS.get(run.task)
+    if run.T_base_cam is None or spec is None or not spec.needs_hand_camera:
         return None
     cam = taskmetrics.HAND_CAMERA
     u, v, _ = taskmetrics.face_in_image(T_base_head, run.T_base_cam,
                                         _task_params(run).task_point_head)
+    radius_px = next(f.hi for f in spec.metric.figures if f.unit == "px")
     return ImagePath(run.table["t_s"].to_numpy(), u, v, cam.width, cam.height, cam.cx, cam.cy,
-                     0.05 * cam.width)
-
-
-#: per figure of :mod:`headadapt_cli.taskmetrics`: label, axis label, target band
-_FIGURES = {
-    "face_offset_pct_width": ("face-centre offset from the image centre", "offset", (0.0, 5.0)),
-    "face_offset_px": ("face-centre offset from the image centre", "offset", None),
-    "eyes_to_book_m": ("distance from the eyes to the book centre", "distance", (0.30, 0.40)),
-    "book_gaze_angle_deg": ("angle between the book normal and the reversed gaze", "angle",
-                            (0.0, 10.0)),
-    "bottle_to_mouth_m": ("distance from the bottle's mouth to the person's mouth", "distance",
-                          (0.0, 0.02)),
-}
+                     radius_px)
 
 
 def engine_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
-    """The task's figures per sample, computed by :func:`headadapt_cli.taskmetrics.task_samples`
-    (the definitions the summary's ``task_metrics`` come from)."""
-    from headadapt_cli.taskmetrics import HAND_CAMERA, task_samples
+    """The task's figures per sample, as its TaskSpec defines them (the definitions the
+    summary's ``task_metrics`` come from, and the figures only the report plots)."""
+    from headadapt_cli.taskmetrics import task_samples
+    from headadapt_cli.tasks import TASKS
 
-    if run.task == "video" and run.T_base_cam is None:
+    spec = TASKS.get(run.task)
+    if spec is None or spec.metric is None or (spec.needs_hand_camera and run.T_base_cam is None):
         return []
-    cam = run.T_base_cam if run.T_base_cam is not None else _poses(run.table, "ee")
-    samples = task_samples(run.task, T_base_head, _poses(run.table, "ee"), cam,
-                           _task_params(run))
-    if samples is None:
-        return []
+    ee = _poses(run.table, "ee")
+    samples = task_samples(spec.metric, T_base_head, ee, run.T_base_cam, _task_params(run),
+                           summary_only=False)
     t = run.table["t_s"].to_numpy()
     out = []
-    for key, s in samples.items():
-        label, short, target = _FIGURES.get(key, (key.replace("_", " "), "", None))
-        if key == "face_offset_px":
-            target = (0.0, 0.05 * HAND_CAMERA.width)
+    for f in spec.metric.figures:
+        s = samples[f.key]
         values = np.where(np.isfinite(s.values), s.values, np.nan)  # behind the camera: a gap
-        out.append(TaskSeries(label, s.unit, t, values, "task", short, key, target))
+        out.append(TaskSeries(f.label, f.unit, t, values, "task", f.short,
+                              f.key if f.in_summary else "", f.band))
     return out
-
-
-def bottle_angle_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
-    """The bottle axis (tool z) against the line to the mouth [deg] (a report-only figure)."""
-    p = _task_params(run)
-    ee = _poses(run.table, "ee")
-    mouth = transform_point(T_base_head, p.task_point_head)
-    tip = transform_point(ee, p.task_point_ee)
-    return [TaskSeries("angle between the bottle axis (tool z) and the line to the mouth", "deg",
-                       run.table["t_s"].to_numpy(),
-                       _angle_deg(quat_rotate(ee[:, 3:], _Z), mouth - tip), "task", "angle")]
 
 
 def task_series(run) -> list[TaskSeries]:
@@ -217,8 +186,6 @@ def task_series(run) -> list[TaskSeries]:
     geometric ones for a task without its own, or a video run without the wrist camera)."""
     head, _ = task_head(run)
     own = engine_series(run, head)
-    if run.task == "bottle":
-        own += bottle_angle_series(run, head)
     p = run.params
     if not own:
         own = geometric_series(run.table, p.get("task_point_ee_m", (0.0, 0.0, 0.0)),

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from headadapt_cli.geometry import pose_mul
-from headadapt_cli.tasks import task_params
+from headadapt_cli.tasks import task_spec
 
 #: optical frame (z forward, x right, y down) in its REP-103 parent frame (x forward, z up)
 R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -93,14 +93,14 @@ def comfortable_solution(kin, T_base_ee: np.ndarray, tries: int = 8) -> np.ndarr
 #: the tool at the task: its z axis toward the face (−x of the head), its x axis up (z of head)
 _R_HEAD_TOOL = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 
-#: distance [m] along the gaze axis from the head task point to the tool task point
-TASK_DISTANCE_M = {"book": 0.35, "video": 0.50, "bottle": 0.010}
 
 
 def T_head_tool_task(task: str) -> np.ndarray:
     """The demonstrated tool pose at the task, relative to the head (``T_head_ee``)."""
-    p = task_params(task)
-    target = p.task_point_head + np.array([TASK_DISTANCE_M[task], 0.0, 0.0])
+    spec = task_spec(task)
+    p = spec.params
+    # the tool's task point ``sim_distance_m`` along the gaze axis from the head's
+    target = p.task_point_head + np.array([spec.sim_distance_m, 0.0, 0.0])
     return _pose(_R_HEAD_TOOL, target - _R_HEAD_TOOL @ p.task_point_ee)
 
 

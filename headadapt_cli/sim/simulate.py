@@ -17,10 +17,10 @@ from headadapt_cli.sim.session import (
     track_session,
     write_session_log,
 )
+from headadapt_cli.tasks import SIM_TASKS
 
 #: --format -> (container, file suffix)
 FORMATS = {"bag": ("ros1-bag", ".bag"), "mcap": ("mcap-ros2", ".mcap")}
-SIM_TASKS = ("book", "video", "bottle")
 
 
 @dataclass(frozen=True)
