@@ -365,11 +365,15 @@ class Claim:
             for d in reversed(missing):
                 d.mkdir()
                 self._made.append(d)
-            self._lock()
+            with _signals_held():  # a signal between creating the lock and holding it: a stray
+                self._lock()
         except OSError as err:
             self.release()
             raise UsageError(f"cannot write in {parent} ({err.strerror or err})",
                              path=self.path) from None
+        except BaseException:  # a signal delivered as the lock is taken, a refusal
+            self.release()
+            raise
         try:
             self.check()
         except BaseException:
@@ -471,8 +475,8 @@ def claim_output(path: str | os.PathLike[str], *, kind: OutputKind, force: bool,
     if old is not None:  # an earlier call in this process that failed before writing
         old.release()
     claim = Claim(path, kind, force)
+    _CLAIMS[_key(path)] = claim  # before the lock exists: a signal then still releases it
     claim.acquire()
-    _CLAIMS[_key(path)] = claim
     return claim
 
 
@@ -530,15 +534,19 @@ def atomic_file(path: str | os.PathLike[str], force: bool = True, *,
     """
     path = Path(path)
     with _held(path, kind, force) as claim:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp-part", dir=path.parent)
-        os.close(fd)
-        tmp_path = Path(tmp)
+        tmp_path: Path | None = None
         try:
+            with _signals_held():  # a signal now would leave the temporary behind
+                fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp-part",
+                                           dir=path.parent)
+                os.close(fd)
+                tmp_path = Path(tmp)
             os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
             yield tmp_path
             claim.commit(tmp_path)
         finally:
-            _remove(tmp_path)
+            if tmp_path is not None:
+                _remove(tmp_path)
 
 
 @contextlib.contextmanager
@@ -551,9 +559,11 @@ def atomic_dir(path: str | os.PathLike[str], force: bool = False, *,
     """
     path = Path(path)
     with _held(path, kind, force) as claim:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp-part",
-                                    dir=path.parent))
+        tmp: Path | None = None
         try:
+            with _signals_held():  # a signal now would leave the temporary behind
+                tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp-part",
+                                            dir=path.parent))
             os.chmod(tmp, 0o777 & ~_umask())
             yield tmp
             stamp = {"schema": STAMP_SCHEMA, "command": kind.command,
@@ -561,7 +571,8 @@ def atomic_dir(path: str | os.PathLike[str], force: bool = False, *,
             (tmp / STAMP_NAME).write_text(json.dumps(stamp, indent=1) + "\n")
             claim.commit(tmp)
         finally:
-            _remove(tmp)
+            if tmp is not None:
+                _remove(tmp)
 
 
 def check_output_free(path: str | os.PathLike[str], force: bool) -> None:
