@@ -35,6 +35,7 @@ from headadapt_cli.report.metrics import (
 from headadapt_cli.report.plots import knot_rows
 from headadapt_cli.report.run import load_run
 from headadapt_cli.report.task import column_series, geometric_series, task_hold, task_series
+from headadapt_cli.summary import RunSummary
 
 DROPOUT = slice(40, 50)          # head-track rows made NaN (10 missing samples)
 
@@ -258,12 +259,12 @@ def test_ik_figure_marks_every_unreachable_waypoint(book):
     tol = [ln for ln in pos_ax.get_lines() if ln.get_label().startswith("tolerance")]
     assert tol[0].get_ydata()[0] == pytest.approx(1.0)          # 1 mm
     worst = max(_lines(pos_ax, f"unreachable ({n})")[0].get_ydata())
-    assert worst == pytest.approx(book.summary["ik"]["max_pos_err_mm"], rel=1e-3)
+    assert worst == pytest.approx(book.summary.ik["max_pos_err_mm"], rel=1e-3)
 
 
 def test_geometric_task_figures_agree_with_the_run(book):
     tb, p = book.table, book.params
-    dist, angle = geometric_series(tb, p["task_point_ee_m"], p["task_point_head_m"])
+    dist, angle = geometric_series(tb, p.task_point_ee, p.task_point_head)
     assert dist.unit == "cm" and angle.unit == "deg"
     # TF's distance d is taken between the task points in the demonstration; where the arm
     # follows the head exactly (TF = 1, error < 0.1 mm and 0.05°) the achieved distance between
@@ -279,7 +280,7 @@ def test_geometric_task_figures_agree_with_the_run(book):
 @pytest.mark.parametrize("name", ["follow", "book"])
 def test_task_series_agree_with_the_summary(name, follow, book):
     run = {"follow": follow, "book": book}[name]
-    tm = run.summary["task_metrics"]
+    tm = run.summary.task_metrics
     assert tm["task"] == run.task and tm["head"] == "used"
     hold = task_hold(run.table)
     assert hold.any() and run.metrics["hold_time_s"] == pytest.approx(
@@ -339,7 +340,7 @@ def test_metrics_carry_the_summary_and_derived_figures(follow):
     assert run_metrics(follow, keep_out_radius_m=2.0)["keep_out_s"] == pytest.approx(
         follow.table["t_s"].iloc[-1])
     assert 0 < run_metrics(follow, keep_out_radius_m=d_min * 1.2)["keep_out_s"]
-    tm = follow.summary["task_metrics"]
+    tm = follow.summary.task_metrics
     assert m["task_pass"] == tm["pass"]
     assert m["task_face_offset_pct_width_max"] == tm["face_offset_pct_width"]["max"]
     assert m["task_face_offset_px_pass"] == tm["face_offset_px"]["pass"]
@@ -347,7 +348,7 @@ def test_metrics_carry_the_summary_and_derived_figures(follow):
 
 def test_task_metrics_are_flattened_with_units(book):
     got = task_metrics_from_summary(book.summary)
-    tm = book.summary["task_metrics"]
+    tm = book.summary.task_metrics
     for fig in ("eyes_to_book_m", "book_gaze_angle_deg"):
         for stat in ("mean", "p95", "max", "min", "within_target", "pass"):
             assert got[f"task_{fig}_{stat}"] == tm[fig][stat]
@@ -355,10 +356,10 @@ def test_task_metrics_are_flattened_with_units(book):
     assert specs["task_eyes_to_book_m_max"].unit == "m"
     assert "0.35" in specs["task_eyes_to_book_m_max"].description
     assert specs["task_book_gaze_angle_deg_mean"].unit == "deg"
-    assert task_metrics_from_summary({"task_metrics": None}) == {}
+    assert task_metrics_from_summary(RunSummary(metrics={}, task_metrics=None)) == {}
     # a run whose task was never reached: only the verdict
-    assert task_metrics_from_summary({"metrics": {}, "task_metrics": {
-        "task": "book", "pass": False, "reason": "never reached"}}) == {"task_pass": False}
+    assert task_metrics_from_summary(RunSummary(metrics={}, task_metrics={
+        "task": "book", "pass": False, "reason": "never reached"})) == {"task_pass": False}
 
 
 OPS = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le,

@@ -107,3 +107,27 @@ def test_truth_in_another_clock_is_an_error_naming_both(files):
     for stat in ("mean", "max", "min"):                       # figures rounded to 4 digits
         assert runs["shifted"][key][stat] == pytest.approx(runs["same"][key][stat], abs=2e-4)
     assert runs["late"][key]["mean"] != runs["same"][key]["mean"]
+
+
+def test_summary_reads_back_as_one_typed_value(files):
+    """summary.json <-> RunSummary: the same object back, typed sections, a /1 file of an older
+    headadapt (no clock) read with defaults, another schema refused naming the file."""
+    from headadapt_cli.errors import SchemaError
+    from headadapt_cli.summary import RunSummary
+    from headadapt_cli.tasks import TaskParams
+
+    out = files / "typed"
+    r = run_cli("adapt", files / "demos.index", files / "epoch.csv", "-o", out, "--task", "book")
+    assert r.returncode == 0, r.stderr
+    raw = json.loads((out / "summary.json").read_text())
+    s = RunSummary.from_json(raw, out / "summary.json")
+    assert json.loads(json.dumps(s.to_json())) == raw
+    assert s.task == "book" and isinstance(s.params, TaskParams) and s.params.name == "book"
+    assert s.settings.alpha == pytest.approx(0.2) and s.inputs.head_track.endswith("epoch.csv")
+    assert abs(s.clock.head_track_origin_ns - EPOCH_NS) < 1_000 and s.plots
+    old = {k: v for k, v in raw.items() if k != "clock"}
+    assert RunSummary.from_json(old).clock.head_track_origin_ns == 0
+    with pytest.raises(SchemaError, match="x.json: summary schema is 'other/9'"):
+        RunSummary.from_json({**raw, "schema": "other/9"}, "x.json")
+    with pytest.raises(SchemaError, match="settings out of range"):
+        RunSummary.from_json({**raw, "settings": {**raw["settings"], "alpha": 7}}, "x.json")

@@ -175,7 +175,7 @@ def fig_error_tf(run, opt: FigureOptions):
 def fig_selection(run, opt: FigureOptions):
     """The demonstration selected at each step and, for k > 1, the blend weights."""
     k = len(run.selected_columns)
-    names = run.demo_names or tuple(run.summary.get("inputs", {}).get("demonstrations") or ())
+    names = run.demo_names or run.summary.inputs.demonstrations
     seen = tuple(dict.fromkeys(run.table[[c for c, _ in run.selected_columns]]
                                .to_numpy().ravel()))
     names = tuple(names) + tuple(n for n in seen if n not in names)
@@ -212,7 +212,7 @@ def fig_joints(run, opt: FigureOptions):
     lim = run.limits
     pos = {n: i for i, n in enumerate(lim.joint_names)} if lim is not None else {}
     q_demo = demo_posture(run)
-    frac = run.params.get("speed_fraction")
+    frac = run.params.speed_fraction
     for r, name in enumerate(names):
         j = pos.get(name)
         plots.plot_joint_position(
@@ -235,10 +235,10 @@ def fig_joints(run, opt: FigureOptions):
 
 def fig_ik(run, opt: FigureOptions):
     """IK residuals per control step, unreachable waypoints marked."""
-    s = run.summary.get("settings", {})
+    s = run.summary.settings
     fig = new_figure(12, 5.5)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    tol_m, tol_rad = s.get("pos_tol_m"), s.get("rot_tol_rad")
+    tol_m, tol_rad = (s.pos_tol_m, s.rot_tol_rad) if s is not None else (None, None)
     plots.plot_ik_residual(ax1, run.table, "ik_pos_err_mm", "mm",
                            tol_m * 1e3 if tol_m is not None else None)
     ax1.set_title("IK position residual per control step")
@@ -276,7 +276,7 @@ def fig_task(run, opt: FigureOptions):
         ax.set_title(f"{s.label} ({kind})")
     _bottom_xlabel_only(axes)
     against = "the true head" if head_kind == "truth" else "the head the run used"
-    tm = run.summary.get("task_metrics") or {}
+    tm = run.summary.task_metrics or {}
     verdict = ("" if "pass" not in tm else
                f" — targets {'met' if tm['pass'] else 'not met'} (summary.json)")
     fig.suptitle(f"Task '{run.task}' through the run, against {against}{verdict}")

@@ -3,7 +3,7 @@
 Every metric has a name (used by ``--fail-on``), a unit and a one-line meaning (:data:`METRICS`).
 Values are floats, ints, bools or ``None`` (not measured in that run, e.g. ``final_error_mm``
 when TF never reached 0.99). Figures that summary.json gains later appear under their own names.
-The task's own figures (``summary["task_metrics"]``, e.g. ``face_offset_pct_width`` for
+The task's own figures (``summary.task_metrics``, e.g. ``face_offset_pct_width`` for
 ``video``, ``eyes_to_book_m`` and ``book_gaze_angle_deg`` for ``book``, ``bottle_to_mouth_m``
 for ``bottle``, each with statistics over the hold — mean, p95, max, min, within_target, pass)
 appear as ``task_<figure>_<stat>`` through :func:`task_metrics_from_summary`, the one place
@@ -13,8 +13,12 @@ that reads them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from headadapt_cli.summary import RunSummary
 
 #: default radius [m] of the keep-out sphere around the head centre
 KEEP_OUT_RADIUS_M = 0.15
@@ -94,23 +98,23 @@ def _scalar(x: object) -> Value:
     return None
 
 
-def _task_figures(summary: dict) -> dict[str, dict]:
-    raw = summary.get("task_metrics")
+def _task_figures(summary: RunSummary) -> dict[str, dict]:
+    raw = summary.task_metrics
     if not isinstance(raw, dict):
         return {}
     return {k: v for k, v in raw.items() if isinstance(v, dict)}
 
 
-def task_metrics_from_summary(summary: dict) -> dict[str, Value]:
-    """The task's own figures from ``summary["task_metrics"]``: ``task_<figure>_<stat>`` for
+def task_metrics_from_summary(summary: RunSummary) -> dict[str, Value]:
+    """The task's own figures from ``summary.task_metrics``: ``task_<figure>_<stat>`` for
     every number or flag of each figure (``mean``, ``max``, ``min``, ``pass``), and ``task_pass``
     (the whole task) when the flat metrics lack it. Strings (unit, target, reason) are left to
     :func:`task_metric_specs`."""
-    raw = summary.get("task_metrics")
+    raw = summary.task_metrics
     out: dict[str, Value] = {}
     if not isinstance(raw, dict):
         return out
-    if "pass" in raw and "task_pass" not in summary.get("metrics", {}):
+    if "pass" in raw and "task_pass" not in summary.metrics:
         out["task_pass"] = _scalar(raw["pass"])
     for fig, stats in _task_figures(summary).items():
         for stat, val in stats.items():
@@ -119,10 +123,10 @@ def task_metrics_from_summary(summary: dict) -> dict[str, Value]:
     return out
 
 
-def task_metric_specs(summary: dict) -> dict[str, MetricSpec]:
+def task_metric_specs(summary: RunSummary) -> dict[str, MetricSpec]:
     """Unit and meaning of each ``task_<figure>_<stat>`` of :func:`task_metrics_from_summary`."""
     out = {}
-    head = (summary.get("task_metrics") or {}).get("head")
+    head = (summary.task_metrics or {}).get("head")
     against = {"truth": " (true head)", "used": " (head the run used)"}.get(head, "")
     for fig, stats in _task_figures(summary).items():
         unit, target = str(stats.get("unit", "")), stats.get("target")
@@ -156,9 +160,9 @@ def derived_metrics(run, keep_out_radius_m: float = KEEP_OUT_RADIUS_M) -> dict[s
         "duration_ratio": (round(m["duration_adapted_s"] / m["duration_demo_s"], 6)
                            if m.get("duration_adapted_s") and m.get("duration_demo_s") else None),
         "keep_out_s": round(float(_time_weights(t)[inside].sum()), 6),
-        "ik_max_pos_err_mm": _scalar(run.summary.get("ik", {}).get("max_pos_err_mm")),
-        "ik_max_rot_err_deg": _scalar(run.summary.get("ik", {}).get("max_rot_err_deg")),
-        "head_missing_samples": _scalar(run.summary.get("head_track", {}).get("missing")),
+        "ik_max_pos_err_mm": _scalar(run.summary.ik.get("max_pos_err_mm")),
+        "ik_max_rot_err_deg": _scalar(run.summary.ik.get("max_rot_err_deg")),
+        "head_missing_samples": _scalar(run.summary.head_track.get("missing")),
         "min_joint_limit_margin_rad": None,
     }
     if run.limits is not None:

@@ -104,12 +104,12 @@ def checks_section(results) -> str:
 def runs_section(runs) -> str:
     rows = []
     for r in runs:
-        inp = r.summary.get("inputs", {})
+        inp = r.summary.inputs
         miss = "".join(f"<li class='missing'>{_e(m)}</li>" for m in r.missing)
         rows.append(
             f"<li><b>{_e(r.label)}</b>: <code>{_e(r.path)}</code> — task {_e(r.task)}, "
-            f"{_e(r.arm)} arm, {len(inp.get('demonstrations') or [])} demonstration(s), "
-            f"head track <code>{_e(inp.get('head_track', 'n/a'))}</code>"
+            f"{_e(r.arm)} arm, {len(inp.demonstrations)} demonstration(s), "
+            f"head track <code>{_e(inp.head_track or 'n/a')}</code>"
             f"{'<ul>' + miss + '</ul>' if miss else ''}</li>")
     return "<ul>" + "".join(rows) + "</ul>"
 
@@ -117,8 +117,9 @@ def runs_section(runs) -> str:
 def settings_section(runs) -> str:
     parts = []
     for r in runs:
-        body = json.dumps({"settings": r.summary.get("settings"), "inputs": r.summary.get("inputs"),
-                           "version": r.summary.get("version")}, indent=2)
+        s = r.summary.to_json()
+        body = json.dumps({"settings": s["settings"], "inputs": s["inputs"],
+                           "version": s["version"]}, indent=2)
         parts.append(f"<details><summary>{_e(r.label)}</summary><pre>{_e(body)}</pre></details>")
     return "".join(parts)
 

@@ -12,11 +12,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from headadapt_cli.errors import HeadadaptError, InputError, SchemaError
-from headadapt_cli.metrics import SUMMARY_SCHEMA
+from headadapt_cli.summary import RunSummary
+
+if TYPE_CHECKING:
+    from headadapt_cli.tasks import TaskParams
 
 DEFAULT_URDF_NAME = "example-robot-data baxter"
 _REQUIRED_COLUMNS = ("t_s", "phase", "tf", "error_mm", "error_deg", "flags", "demo_0", "weight_0",
@@ -63,7 +67,7 @@ class RunData:
 
     path: Path
     label: str
-    summary: dict
+    summary: RunSummary
     table: object
     demo_names: tuple[str, ...] | None
     demo_phase: np.ndarray | None
@@ -79,20 +83,20 @@ class RunData:
     @property
     def metrics(self) -> dict:
         """The flat figures of summary.json (``metrics``)."""
-        return self.summary.get("metrics", {})
+        return self.summary.metrics
 
     @property
     def arm(self) -> str:
-        return str(self.summary.get("arm", "left"))
+        return self.summary.arm
 
     @property
     def task(self) -> str:
-        return str(self.summary.get("settings", {}).get("task", "generic"))
+        return self.summary.task
 
     @property
-    def params(self) -> dict:
+    def params(self) -> TaskParams:
         """The task parameters the run used (settings.params of summary.json)."""
-        return self.summary.get("settings", {}).get("params", {})
+        return self.summary.params
 
     @property
     def arm_joints(self) -> tuple[str, ...]:
@@ -121,20 +125,15 @@ def _resolve(name: str | None, run_dir: Path) -> Path | None:
     return p
 
 
-def read_summary(run_dir: Path) -> dict:
+def read_summary(run_dir: Path) -> RunSummary:
     path = run_dir / "summary.json"
     if not path.is_file():
         raise InputError("not an adapt output directory (no summary.json)", path=run_dir)
     try:
-        summary = json.loads(path.read_text())
+        obj = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise SchemaError(f"unreadable summary.json ({err})", path=path) from err
-    if not isinstance(summary, dict) or summary.get("schema") != SUMMARY_SCHEMA:
-        got = summary.get("schema") if isinstance(summary, dict) else type(summary).__name__
-        raise SchemaError(f"summary schema is {got!r}, expected {SUMMARY_SCHEMA!r}", path=path)
-    if not isinstance(summary.get("metrics"), dict):
-        raise SchemaError("summary.json has no 'metrics' object", path=path)
-    return summary
+    return RunSummary.from_json(obj, source=path)
 
 
 def read_table(run_dir: Path):
@@ -156,11 +155,11 @@ def read_table(run_dir: Path):
     return table
 
 
-def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
+def _load_index(summary: RunSummary, run_dir: Path, arm: str, missing: list[str]):
     from headadapt_cli.index import read_index
     from headadapt_cli.model import arm_slice
 
-    path = _resolve(summary.get("inputs", {}).get("index"), run_dir)
+    path = _resolve(summary.inputs.index, run_dir)
     if path is None:
         missing.append("demonstration paths not shown: summary.json names no index file")
         return None
@@ -172,7 +171,7 @@ def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
     except HeadadaptError as err:
         missing.append(f"demonstration paths not shown: {err}")
         return None
-    expected = summary.get("inputs", {}).get("demonstrations")
+    expected = list(summary.inputs.demonstrations) or None
     if expected is not None and list(index.names) != list(expected):
         missing.append(f"demonstration paths not shown: index file {path} now holds other "
                        "demonstrations than the run used")
@@ -181,13 +180,15 @@ def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
         index.q_rad[..., arm_slice(arm)]
 
 
-def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str = "head_track",
+def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
+                     key: str = "head_track",
                      what: str = "raw head track", required: bool = True
                      ) -> RawHeadTrack | None:
+    from headadapt_cli.adapt import AdaptSettings
     from headadapt_cli.headtrack import HeadSampler, read_head_track
 
-    inputs = summary.get("inputs", {})
-    path = _resolve(inputs.get(key), run_dir)
+    inputs = summary.inputs
+    path = _resolve(getattr(inputs, key), run_dir)
     if path is None and not required:
         return None
     if path is None or not path.exists():
@@ -195,31 +196,30 @@ def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str 
                        + (f"file {path} is missing" if path else "summary.json names none"))
         return None
     # a log is read with the options the run used, where summary.json records them
-    options = ({"head_topic": inputs.get("head_topic"), "head_source": inputs.get("head_source")}
-               if key == "head_track" else {"head_topic": inputs.get("truth_topic")})
+    options = ({"head_topic": inputs.head_topic, "head_source": inputs.head_source}
+               if key == "head_track" else {"head_topic": inputs.truth_topic})
     options = {k: v for k, v in options.items() if v}
     try:
         track = read_head_track(path, **options)
     except HeadadaptError as err:
         missing.append(f"{what} not shown: {err}")
         return None
-    clock = summary.get("clock") or {}
-    if key != "head_track" and clock.get("truth_alignment"):
+    clock = summary.clock
+    if key != "head_track" and clock.truth_alignment:
         # the truth in the clock of the run's head track, as adapt put it there
-        shift_ns = int(clock["truth_alignment"]["shift_ns"])
-        track = track.shifted(shift_ns).counted_from(int(clock["head_track_origin_ns"]))
-    settings = summary.get("settings", {})
-    sampler = HeadSampler.from_track(track, float(settings.get("alpha", 0.2)),
-                                     float(settings.get("max_gap_s", 0.5)))
+        shift_ns = int(clock.truth_alignment["shift_ns"])
+        track = track.shifted(shift_ns).counted_from(clock.head_track_origin_ns)
+    settings = summary.settings or AdaptSettings(params=summary.params)
+    sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     return RawHeadTrack(source=str(path), t_s=track.t_s, T_base_head=track.T_base_head,
                         t_filtered_s=sampler.t_s, T_base_head_filtered=sampler.T_base_head_filtered)
 
 
-def _load_kinematics(summary: dict, run_dir: Path, arm: str, table, missing: list[str]
+def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missing: list[str]
                      ) -> tuple[JointLimits | None, np.ndarray | None]:
     from headadapt_cli.kinematics import ArmKinematics, camera_frame
 
-    urdf = summary.get("inputs", {}).get("urdf") or DEFAULT_URDF_NAME
+    urdf = summary.inputs.urdf or DEFAULT_URDF_NAME
     path = None if urdf == DEFAULT_URDF_NAME else _resolve(urdf, run_dir)
     try:
         kin = ArmKinematics(arm, path)
@@ -229,7 +229,7 @@ def _load_kinematics(summary: dict, run_dir: Path, arm: str, table, missing: lis
     limits = JointLimits(tuple(kin.joint_names), np.array(kin.lower_rad),
                          np.array(kin.upper_rad), np.array(kin.velocity_limit_rad_s))
     T_base_cam = None
-    if _needs_hand_camera(summary.get("settings", {}).get("task")):
+    if _needs_hand_camera(summary.task):
         try:
             q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
             T_base_cam = kin.fk_batch(q, frame=camera_frame(arm))
@@ -245,7 +245,7 @@ def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
         raise InputError("no such run directory", path=run_dir)
     summary = read_summary(run_dir)
     table = read_table(run_dir)
-    arm = str(summary.get("arm", "left"))
+    arm = summary.arm
     missing: list[str] = []
     demos = _load_index(summary, run_dir, arm, missing)
     head = _load_head_track(summary, run_dir, missing)

@@ -130,18 +130,6 @@ def geometric_series(table, task_point_ee_m, task_point_head_m,
                        "deg", t, angle_deg(z_tool, line), "geometry", "angle")]
 
 
-def _task_params(run):
-    """The run's TaskParams, from its summary (defaults where it says nothing)."""
-    import dataclasses
-
-    from headadapt_cli.tasks import TaskParams
-
-    names = {f.name for f in dataclasses.fields(TaskParams)}
-    given = {k: tuple(v) if isinstance(v, list) else v for k, v in run.params.items()
-             if k in names}
-    return TaskParams(**{"name": run.task, **given})
-
-
 def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
     """The face centre projected into the wrist camera (tasks that need the hand camera), or
     None for the others and without FK."""
@@ -153,7 +141,7 @@ def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
         return None
     cam = taskmetrics.HAND_CAMERA
     u, v, _ = taskmetrics.face_in_image(T_base_head, run.T_base_cam,
-                                        _task_params(run).task_point_head)
+                                        run.params.task_point_head)
     radius_px = next(f.hi for f in spec.metric.figures if f.unit == "px")
     return ImagePath(run.table["t_s"].to_numpy(), u, v, cam.width, cam.height, cam.cx, cam.cy,
                      radius_px)
@@ -169,7 +157,7 @@ def engine_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
     if spec is None or spec.metric is None or (spec.needs_hand_camera and run.T_base_cam is None):
         return []
     ee = _poses(run.table, "ee")
-    samples = task_samples(spec.metric, T_base_head, ee, run.T_base_cam, _task_params(run),
+    samples = task_samples(spec.metric, T_base_head, ee, run.T_base_cam, run.params,
                            summary_only=False)
     t = run.table["t_s"].to_numpy()
     out = []
@@ -188,6 +176,5 @@ def task_series(run) -> list[TaskSeries]:
     own = engine_series(run, head)
     p = run.params
     if not own:
-        own = geometric_series(run.table, p.get("task_point_ee_m", (0.0, 0.0, 0.0)),
-                               p.get("task_point_head_m", (0.0, 0.0, 0.0)), head)
+        own = geometric_series(run.table, p.task_point_ee, p.task_point_head, head)
     return column_series(run.table) + own
