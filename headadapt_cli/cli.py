@@ -67,7 +67,7 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet
-    ctx.obj["traceback"] = traceback
+    _state["traceback"] = traceback
 
 
 def _on_signal(signum: int, frame: object) -> None:
@@ -109,19 +109,23 @@ def main(argv: list[str] | None = None) -> None:
     way out, and the exit code is 130 or 143.
     """
     args = sys.argv[1:] if argv is None else argv
-    show_traceback = "--traceback" in args
+    _state["traceback"] = False
     old_handlers = _install_signal_handlers()
     try:
-        _run(args, show_traceback)
+        _run(args)
     finally:
         _finish(old_handlers)
 
 
-def _run(args: list[str], show_traceback: bool) -> None:
+#: what the group's options decided for the error boundary (``--traceback``)
+_state = {"traceback": False}
+
+
+def _run(args: list[str]) -> None:
     try:
         group.main(args=args, prog_name="headadapt", standalone_mode=False)
     except HeadadaptError as err:
-        if show_traceback:
+        if _state["traceback"]:
             raise
         click.echo(f"headadapt: error: {err}", err=True)
         sys.exit(err.exit_code)
