@@ -21,8 +21,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from headadapt_cli.sim import (  # noqa: E402
-    CameraModel,
     Scene,
+    kinect_depth_camera,
+    kinect_rgb_camera,
     random_occluder,
     render_depth,
     render_rgb,
@@ -63,8 +64,8 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     args = ap.parse_args()
-    cam = CameraModel.kinect_depth(args.width, args.height)
-    rgb_cam = CameraModel.kinect_rgb(args.width, args.height)
+    cam = kinect_depth_camera(args.width, args.height)
+    rgb_cam = kinect_rgb_camera(args.width, args.height)
     frames = make_frames(args.frames)
     rng = np.random.default_rng(1)
 

@@ -26,11 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, transform_point
-from headadapt_cli.sim.kinect import CameraModel
 
 #: Baxter's hand camera at its default 640x400 mode (about 405 px focal length).
-HAND_CAMERA = CameraModel(640, 400, 405.0, 405.0, 320.0, 200.0)
+HAND_CAMERA = PinholeCamera(fx=405.0, fy=405.0, cx=320.0, cy=200.0, width=640, height=400)
 
 
 PASS_FRACTION = 0.95

@@ -71,14 +71,13 @@ def test_shipped_model_reproduces_its_validation_figures(model):
 
 
 def test_no_person_gives_no_pose_with_a_reason(model):
-    from headadapt_cli.sim.kinect import CameraModel
+    from headadapt_cli.camera import PinholeCamera
+    from headadapt_cli.sim.kinect import kinect_depth_camera
     from headadapt_cli.sim.person import subject_shapes
     from headadapt_cli.sim.render import render_depth
 
-    cam = CameraModel.kinect_depth()
-    from headadapt_cli.headpose.features import Intrinsics
-
-    K = Intrinsics(cam.fx, cam.fy, cam.cx, cam.cy)
+    cam = kinect_depth_camera()
+    K = PinholeCamera(cam.fx, cam.fy, cam.cx, cam.cy)
     subject = subject_shapes(1, SEED)[0]
     for i in range(4):
         rng = np.random.default_rng([SEED, i])

@@ -5,13 +5,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose import features as F  # noqa: N812
 from headadapt_cli.headpose import frames as fr
 from headadapt_cli.headpose.meanshift import densest_seed, mean_shift
 
-INTR = F.Intrinsics(575.8, 575.8, 319.5, 239.5)
+INTR = PinholeCamera(575.8, 575.8, 319.5, 239.5)
 unit3 = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
     lambda v: np.linalg.norm(v) > 0.2).map(lambda v: np.asarray(v) / np.linalg.norm(v))
 front = unit3.filter(lambda d: d[2] > 0.1)
@@ -151,14 +152,6 @@ def test_returns_without_a_usable_depth_do_not_count():
 def test_wrong_depth_arrays_are_refused(bad, what):
     with pytest.raises(InputError, match=what):
         F.prepare(bad, INTR)
-
-
-def test_camera_matrix_is_checked():
-    assert F.Intrinsics.from_K([[575, 0, 320], [0, 575, 240], [0, 0, 1]]).fy == 575
-    with pytest.raises(InputError, match="9 values"):
-        F.Intrinsics.from_K([1, 2, 3])
-    with pytest.raises(InputError, match="focal"):
-        F.Intrinsics.from_K(np.zeros(9))
 
 
 def test_mean_shift_finds_the_mode_among_outliers():

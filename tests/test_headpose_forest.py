@@ -5,17 +5,18 @@ import json
 import numpy as np
 import pytest
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.geometry import matrix_to_quat
 from headadapt_cli.headpose.estimate import EstimatorParams, estimate_frame
-from headadapt_cli.headpose.features import Intrinsics, PatchGeometry
+from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.frames import R_FRONTAL, matrix_from_ypr
 from headadapt_cli.headpose.modelio import MODEL_VERSION, HeadPoseModel, load_model, save_model
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import LabelledFrame, PatchSampling, build_training_patches
 
 W, H = 160, 120
-INTR = Intrinsics(143.95, 143.95, 79.75, 59.75)      # the Kinect's 575.8 px at a quarter size
+INTR = PinholeCamera(143.95, 143.95, 79.75, 59.75)      # the Kinect's 575.8 px at a quarter size
 RADIUS = 0.09
 GEOM = PatchGeometry(side_m=0.16, z_min_m=0.4, z_max_m=1.6)
 

@@ -98,16 +98,16 @@ def test_missing_camera_info_and_transforms(frames, tmp_path):
     path = write_log(tmp_path / "n.bag", "ros1-bag", frames[:2], info=False, tf=False)
     with pytest.raises(InputError, match="--intrinsics"):
         estimate_log(path)
-    from headadapt_cli.headpose.features import Intrinsics
+    from headadapt_cli.camera import PinholeCamera
 
     K = frames[0].intrinsics
-    track = estimate_log(path, intrinsics=Intrinsics(K.fx, K.fy, K.cx, K.cy))
+    track = estimate_log(path, intrinsics=PinholeCamera(K.fx, K.fy, K.cx, K.cy))
     assert track.T_base_head is None and "not connected" in track.base_error
     ext = tmp_path / "ext.json"
     ext.write_text(json.dumps({"parent": "base", "child": CAM,
                                "translation": list(T_BASE_CAM[:3]),
                                "rotation": list(T_BASE_CAM[3:])}))
-    track = estimate_log(path, intrinsics=Intrinsics(K.fx, K.fy, K.cx, K.cy), extrinsics=ext)
+    track = estimate_log(path, intrinsics=PinholeCamera(K.fx, K.fy, K.cx, K.cy), extrinsics=ext)
     assert track.T_base_head is not None
 
 

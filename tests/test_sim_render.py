@@ -11,13 +11,14 @@ from headadapt_cli.sim import (
     LABEL_HEAD,
     LABEL_OCCLUDER,
     LABEL_SCENE,
-    CameraModel,
     KinectNoise,
     Occluder,
     Scene,
     SubjectShape,
     depth_to_mm,
     kinect_axial_sigma_m,
+    kinect_depth_camera,
+    kinect_rgb_camera,
     mm_to_depth,
     random_occluder,
     render_depth,
@@ -27,7 +28,7 @@ from headadapt_cli.sim import (
 from headadapt_cli.sim.kinect import quantization_step_m, quantize_depth
 from headadapt_cli.sim.person import Ellipsoid, head_parts
 
-CAM = CameraModel.kinect_depth()
+CAM = kinect_depth_camera()
 IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
 
@@ -57,9 +58,9 @@ def analytic_sphere_depth(cam, centre, r):
 
 def test_camera_intrinsics_scale_with_resolution():
     assert (CAM.fx, CAM.fy, CAM.cx, CAM.cy) == (575.8, 575.8, 319.5, 239.5)
-    half = CameraModel.kinect_depth(320, 240)
+    half = kinect_depth_camera(320, 240)
     assert half.fx == pytest.approx(287.9) and half.cx == pytest.approx(159.5)
-    assert CameraModel.kinect_rgb().fx == 525.0
+    assert kinect_rgb_camera().fx == 525.0
     rays = CAM.rays()
     assert rays.shape == (480, 640, 3) and np.all(rays[..., 2] == 1.0)
     # a point on the ray of pixel (u, v) projects back to (u, v)
@@ -100,7 +101,7 @@ def test_sphere_depth_and_label_match_ray_sphere_exactly():
 
 
 def test_other_resolution_renders_the_same_geometry():
-    cam = CameraModel.kinect_depth(320, 240)
+    cam = kinect_depth_camera(320, 240)
     centre, r = np.array([0.0, 0.0, 1.0]), 0.1
     scene = empty_scene(wall_distance_m=2.0, occluders=(Occluder("sphere", pose_at(*centre),
                                                                  (r, r, r)),))
@@ -335,10 +336,10 @@ def test_rgb_image_is_bgr8_and_shows_skin_on_the_face():
     subject = SubjectShape()
     scene = Scene.facing(subject, (0.0, 0.0, 1.0))
     T = scene.head_pose()
-    img = render_rgb(CameraModel.kinect_rgb(), scene, T)
+    img = render_rgb(kinect_rgb_camera(), scene, T)
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8
     cheek = quat_rotate(T[3:], [0.09, 0.04, -0.03]) + T[:3]
-    u, v = np.rint(CameraModel.kinect_rgb().project(cheek)[0]).astype(int)
+    u, v = np.rint(kinect_rgb_camera().project(cheek)[0]).astype(int)
     b, g, r = img[v, u].astype(int)
     assert r > g > b                                  # skin: BGR ordered like the subject's
     assert np.all(np.abs(img[5, 5].astype(int) - scene.wall_bgr) < 90)
@@ -361,7 +362,7 @@ def test_millimetre_conversion_round_trips():
 @settings(max_examples=15, deadline=None)
 @given(st.floats(-0.15, 0.15), st.floats(-0.1, 0.1), st.floats(0.6, 2.0), st.floats(0.03, 0.12))
 def test_sphere_anywhere_renders_exactly_at_low_resolution(x, y, z, r):
-    cam = CameraModel.kinect_depth(160, 120)
+    cam = kinect_depth_camera(160, 120)
     centre = np.array([x, y, z])
     frame = render_depth(cam, empty_scene(wall_distance_m=3.0,
                                           occluders=(Occluder("sphere", pose_at(*centre),

@@ -17,10 +17,9 @@ Typical use::
 """
 
 from headadapt_cli.headpose.estimate import EstimatorParams, HeadPoseEstimate, estimate_frame
-from headadapt_cli.headpose.features import Intrinsics
 from headadapt_cli.headpose.modelio import HeadPoseModel, default_model_path, load_model
 from headadapt_cli.headpose.stream import HeadPoseSample, estimate_stream
 
 __all__ = ["EstimatorParams", "HeadPoseEstimate", "HeadPoseModel", "HeadPoseSample",
-           "Intrinsics", "default_model_path", "estimate_frame", "estimate_stream",
+           "default_model_path", "estimate_frame", "estimate_stream",
            "load_model"]

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
-from headadapt_cli.headpose.features import Intrinsics
 from headadapt_cli.headpose.frames import R_FRONTAL
 
 _FRAME_RE = re.compile(r"^frame_(\d+)_depth\.bin$")
@@ -49,8 +49,8 @@ class BiwiCalibration:
     size: tuple[int, int] | None = None
 
     @property
-    def intrinsics(self) -> Intrinsics:
-        return Intrinsics.from_K(self.K)
+    def intrinsics(self) -> PinholeCamera:
+        return PinholeCamera.from_K(self.K)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +62,7 @@ class BiwiFrame:
     index: int
     depth_mm: NDArray[np.uint16]
     T_cam_head: NDArray[np.float64] | None
-    intrinsics: Intrinsics
+    intrinsics: PinholeCamera
 
 
 # --- depth.bin ---------------------------------------------------------------------------------

@@ -41,9 +41,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose.features import (
-    Intrinsics,
     PatchGeometry,
     RangeImage,
     foreground,
@@ -155,7 +155,7 @@ def _bulge_mm(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry) -> ND
                         v.astype(np.float32) + 0.5, unit, rects)
 
 
-def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: Intrinsics) -> HeadPoseEstimate:
+def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera) -> HeadPoseEstimate:
     """Head pose ``T_cam_head`` in the depth image's optical frame, or no pose with a reason.
 
     ``depth`` (H, W) float metres (NaN or 0 = no return) or uint16 millimetres (0 = none).

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError
 
 #: Patch side in units; rectangle coordinates are integers in [−UNITS/2, UNITS/2].
@@ -35,26 +36,6 @@ MAX_PIXELS = 1_300_000
 MAX_RANGE_MM = 10000
 #: Mean range [mm] of a rectangle without a valid cell (a hole reads as "far away").
 EMPTY_MM = np.float32(12000.0)
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics [px] of a depth image (optical frame: z forward, x right, y down)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_K(cls, K: ArrayLike) -> Intrinsics:
-        """From a 3x3 camera matrix (or the 9 values of ``camera_info.K``, row-major)."""
-        k = np.asarray(K, dtype=float).reshape(-1)
-        if k.size != 9:
-            raise InputError(f"camera matrix must have 9 values, not {k.size}")
-        if not (np.isfinite(k).all() and k[0] > 0 and k[4] > 0):
-            raise InputError(f"camera matrix has no valid focal lengths (fx={k[0]}, fy={k[4]})")
-        return cls(float(k[0]), float(k[4]), float(k[2]), float(k[5]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,7 +83,7 @@ class RangeImage:
 _NORM_CACHE: dict[tuple, NDArray[np.float32]] = {}
 
 
-def _ray_norm(H: int, W: int, intr: Intrinsics) -> NDArray[np.float32]:
+def _ray_norm(H: int, W: int, intr: PinholeCamera) -> NDArray[np.float32]:
     """``|(x, y, 1)|`` at the cell centres (cached per shape and intrinsics)."""
     key = (H, W, intr)
     out = _NORM_CACHE.get(key)
@@ -134,7 +115,7 @@ def check_depth(depth: object, what: str = "depth image") -> NDArray:
                      f"not {a.dtype}")
 
 
-def prepare(depth: ArrayLike, intr: Intrinsics) -> RangeImage:
+def prepare(depth: ArrayLike, intr: PinholeCamera) -> RangeImage:
     """:class:`RangeImage` of a depth frame: float [m] (NaN or ≤ 0 = no return) or uint16 [mm]."""
     from headadapt_cli.headpose.kernels import range_cells
 

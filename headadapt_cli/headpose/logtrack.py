@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError, UsageError
-from headadapt_cli.headpose.features import Intrinsics
 from headadapt_cli.headpose.stream import HeadPoseSample, estimate_stream
 
 
@@ -74,11 +74,11 @@ def choose_topics(found: dict, depth_topic: str | None, info_topic: str | None,
 
 
 def depth_frames(log, depth_topic: str, info_topic: str | None,
-                 intrinsics: Intrinsics | None, tf=None, counts: Counter | None = None,
-                 step: int = 1) -> Iterator[tuple[int, str, NDArray, Intrinsics]]:
+                 intrinsics: PinholeCamera | None, tf=None, counts: Counter | None = None,
+                 step: int = 1) -> Iterator[tuple[int, str, NDArray, PinholeCamera]]:
     """``(t_ns, frame_id, depth_m, intrinsics)`` of the depth topic of an open ``log``.
 
-    Intrinsics: ``intrinsics`` if given, else the latest camera_info (frames before the first
+    PinholeCamera: ``intrinsics`` if given, else the latest camera_info (frames before the first
     one wait for it, up to 60 frames). ``tf`` (a :class:`TfTree`) receives the log's
     transforms on the way. Every ``step``-th frame is kept.
     """
@@ -89,7 +89,7 @@ def depth_frames(log, depth_topic: str, info_topic: str | None,
     topics = [depth_topic] + ([info_topic] if info_topic else [])
     if tf is not None:
         topics += [t for t in ("/tf", "/tf_static") if t not in topics]
-    K: Intrinsics | None = intrinsics
+    K: PinholeCamera | None = intrinsics
     waiting: list[tuple[int, str, NDArray]] = []
     k = -1
     for topic, msgtype, log_ns, msg in log.messages(topics):
@@ -113,7 +113,7 @@ def depth_frames(log, depth_topic: str, info_topic: str | None,
         elif topic == info_topic:
             if intrinsics is None:
                 try:
-                    K = Intrinsics.from_K(camera_matrix(msg))
+                    K = PinholeCamera.from_K(camera_matrix(msg))
                 except InputError as err:
                     raise InputError(str(err), path=log.path, topic=topic) from None
                 for item in waiting:
@@ -131,7 +131,7 @@ def depth_frames(log, depth_topic: str, info_topic: str | None,
 
 
 def estimate_log(path: str | Path, *, depth_topic: str | None = None,
-                 info_topic: str | None = None, intrinsics: Intrinsics | None = None,
+                 info_topic: str | None = None, intrinsics: PinholeCamera | None = None,
                  base_frame: str = "base", extrinsics: str | Path | None = None, model=None,
                  step: int = 1, salvage: bool = False,
                  progress: Callable[[float], None] | None = None,
@@ -149,7 +149,7 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
 
 
 def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | None = None,
-                      intrinsics: Intrinsics | None = None, base_frame: str = "base",
+                      intrinsics: PinholeCamera | None = None, base_frame: str = "base",
                       extrinsics: str | Path | None = None, model=None, step: int = 1,
                       progress: Callable[[float], None] | None = None) -> DepthHeadTrack:
     """:func:`estimate_log` on an open :class:`~headadapt_cli.logs.LogReader` (the hook for

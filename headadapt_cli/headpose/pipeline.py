@@ -36,9 +36,10 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
 
 
 def parse_intrinsics(text: str | None):
-    """``FX,FY,CX,CY`` [px] → :class:`Intrinsics` (``None`` passes through)."""
+    """``FX,FY,CX,CY`` [px] → :class:`~headadapt_cli.camera.PinholeCamera` (``None`` passes
+    through)."""
+    from headadapt_cli.camera import PinholeCamera
     from headadapt_cli.errors import UsageError
-    from headadapt_cli.headpose.features import Intrinsics
 
     if text is None:
         return None
@@ -48,7 +49,7 @@ def parse_intrinsics(text: str | None):
         raise UsageError(f"--intrinsics must be FX,FY,CX,CY in pixels, not {text!r}") from None
     if not (fx > 0 and fy > 0):
         raise UsageError(f"--intrinsics needs positive focal lengths, not {text!r}")
-    return Intrinsics(fx, fy, cx, cy)
+    return PinholeCamera(fx, fy, cx, cy)
 
 
 @holds_outputs

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.geometry import matrix_to_quat, pose_inv, pose_mul, quat_to_matrix
 from headadapt_cli.headpose.frames import matrix_from_ypr
-from headadapt_cli.sim.kinect import CameraModel
 from headadapt_cli.sim.person import (
     R_CAM_FACING,
     Chair,
@@ -42,7 +42,7 @@ class PoseRanges:
     border: float = 0.15
 
 
-def sample_head_pose(rng: np.random.Generator, camera: CameraModel,
+def sample_head_pose(rng: np.random.Generator, camera: PinholeCamera,
                      ranges: PoseRanges) -> NDArray[np.float64]:
     """``T_cam_head`` (7,) drawn over ``ranges``."""
     b = ranges.border
@@ -92,7 +92,7 @@ def _wall(rng: np.random.Generator, z_head: float, wall_prob: float):
 
 
 def empty_scene(rng: np.random.Generator, subject: SubjectShape,
-                camera: CameraModel) -> tuple[Scene, NDArray[np.float64]]:
+                camera: PinholeCamera) -> tuple[Scene, NDArray[np.float64]]:
     """A scene without a person in view (the person stands behind the camera): a chair, a wall,
     maybe an object; returns the scene and the (invisible) ``T_cam_head``."""
     T_cam_head = np.array([0.0, 0.0, -5.0, 0.0, 0.0, 0.0, 1.0])

@@ -2,8 +2,9 @@
 
 Each frame is ``(t_ns, frame_id, depth, intrinsics)``: stamp [ns], the optical frame named by the
 image header, depth (H, W) float32 metres with NaN (or 0) for no return or uint16 millimetres
-with 0, and the intrinsics (:class:`Intrinsics` or the 3x3 / 9-value camera matrix). Frames are
-independent: smoothing over time is the EMA of METHOD.md, applied downstream.
+with 0, and the intrinsics (:class:`~headadapt_cli.camera.PinholeCamera` or the 3x3 / 9-value
+camera matrix). Frames are independent: smoothing over time is the EMA of METHOD.md, applied
+downstream.
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError
 from headadapt_cli.headpose.estimate import HeadPoseEstimate, estimate_frame
-from headadapt_cli.headpose.features import Intrinsics
 
-DepthFrame = tuple[int, str, NDArray, "Intrinsics | ArrayLike"]
+DepthFrame = tuple[int, str, NDArray, "PinholeCamera | ArrayLike"]
 
 
 @dataclass(frozen=True)
@@ -40,11 +41,12 @@ class HeadPoseSample:
         return self.T_cam_head is not None
 
 
-def as_intrinsics(intrinsics: Intrinsics | ArrayLike) -> Intrinsics:
-    """:class:`Intrinsics` of an :class:`Intrinsics` or a camera matrix (3x3 or 9 values)."""
-    if isinstance(intrinsics, Intrinsics):
+def as_intrinsics(intrinsics: PinholeCamera | ArrayLike) -> PinholeCamera:
+    """:class:`~headadapt_cli.camera.PinholeCamera` of a camera or of a camera matrix (3x3 or
+    9 values)."""
+    if isinstance(intrinsics, PinholeCamera):
         return intrinsics
-    return Intrinsics.from_K(intrinsics)
+    return PinholeCamera.from_K(intrinsics)
 
 
 def estimate_stream(frames: Iterable[DepthFrame], model=None) -> Iterator[HeadPoseSample]:

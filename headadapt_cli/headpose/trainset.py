@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.headpose.features import (
-    Intrinsics,
     PatchGeometry,
     RangeImage,
     foreground,
@@ -48,19 +48,18 @@ class LabelledFrame:
     index: int
     depth_m: NDArray[np.float32]
     label: NDArray[np.uint8]
-    intrinsics: Intrinsics
+    intrinsics: PinholeCamera
     T_cam_head: NDArray[np.float64] | None
     occluded: bool
 
 
 def render_frames(spec: FrameSpec, indices: range | None = None) -> Iterator[LabelledFrame]:
     """The frames of ``spec`` (or those in ``indices``), rendered one at a time."""
-    from headadapt_cli.sim.kinect import CameraModel
+    from headadapt_cli.sim.kinect import kinect_depth_camera
     from headadapt_cli.sim.person import subject_shapes
     from headadapt_cli.sim.render import render_depth
 
-    camera = CameraModel.kinect_depth(spec.width, spec.height)
-    intr = Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy)
+    camera = kinect_depth_camera(spec.width, spec.height)
     subjects = subject_shapes(spec.n_subjects, spec.seed)
     n_empty = int(round(spec.empty_fraction * spec.n_frames))
     for i in indices if indices is not None else range(spec.n_frames):
@@ -75,7 +74,7 @@ def render_frames(spec: FrameSpec, indices: range | None = None) -> Iterator[Lab
             T = sample_head_pose(rng, camera, spec.ranges)
             scene = scene_for_head(rng, subject, T, occlusion_prob=spec.occlusion_prob)
         fr = render_depth(camera, scene, T, rng=rng)
-        yield LabelledFrame(i, fr.depth_m, fr.label, intr, None if empty else T,
+        yield LabelledFrame(i, fr.depth_m, fr.label, camera, None if empty else T,
                             bool(scene.occluders) and not empty)
 
 

@@ -4,11 +4,12 @@ The rendering API (:mod:`.kinect`, :mod:`.person`, :mod:`.render`) is re-exporte
 """
 
 from headadapt_cli.sim.kinect import (
-    CameraModel,
     KinectNoise,
     depth_to_mm,
     kinect_axial_sigma_m,
+    kinect_depth_camera,
     kinect_lateral_sigma_px,
+    kinect_rgb_camera,
     mm_to_depth,
     quantize_depth,
 )
@@ -28,8 +29,8 @@ from headadapt_cli.sim.person import (
 from headadapt_cli.sim.render import RenderedFrame, render_depth, render_rgb
 
 __all__ = [
-    "CameraModel", "KinectNoise", "depth_to_mm", "kinect_axial_sigma_m",
-    "kinect_lateral_sigma_px", "mm_to_depth", "quantize_depth",
+    "KinectNoise", "depth_to_mm", "kinect_axial_sigma_m", "kinect_depth_camera",
+    "kinect_lateral_sigma_px", "kinect_rgb_camera", "mm_to_depth", "quantize_depth",
     "LABEL_BODY", "LABEL_HEAD", "LABEL_NONE", "LABEL_OCCLUDER", "LABEL_SCENE",
     "Chair", "Occluder", "Scene", "SubjectShape", "random_occluder", "subject_shapes",
     "RenderedFrame", "render_depth", "render_rgb",

@@ -1,8 +1,9 @@
-"""Kinect v1 camera model and depth-noise model (vectorised numpy).
+"""Kinect v1 cameras and depth-noise model (vectorised numpy).
 
-Camera: pinhole, optical frame (z forward, x right, y down), no distortion; the pixel ``(u, v)``
-has its centre at integer coordinates. Intrinsics of the uncalibrated Kinect v1 at 640x480:
-depth ``fx = fy = 575.8`` px, RGB 525 px; other resolutions scale them.
+Cameras: :class:`~headadapt_cli.camera.PinholeCamera` (optical frame z forward, x right,
+y down, no distortion, pixel centres at integer coordinates) with the intrinsics of the
+uncalibrated Kinect v1 at 640x480: depth ``fx = fy = 575.8`` px, RGB 525 px; other resolutions
+scale them (:func:`kinect_depth_camera`, :func:`kinect_rgb_camera`).
 
 Noise, applied by :func:`apply_kinect_noise` in this order: lateral jitter (each pixel reads the
 surface of a neighbour offset by rounded normal steps of ``σ ≈ 0.8 + 0.035·θ/(π/2 − θ)`` px),
@@ -23,6 +24,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from headadapt_cli.camera import PinholeCamera
+
 F32 = NDArray[np.float32]
 
 #: Disparity to depth of the Kinect v1: ``z = 1 / (DISP_A − DISP_B·d)`` [m] for 11-bit ``d``.
@@ -34,63 +37,23 @@ RGB_F_PX = 525.0
 REF_WIDTH, REF_HEIGHT = 640, 480
 
 
-@dataclass(frozen=True)
-class CameraModel:
-    """Pinhole camera: image size and intrinsics [px]; optical frame z fwd, x right, y down."""
+def _kinect_camera(f_px: float, width: int, height: int) -> PinholeCamera:
+    if width < 8 or height < 8:
+        raise ValueError(f"image size {width}x{height} is too small (at least 8x8)")
+    sx, sy = width / REF_WIDTH, height / REF_HEIGHT
+    # (c + 0.5)·s − 0.5 keeps the principal point at the same place on the sensor.
+    return PinholeCamera(f_px * sx, f_px * sy, (319.5 + 0.5) * sx - 0.5,
+                         (239.5 + 0.5) * sy - 0.5, int(width), int(height))
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
 
-    @classmethod
-    def _kinect(cls, f_px: float, width: int, height: int) -> CameraModel:
-        if width < 8 or height < 8:
-            raise ValueError(f"image size {width}x{height} is too small (at least 8x8)")
-        sx, sy = width / REF_WIDTH, height / REF_HEIGHT
-        # (c + 0.5)·s − 0.5 keeps the principal point at the same place on the sensor.
-        return cls(int(width), int(height), f_px * sx, f_px * sy,
-                   (319.5 + 0.5) * sx - 0.5, (239.5 + 0.5) * sy - 0.5)
+def kinect_depth_camera(width: int = 640, height: int = 480) -> PinholeCamera:
+    """The Kinect v1 depth (IR) camera, intrinsics scaled to ``width`` x ``height``."""
+    return _kinect_camera(DEPTH_F_PX, width, height)
 
-    @classmethod
-    def kinect_depth(cls, width: int = 640, height: int = 480) -> CameraModel:
-        """The Kinect v1 depth (IR) camera, intrinsics scaled to ``width`` x ``height``."""
-        return cls._kinect(DEPTH_F_PX, width, height)
 
-    @classmethod
-    def kinect_rgb(cls, width: int = 640, height: int = 480) -> CameraModel:
-        """The Kinect v1 RGB camera, intrinsics scaled to ``width`` x ``height``."""
-        return cls._kinect(RGB_F_PX, width, height)
-
-    @property
-    def K(self) -> NDArray[np.float64]:
-        """(3, 3) intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def rays(self) -> F32:
-        """(H, W, 3) ray directions with z = 1 (so a ray parameter equals the depth z [m])."""
-        g = ray_grid(self)
-        out = np.empty((self.height, self.width, 3), np.float32)
-        out[..., 0] = g.xs[None, :]
-        out[..., 1] = g.ys[:, None]
-        out[..., 2] = 1.0
-        return out
-
-    def project(self, points_cam: ArrayLike) -> NDArray[np.float64]:
-        """(N, 2) pixel coordinates ``u, v`` of (N, 3) points [m]; NaN for points with z ≤ 0."""
-        p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.where(p[:, 2] > 0, p[:, 2], np.nan)
-            return np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], -1)
-
-    def backproject(self, uv: ArrayLike, z_m: ArrayLike) -> NDArray[np.float64]:
-        """(N, 3) points [m] of pixels ``uv`` (N, 2) at depths ``z_m`` (N,)."""
-        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        z = np.asarray(z_m, dtype=float).reshape(-1)
-        return np.stack([(uv[:, 0] - self.cx) / self.fx * z, (uv[:, 1] - self.cy) / self.fy * z,
-                         z], -1)
+def kinect_rgb_camera(width: int = 640, height: int = 480) -> PinholeCamera:
+    """The Kinect v1 RGB camera, intrinsics scaled to ``width`` x ``height``."""
+    return _kinect_camera(RGB_F_PX, width, height)
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,10 +70,9 @@ class RayGrid:
 
 
 @lru_cache(maxsize=8)
-def ray_grid(camera: CameraModel) -> RayGrid:
+def ray_grid(camera: PinholeCamera) -> RayGrid:
     """Cached :class:`RayGrid` of ``camera`` (arrays are read-only)."""
-    xs = ((np.arange(camera.width) - camera.cx) / camera.fx).astype(np.float32)
-    ys = ((np.arange(camera.height) - camera.cy) / camera.fy).astype(np.float32)
+    xs, ys = camera.ray_xy()
     xy = ys[:, None] * xs[None, :]
     norm = np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0).astype(np.float32)
     flat = np.arange(camera.width * camera.height, dtype=np.intp).reshape(camera.height,
@@ -204,7 +166,7 @@ def quantization_step_m(z_m: ArrayLike) -> NDArray:
     return DISP_B * z * z
 
 
-def projector_shadow_mask(depth_m: NDArray, camera: CameraModel, baseline_m: float) -> NDArray:
+def projector_shadow_mask(depth_m: NDArray, camera: PinholeCamera, baseline_m: float) -> NDArray:
     """(H, W) bool: pixels whose surface the projector cannot light.
 
     The projector sits at ``(baseline_m, 0, 0)`` of the optical frame, so epipolar lines are image
@@ -216,7 +178,7 @@ def projector_shadow_mask(depth_m: NDArray, camera: CameraModel, baseline_m: flo
     return _shadow(z, camera, baseline_m)
 
 
-def _shadow(z: F32, camera: CameraModel, baseline_m: float) -> NDArray[np.bool_]:
+def _shadow(z: F32, camera: PinholeCamera, baseline_m: float) -> NDArray[np.bool_]:
     """:func:`projector_shadow_mask` of a float32 depth with inf (never NaN) for no surface."""
     k = np.float32(camera.fx * baseline_m)
     with np.errstate(divide="ignore"):
@@ -269,7 +231,7 @@ def _jitter_tables(sigma_px: float, width: int) -> tuple[NDArray[np.int32], NDAr
 
 
 @lru_cache(maxsize=8)
-def _border_pixels(camera: CameraModel, margin: int) -> tuple[NDArray[np.intp], ...]:
+def _border_pixels(camera: PinholeCamera, margin: int) -> tuple[NDArray[np.intp], ...]:
     """Flat indices, rows and columns of the pixels within ``margin`` of the image border."""
     H, W = camera.height, camera.width
     m = np.zeros((H, W), bool)
@@ -280,7 +242,7 @@ def _border_pixels(camera: CameraModel, margin: int) -> tuple[NDArray[np.intp], 
     return flat, v, u
 
 
-def lateral_jitter_index(camera: CameraModel, rng: np.random.Generator, sigma_px: float,
+def lateral_jitter_index(camera: PinholeCamera, rng: np.random.Generator, sigma_px: float,
                          theta_rad: F32 | None = None) -> NDArray[np.intp]:
     """(H, W) flat source indices: each pixel reads a neighbour offset by rounded normal steps.
 
@@ -312,7 +274,7 @@ def lateral_jitter_index(camera: CameraModel, rng: np.random.Generator, sigma_px
 
 # --- the full model ----------------------------------------------------------------------------
 
-def apply_kinect_noise(camera: CameraModel, depth_exact_m: F32, cos_theta: F32,
+def apply_kinect_noise(camera: PinholeCamera, depth_exact_m: F32, cos_theta: F32,
                        hair_dropout: F32 | None, rng: np.random.Generator,
                        model: KinectNoise = KinectNoise()) -> tuple[F32, NDArray[np.intp] | None]:
     """Kinect v1 depth [m] (NaN = no return) from exact geometry.

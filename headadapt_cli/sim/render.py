@@ -17,10 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.geometry import quat_rotate
 from headadapt_cli.sim.kinect import (
     F32,
-    CameraModel,
     KinectNoise,
     RayGrid,
     apply_kinect_noise,
@@ -61,7 +61,7 @@ class RenderedFrame:
 
 # --- bounding boxes ------------------------------------------------------------------------------
 
-def _bbox_from_dual(camera: CameraModel, E: NDArray, cz: float) -> _Bbox | None:
+def _bbox_from_dual(camera: PinholeCamera, E: NDArray, cz: float) -> _Bbox | None:
     """Pixel box of a quadric with dual ``E = R S² Rᵀ − c cᵀ`` (ellipsoid); None if behind."""
     W, H = camera.width, camera.height
     if E[2, 2] >= 0.0:                       # straddles the camera plane
@@ -91,7 +91,7 @@ def _union(a: _Bbox | None, b: _Bbox | None) -> _Bbox | None:
     return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
 
 
-def _bbox(camera: CameraModel, p: Primitive) -> _Bbox | None:
+def _bbox(camera: PinholeCamera, p: Primitive) -> _Bbox | None:
     if isinstance(p, Ellipsoid):
         return _bbox_from_dual(camera, _ellipsoid_dual(p.centre_m, p.axes_m, p.R), p.centre_m[2])
     if isinstance(p, Capsule):
@@ -294,7 +294,7 @@ def _plane_cos(g: RayGrid, box: _Bbox, pl: Plane) -> F32:
     return np.abs(nd, out=nd)
 
 
-def _incidence(camera: CameraModel, prims: list[Primitive], boxes: list[_Bbox | None],
+def _incidence(camera: PinholeCamera, prims: list[Primitive], boxes: list[_Bbox | None],
                order: list[int], z: F32, pid: NDArray[np.uint8], first_covers: bool) -> F32:
     """(H, W) incidence cosines of the z-buffer's hits (0 where nothing was hit).
 
@@ -328,7 +328,7 @@ def _incidence(camera: CameraModel, prims: list[Primitive], boxes: list[_Bbox | 
     return np.zeros(z.shape, np.float32) if cos is None else cos
 
 
-def cast_primitives(camera: CameraModel, prims: list[Primitive], *, need_cos: bool = True,
+def cast_primitives(camera: PinholeCamera, prims: list[Primitive], *, need_cos: bool = True,
                     cull: bool = True) -> tuple[F32, NDArray[np.uint8], F32 | None]:
     """Z-buffer of ``prims`` (camera frame): depth (H, W) float32 with inf for no surface,
     1-based primitive index (0 = none) and incidence cosine (None unless ``need_cos``).
@@ -373,7 +373,7 @@ def cast_primitives(camera: CameraModel, prims: list[Primitive], *, need_cos: bo
 
 # --- public rendering --------------------------------------------------------------------------
 
-def render_depth(camera: CameraModel, scene: Scene, T_cam_head: ArrayLike, *,
+def render_depth(camera: PinholeCamera, scene: Scene, T_cam_head: ArrayLike, *,
                  rng: np.random.Generator | None = None, noise: bool = True,
                  kinect: KinectNoise = DEFAULT_NOISE) -> RenderedFrame:
     """Kinect v1 depth of ``scene`` with the head at ``T_cam_head`` (7,) in the camera frame.
@@ -400,7 +400,7 @@ def render_depth(camera: CameraModel, scene: Scene, T_cam_head: ArrayLike, *,
     return RenderedFrame(depth, np.take(label_of, pid), T_cam_head, exact)
 
 
-def render_rgb(camera: CameraModel, scene: Scene, T_cam_head: ArrayLike, *,
+def render_rgb(camera: PinholeCamera, scene: Scene, T_cam_head: ArrayLike, *,
                rng: np.random.Generator | None = None, noise: bool = False) -> NDArray[np.uint8]:
     """(H, W, 3) uint8 bgr8 image of the scene, shaded by a light at the camera.
 
@@ -421,7 +421,7 @@ def render_rgb(camera: CameraModel, scene: Scene, T_cam_head: ArrayLike, *,
     return np.clip(img + np.float32(0.5), 0, 255).astype(np.uint8)
 
 
-def _paint_eyes(camera: CameraModel, scene: Scene, T_cam_head: NDArray, z: F32,
+def _paint_eyes(camera: PinholeCamera, scene: Scene, T_cam_head: NDArray, z: F32,
                 pid: NDArray[np.uint8], prims: list[Primitive], img: F32) -> None:
     """Dark irises at the eyes, where the eye points are visible."""
     s = scene.subject

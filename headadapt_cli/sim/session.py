@@ -334,13 +334,13 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
 
 def _depth_frames(session: Session, opts: DepthOptions, seed: int):
     """Rendered (log time, [(topic, message)]) per depth frame, one at a time (streamed)."""
-    from headadapt_cli.sim.kinect import CameraModel, depth_to_mm
+    from headadapt_cli.sim.kinect import depth_to_mm, kinect_depth_camera, kinect_rgb_camera
     from headadapt_cli.sim.person import Scene, subject_shapes
     from headadapt_cli.sim.render import render_depth, render_rgb
 
     subject = subject_shapes(session.subject_index + 1, seed)[session.subject_index]
-    cam_d = CameraModel.kinect_depth(opts.width, opts.height)
-    cam_rgb = CameraModel.kinect_rgb(opts.width, opts.height)
+    cam_d = kinect_depth_camera(opts.width, opts.height)
+    cam_rgb = kinect_rgb_camera(opts.width, opts.height)
     T_base_depth = session.rig.T_base("camera_depth_optical_frame")
     T_rgb_depth = pose_mul(pose_inv(session.rig.T_base("camera_rgb_optical_frame")),
                            T_base_depth)
