@@ -10,12 +10,8 @@ from hypothesis import strategies as st
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose.frames import matrix_from_ypr, rotvec_to_matrix
 from headadapt_cli.headpose.refine import RefineParams, fit_from, refine_head
-from headadapt_cli.headpose.shape import (
-    TRUNCATION_M,
-    grid_points,
-    head_distance,
-    simulator_shape_model,
-)
+from headadapt_cli.headpose.shape import grid_points
+from headadapt_cli.headpose.simshape import TRUNCATION_M, head_distance, simulator_shape_model
 from headadapt_cli.headpose.validate import pose_errors
 from headadapt_cli.sim.person import SubjectShape, head_parts, subject_shapes
 

@@ -18,7 +18,8 @@ from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.modelio import HeadPoseModel
 from headadapt_cli.headpose.refine import RefineParams
 from headadapt_cli.headpose.scenes import PoseRanges
-from headadapt_cli.headpose.shape import HeadShapeModel, simulator_shape_model
+from headadapt_cli.headpose.shape import HeadShapeModel
+from headadapt_cli.headpose.simshape import simulator_shape_model
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import (
     FrameSpec,
