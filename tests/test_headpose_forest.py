@@ -8,10 +8,11 @@ import pytest
 from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.geometry import matrix_to_quat
-from headadapt_cli.headpose.estimate import EstimatorParams, estimate_frame
+from headadapt_cli.headpose.estimate import estimate_frame
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.frames import R_FRONTAL, matrix_from_ypr
 from headadapt_cli.headpose.modelio import MODEL_VERSION, HeadPoseModel, load_model, save_model
+from headadapt_cli.headpose.params import EstimatorParams
 from headadapt_cli.headpose.train import TrainParams, train_forest
 from headadapt_cli.headpose.trainset import LabelledFrame, PatchSampling, build_training_patches
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from headadapt_cli.errors import InputError, SchemaError
-from headadapt_cli.headpose.estimate import EstimatorParams
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.forest import Forest
+from headadapt_cli.headpose.params import EstimatorParams
 from headadapt_cli.headpose.refine import RefineParams
 from headadapt_cli.headpose.shape import HeadShapeModel
 

@@ -13,9 +13,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from headadapt_cli.headpose.estimate import EstimatorParams
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.modelio import HeadPoseModel
+from headadapt_cli.headpose.params import EstimatorParams
 from headadapt_cli.headpose.refine import RefineParams
 from headadapt_cli.headpose.scenes import PoseRanges
 from headadapt_cli.headpose.shape import HeadShapeModel
