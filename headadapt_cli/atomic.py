@@ -73,26 +73,14 @@ class OutputKind:
         return self.command is not None
 
 
-def _schema_prefix(schema: str) -> str:
+def schema_prefix(schema: str) -> str:
+    """``'headadapt.index/1'`` -> ``'headadapt.index/'``: a file of any version of a schema is
+    one headadapt wrote (an older version may be replaced)."""
     return schema.split("/")[0] + "/"
 
 
-def _is_demoset(path: Path) -> str | None:
-    import pyarrow.parquet as pq
-
-    from headadapt_cli.model import DEMOSET_SCHEMA, SCHEMA_KEY
-
-    try:
-        meta = pq.read_schema(path).metadata or {}
-    except Exception:  # pyarrow raises several types for a file that is not Parquet
-        return "not a Parquet file"
-    schema = meta.get(SCHEMA_KEY, b"").decode(errors="replace")
-    if not schema.startswith(_schema_prefix(DEMOSET_SCHEMA)):
-        return f"its Parquet metadata has no {SCHEMA_KEY.decode()} {DEMOSET_SCHEMA!r}"
-    return None
-
-
-def _npz_meta(path: Path) -> dict | None:
+def npz_meta(path: Path) -> dict | None:
+    """The JSON ``meta`` entry of an ``.npz`` file (index, head-pose model), or None."""
     import numpy as np
 
     try:
@@ -105,41 +93,13 @@ def _npz_meta(path: Path) -> dict | None:
     return meta if isinstance(meta, dict) else None
 
 
-def _is_index(path: Path) -> str | None:
-    from headadapt_cli.index import INDEX_SCHEMA
-
-    meta = _npz_meta(path) or {}
-    if not str(meta.get("schema", "")).startswith(_schema_prefix(INDEX_SCHEMA)):
-        return f"not an .npz whose meta has schema {INDEX_SCHEMA!r}"
-    return None
-
-
-def _is_model(path: Path) -> str | None:
-    from headadapt_cli.headpose.modelio import MODEL_FORMAT
-
-    if (_npz_meta(path) or {}).get("format") != MODEL_FORMAT:
-        return f"not an .npz whose meta has format {MODEL_FORMAT!r}"
-    return None
-
-
-def _is_head_track(path: Path) -> str | None:
-    from headadapt_cli.headtrack import HEAD_TRACK_SCHEMA, written_by_headadapt
-
-    if written_by_headadapt(path):
-        return None
-    return (f"it carries no mark {HEAD_TRACK_SCHEMA!r} (headadapt marks the head tracks it "
-            "writes: Parquet metadata, a CSV's extended attribute)")
-
-
 def _never(path: Path) -> str | None:
     return "a joint CSV may be a recording of the robot's and is never replaced"
 
 
-DEMOSET = OutputKind("a demonstration set", recognise=_is_demoset)
-INDEX = OutputKind("an index", recognise=_is_index)
-#: a head track headadapt wrote carries its mark (``headtrack.written_by_headadapt``)
-HEAD_TRACK = OutputKind("a head track", recognise=_is_head_track)
-HEADPOSE_MODEL = OutputKind("a head-pose model", recognise=_is_model)
+# The file kinds (demonstration set, index, head track, head-pose model) are defined by the
+# modules that own their formats, with the check that recognises them (``model.DEMOSET``,
+# ``index.INDEX``, ``headtrack.HEAD_TRACK``, ``headpose.modelio.HEADPOSE_MODEL``).
 JOINT_CSV = OutputKind("a joint CSV", recognise=_never)
 ADAPT_RUN = OutputKind("a run directory", command="adapt")
 REPORT = OutputKind("a report directory", command="report")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from headadapt_cli.atomic import OutputKind
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import ema_filter, normalize_poses
 from headadapt_cli.model import HeadTrack
@@ -180,12 +181,24 @@ def _read_table(path: Path, kind: str) -> HeadTrack:
     return clean_head_track(data[:, 0], data[:, 1:], source=str(path))
 
 
+def _is_head_track(path: Path) -> str | None:
+    """None if ``path`` is a head track headadapt wrote (it carries the mark), else why not."""
+    if written_by_headadapt(path):
+        return None
+    return (f"it carries no mark {HEAD_TRACK_SCHEMA!r} (headadapt marks the head tracks it "
+            "writes: Parquet metadata, a CSV's extended attribute)")
+
+
+#: a head track as an output: replaced by ``--force`` only when headadapt marked it
+HEAD_TRACK = OutputKind("a head track", recognise=_is_head_track)
+
+
 def write_head_track(path: str | Path, track: HeadTrack) -> None:
     """Write ``track`` as a head-track CSV or Parquet (by suffix), atomically, its times in the
     track's own clock."""
     import pandas as pd
 
-    from headadapt_cli.atomic import HEAD_TRACK, atomic_file
+    from headadapt_cli.atomic import atomic_file
 
     t_s = track.t_origin_ns * 1e-9 + np.asarray(track.t_s)   # the track's own clock
     df = pd.DataFrame(np.column_stack([t_s, track.T_base_head]), columns=TRACK_COLUMNS)

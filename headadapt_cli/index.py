@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from headadapt_cli.atomic import OutputKind, npz_meta, schema_prefix
 from headadapt_cli.errors import InputError, SchemaError, UsageError
 from headadapt_cli.geometry import head_distance, pose_interp, resample_poses
 from headadapt_cli.model import ARMS, Demonstration, arm_slice
@@ -149,9 +150,21 @@ def _digest(arrays: dict[str, np.ndarray], meta: dict) -> str:
     return h.hexdigest()
 
 
+def _is_index(path: Path) -> str | None:
+    """None if ``path`` is an index headadapt wrote, else why not."""
+    meta = npz_meta(path) or {}
+    if not str(meta.get("schema", "")).startswith(schema_prefix(INDEX_SCHEMA)):
+        return f"not an .npz whose meta has schema {INDEX_SCHEMA!r}"
+    return None
+
+
+#: the index as an output: replaced by ``--force`` only when headadapt wrote it
+INDEX = OutputKind("an index", recognise=_is_index)
+
+
 def write_index(path: str | Path, index: DemoIndex) -> None:
     """Write ``index`` atomically (schema ``headadapt.index/1``)."""
-    from headadapt_cli.atomic import INDEX, atomic_file
+    from headadapt_cli.atomic import atomic_file
 
     arrays = {name: np.asarray(getattr(index, name)) for name in _ARRAYS}
     meta = {"schema": INDEX_SCHEMA, "names": list(index.names), "tasks": list(index.tasks),

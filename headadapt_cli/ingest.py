@@ -803,8 +803,8 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     """Ingest ``paths`` into the demonstration set ``output`` (written only when every log
     succeeded). ``head_tracks``: one per log, or one for a single log. ``jobs``: logs read in
     parallel processes. ``progress(log_index, fraction)``."""
-    from headadapt_cli.atomic import DEMOSET, claim_output
-    from headadapt_cli.model import write_demoset
+    from headadapt_cli.atomic import claim_output
+    from headadapt_cli.model import DEMOSET, write_demoset
 
     output = Path(output)
     paths = [Path(p) for p in paths]

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.atomic import OutputKind, schema_prefix
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.ranges import WORKSPACE_M
 
@@ -152,13 +153,31 @@ def demos_to_frame(demos: Sequence[Demonstration]):
     return pd.concat(parts, ignore_index=True)
 
 
+def _is_demoset(path: Path) -> str | None:
+    """None if ``path`` is a demonstration set headadapt wrote, else why not."""
+    import pyarrow.parquet as pq
+
+    try:
+        meta = pq.read_schema(path).metadata or {}
+    except Exception:  # pyarrow raises several types for a file that is not Parquet
+        return "not a Parquet file"
+    schema = meta.get(SCHEMA_KEY, b"").decode(errors="replace")
+    if not schema.startswith(schema_prefix(DEMOSET_SCHEMA)):
+        return f"its Parquet metadata has no {SCHEMA_KEY.decode()} {DEMOSET_SCHEMA!r}"
+    return None
+
+
+#: the demonstration set as an output: replaced by ``--force`` only when headadapt wrote it
+DEMOSET = OutputKind("a demonstration set", recognise=_is_demoset)
+
+
 def write_demoset(path: str | Path, demos: Sequence[Demonstration],
                   settings: dict | None = None) -> None:
     """Write ``demos`` to a Parquet demonstration set at ``path`` (atomically)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from headadapt_cli.atomic import DEMOSET, atomic_file
+    from headadapt_cli.atomic import atomic_file
 
     if not demos:
         raise InputError("no demonstration to write", path=path)

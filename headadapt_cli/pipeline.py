@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from headadapt_cli import __version__
-from headadapt_cli.atomic import ADAPT_RUN, INDEX, claim_output, holds_outputs
+from headadapt_cli.atomic import ADAPT_RUN, claim_output, holds_outputs
 from headadapt_cli.clock import align
 from headadapt_cli.errors import UnreachableError, UsageError
 
@@ -21,7 +21,7 @@ def _abs(path: str | Path) -> str:
 def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per_rad: float,
                      knn_k: int, force: bool = False) -> dict:
     """``headadapt index``: read demonstration sets, align by phase, write the index."""
-    from headadapt_cli.index import build_index, write_index
+    from headadapt_cli.index import INDEX, build_index, write_index
     from headadapt_cli.model import read_demoset
 
     claim_output(out, kind=INDEX, force=force, inputs=demosets)

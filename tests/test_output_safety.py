@@ -18,10 +18,10 @@ import pytest
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli import atomic
-from headadapt_cli.atomic import ADAPT_RUN, INDEX, STAMP_NAME, atomic_dir, claim_output
+from headadapt_cli.atomic import ADAPT_RUN, STAMP_NAME, atomic_dir, claim_output
 from headadapt_cli.errors import UsageError
 from headadapt_cli.headtrack import clean_head_track, write_head_track
-from headadapt_cli.index import build_index, read_index, write_index
+from headadapt_cli.index import INDEX, build_index, read_index, write_index
 from headadapt_cli.kinematics import ArmKinematics
 from headadapt_cli.model import write_demoset
 
@@ -397,7 +397,8 @@ def test_force_replaces_only_head_tracks_headadapt_marked(tmp_path):
 
 
 def write_head_track_forced(path, track):
-    from headadapt_cli.atomic import HEAD_TRACK, claim_output
+    from headadapt_cli.atomic import claim_output
+    from headadapt_cli.headtrack import HEAD_TRACK
 
     with claim_output(path, kind=HEAD_TRACK, force=True):
         write_head_track(path, track)

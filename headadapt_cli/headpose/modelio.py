@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from headadapt_cli.atomic import OutputKind, npz_meta
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.headpose.features import PatchGeometry
 from headadapt_cli.headpose.forest import Forest
@@ -59,9 +60,20 @@ def default_model_path() -> Path:
     return Path(__file__).resolve().parent.parent / "data" / "headpose_model.npz"
 
 
+def _is_model(path: Path) -> str | None:
+    """None if ``path`` is a head-pose model headadapt wrote, else why not."""
+    if (npz_meta(path) or {}).get("format") != MODEL_FORMAT:
+        return f"not an .npz whose meta has format {MODEL_FORMAT!r}"
+    return None
+
+
+#: the head-pose model as an output: replaced by ``--force`` only when headadapt wrote it
+HEADPOSE_MODEL = OutputKind("a head-pose model", recognise=_is_model)
+
+
 def save_model(path: str | Path, model: HeadPoseModel) -> None:
     """Write ``model`` atomically as a compressed ``.npz``."""
-    from headadapt_cli.atomic import HEADPOSE_MODEL, atomic_file
+    from headadapt_cli.atomic import atomic_file
 
     meta = {
         "format": MODEL_FORMAT, "version": MODEL_VERSION,

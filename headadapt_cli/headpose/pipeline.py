@@ -7,7 +7,9 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from headadapt_cli.atomic import HEAD_TRACK, HEADPOSE_MODEL, claim_output, holds_outputs
+from headadapt_cli.atomic import claim_output, holds_outputs
+from headadapt_cli.headpose.modelio import HEADPOSE_MODEL
+from headadapt_cli.headtrack import HEAD_TRACK
 
 
 @holds_outputs
