@@ -52,7 +52,8 @@ def head_options(manifest: dict) -> dict:
 
 def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[DemoRun]:
     """Ingest, index and adapt one task folder; returns one row per run."""
-    from headadapt_cli.ingest import ingest, load_options
+    from headadapt_cli.ingest.driver import ingest
+    from headadapt_cli.ingest.options import load_options
     from headadapt_cli.pipeline import adapt_to_dir, build_index_file
 
     manifest = json.loads((task_dir / "manifest.json").read_text())

@@ -1,4 +1,4 @@
-"""Head tracks: read CSV/Parquet (or a log), clean them, and sample them on the control clock.
+"""Head tracks: read CSV/Parquet files, clean them, and sample them on the control clock.
 
 Head-track file: columns ``time,x,y,z,qx,qy,qz,qw`` — seconds, metres, ``T_base_head`` (the
 head frame of METHOD.md in the robot base frame). Cleaning, counted in ``HeadTrack.counts``:
@@ -24,6 +24,8 @@ from headadapt_cli.model import HeadTrack
 from headadapt_cli.ranges import WORKSPACE_M
 
 TRACK_COLUMNS = ("time", "x", "y", "z", "qx", "qy", "qz", "qw")
+#: suffixes of head-track files (any other path is a log)
+TRACK_SUFFIXES = (".csv", ".txt", ".parquet")
 #: the mark of a head track headadapt wrote: Parquet key-value metadata, a CSV's attribute
 HEAD_TRACK_SCHEMA = "headadapt.headtrack/1"
 SCHEMA_KEY = "headadapt.schema"
@@ -145,23 +147,21 @@ def clean_head_track(t_s: np.ndarray, T_base_head: np.ndarray, source: str = "",
                      t_origin_ns=int(round(float(t_s[0]) * 1e9)))
 
 
-def read_head_track(path: str | Path, **log_options: object) -> HeadTrack:
-    """Read a head-track CSV or Parquet file, or a log that ``ingest`` reads (``log_options``:
-    ingest's options, e.g. ``head_topic``)."""
+def is_track_file(path: str | Path) -> bool:
+    """Whether ``path`` names a head-track file (CSV or Parquet, by suffix) rather than a log."""
+    return Path(path).suffix.lower() in TRACK_SUFFIXES
+
+
+def read_head_track(path: str | Path) -> HeadTrack:
+    """Read a head-track CSV or Parquet file (a log's head is read on the ingest side:
+    :func:`headadapt_cli.ingest.track.read_head_track_any`)."""
     path = Path(path)
     if not path.exists():
         raise InputError("no such head-track file", path=path)
-    suffix = path.suffix.lower()
-    if suffix in (".csv", ".txt"):
-        return _read_table(path, "csv")
-    if suffix == ".parquet":
-        return _read_table(path, "parquet")
-    from headadapt_cli import ingest  # a robot log
-
-    options = {k: v for k, v in log_options.items() if v is not None}
-    track = ingest.head_track_from_log(path, **options)
-    validate_track_values(track.t_s, track.T_base_head, track.source, time_unit=False)
-    return track
+    if not is_track_file(path):
+        raise InputError(f"not a head-track file: expected {', '.join(TRACK_SUFFIXES)}",
+                         path=path)
+    return _read_table(path, "parquet" if path.suffix.lower() == ".parquet" else "csv")
 
 
 def _read_table(path: Path, kind: str) -> HeadTrack:

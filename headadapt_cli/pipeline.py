@@ -51,8 +51,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
     """
     from headadapt_cli.adapt import AdaptSettings, adapt
-    from headadapt_cli.headtrack import read_head_track
     from headadapt_cli.index import read_index
+    from headadapt_cli.ingest.track import read_head_track_any
     from headadapt_cli.kinematics import ArmKinematics
     from headadapt_cli.outputs import write_run
     from headadapt_cli.tasks import PRESETS, task_params
@@ -74,10 +74,10 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
         raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
     settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
                                               if v is not None})
-    track = read_head_track(head_track_path, head_topic=head_topic, head_source=head_source)
+    track = read_head_track_any(head_track_path, head_topic=head_topic, head_source=head_source)
     truth, truth_alignment = None, None
     if truth_path is not None:
-        raw = read_head_track(truth_path, head_topic=truth_topic)
+        raw = read_head_track_any(truth_path, head_topic=truth_topic)
         truth_alignment = align(track.span_ns, f"head track {head_track_path}", raw.span_ns,
                                 f"truth {truth_path}", mode=truth_align,
                                 offset_s=truth_time_offset_s,

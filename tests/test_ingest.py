@@ -321,3 +321,53 @@ def _merge_bags(tmp_path, *paths):
                 for c, t, data in r.messages():
                     w.write(conns[c.id], t, data)
     return out
+
+
+# --- what ingest decided, on -v ------------------------------------------------------------------
+
+def _headadapt(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def test_verbose_logs_the_decisions_on_stderr_and_quiet_hides_them(tmp_path, rec):
+    from test_logs_samples import _pose, _stamp
+
+    from headadapt_cli.headtrack import write_head_track
+
+    head = list(zip(rec.head_t_ns, rec.T_cam_head))
+    head = head[:20] + head[35:]          # a 0.5 s dropout of the tracker
+    msgs = [(int(t) + 2_000_000, {"header": _stamp(t, CAM_FRAME), "pose": _pose(T)})
+            for t, T in head]
+    path = write_recording(tmp_path / "gappy.bag", "ros1-bag", rec, head_topic=None,
+                           extra=(("/head_pose", "geometry_msgs/msg/PoseStamped", msgs),))
+    out = tmp_path / "v.parquet"
+    verbose = _headadapt("-v", "ingest", path, "-o", out, "--max-gap", "0.3", "--head-topic",
+                         "/head_pose")
+    assert verbose.returncode == 0, verbose.stderr
+    err = verbose.stderr
+    assert f"INFO: {path}: joints topic /robot/joint_states (default)" in err
+    assert f"INFO: {path}: head topic /head_pose (option)" in err
+    assert f"INFO: {path}: head source topic (a head pose topic) from /head_pose" in err
+    assert f"INFO: {path}: left arm (moves most (" in err
+    assert f"INFO: {path}: end-effector poses from /robot/limb/left/endpoint_state" in err
+    assert f"INFO: {path}: gap of 0.533 s in /head_pose at 0.633 s" in err
+    assert f"INFO: wrote {out}: 1 demonstration(s) from 1 log(s)" in err
+    for flags in ((), ("-q",), ("-v", "-q")):
+        plain = _headadapt(*flags, "ingest", path, "-o", out, "--force", "--max-gap", "0.3",
+                           "--head-topic", "/head_pose")
+        assert plain.returncode == 0, plain.stderr
+        assert "INFO" not in plain.stderr and "arm (moves most" not in plain.stderr
+        assert plain.stdout == verbose.stdout    # what was made, on stdout, either way
+    # a --head-track: its alignment to the log's clock
+    track_csv = tmp_path / "head.csv"
+    write_head_track(track_csv, head_track_from_log(path))
+    aligned = _headadapt("-v", "ingest", path, "--head-track", track_csv, "-o",
+                         tmp_path / "t.parquet")
+    assert aligned.returncode == 0, aligned.stderr
+    assert (f"INFO: {path}: head track {track_csv} shifted by +0.000 s (--align clock, "
+            "--head-time-offset 0 s); overlap 1700000000.000-1700000002.000 s") in aligned.stderr
+    assert "head source" not in aligned.stderr   # the log's own head is not read

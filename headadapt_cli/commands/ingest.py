@@ -61,15 +61,14 @@ def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
 @click.option("--max-message-mb", type=float,
               help="Largest message read [MB] (64); larger ones are refused on the topics "
               "used, skipped elsewhere.")
-@click.option("-j", "--jobs", type=int, default=1, show_default=True,
-              help="Logs read in parallel.")
+@click.option("-j", "--jobs", type=int, help="Logs read in parallel (1).")
 @urdf_option
 @force_option
 @json_option
 @click.pass_context
 def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str | None,
             head_tracks: tuple[str, ...], joints_topic: str | None,
-            topic_pairs: tuple[str, ...], jobs: int, force: bool, as_json: bool,
+            topic_pairs: tuple[str, ...], jobs: int | None, force: bool, as_json: bool,
             **settings: object) -> None:
     """Ingest recorded LOGS (ROS 1 .bag, rosbag2 directories, MCAP, Baxter joint CSV with
     --head-track) into one demonstration set, one demonstration per log (or per --split piece).
@@ -84,7 +83,8 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
     Exit codes: 0 ok, 1 bad input (unreadable log, missing topic, no overlap, ...), 2 usage.
     Nothing is written unless every log is ingested.
     """
-    from headadapt_cli.ingest import ingest, load_options
+    from headadapt_cli.ingest.driver import ingest
+    from headadapt_cli.ingest.options import load_options
 
     topics = dict(_topic_pairs(topic_pairs))
     if joints_topic:

@@ -14,6 +14,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +22,9 @@ from numpy.typing import NDArray
 from headadapt_cli.errors import InputError, UsageError
 from headadapt_cli.headpose.features import Intrinsics
 from headadapt_cli.headpose.stream import HeadPoseSample, estimate_stream
+
+if TYPE_CHECKING:
+    from headadapt_cli.logs.head import HeadSamples
 
 
 @dataclass(frozen=True)
@@ -191,6 +195,24 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
                           base_frame, T_base, base_error, dict(reasons),
                           {"frames": len(samples), "found": int(np.isfinite(T).all(1).sum()),
                            "refined": sum(s.refined for s in samples)})
+
+
+def estimate_head_from_depth(log, depth_topic: str | None, *, base_frame: str,
+                             extrinsics: str | Path | None) -> HeadSamples:
+    """Head poses in ``base_frame`` from the depth frames of an open ``log`` (the hook for
+    ``ingest --head-source depth``), streamed one frame at a time; frames without a pose are
+    NaN rows, counted by reason. Poses that cannot be put in ``base_frame`` are an error."""
+    from headadapt_cli.logs.head import make_head_samples
+
+    track = estimate_open_log(log, depth_topic=depth_topic, info_topic=None,
+                              base_frame=base_frame, extrinsics=extrinsics)
+    if track.T_base_head is None:
+        raise InputError(f"depth head poses cannot be put in {base_frame!r}: "
+                         f"{track.base_error}", path=getattr(log, "path", None),
+                         topic=track.depth_topic)
+    counts = {f"no_pose: {reason}": n for reason, n in track.reasons.items()}
+    return make_head_samples(track.t_ns, track.T_base_head, 0, "depth", track.depth_topic,
+                             (track.camera_frame,), counts)
 
 
 def _required(frames, tf):

@@ -2,8 +2,9 @@
 
 Sources: a PoseStamped/TransformStamped topic in the camera frame named by
 each message's header (``topic``), a tf frame (``tf``), or depth frames through the head-pose
-estimator (``depth``; :func:`estimate_head_from_depth` is the one hook for it). ``T_base_cam``
-comes from ``/tf_static`` and ``/tf`` or from an extrinsics file, which wins over the log.
+estimator (``depth``; :func:`headadapt_cli.headpose.logtrack.estimate_head_from_depth` makes
+its :class:`HeadSamples`). ``T_base_cam`` comes from ``/tf_static`` and ``/tf`` or from an
+extrinsics file, which wins over the log.
 
 Extrinsics file (YAML or JSON): one transform, or ``transforms:`` a list of them::
 
@@ -191,7 +192,8 @@ def head_from_topic(head: Series | None, frames: tuple[str, ...], tf: TfTree, ba
         if sel.any():
             T_base_frame = _base_from_frame(tf, base, frame, head.t_ns[sel], anyframe, where)
             T[sel] = pose_mul(T_base_frame, T_frame_head[sel])
-    return _finish(head.t_ns, T, non_unit, "topic", where.get("topic"), frames, head.counts)
+    return make_head_samples(head.t_ns, T, non_unit, "topic", where.get("topic"), frames,
+                             head.counts)
 
 
 def head_from_tf(tf: TfTree, base: str, frame: str, extrinsics: list[Extrinsic],
@@ -206,28 +208,14 @@ def head_from_tf(tf: TfTree, base: str, frame: str, extrinsics: list[Extrinsic],
                          "choose one with --head-frame", **where)
     t_ns, _ = rows.arrays()
     t_ns = np.unique(t_ns)
-    return _finish(t_ns, tf.lookup(base, frame, t_ns), 0, "tf", None, (frame,), {})
+    return make_head_samples(t_ns, tf.lookup(base, frame, t_ns), 0, "tf", None, (frame,), {})
 
 
-def estimate_head_from_depth(log: object, plan: object, options: object) -> HeadSamples:
-    """Head poses from the depth frames of an open ``log`` (topics ``plan``) via the head-pose
-    estimator (:mod:`headadapt_cli.headpose`), streamed one frame at a time; frames without a
-    pose are NaN rows, counted by reason."""
-    from headadapt_cli.headpose.logtrack import estimate_open_log
-
-    track = estimate_open_log(log, depth_topic=plan["depth"], info_topic=None,
-                              base_frame=options.base_frame, extrinsics=options.extrinsics)
-    if track.T_base_head is None:
-        raise InputError(f"depth head poses cannot be put in {options.base_frame!r}: "
-                         f"{track.base_error}", path=getattr(log, "path", None),
-                         topic=track.depth_topic)
-    counts = {f"no_pose: {reason}": n for reason, n in track.reasons.items()}
-    return _finish(track.t_ns, track.T_base_head, 0, "depth", track.depth_topic,
-                   (track.camera_frame,), counts)
-
-
-def _finish(t_ns: NDArray[np.int64], T: NDArray[np.float64], non_unit: int, source: str,
-            topic: str | None, frames: tuple[str, ...], counts: dict[str, int]) -> HeadSamples:
+def make_head_samples(t_ns: NDArray[np.int64], T: NDArray[np.float64], non_unit: int,
+                      source: str, topic: str | None, frames: tuple[str, ...],
+                      counts: dict[str, int]) -> HeadSamples:
+    """:class:`HeadSamples` of ``T`` (N, 7) at ``t_ns``, normalised, with the counts of
+    samples, missing ones and ``non_unit`` quaternions normalised before."""
     T, _ = normalize_poses(T)
     counts = dict(counts)
     counts["samples"] = len(t_ns)

@@ -184,7 +184,8 @@ def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
 def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str = "head_track",
                      what: str = "raw head track", required: bool = True
                      ) -> RawHeadTrack | None:
-    from headadapt_cli.headtrack import HeadSampler, read_head_track
+    from headadapt_cli.headtrack import HeadSampler
+    from headadapt_cli.ingest.track import read_head_track_any
 
     inputs = summary.get("inputs", {})
     path = _resolve(inputs.get(key), run_dir)
@@ -199,7 +200,7 @@ def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str 
                if key == "head_track" else {"head_topic": inputs.get("truth_topic")})
     options = {k: v for k, v in options.items() if v}
     try:
-        track = read_head_track(path, **options)
+        track = read_head_track_any(path, **options)
     except HeadadaptError as err:
         missing.append(f"{what} not shown: {err}")
         return None

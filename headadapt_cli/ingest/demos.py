@@ -1,11 +1,8 @@
-"""Recorded logs -> demonstrations: sync, resample, filter, split (``headadapt ingest``).
-
-Per log: one streaming pass gathers joint states, end-effector poses, gripper states, head poses
-and tf (:mod:`headadapt_cli.logs.streams`); the head is put in the base frame
-(:mod:`headadapt_cli.logs.head`). Then, on header stamps:
+"""Demonstrations of one log: the arm's streams (a log's or a Baxter joint CSV's), the head
+(the log's own, or a ``--head-track`` aligned to the log's clock), then, on header stamps:
 
 - the demonstrating arm is the one given, or (``auto``) the one that moves most (joint path
-  ≥ 1.5x the other's), else the one whose tool stays closer to the head;
+  ≥ ``MOTION_RATIO`` times the other's), else the one whose tool stays closer to the head;
 - one clock at ``rate_hz`` over the time both the head and the arm were recorded; joints and
   gripper interpolated linearly, poses by lerp + slerp; ``T_base_ee`` from ``endpoint_state``
   or, when absent, forward kinematics of the joints (where both exist their disagreement is
@@ -16,19 +13,18 @@ and tf (:mod:`headadapt_cli.logs.streams`); the head is put in the base frame
 - ``split``: ``gripper`` cuts one demonstration per grasp (closing to opening of the arm's
   gripper, padded by ``split_pad_s``), or ``A:B,C:D`` time ranges [s from the first stamp].
 
-A head track given as a file (``head_track``: beside a Baxter joint CSV, or replacing a log's
-own head) is used in its own clock, as the joint stamps are (:mod:`headadapt_cli.clock`): the
-two are aligned on their overlap, and ranges that do not overlap are an error naming both
-files, unless ``head_time_offset_s`` states the offset or ``align="start"`` lines up the starts.
-The alignment used is in the log's report and in the demonstration set's settings.
+A head track given as a file is used in its own clock, as the joint stamps are
+(:mod:`headadapt_cli.clock`): the two are aligned on their overlap, and ranges that do not
+overlap are an error naming both files, unless ``head_time_offset_s`` states the offset or
+``align="start"`` lines up the starts. The arm chosen and why, the alignment and the gaps
+found are logged at INFO.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import re
-import tomllib
-from collections.abc import Callable, Sequence
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,192 +32,29 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.clock import ALIGN_MODES, Alignment, align
+from headadapt_cli.clock import Alignment, align
 from headadapt_cli.errors import InputError, UsageError
 from headadapt_cli.geometry import ema_filter, normalize_poses, pose_distance, resample_poses
-from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
-from headadapt_cli.logs.head import (
-    HeadSamples,
-    estimate_head_from_depth,
-    head_from_tf,
-    head_from_topic,
-    read_extrinsics,
+from headadapt_cli.ingest.options import IngestOptions, parse_ranges
+from headadapt_cli.ingest.source import (
+    ARM_ROLES,
+    LogData,
+    clean_head,
+    default_task,
+    log_stem,
+    read_log,
 )
+from headadapt_cli.logs.head import HeadSamples
 from headadapt_cli.logs.series import Series, clean
 from headadapt_cli.model import ARMS, Demonstration, HeadTrack, arm_slice
 
-CLOCKS = ("header", "log")
-HEAD_SOURCES = ("auto", "topic", "tf", "depth")
-ARM_CHOICES = ("auto", *ARMS)
+log = logging.getLogger(__name__)
+
 MOTION_RATIO = 1.5
 #: end-effector disagreement (endpoint_state vs forward kinematics) worth a warning
 EE_WARN_M, EE_WARN_RAD = 0.005, np.deg2rad(2.0)
 NS = 1_000_000_000
 
-
-@dataclass(frozen=True)
-class IngestOptions:
-    """Settings of ``ingest`` (and of reading a head track from a log). Units: Hz, s."""
-
-    rate_hz: float = 20.0
-    alpha: float = 0.2
-    max_gap_s: float = 0.5
-    arm: str = "auto"
-    task: str | None = None
-    head_source: str = "auto"
-    head_topic: str | None = None
-    head_frame: str | None = None
-    base_frame: str = "base"
-    extrinsics: str | None = None
-    clock: str = "header"
-    topics: tuple[tuple[str, str], ...] = ()
-    salvage: bool = False
-    split: str | None = None
-    split_pad_s: float = 0.5
-    min_duration_s: float = 1.0
-    urdf: str | None = None
-    head_time_offset_s: float = 0.0
-    align: str = "clock"
-    max_message_mb: float = DEFAULT_MAX_MESSAGE_MB
-
-    def __post_init__(self) -> None:
-        from headadapt_cli.ranges import ALPHA, INGEST_RATE_HZ, POSITIVE, check_fields
-
-        check_fields(self, {"rate_hz": ("--rate", INGEST_RATE_HZ), "alpha": ("--alpha", ALPHA),
-                            "max_gap_s": ("--max-gap", POSITIVE)})
-        checks = [
-            (self.arm in ARM_CHOICES, f"--arm must be one of {', '.join(ARM_CHOICES)}"),
-            (self.head_source in HEAD_SOURCES,
-             f"--head-source must be one of {', '.join(HEAD_SOURCES)}"),
-            (self.clock in CLOCKS, f"--clock must be one of {', '.join(CLOCKS)}"),
-            (self.split_pad_s >= 0, "--split-pad must not be negative"),
-            (0 < self.max_message_mb < float("inf"),
-             f"--max-message-mb must be a positive number of MB, not {self.max_message_mb}"),
-        ]
-        checks.append((self.head_source != "tf" or bool(self.head_frame),
-                       "--head-source tf needs --head-frame FRAME"))
-        for ok, msg in checks:
-            if not ok:
-                raise UsageError(msg)
-        if self.split not in (None, "gripper"):
-            parse_ranges(self.split)
-        if self.align not in ALIGN_MODES:
-            raise UsageError(f"--align must be one of {', '.join(ALIGN_MODES)}")
-        if not np.isfinite(self.head_time_offset_s):
-            raise UsageError("--head-time-offset must be a finite number of seconds")
-
-    def head_log_options(self) -> dict[str, Any]:
-        """The options that read a head track from a log given with ``--head-track``: the head
-        source, topic and frames, and the topic roles that carry the head (not the arm's)."""
-        roles = ("head", "tf", "tf_static", "depth", "camera_info")
-        return {"head_source": self.head_source, "head_topic": self.head_topic,
-                "head_frame": self.head_frame, "base_frame": self.base_frame,
-                "extrinsics": self.extrinsics, "clock": self.clock, "salvage": self.salvage,
-                "topics": tuple((r, t) for r, t in self.topics if r in roles)}
-
-    @property
-    def topic_overrides(self) -> dict[str, str]:
-        out = dict(self.topics)
-        if self.head_topic:
-            out["head"] = self.head_topic
-        return out
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["topics"] = dict(self.topics)
-        return d
-
-
-def load_options(config: str | Path | None = None, **given: Any) -> IngestOptions:
-    """Options from a TOML file (``[ingest]`` keys = field names, ``[topics]`` role = topic),
-    overridden by the ``given`` values that are not ``None``."""
-    values: dict[str, Any] = {}
-    topics: dict[str, str] = {}
-    path = None
-    if config is not None:
-        path = Path(config)
-        try:
-            data = tomllib.loads(path.read_text())
-        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise UsageError(f"cannot read config ({err})", path=path) from err
-        unknown = set(data) - {"ingest", "topics"}
-        if unknown:
-            raise UsageError(f"unknown config table(s) {', '.join(sorted(unknown))}; "
-                             "expected [ingest] and [topics]", path=path)
-        table = data.get("ingest", {})
-        if not isinstance(table, dict):
-            raise UsageError("ingest must be a table ([ingest])", path=path)
-        _check_config_types(table, path)
-        values.update(table)
-        if not isinstance(data.get("topics", {}), dict):
-            raise UsageError("topics must be a table ([topics])", path=path)
-        topics.update({str(k): str(v) for k, v in data.get("topics", {}).items()})
-    topics.update(dict(given.pop("topics", None) or ()))
-    values.update({k: v for k, v in given.items() if v is not None})
-    names = {f.name for f in dataclasses.fields(IngestOptions)} - {"topics"}
-    unknown = set(values) - names
-    if unknown:
-        raise UsageError(f"unknown ingest setting(s) {', '.join(sorted(unknown))}; known: "
-                         f"{', '.join(sorted(names))}")
-    from headadapt_cli.logs.topics import ROLES
-
-    bad = set(topics) - set(ROLES)
-    if bad:
-        raise UsageError(f"unknown topic role(s) {', '.join(sorted(bad))}; roles: "
-                         f"{', '.join(ROLES)}")
-    try:
-        return IngestOptions(topics=tuple(sorted(topics.items())), **values)
-    except TypeError as err:
-        raise UsageError(f"bad ingest setting ({err})", path=path) from err
-    except UsageError as err:
-        field = getattr(err, "field", None)
-        if path is not None and field is not None and given.get(field) is None \
-                and field in (data.get("ingest") or {}):
-            # the value came from the config file, not from the command line: say so
-            raise UsageError(f"[ingest] {field} = {err.value!r}: {err.problem}",
-                             path=path) from None
-        raise
-
-
-def _check_config_types(table: dict[str, Any], path: Path) -> None:
-    """Each ``[ingest]`` value of a config file of its field's type: one line naming the file,
-    the key, the value and the type expected (unknown keys are reported by the caller)."""
-    expected = {f.name: str(f.type) for f in dataclasses.fields(IngestOptions)}
-    for key, value in table.items():
-        kind = expected.get(key)
-        if kind is None or key == "topics":
-            continue
-        if kind == "float":
-            ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
-        elif kind == "bool":
-            ok, want = isinstance(value, bool), "true or false"
-        elif kind in ("str", "str | None"):
-            ok, want = isinstance(value, str), "a string"
-        else:
-            continue
-        if not ok:
-            raise UsageError(f"[ingest] {key} = {value!r}: expected {want}, not "
-                             f"{type(value).__name__}", path=path)
-
-
-def parse_ranges(text: str) -> list[tuple[float, float]]:
-    """``"0:12.5,12.5:30,40:"`` -> ``[(0, 12.5), (12.5, 30), (40, inf)]`` [s]."""
-    out = []
-    for part in text.split(","):
-        a, sep, b = part.strip().partition(":")
-        try:
-            lo = float(a) if a.strip() else 0.0
-            hi = float(b) if b.strip() else np.inf
-        except ValueError:
-            lo = hi = np.nan
-        if not sep or not lo < hi:
-            raise UsageError(f"--split {text!r}: expected 'gripper' or ranges START:END[,...] "
-                             "in seconds")
-        out.append((lo, hi))
-    return out
-
-
-# --- what one log provides ---------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class ArmStreams:
@@ -239,7 +72,6 @@ class ArmStreams:
     def has_arm(self, arm: str) -> bool:
         ep = self.endpoint.get(arm)
         return self.has_joints(arm) or (ep is not None and len(ep) >= 2)
-
 
 @dataclass(frozen=True)
 class LogReport:
@@ -267,125 +99,6 @@ class LogReport:
         return dataclasses.asdict(self)
 
 
-def default_task(path: str | Path) -> str:
-    """The task from a log's name: ``bottle_03.bag`` -> ``bottle``; ``unknown`` if none."""
-    stem = _stem(Path(path))
-    task = re.sub(r"[\s_.-]*\d+$", "", stem)
-    return task if re.search(r"[A-Za-z]", task) else "unknown"
-
-
-def _stem(path: Path) -> str:
-    name = path.name
-    for suffix in (".bag.active", ".bag", ".mcap", ".db3", ".csv"):
-        if name.endswith(suffix):
-            return name[: -len(suffix)]
-    return name
-
-
-ARM_ROLES = ("joints", *(f"{k}_{a}" for k in ("endpoint", "gripper") for a in ARMS))
-
-
-@dataclass(frozen=True)
-class _LogData:
-    streams: Any  # headadapt_cli.logs.streams.LogStreams
-    head: HeadSamples | None
-    kind: str
-    topics: dict[str, str | None]
-    skipped: list[str]  # topics that cannot be decoded, and why
-
-
-def _read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
-              progress: Callable[[float], None] | None) -> _LogData:
-    """Open ``path``, choose its topics and stream it once for the head and/or the arm."""
-    from headadapt_cli.logs import open_log
-    from headadapt_cli.logs.streams import collect_streams
-    from headadapt_cli.logs.topics import plan_topics, require
-
-    depth_head = None
-    with open_log(path, salvage=options.salvage, max_message_mb=options.max_message_mb) as log:
-        found = log.topics()
-        if log.start_ns is None or not any(i.count for i in found.values()):
-            raise InputError("log has no messages", path=path)
-        plan = plan_topics(found, options.topic_overrides, path)
-        source = _head_source(options, plan, found, path) if head else ""
-        if arm:
-            require(plan, "joints", found, path, "joint state")
-        if source == "topic":
-            require(plan, "head", found, path, "head pose")
-        elif source == "depth":
-            depth_head = estimate_head_from_depth(log, plan, options)
-        roles = list(ARM_ROLES) if arm else []
-        if source in ("topic", "tf"):
-            roles += ["tf", "tf_static"] + (["head"] if source == "topic" else [])
-        frames = (options.head_frame,) if source == "tf" else ()
-        streams = collect_streams(log, {r: plan[r] for r in roles}, clock=options.clock,
-                                  required_frames=frames, progress=progress)
-        kind = log.kind
-        skipped = [f"{c.topic}: {c.count} message(s) of {c.msgtype} not read ({c.why})"
-                   for c in log.connections if c.decoder is None]
-    samples = depth_head
-    if source in ("topic", "tf"):
-        samples = _head_samples(source, streams, plan, options, path)
-    return _LogData(streams, samples, kind, dict(plan.topics), skipped)
-
-
-def _head_source(options: IngestOptions, plan, found, path: Path) -> str:
-    """``topic``, ``tf`` or ``depth``: as given, or (``auto``) the first the log allows."""
-    from headadapt_cli.logs.topics import describe
-
-    if options.head_source != "auto":
-        return options.head_source
-    if plan["head"] is not None:
-        return "topic"
-    if options.head_frame:
-        return "tf"
-    if plan["depth"] is not None:
-        return "depth"
-    if plan.candidates.get("head"):
-        raise InputError(f"no head topic chosen: several pose topics "
-                         f"({', '.join(plan.candidates['head'])}); choose one with --head-topic",
-                         path=path)
-    raise InputError(f"no head pose: no PoseStamped/TransformStamped topic (topics found: "
-                     f"{describe(found)}); choose one with --head-topic, or --head-source tf "
-                     "--head-frame FRAME, or give --head-track FILE", path=path)
-
-
-def _head_samples(source: str, streams, plan, options: IngestOptions,
-                  path: Path) -> HeadSamples:
-    extrinsics = (read_extrinsics(options.extrinsics, options.base_frame)
-                  if options.extrinsics else [])
-    if source == "topic":
-        return head_from_topic(streams.head, streams.head_frames, streams.tf,
-                               options.base_frame, extrinsics,
-                               {"path": path, "topic": plan["head"]})
-    return head_from_tf(streams.tf, options.base_frame, options.head_frame, extrinsics,
-                        {"path": path, "topic": plan["tf"]})
-
-
-def head_track_from_log(path: str | Path, **options: Any) -> HeadTrack:
-    """The raw head track of a log: ``T_base_head`` at the head's stamps, unfiltered, with NaN
-    rows for invalid detections; in the log's clock (``t_origin_ns`` the first sample's stamp).
-
-    ``options``: any :class:`IngestOptions` field (``head_source``, ``head_topic``,
-    ``head_frame``, ``base_frame``, ``extrinsics``, ``clock``, ``salvage``, ``topics`` …).
-    """
-    path = Path(path)
-    data = _read_log(path, load_options(**options), head=True, arm=False, progress=None)
-    t_ns, T, counts = _clean_head(data.head, path)
-    return HeadTrack(t_s=(t_ns - t_ns[0]) * 1e-9, T_base_head=T, source=str(path),
-                     counts=counts, t_origin_ns=int(t_ns[0]))
-
-
-def _clean_head(head: HeadSamples, path: Path) -> tuple[NDArray[np.int64], NDArray, dict]:
-    s = clean(head.topic or "head", head.t_ns, head.T_base_head, head.counts)
-    if len(s) == 0 or not np.isfinite(s.values).all(axis=1).any():
-        raise InputError(f"no valid head pose ({head.counts.get('samples', 0)} samples, all "
-                         "NaN or zero quaternions)", path=path, topic=head.topic)
-    return s.t_ns, s.values, s.counts
-
-
-# --- demonstrations -----------------------------------------------------------------------------
-
 def demos_from_log(path: str | Path, options: IngestOptions, *,
                    head_track: HeadTrack | None = None, name: str | None = None,
                    progress: Callable[[float], None] | None = None
@@ -407,7 +120,7 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         head = _track_samples(head_track, alignment)
         topics: dict[str, str | None] = {"joints": "(joint CSV)"}
     else:
-        data = _read_log(path, options, head=head_track is None, arm=True, progress=progress)
+        data = read_log(path, options, head=head_track is None, arm=True, progress=progress)
         s = data.streams
         arm = ArmStreams(s.joints, s.endpoint, _grippers(s))
         if not any(x is not None and len(x) for x in (arm.joints, *arm.endpoint.values())):
@@ -424,7 +137,7 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         salvage = dataclasses.asdict(s.stats.salvage) if s.stats.salvage else None
         kind, topics = data.kind, data.topics
     counts["head"] = dict(head.counts)
-    demos, info = build_demonstrations(name or _stem(path), options.task or default_task(path),
+    demos, info = build_demonstrations(name or log_stem(path), options.task or default_task(path),
                                        str(path), arm, head, options)
     report = LogReport(
         path=str(path), container=kind, demos=[d.name for d in demos], arm=info["arm"],
@@ -436,8 +149,7 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         head_alignment=None if alignment is None else alignment.to_dict())
     return demos, report
 
-
-def _no_arm_message(data: _LogData) -> str:
+def _no_arm_message(data: LogData) -> str:
     """Why a log gave no joint state and no endpoint_state: absent, or nothing decoded."""
     stats = data.streams.stats
     roles = [r for r in ARM_ROLES if data.topics.get(r)]
@@ -448,7 +160,6 @@ def _no_arm_message(data: _LogData) -> str:
     have = ", ".join(str(data.topics[r]) for r in roles) or "no arm topic"
     return f"no joint state and no endpoint_state message ({have})"
 
-
 def _arm_span(arm: ArmStreams) -> tuple[int, int, str]:
     """(first, last) stamp [ns] of the arm's joint and endpoint streams, and their topic."""
     series = [s for s in (arm.joints, *arm.endpoint.values()) if s is not None and len(s)]
@@ -457,17 +168,19 @@ def _arm_span(arm: ArmStreams) -> tuple[int, int, str]:
     return (int(min(s.t_ns[0] for s in series)), int(max(s.t_ns[-1] for s in series)),
             series[0].topic)
 
-
 def _align_track(track: HeadTrack, arm: ArmStreams, path: Path,
                  options: IngestOptions) -> Alignment:
     """The head track's times in the log's clock (see the module docstring)."""
     start, end, topic = _arm_span(arm)
     name = f"{path} ({topic})" if topic and not topic.startswith("(") else str(path)
-    return align((start, end), name, track.span_ns, f"head track {track.source}",
-                 mode=options.align, offset_s=options.head_time_offset_s,
-                 offset_option="--head-time-offset", align_option="--align start",
-                 min_overlap_ns=int(NS / options.rate_hz))
-
+    alignment = align((start, end), name, track.span_ns, f"head track {track.source}",
+                      mode=options.align, offset_s=options.head_time_offset_s,
+                      offset_option="--head-time-offset", align_option="--align start",
+                      min_overlap_ns=int(NS / options.rate_hz))
+    log.info("%s: head track %s shifted by %+.3f s (--align %s, --head-time-offset %g s); "
+             "overlap %.3f-%.3f s", path, track.source, alignment.shift_ns / NS, alignment.mode,
+             alignment.offset_s, alignment.overlap_start_ns / NS, alignment.overlap_end_ns / NS)
+    return alignment
 
 def _grippers(streams) -> dict[str, Series | None]:
     """Gripper [%] per arm: EndEffectorState, else the finger joints."""
@@ -482,7 +195,6 @@ def _grippers(streams) -> dict[str, Series | None]:
         out[arm] = g
     return out
 
-
 def _csv_streams(path: Path) -> ArmStreams:
     from headadapt_cli.logs.baxter_csv import read_joint_csv
 
@@ -496,16 +208,13 @@ def _csv_streams(path: Path) -> ArmStreams:
                         if ok.any() else None)
     return ArmStreams(joints, {a: None for a in ARMS}, gripper)
 
-
 def _track_samples(track: HeadTrack, alignment: Alignment) -> HeadSamples:
     t_ns = track.t_clock_ns + alignment.shift_ns
     return HeadSamples(t_ns, np.asarray(track.T_base_head, dtype=float), "head-track", None,
                        (), dict(track.counts))
 
-
 def _rel_s(t_ns: int, origin_ns: int) -> float:
     return (int(t_ns) - int(origin_ns)) * 1e-9
-
 
 def _valid(series: Series | None, cols: slice | None = None) -> Series | None:
     """``series`` without rows that are NaN (in ``cols``), or ``None`` if fewer than 2 remain."""
@@ -516,7 +225,6 @@ def _valid(series: Series | None, cols: slice | None = None) -> Series | None:
     if np.count_nonzero(ok) < 2:
         return None
     return Series(series.topic, series.t_ns[ok], v[ok], series.counts)
-
 
 def _interp(series: Series | None, t_grid: NDArray[np.int64], width: int) -> NDArray:
     """Columns of ``series`` linearly interpolated at ``t_grid`` (held at the ends); NaN columns
@@ -533,7 +241,6 @@ def _interp(series: Series | None, t_grid: NDArray[np.int64], width: int) -> NDA
             out[:, k] = np.interp(x, xs[ok], series.values[ok, k])
     return out
 
-
 def _poses_at(series: Series, t_ns: NDArray[np.int64]) -> NDArray:
     """Poses of ``series`` (valid rows) at ``t_ns`` by lerp + slerp, held at the ends."""
     base = series.t_ns[0]
@@ -541,16 +248,13 @@ def _poses_at(series: Series, t_ns: NDArray[np.int64]) -> NDArray:
     ok = np.isfinite(T).all(axis=1)
     return resample_poses((series.t_ns[ok] - base) * 1e-9, T[ok], (t_ns - base) * 1e-9)
 
-
 def _fk(arm: str, q_arm: NDArray, urdf: str | None) -> NDArray:
     from headadapt_cli.kinematics import ArmKinematics
 
     return ArmKinematics(arm, urdf).fk_batch(q_arm)
 
-
 def _path_length(values: NDArray) -> float:
     return float(np.linalg.norm(np.diff(values, axis=0), axis=1).sum()) if len(values) > 1 else 0.0
-
 
 def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
                 path: str) -> tuple[str, str]:
@@ -578,7 +282,6 @@ def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
     return near, (f"both arms move alike ({motion[hi]:.2f} vs {motion[lo]:.2f} {unit}); closer "
                   f"to the head ({dist[near]:.2f} vs {dist[far]:.2f} m)")
 
-
 def _mean_head_distance(arm: ArmStreams, side: str, head: Series,
                         options: IngestOptions) -> float:
     """Mean distance [m] between the tool of ``side`` and the head, at up to 200 head times."""
@@ -591,13 +294,11 @@ def _mean_head_distance(arm: ArmStreams, side: str, head: Series,
         T_ee = _fk(side, _interp(q, t, 7), options.urdf)
     return float(np.linalg.norm(T_ee[:, :3] - _poses_at(head, t)[:, :3], axis=1).mean())
 
-
 def _gap_list(name: str, t_ns: NDArray[np.int64], origin: int, max_gap_s: float) -> list[dict]:
     dt = np.diff(t_ns) * 1e-9
     idx = np.flatnonzero(dt > max_gap_s)
     return [{"stream": name, "start_s": round(_rel_s(t_ns[i], origin), 6),
              "length_s": round(float(dt[i]), 6)} for i in idx]
-
 
 def _head_gaps(t_src: NDArray[np.int64], t_grid: NDArray[np.int64], max_gap_s: float) -> NDArray:
     """Grid samples that fall strictly inside a gap of the head detections > ``max_gap_s``."""
@@ -605,7 +306,6 @@ def _head_gaps(t_src: NDArray[np.int64], t_grid: NDArray[np.int64], max_gap_s: f
     span = (t_src[i + 1] - t_src[i]) * 1e-9
     inside = (t_grid > t_src[i]) & (t_grid < t_src[i + 1])
     return inside & (span > max_gap_s)
-
 
 def _filter_head(t_s: NDArray, T: NDArray, in_gap: NDArray, options: IngestOptions) -> NDArray:
     """EMA (eq. 1) restarted after gaps; samples inside a gap interpolated between the filtered
@@ -619,7 +319,6 @@ def _filter_head(t_s: NDArray, T: NDArray, in_gap: NDArray, options: IngestOptio
     if not ok.all():
         F = resample_poses(t_s[ok], F[ok], t_s)
     return F
-
 
 def _gripper_segments(g: NDArray, warnings: list[str]) -> list[tuple[int, int]]:
     """Index ranges where the gripper is closed (hysteresis at 35 % / 65 % of its range)."""
@@ -645,7 +344,6 @@ def _gripper_segments(g: NDArray, warnings: list[str]) -> list[tuple[int, int]]:
     if closed:
         out.append((start, len(g)))
     return out
-
 
 def _segments(options: IngestOptions, t_rel_s: NDArray, g_arm: NDArray,
               warnings: list[str]) -> list[tuple[int, int]]:
@@ -677,16 +375,16 @@ def _segments(options: IngestOptions, t_rel_s: NDArray, g_arm: NDArray,
         raise InputError(f"--split {options.split}: no demonstration left")
     return out
 
-
 def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, head: HeadSamples,
                          options: IngestOptions) -> tuple[list[Demonstration], dict[str, Any]]:
     """Demonstrations on one clock from the streams of one log (see the module docstring)."""
     warnings: list[str] = []
     path = Path(source)
-    head_t, head_T, _ = _clean_head(head, path)
+    head_t, head_T, _ = clean_head(head, path)
     ok = np.isfinite(head_T).all(axis=1)
     hv = Series(head.topic or head.source, head_t[ok], head_T[ok], {})
     side, reason = _choose_arm(arm, hv, options, source)
+    log.info("%s: %s arm (%s)", source, side, reason)
     joints = _valid(arm.joints, arm_slice(side))
     if joints is None:
         raise InputError(f"no joint states of the {side} arm (the demonstration needs its "
@@ -720,6 +418,7 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
                             f"{1000 * disagreement['median_m']:.1f} mm / "
                             f"{np.rad2deg(disagreement['median_rad']):.1f} deg (median): "
                             "check --urdf")
+    log.info("%s: end-effector poses from %s", source, ee_source)
     in_gap = _head_gaps(hv.t_ns, t_grid, options.max_gap_s)
     H = _poses_at(hv, t_grid)
     gaps = _gap_list(hv.topic, hv.t_ns, origin, options.max_gap_s)
@@ -734,6 +433,9 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
         if g["stream"] != hv.topic:
             warnings.append(f"{g['stream']}: no sample for {g['length_s']:.3f} s at "
                             f"{g['start_s']:.3f} s (interpolated)")
+    for g in gaps:
+        log.info("%s: gap of %.3f s in %s at %.3f s (longer than --max-gap %g s)", source,
+                 g["length_s"], g["stream"], g["start_s"], options.max_gap_s)
     t_rel = (t_grid - origin) * 1e-9
     segments = _segments(options, t_rel, grip[:, ARMS.index(side)], warnings)
     demos = []
@@ -749,94 +451,3 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
             "start_s": _rel_s(t0, origin)}
     return demos, info
 
-
-# --- many logs -> one demonstration set ---------------------------------------------------------
-
-@dataclass(frozen=True)
-class IngestResult:
-    """Demonstrations of all logs and one report per log."""
-
-    output: str
-    demos: list[Demonstration]
-    reports: list[LogReport]
-
-    def summary(self) -> dict[str, Any]:
-        """The JSON summary: demonstrations, per-log reports, all warnings, counts."""
-        return {
-            "output": self.output,
-            "demos": [{"name": d.name, "task": d.task, "arm": d.arm, "source": d.source,
-                       "samples": len(d.t_s), "duration_s": round(d.duration_s, 6)}
-                      for d in self.demos],
-            "logs": [r.to_dict() for r in self.reports],
-            "warnings": [f"{r.path}: {w}" for r in self.reports for w in r.warnings],
-            "counts": {"logs": len(self.reports), "demos": len(self.demos),
-                       "samples": int(sum(len(d.t_s) for d in self.demos))},
-        }
-
-
-def _unique_names(paths: Sequence[Path]) -> list[str]:
-    names = [_stem(p) for p in paths]
-    out = []
-    for i, n in enumerate(names):
-        if names.count(n) > 1:
-            n = f"{n}_{names[:i + 1].count(n)}"
-        out.append(n)
-    return out
-
-
-def _one(args: tuple) -> tuple[list[Demonstration], LogReport]:
-    path, options, track_path, name = args
-    track = _head_track(track_path, options) if track_path else None
-    return demos_from_log(path, options, head_track=track, name=name)
-
-
-def _head_track(path: str | Path, options: IngestOptions) -> HeadTrack:
-    """A ``--head-track`` file; a log is read with the head options (topic, source, tf, ...)."""
-    from headadapt_cli.headtrack import read_head_track
-
-    return read_head_track(path, **options.head_log_options())
-
-
-def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptions, *,
-           head_tracks: Sequence[str | Path] = (), jobs: int = 1, force: bool = False,
-           progress: Callable[[int, float], None] | None = None) -> IngestResult:
-    """Ingest ``paths`` into the demonstration set ``output`` (written only when every log
-    succeeded). ``head_tracks``: one per log, or one for a single log. ``jobs``: logs read in
-    parallel processes. ``progress(log_index, fraction)``."""
-    from headadapt_cli.atomic import DEMOSET, claim_output
-    from headadapt_cli.model import write_demoset
-
-    output = Path(output)
-    paths = [Path(p) for p in paths]
-    if not paths:
-        raise UsageError("no log given")
-    if jobs < 1:
-        raise UsageError("--jobs must be at least 1")
-    if head_tracks and len(head_tracks) != len(paths):
-        raise UsageError(f"{len(head_tracks)} --head-track file(s) for {len(paths)} log(s): give "
-                         "one per log, in the same order")
-    claim_output(output, kind=DEMOSET, force=force, inputs=[*paths, *head_tracks])
-    names = _unique_names(paths)
-    tracks = list(head_tracks) or [None] * len(paths)
-    work = [(p, options, t, n) for p, t, n in zip(paths, tracks, names)]
-    results: list[tuple[list[Demonstration], LogReport]] = []
-    if jobs == 1 or len(paths) == 1:
-        for i, (p, opts, t, n) in enumerate(work):
-            cb = None if progress is None else (lambda f, i=i: progress(i, f))
-            track = _head_track(t, opts) if t else None
-            results.append(demos_from_log(p, opts, head_track=track, name=n, progress=cb))
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
-            for i, res in enumerate(pool.map(_one, work)):
-                results.append(res)
-                if progress is not None:
-                    progress(i, 1.0)
-    demos = [d for ds, _ in results for d in ds]
-    reports = [r for _, r in results]
-    settings = {"ingest": options.to_dict(), "logs": [str(p) for p in paths],
-                "head_tracks": [str(t) for t in head_tracks],
-                "head_alignment": [r.head_alignment for r in reports]}
-    write_demoset(output, demos, settings)
-    return IngestResult(str(output), demos, reports)
