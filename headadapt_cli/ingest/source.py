@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,11 @@ from headadapt_cli.ingest.options import IngestOptions
 from headadapt_cli.logs.head import HeadSamples, head_from_tf, head_from_topic, read_extrinsics
 from headadapt_cli.logs.series import clean
 from headadapt_cli.model import ARMS
+
+if TYPE_CHECKING:
+    from headadapt_cli.logs.base import TopicInfo
+    from headadapt_cli.logs.streams import LogStreams
+    from headadapt_cli.logs.topics import TopicPlan
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +58,7 @@ class LogData:
     """One pass over a log: its streams, the head samples (if asked), its container kind, the
     topic chosen per role and the topics that cannot be decoded (and why)."""
 
-    streams: Any  # headadapt_cli.logs.streams.LogStreams
+    streams: LogStreams
     head: HeadSamples | None
     kind: str
     topics: dict[str, str | None]
@@ -99,7 +104,7 @@ def read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
     return LogData(streams, samples, kind, dict(plan.topics), skipped)
 
 
-def _log_topics(path: Path, plan, roles: list[str]) -> None:
+def _log_topics(path: Path, plan: TopicPlan, roles: list[str]) -> None:
     """Log the topic used for each role, and how it was chosen (option, default, by type)."""
     for role in roles:
         topic = plan[role]
@@ -108,7 +113,8 @@ def _log_topics(path: Path, plan, roles: list[str]) -> None:
             log.info("%s: %s topic %s (%s)", path, role, topic, _HOW.get(how, how))
 
 
-def _head_source(options: IngestOptions, plan, found, path: Path) -> str:
+def _head_source(options: IngestOptions, plan: TopicPlan, found: Mapping[str, TopicInfo],
+                 path: Path) -> str:
     """``topic``, ``tf`` or ``depth``: as given, or (``auto``) the first the log allows."""
     source, why = _choose_head_source(options, plan, found, path)
     topic = {"topic": plan["head"], "tf": f"tf frame {options.head_frame}",
@@ -117,7 +123,8 @@ def _head_source(options: IngestOptions, plan, found, path: Path) -> str:
     return source
 
 
-def _choose_head_source(options: IngestOptions, plan, found, path: Path) -> tuple[str, str]:
+def _choose_head_source(options: IngestOptions, plan: TopicPlan,
+                        found: Mapping[str, TopicInfo], path: Path) -> tuple[str, str]:
     from headadapt_cli.logs.topics import describe
 
     if options.head_source != "auto":
@@ -137,7 +144,7 @@ def _choose_head_source(options: IngestOptions, plan, found, path: Path) -> tupl
                      "--head-frame FRAME, or give --head-track FILE", path=path)
 
 
-def _head_samples(source: str, streams, plan, options: IngestOptions,
+def _head_samples(source: str, streams: LogStreams, plan: TopicPlan, options: IngestOptions,
                   path: Path) -> HeadSamples:
     extrinsics = (read_extrinsics(options.extrinsics, options.base_frame)
                   if options.extrinsics else [])
