@@ -185,7 +185,8 @@ def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
                      what: str = "raw head track", required: bool = True
                      ) -> RawHeadTrack | None:
     from headadapt_cli.adapt import AdaptSettings
-    from headadapt_cli.headtrack import HeadSampler, read_head_track
+    from headadapt_cli.headtrack import HeadSampler
+    from headadapt_cli.ingest.track import read_head_track_any
 
     inputs = summary.inputs
     path = _resolve(getattr(inputs, key), run_dir)
@@ -200,7 +201,7 @@ def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
                if key == "head_track" else {"head_topic": inputs.truth_topic})
     options = {k: v for k, v in options.items() if v}
     try:
-        track = read_head_track(path, **options)
+        track = read_head_track_any(path, **options)
     except HeadadaptError as err:
         missing.append(f"{what} not shown: {err}")
         return None
