@@ -1,31 +1,46 @@
-"""Selection + transfer + TF + densify + phase hold: the adapted execution, step by step.
+"""The adapted execution, step by step: the control loop over selection, transfer, densify, IK and
+the phase hold, then timing and measurement.
 
 The execution is simulated on a control clock (default 20 Hz, the demonstrations' rate). At each
 step the head pose the robot would see is taken from the filtered track, the phase advances by
 ``dt / T`` (``T`` the mean demonstration duration), the demonstration(s) nearest to the head at that
 phase give the waypoint (eq. 2), the waypoint is moved with the head (eqs. 3–10), densified when
 it jumps, and solved by IK warm-started from the previous solution and pulled toward the
-demonstrated posture at that phase. If the resulting joint step would exceed a joint's velocity
-limit (times ``speed_fraction``) or its acceleration limit, the phase advance is cut back (Fig. 1:
-keeping the pose relative to the head has priority over progressing along the demonstration);
-if even holding the phase is too fast — the head moved quicker than the arm can follow — the
-arm moves toward the target as fast as its limits allow and the step is flagged ``lagging``.
+demonstrated posture at that phase (:mod:`headadapt_cli.waypoint`). If the resulting joint step
+would exceed a joint's velocity limit (times ``speed_fraction``) or its acceleration limit, the
+phase advance is cut back (Fig. 1: keeping the pose relative to the head has priority over
+progressing along the demonstration); if even holding the phase is too fast — the head moved
+quicker than the arm can follow — the arm moves toward the target as fast as its limits allow
+and the step is flagged ``lagging``.
+
+Each step is a choice among :class:`StepCandidate` values (:func:`try_step`): the full advance,
+else the slowed or held phase (:func:`choose_step`), then the catch-up when none is within the
+limits (:func:`lag_step`); :func:`plan_execution` is the loop over them.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from headadapt_cli.errors import UnreachableError, UsageError
-from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.headtrack import HeadSampler
-from headadapt_cli.index import DemoIndex, select
+from headadapt_cli.index import DemoIndex
 from headadapt_cli.metrics import RunSamples
 from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
+from headadapt_cli.plan import (
+    FLAG_DENSIFIED,
+    FLAG_HEAD_STALE,
+    FLAG_LAGGING,
+    FLAG_PHASE_HOLD,
+    FLAG_UNREACHABLE,
+    Plan,
+)
 from headadapt_cli.ranges import (
     ALPHA,
     CONTROL_RATE_HZ,
@@ -35,14 +50,11 @@ from headadapt_cli.ranges import (
     check_fields,
 )
 from headadapt_cli.tasks import TaskParams
-from headadapt_cli.timing import TimedTrajectory, time_parameterize
-from headadapt_cli.transfer import adapt_waypoint
+from headadapt_cli.timing import TimedTrajectory, accel_limits, time_parameterize
+from headadapt_cli.waypoint import Lookahead, Waypoint, densify, waypoint_at
 
-FLAG_UNREACHABLE = 1
-FLAG_PHASE_HOLD = 2
-FLAG_LAGGING = 4
-FLAG_HEAD_STALE = 8
-FLAG_DENSIFIED = 16
+log = logging.getLogger(__name__)
+
 POSTURE_STEP_RAD = 0.004
 #: hold the phase when that cuts the limit violation of the step to below this fraction
 HOLD_GAIN = 0.8
@@ -50,16 +62,14 @@ HOLD_GAIN = 0.8
 CATCH_UP_RAD = 0.1
 #: control steps the phase may stay held before the arm is sent on regardless (1 s at 20 Hz)
 MAX_HOLD_STEPS = 20
-#: at most this many poses per control step between two targets: a jump of the target (a head
-#: far away) costs bounded work, its steps then longer than ``densify_step_m``/``_rad``
-MAX_DENSIFY_POSES = 100
 #: an IK residual this large [m] means the target is far outside the arm's reach, not near its
 #: edge; when that lasts ``GIVE_UP_S`` of control time the run stops (UnreachableError)
 FAR_OUTSIDE_M = 1.0
 GIVE_UP_S = 2.0
-FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
-              FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
-              FLAG_DENSIFIED: "densified"}
+#: phase-hold and lagging spans are logged one line each, at most this many per kind; spans
+#: less than ``SPAN_GAP_S`` apart are logged as one
+LOGGED_SPANS = 10
+SPAN_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -77,8 +87,6 @@ class AdaptSettings:
 
     def __post_init__(self) -> None:
         """Every value within its range (:data:`SETTING_RANGES`), else a UsageError naming it."""
-        from headadapt_cli.tasks import TaskParams
-
         if not isinstance(self.params, TaskParams):
             raise UsageError(f"params must be TaskParams, not {type(self.params).__name__}")
         check_fields(self, SETTING_RANGES)
@@ -100,197 +108,218 @@ SETTING_RANGES: dict[str, tuple[str, Range]] = {
 
 
 @dataclass(frozen=True)
-class Waypoint:
-    """The adapted target at one phase for one head pose (frames ``base``, ``head``)."""
+class StepLimits:
+    """The joint limits a control step of ``dt_s`` [s] keeps: velocity ``v_max_rad_s`` (URDF times
+    ``speed_fraction``), acceleration ``a_max_rad_s2``, velocity change per step ``dv_max_rad_s``
+    (``a_max · dt``), positions ``lower_rad``..``upper_rad``; each (7,)."""
 
-    T_base_ee_target: np.ndarray
-    T_head_ee_demo: np.ndarray
-    q_posture_rad: np.ndarray
-    gripper_pct: np.ndarray
-    tf: float
-    d_m: float
-    ids: np.ndarray
-    weights: np.ndarray
+    dt_s: float
+    v_max_rad_s: np.ndarray
+    a_max_rad_s2: np.ndarray
+    dv_max_rad_s: np.ndarray
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
 
-
-def waypoints_at(index: DemoIndex, s: np.ndarray, T_base_head_now: np.ndarray,
-                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
-    """Select (eq. 2) and transfer (eqs. 3–10) demonstration waypoints for M successive steps
-    at phases ``s`` (M,) with head poses ``T_base_head_now`` (M, 7), vectorised over the steps."""
-    s = np.atleast_1d(np.asarray(s, dtype=float))
-    H = np.atleast_2d(T_base_head_now)
-    sel = select(index.heads_at_phase(s), H, params.beta_m_per_rad, params.knn_k, current,
-                 params.hysteresis_m)
-    ids, w = sel.ids, sel.weights                                         # (M, k)
-    heads, ees, qs, gs = index.at_phase(s, ids)
-    targets, tf, d = adapt_waypoint(ees, heads, H[:, None], params.tf_slope_per_m,
-                                    params.tf_midpoint_m, params.task_point_ee,
-                                    params.task_point_head)
-    T_head_ee = pose_mul(pose_inv(heads), ees)
-    if ids.shape[1] == 1:
-        target, rel = targets[:, 0], T_head_ee[:, 0]
-    else:
-        target = np.concatenate([np.einsum("mk,mki->mi", w, targets[..., :3]),
-                                 quat_mean(targets[..., 3:], w)], axis=-1)
-        rel = np.concatenate([np.einsum("mk,mki->mi", w, T_head_ee[..., :3]),
-                              quat_mean(T_head_ee[..., 3:], w)], axis=-1)
-    q_post = np.einsum("mk,mki->mi", w, qs[..., arm_slice(index.arm)])
-    grip = np.einsum("mk,mki->mi", w, gs)
-    tf_w, d_w = np.sum(w * tf, axis=1), np.sum(w * d, axis=1)
-    return [Waypoint(target[m], rel[m], q_post[m], grip[m], float(tf_w[m]), float(d_w[m]),
-                     ids[m], w[m]) for m in range(len(s))]
-
-
-def waypoint_at(index: DemoIndex, s: float, T_base_head_now: np.ndarray, params: TaskParams,
-                current: int | None = None) -> Waypoint:
-    """:func:`waypoints_at` for one step."""
-    return waypoints_at(index, np.array([s]), T_base_head_now[None], params, current)[0]
-
-
-class _Lookahead:
-    """Waypoints of the coming steps computed in one vectorised batch, assuming the phase keeps
-    its full advance; a batch is dropped as soon as a step deviates (a phase hold, another
-    choice of demonstration). Batches grow while they hold and shrink after a miss."""
-
-    def __init__(self, index, heads, params, ds, max_steps, largest=256):
-        self.args = (index, heads, params, ds, max_steps)
-        self.start, self.s0, self.current, self.batch = 0, -1.0, None, []
-        self.size, self.largest = 16, largest
-
-    def get(self, n: int, s: float, current: int | None) -> tuple[Waypoint, float]:
-        """The waypoint of step ``n`` with full advance from phase ``s``, and its phase."""
-        index, heads, params, ds, max_steps = self.args
-        k = n - self.start
-        if not (0 <= k < len(self.batch) and self._phase_before(k) == s
-                and self._current(k) == current):
-            if 0 <= k < len(self.batch):  # the plan deviated from the batch: smaller next time
-                self.size = max(4, self.size // 4)
-            m = np.arange(n, min(n + self.size, max_steps + 1))
-            self.phases = np.minimum(1.0, s + (m - n + 1) * ds)
-            self.batch = waypoints_at(index, self.phases, heads[m], params, current)
-            self.start, self.s0, self.current, k = n, s, current, 0
-            self.size = min(self.largest, self.size * 2)
-        return self.batch[k], float(self.phases[k])
-
-    def _phase_before(self, k: int) -> float:
-        return self.s0 if k == 0 else float(self.phases[k - 1])
-
-    def _current(self, k: int) -> int | None:
-        return self.current if k == 0 else int(self.batch[k - 1].ids[0])
-
-
-@dataclass
-class _Knots:
-    """Growing per-waypoint record of the plan (columns appended step by step)."""
-
-    rows: dict[str, list] = field(default_factory=lambda: {
-        k: [] for k in ("t_s", "phase", "q", "target", "head", "rel", "tf", "d", "ids", "w",
-                        "flags", "pos_err", "rot_err", "grip", "inserted")})
-
-    def add(self, **values: object) -> None:
-        for k, v in values.items():
-            self.rows[k].append(v)
+    def violation(self, v_new_rad_s: np.ndarray, v_rad_s: np.ndarray) -> float:
+        """Largest ratio of a joint's velocity or velocity change to its limit (≤ 1: feasible)."""
+        return _violation(v_new_rad_s, v_rad_s, self.v_max_rad_s, self.dv_max_rad_s)
 
 
 @dataclass(frozen=True)
-class Plan:
-    """The adapted execution, one waypoint per control step.
-
-    ``t_s`` (K,) [s]; ``phase`` (K,); ``q_arm_rad`` (K, 7); ``T_base_ee_target``,
-    ``T_base_head`` (head used), ``T_head_ee_demo`` (K, 7); ``tf``, ``d_m`` (K,);
-    ``selected`` and ``weights`` (K, k); ``flags`` (K,) bit set of FLAG_*; IK residuals
-    ``ik_pos_err_m``, ``ik_rot_err_rad`` (K,), the worst over the step's densified poses, of which
-    ``inserted`` (K,) were added; ``gripper_pct`` (K, 2); ``completed`` whether the
-    phase reached 1 within ``max_duration_factor`` demonstration lengths.
-    """
-
-    t_s: np.ndarray
-    phase: np.ndarray
-    q_arm_rad: np.ndarray
-    T_base_ee_target: np.ndarray
-    T_base_head: np.ndarray
-    T_head_ee_demo: np.ndarray
-    tf: np.ndarray
-    d_m: np.ndarray
-    selected: np.ndarray
-    weights: np.ndarray
-    flags: np.ndarray
-    ik_pos_err_m: np.ndarray
-    ik_rot_err_rad: np.ndarray
-    gripper_pct: np.ndarray
-    inserted: np.ndarray
-    completed: bool
-
-    def sample(self, knot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Head used, demonstrated ``T_head_ee`` and target at fractions ``u`` past ``knot``."""
-        j = np.minimum(knot + 1, len(self.t_s) - 1)
-        return tuple(pose_interp(T[knot], T[j], u) for T in
-                     (self.T_base_head, self.T_head_ee_demo, self.T_base_ee_target))
-
-
-@dataclass(frozen=True)
-class _StepContext:
-    """What every control step of one plan shares."""
+class StepContext:
+    """What every control step of one plan shares: the demonstrations, the task, the arm's
+    kinematics and IK options, the phase advanced by a full step, the limits."""
 
     index: DemoIndex
     params: TaskParams
     kin: object
     ik_options: dict
-    ds: float
-    dt: float
+    phase_step: float
+    limits: StepLimits
 
 
 @dataclass(frozen=True)
-class _StepState:
-    """The plan's state before a control step: phase, head pose, choice, target, joints."""
+class StepState:
+    """The plan before a control step: phase, head pose seen, demonstration chosen, previous
+    target, joints [rad] and joint velocity [rad/s], control steps the phase has stayed held, and
+    whether the previous target was far out of reach (then no densifying toward this one)."""
 
-    s: float
+    phase: float
     T_base_head: np.ndarray
     current: int | None
     prev_target: np.ndarray
-    q: np.ndarray
-    far: bool = False   # the previous target was far out of reach: do not densify toward this
+    q_rad: np.ndarray
+    v_rad_s: np.ndarray
+    held_steps: int = 0
+    far: bool = False
 
 
-def _attempt(ctx: _StepContext, st: _StepState, lam: float, wp: Waypoint | None = None,
-             s_try: float | None = None):
-    """One candidate step: advance the phase by ``lam·ds`` (or to ``s_try``), take the waypoint
-    (or ``wp``), densify from the previous target and solve IK along the way.
+@dataclass(frozen=True)
+class StepCandidate:
+    """One candidate control step: the ``phase`` it advances to, its ``waypoint``, the densified
+    targets from the previous one (``chain``, (P, 7)), the joint solution at each (``q_rad``, P ×
+    (7,)) with its IK result (``ik_results``) and the joint velocity of the step (``v_rad_s``)."""
 
-    Returns (phase, waypoint, densified poses, joint solutions, IK results, joint velocity)."""
-    p = ctx.params
-    if s_try is None:
-        s_try = min(1.0, st.s + lam * ctx.ds)
-    if wp is None:
-        wp = waypoint_at(ctx.index, s_try, st.T_base_head, p, st.current)
-    chain = (wp.T_base_ee_target[None] if st.far else
-             _densify(st.prev_target, wp.T_base_ee_target, p.densify_step_m, p.densify_step_rad))
-    qs, results, qc = [], [], st.q
-    for T in chain:
-        r = ctx.kin.solve(T, qc, wp.q_posture_rad, **ctx.ik_options)
-        qc = r.q_rad
-        qs.append(qc)
-        results.append(r)
-    return s_try, wp, chain, qs, results, (qc - st.q) / ctx.dt
+    phase: float
+    waypoint: Waypoint
+    chain: np.ndarray
+    q_rad: tuple[np.ndarray, ...]
+    ik_results: tuple
+    v_rad_s: np.ndarray
 
+    @property
+    def q_end_rad(self) -> np.ndarray:
+        return self.q_rad[-1]
 
-def _densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
-    """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes, at
-    most :data:`MAX_DENSIFY_POSES` of them (longer steps then)."""
-    dp = math.dist(T0[:3].tolist(), T1[:3].tolist())
-    dot = min(1.0, abs(float(T0[3:] @ T1[3:])))
-    dr = 2.0 * math.acos(dot)
-    steps = max(dp / step_m, dr / step_rad)
-    n = max(1, math.ceil(steps)) if steps < MAX_DENSIFY_POSES else MAX_DENSIFY_POSES
-    return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]
+    def worst_ik(self):
+        """The IK result of the step: the first failure, else the largest residual."""
+        return max(self.ik_results, key=lambda r: (not r.ok, r.pos_err_m))
 
 
-def accel_limits(v_max_rad_s: np.ndarray, accel_rad_s2: float) -> np.ndarray:
-    """Per-joint acceleration limits [rad/s²]: ``accel_rad_s2`` for the joints of the slowest
-    velocity limit (Baxter's shoulders and elbows), scaled up with the velocity limit for faster
-    joints (the wrists), so every joint reaches its top speed in the same time."""
-    v = np.asarray(v_max_rad_s, dtype=float)
-    return accel_rad_s2 * v / v.min()
+@dataclass(frozen=True)
+class FarWatch:
+    """Since when [s] (``None``: not) the target has been far out of the arm's reach, and the
+    worst IK residual [m] over that span."""
+
+    since_s: float | None = None
+    worst_m: float = 0.0
+
+    def after(self, worst_ik, t_s: float, source: str) -> FarWatch:
+        """The watch after a step at ``t_s`` whose IK gave ``worst_ik``; raises UnreachableError
+        (naming ``source``) once the target has stayed far out of reach for :data:`GIVE_UP_S`."""
+        if worst_ik.ok or worst_ik.pos_err_m <= FAR_OUTSIDE_M:   # NaN counts as far
+            if self.since_s is not None:
+                log.info("t=%.2f s: the target is back within %g m of the arm's reach",
+                         t_s, FAR_OUTSIDE_M)
+            return FarWatch()
+        if self.since_s is None:
+            log.info("t=%.2f s: the target is more than %g m out of the arm's reach; the run "
+                     "stops if it stays so for %g s", t_s, FAR_OUTSIDE_M, GIVE_UP_S)
+        since_s = t_s if self.since_s is None else self.since_s
+        worst_m = max(self.worst_m, float(worst_ik.pos_err_m))
+        if t_s - since_s >= GIVE_UP_S - 1e-9:
+            raise UnreachableError(
+                f"the target stayed more than {FAR_OUTSIDE_M:g} m out of the arm's reach "
+                f"from t={since_s:.2f} s to t={t_s:.2f} s (worst {worst_m:.3g} m): the "
+                "head left the reachable workspace; stopped, nothing written", path=source)
+        return FarWatch(since_s, worst_m)
+
+
+def try_step(ctx: StepContext, state: StepState, fraction: float,
+             waypoint: Waypoint | None = None, phase: float | None = None) -> StepCandidate:
+    """One candidate step: advance the phase by ``fraction`` of a full step (or to ``phase``),
+    take its waypoint (or ``waypoint``), densify from the previous target and solve IK along the
+    way, warm-started from the state's joints."""
+    params = ctx.params
+    if phase is None:
+        phase = min(1.0, state.phase + fraction * ctx.phase_step)
+    if waypoint is None:
+        waypoint = waypoint_at(ctx.index, phase, state.T_base_head, params, state.current)
+    chain = (waypoint.T_base_ee_target[None] if state.far else
+             densify(state.prev_target, waypoint.T_base_ee_target, params.densify_step_m,
+                     params.densify_step_rad))
+    q_solutions, ik_results, q_rad = [], [], state.q_rad
+    for T_base_ee in chain:
+        result = ctx.kin.solve(T_base_ee, q_rad, waypoint.q_posture_rad, **ctx.ik_options)
+        q_rad = result.q_rad
+        q_solutions.append(q_rad)
+        ik_results.append(result)
+    return StepCandidate(phase, waypoint, chain, tuple(q_solutions), tuple(ik_results),
+                         (q_rad - state.q_rad) / ctx.limits.dt_s)
+
+
+def slowed_candidates(ctx: StepContext, state: StepState,
+                      full: StepCandidate) -> list[StepCandidate]:
+    """The candidates when the full advance ``full`` is too fast: ``[full, held phase, slowed…]``.
+
+    The phase-advance fraction is searched from the joint velocity taken as linear in it between
+    the held phase and the full advance (:func:`_feasible_fraction`); when IK says otherwise the
+    fraction is halved, up to three tries."""
+    limits = ctx.limits
+    held = try_step(ctx, state, 0.0)
+    tried = [full, held]
+    fraction = _feasible_fraction(held.v_rad_s, full.v_rad_s, state.v_rad_s, limits.v_max_rad_s,
+                                  limits.dv_max_rad_s)
+    for _ in range(3):
+        if fraction <= 0.0:
+            break
+        tried.append(try_step(ctx, state, fraction))
+        if limits.violation(tried[-1].v_rad_s, state.v_rad_s) <= 1.0:
+            break
+        fraction *= 0.5
+    return tried
+
+
+def choose_slowed(tried: list[StepCandidate], state: StepState,
+                  limits: StepLimits) -> tuple[StepCandidate, bool]:
+    """Among :func:`slowed_candidates`, the step to take and whether it counts as a phase hold."""
+    full, held = tried[0], tried[1]
+
+    def violation(candidate: StepCandidate) -> float:
+        return limits.violation(candidate.v_rad_s, state.v_rad_s)
+
+    feasible = [c for c in tried[1:] if violation(c) <= 1.0]
+    if state.held_steps >= MAX_HOLD_STEPS:
+        # held long enough with the arm at rest: a jump of the IK branch ahead cannot be
+        # approached by holding; go toward it within the limits
+        return full, True
+    if feasible:
+        return max(feasible, key=lambda c: c.phase), True
+    if (np.max(np.abs(full.q_end_rad - state.q_rad)) > CATCH_UP_RAD
+            or violation(held) < HOLD_GAIN * violation(full)):
+        # the arm is far behind (the head moved away), or the phase's progress is what is too
+        # fast: hold the phase and catch up (Fig. 1)
+        return held, True
+    # holding would not help (the head alone moves, or jitters, faster than the arm may
+    # follow): keep the phase going and follow within the limits
+    return full, False
+
+
+def choose_step(ctx: StepContext, state: StepState,
+                full: StepCandidate) -> tuple[StepCandidate, bool]:
+    """The step to take given the full advance ``full``, and whether the phase was held."""
+    if ctx.limits.violation(full.v_rad_s, state.v_rad_s) > 1.0 and state.phase < 1.0:
+        return choose_slowed(slowed_candidates(ctx, state, full), state, ctx.limits)
+    return full, False
+
+
+def lag_step(chosen: StepCandidate, state: StepState, limits: StepLimits) -> StepCandidate:
+    """The catch-up when no phase advance keeps within the limits (the head moved faster than
+    the arm can follow): ``chosen`` with its joints moved toward its solution as fast as the
+    limits allow, along the straight joint-space line, within the joint position limits."""
+    q, v, dt = state.q_rad, state.v_rad_s, limits.dt_s
+    v_lim, a_lim = limits.v_max_rad_s, limits.a_max_rad_s2
+    e = chosen.q_end_rad - q
+    # no faster than it can still stop on the solution: |v| ≤ √(2 a |e|)
+    v_brake = np.minimum(v_lim, np.sqrt(2.0 * a_lim * np.abs(e)) + 1e-9)
+    c = min(1.0, _feasible_fraction(np.zeros(len(q)), e / dt, v, v_brake, limits.dv_max_rad_s))
+    if c > 0.0:
+        # along the straight joint-space line to the solution: the tool stays near the path
+        # (per-joint clipping would swing it sideways)
+        v_new = c * e / dt
+    else:
+        # the braking-limited velocity along the line, reached as far as the acceleration
+        # limits allow in one step, all joints in proportion
+        with np.errstate(divide="ignore"):
+            c_brake = np.min(np.where(np.abs(e) > 0, dt * v_brake / np.abs(e), np.inf))
+        v_des = min(1.0, c_brake) * e / dt
+        dv = v_des - v
+        with np.errstate(divide="ignore"):
+            mu = np.min(np.where(np.abs(dv) > 0, limits.dv_max_rad_s / np.abs(dv), np.inf))
+        v_new = np.clip(v + min(1.0, mu) * dv, -v_lim, v_lim)
+    q_end = np.clip(q + v_new * dt, limits.lower_rad, limits.upper_rad)
+    n = len(chosen.chain)
+    return dataclasses.replace(chosen, q_rad=tuple(q + (k + 1) / n * (q_end - q) for k in range(n)),
+                               v_rad_s=(q_end - q) / dt)
+
+
+def next_state(state: StepState, step: StepCandidate, far: bool) -> StepState:
+    """The state after taking ``step`` (the head pose is set by the next step)."""
+    held = state.held_steps + 1 if step.phase == state.phase and state.phase < 1.0 else 0
+    return StepState(phase=step.phase, T_base_head=state.T_base_head,
+                     current=int(step.waypoint.ids[0]),
+                     prev_target=step.waypoint.T_base_ee_target, q_rad=step.q_end_rad,
+                     v_rad_s=step.v_rad_s, held_steps=held, far=far)
 
 
 def _violation(v_new: np.ndarray, v: np.ndarray, v_lim: np.ndarray, dv_lim: np.ndarray) -> float:
@@ -320,6 +349,61 @@ def _feasible_fraction(v0: np.ndarray, v1: np.ndarray, v: np.ndarray, v_lim: np.
     return max(0.0, hi * 0.98) if hi >= lo else 0.0
 
 
+class _PlanRows:
+    """The plan's columns, appended one control step at a time."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {name: [] for name in (
+            "t_s", "phase", "q", "target", "head", "rel", "tf", "d", "ids", "w", "flags",
+            "pos_err", "rot_err", "grip", "inserted")}
+
+    def add(self, t_s: float, phase: float, q_rad: np.ndarray, waypoint: Waypoint,
+            T_base_head: np.ndarray, ik, flags: int, inserted: int) -> None:
+        values = {"t_s": t_s, "phase": phase, "q": q_rad, "target": waypoint.T_base_ee_target,
+                  "head": T_base_head, "rel": waypoint.T_head_ee_demo, "tf": waypoint.tf,
+                  "d": waypoint.d_m, "ids": waypoint.ids, "w": waypoint.weights,
+                  "flags": flags | (0 if ik.ok else FLAG_UNREACHABLE), "pos_err": ik.pos_err_m,
+                  "rot_err": ik.rot_err_rad, "grip": waypoint.gripper_pct, "inserted": inserted}
+        for name, value in values.items():
+            self.rows[name].append(value)
+
+    def plan(self, completed: bool) -> Plan:
+        R = self.rows
+        return Plan(t_s=np.array(R["t_s"]), phase=np.array(R["phase"]),
+                    q_arm_rad=np.array(R["q"]), T_base_ee_target=np.array(R["target"]),
+                    T_base_head=np.array(R["head"]), T_head_ee_demo=np.array(R["rel"]),
+                    tf=np.array(R["tf"]), d_m=np.array(R["d"]), selected=np.array(R["ids"]),
+                    weights=np.array(R["w"]), flags=np.array(R["flags"], dtype=np.int64),
+                    ik_pos_err_m=np.array(R["pos_err"]), ik_rot_err_rad=np.array(R["rot_err"]),
+                    gripper_pct=np.array(R["grip"]), inserted=np.array(R["inserted"]),
+                    completed=completed)
+
+
+def _first_solution(kin, waypoint: Waypoint, **ik_options: float):
+    """IK of the first target from the demonstrated posture, else a cold start if that is better."""
+    ik = kin.solve(waypoint.T_base_ee_target, waypoint.q_posture_rad, waypoint.q_posture_rad,
+                   **ik_options)
+    if not ik.ok:
+        cold = kin.solve_cold(waypoint.T_base_ee_target, **ik_options)
+        ik = cold if cold.ok or cold.pos_err_m < ik.pos_err_m else ik
+    return ik
+
+
+def step_context(index: DemoIndex, settings: AdaptSettings, kin) -> StepContext:
+    """The shared values of one plan's control steps (``kin`` an ArmKinematics)."""
+    params = settings.params
+    dt = 1.0 / settings.control_rate_hz
+    a_lim = accel_limits(kin.velocity_limit_rad_s, params.accel_limit_rad_s2)
+    limits = StepLimits(dt, kin.velocity_limit_rad_s * params.speed_fraction, a_lim, a_lim * dt,
+                        kin.lower_rad, kin.upper_rad)
+    # the pull toward the demonstrated posture moves the arm in its null space by at most this
+    # much per solve, so a switch between demonstrations drifts the elbow instead of yanking it
+    ik_options = {"pos_tol_m": settings.pos_tol_m, "rot_tol_rad": settings.rot_tol_rad,
+                  "posture_step_rad": POSTURE_STEP_RAD}
+    return StepContext(index, params, kin, ik_options, dt / float(np.mean(index.duration_s)),
+                       limits)
+
+
 def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettings, kin,
                    progress: Callable[[float], None] | None = None, source: str = "") -> Plan:
     """Simulate the adapted execution (see the module docstring); ``kin`` is an ArmKinematics.
@@ -327,146 +411,86 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     Raises UnreachableError (naming ``source``, the head track) when the target stays farther
     than :data:`FAR_OUTSIDE_M` beyond the arm's reach for :data:`GIVE_UP_S`: the head left the
     workspace, and following it would only cost time."""
-    p = settings.params
-    dt = 1.0 / settings.control_rate_hz
+    ctx = step_context(index, settings, kin)
+    dt = ctx.limits.dt_s
     T_nom = float(np.mean(index.duration_s))
-    ds = dt / T_nom
-    v_lim = kin.velocity_limit_rad_s * p.speed_fraction
-    a_lim = accel_limits(kin.velocity_limit_rad_s, p.accel_limit_rad_s2)
-    max_steps = int(math.ceil(settings.max_duration_factor * T_nom / dt))
-    tol = {"pos_tol_m": settings.pos_tol_m, "rot_tol_rad": settings.rot_tol_rad}
-    # the pull toward the demonstrated posture moves the arm in its null space by at most this
-    # much per solve, so a switch between demonstrations drifts the elbow instead of yanking it
-    track_tol = {**tol, "posture_step_rad": POSTURE_STEP_RAD}
-    K = _Knots()
-
+    last_step = int(math.ceil(settings.max_duration_factor * T_nom / dt))
     # the head the robot sees at every control step, and how old that sample is [s]
-    heads, ages = sampler.at(np.arange(max_steps + 1) * dt)
-    wp = waypoint_at(index, 0.0, heads[0], p)
-    ik = kin.solve(wp.T_base_ee_target, wp.q_posture_rad, wp.q_posture_rad, **tol)
-    if not ik.ok:
-        cold = kin.solve_cold(wp.T_base_ee_target, **tol)
-        ik = cold if cold.ok or cold.pos_err_m < ik.pos_err_m else ik
-    s, q, v = 0.0, ik.q_rad, np.zeros(7)
-    prev_target = wp.T_base_ee_target
-
-    def record(t, s, q, wp, head, ik_res, flags, inserted):
-        K.add(t_s=t, phase=s, q=q, target=wp.T_base_ee_target, head=head, rel=wp.T_head_ee_demo,
-              tf=wp.tf, d=wp.d_m, ids=wp.ids, w=wp.weights,
-              flags=flags | (0 if ik_res.ok else FLAG_UNREACHABLE), pos_err=ik_res.pos_err_m,
-              rot_err=ik_res.rot_err_rad, grip=wp.gripper_pct, inserted=inserted)
-
-    stale = FLAG_HEAD_STALE if ages[0] > settings.max_gap_s else 0
-    record(0.0, s, q, wp, heads[0], ik, stale, 0)
-    ahead = _Lookahead(index, heads, p, ds, max_steps)
-    ctx = _StepContext(index, p, kin, track_tol, ds, dt)
-    held = 0
-    current = int(wp.ids[0])
-    completed = False
-    far_since: float | None = None   # control time from which the target is far out of reach
-    far_worst_m = 0.0
-    for n in range(1, max_steps + 1):
-        t = n * dt
-        h = heads[n]
-        flags = FLAG_HEAD_STALE if ages[n] > settings.max_gap_s else 0
-
-        state = _StepState(s=s, T_base_head=h, current=current, prev_target=prev_target, q=q,
-                           far=far_since is not None)
-
-        def attempt(lam: float, wp: Waypoint | None = None, s_try: float | None = None,
-                    state: _StepState = state):
-            return _attempt(ctx, state, lam, wp, s_try)
-
-        def violation(a, v=v) -> float:
-            return _violation(a[5], v, v_lim, a_lim * dt)
-
-        chosen = attempt(1.0, *ahead.get(n, s, current))
-        if violation(chosen) > 1.0 and s < 1.0:
-            flags |= FLAG_PHASE_HOLD
-            tried = [chosen, attempt(0.0)]
-            lam = _feasible_fraction(tried[1][5], tried[0][5], v, v_lim, a_lim * dt)
-            for _ in range(3):  # the linear model of v(λ) is close; shrink if IK says otherwise
-                if lam <= 0.0:
-                    break
-                tried.append(attempt(lam))
-                if violation(tried[-1]) <= 1.0:
-                    break
-                lam *= 0.5
-            feasible = [a for a in tried[1:] if violation(a) <= 1.0]
-            if held >= MAX_HOLD_STEPS:
-                # held long enough with the arm at rest: a jump of the IK branch ahead cannot be
-                # approached by holding; go toward it within the limits
-                chosen = tried[0]
-            elif feasible:
-                chosen = max(feasible, key=lambda a: a[0])
-            elif (np.max(np.abs(tried[0][3][-1] - q)) > CATCH_UP_RAD
-                  or violation(tried[1]) < HOLD_GAIN * violation(tried[0])):
-                # the arm is far behind (the head moved away), or the phase's progress is what
-                # is too fast: hold the phase and catch up (Fig. 1)
-                chosen = tried[1]
-            else:
-                # holding would not help (the head alone moves, or jitters, faster than the
-                # arm may follow): keep the phase going and follow within the limits
-                chosen = tried[0]
-                flags &= ~FLAG_PHASE_HOLD
-        s_new, wp, chain, qs, results, v_new = chosen
-        held = held + 1 if s_new == s and s < 1.0 else 0
-        if _violation(v_new, v, v_lim, a_lim * dt) > 1.0 + 1e-9:
-            # no phase advance keeps within the limits (the head moved faster than the arm can
-            # follow): move toward the target as fast as the limits allow
-            e = qs[-1] - q
-            # no faster than it can still stop on the solution: |v| ≤ √(2 a |e|)
-            v_brake = np.minimum(v_lim, np.sqrt(2.0 * a_lim * np.abs(e)) + 1e-9)
-            c = min(1.0, _feasible_fraction(np.zeros(7), e / dt, v, v_brake, a_lim * dt))
-            if c > 0.0:
-                # along the straight joint-space line to the solution: the tool stays near
-                # the path (per-joint clipping would swing it sideways)
-                v_new = c * e / dt
-            else:
-                # the braking-limited velocity along the line, reached as far as the
-                # acceleration limits allow in one step, all joints in proportion
-                with np.errstate(divide="ignore"):
-                    c_brake = np.min(np.where(np.abs(e) > 0, dt * v_brake / np.abs(e), np.inf))
-                v_des = min(1.0, c_brake) * e / dt
-                dv = v_des - v
-                with np.errstate(divide="ignore"):
-                    mu = np.min(np.where(np.abs(dv) > 0, a_lim * dt / np.abs(dv), np.inf))
-                v_new = np.clip(v + min(1.0, mu) * dv, -v_lim, v_lim)
-            q_end = np.clip(q + v_new * dt, kin.lower_rad, kin.upper_rad)
-            v_new = (q_end - q) / dt
-            qs = [q + (k + 1) / len(chain) * (q_end - q) for k in range(len(chain))]
+    heads, ages = sampler.at(np.arange(last_step + 1) * dt)
+    stale = np.where(ages > settings.max_gap_s, FLAG_HEAD_STALE, 0)
+    first = waypoint_at(index, 0.0, heads[0], ctx.params)
+    ik = _first_solution(kin, first, pos_tol_m=settings.pos_tol_m,
+                         rot_tol_rad=settings.rot_tol_rad)
+    rows = _PlanRows()
+    rows.add(0.0, 0.0, ik.q_rad, first, heads[0], ik, int(stale[0]), 0)
+    state = StepState(phase=0.0, T_base_head=heads[0], current=int(first.ids[0]),
+                      prev_target=first.T_base_ee_target, q_rad=ik.q_rad, v_rad_s=np.zeros(7))
+    ahead = Lookahead(index, heads, ctx.params, ctx.phase_step, last_step)
+    far, completed = FarWatch(), False
+    for step in range(1, last_step + 1):
+        t = step * dt
+        state = dataclasses.replace(state, T_base_head=heads[step])
+        full = try_step(ctx, state, 1.0, *ahead.get(step, state.phase, state.current))
+        chosen, held = choose_step(ctx, state, full)
+        flags = int(stale[step]) | (FLAG_PHASE_HOLD if held else 0)
+        lagging = ctx.limits.violation(chosen.v_rad_s, state.v_rad_s) > 1.0 + 1e-9
+        if lagging:
+            chosen = lag_step(chosen, state, ctx.limits)
             flags |= FLAG_LAGGING
-        if len(chain) > 1:
+        if len(chosen.chain) > 1:
             flags |= FLAG_DENSIFIED
-        worst = max(results, key=lambda r: (not r.ok, r.pos_err_m))
-        record(t, s_new, qs[-1], wp, h, worst, flags, len(chain) - 1)
-        if not worst.ok and not worst.pos_err_m <= FAR_OUTSIDE_M:   # NaN counts as far
-            far_since = t if far_since is None else far_since
-            far_worst_m = max(far_worst_m, float(worst.pos_err_m))
-            if t - far_since >= GIVE_UP_S - 1e-9:
-                raise UnreachableError(
-                    f"the target stayed more than {FAR_OUTSIDE_M:g} m out of the arm's reach "
-                    f"from t={far_since:.2f} s to t={t:.2f} s (worst {far_worst_m:.3g} m): the "
-                    "head left the reachable workspace; stopped, nothing written", path=source)
-        else:
-            far_since, far_worst_m = None, 0.0
-        q, v, s = qs[-1], v_new, s_new
-        prev_target = wp.T_base_ee_target
-        current = int(wp.ids[0])
+        worst = chosen.worst_ik()
+        rows.add(t, chosen.phase, chosen.q_end_rad, chosen.waypoint, heads[step], worst, flags,
+                 len(chosen.chain) - 1)
+        far = far.after(worst, t, source)
+        state = next_state(state, chosen, far=far.since_s is not None)
         if progress is not None:
-            progress(s)
-        if s >= 1.0 and not flags & FLAG_LAGGING:
+            progress(state.phase)
+        if state.phase >= 1.0 and not lagging:
             completed = True
             break
+    plan = rows.plan(completed)
+    _log_plan(plan, dt)
+    return plan
 
-    R = K.rows
-    return Plan(t_s=np.array(R["t_s"]), phase=np.array(R["phase"]), q_arm_rad=np.array(R["q"]),
-                T_base_ee_target=np.array(R["target"]), T_base_head=np.array(R["head"]),
-                T_head_ee_demo=np.array(R["rel"]), tf=np.array(R["tf"]), d_m=np.array(R["d"]),
-                selected=np.array(R["ids"]), weights=np.array(R["w"]),
-                flags=np.array(R["flags"], dtype=np.int64), ik_pos_err_m=np.array(R["pos_err"]),
-                ik_rot_err_rad=np.array(R["rot_err"]), gripper_pct=np.array(R["grip"]),
-                inserted=np.array(R["inserted"]), completed=completed)
+
+def spans(mask: np.ndarray, max_gap: int = 0) -> list[tuple[int, int]]:
+    """``(first, last)`` indices of the runs of True in ``mask``, runs at most ``max_gap``
+    False entries apart joined into one."""
+    edges = np.diff(np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]]))
+    runs: list[tuple[int, int]] = []
+    for first, last in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1):
+        if runs and first - runs[-1][1] - 1 <= max_gap:
+            runs[-1] = (runs[-1][0], int(last))
+        else:
+            runs.append((int(first), int(last)))
+    return runs
+
+
+def _log_plan(plan: Plan, dt: float) -> None:
+    """What the control loop decided, at INFO: holds and lagging (one line per span, spans
+    closer than :data:`SPAN_GAP_S` joined), unreachable waypoints, densified steps, completion."""
+    for bit, what in ((FLAG_PHASE_HOLD, "phase held or slowed"),
+                      (FLAG_LAGGING, "lagging (the arm at its speed limits)")):
+        flagged = (plan.flags & bit) != 0
+        runs = spans(flagged, int(SPAN_GAP_S / dt))
+        for first, last in runs[:LOGGED_SPANS]:
+            log.info("%s from t=%.2f s to t=%.2f s (%d of %d step(s))", what, plan.t_s[first],
+                     plan.t_s[last], np.count_nonzero(flagged[first:last + 1]),
+                     last - first + 1)
+        if len(runs) > LOGGED_SPANS:
+            log.info("%s: %d more span(s), %d step(s) in all", what, len(runs) - LOGGED_SPANS,
+                     np.count_nonzero(flagged))
+    bad = np.flatnonzero(plan.flags & FLAG_UNREACHABLE)
+    if bad.size:
+        log.info("%d waypoint(s) unreachable, the first at t=%.2f s (residual %.1f mm)", bad.size,
+                 plan.t_s[bad[0]], plan.ik_pos_err_m[bad[0]] * 1e3)
+    densified = np.flatnonzero(plan.flags & FLAG_DENSIFIED)
+    if densified.size:
+        log.info("%d control step(s) densified (%d pose(s) inserted)", densified.size,
+                 int(np.sum(plan.inserted)))
+    log.info("plan: %d control step(s) over %.2f s, phase %.3f reached%s", len(plan.t_s),
+             plan.t_s[-1], plan.phase[-1], "" if plan.completed else " (not completed)")
 
 
 @dataclass(frozen=True)
@@ -485,6 +509,18 @@ class AdaptResult:
     t_origin_ns: int = 0     # the head track's first time in its own clock: the run's start
 
 
+def _log_settings(settings: AdaptSettings, arm: str) -> None:
+    p = settings.params
+    log.info("task %s, %s arm: beta %g m/rad, k %d, hysteresis %g m, TF midpoint %g m and "
+             "slope %g 1/m, task points ee %s m / head %s m, accel limit %g rad/s², speed "
+             "fraction %g", p.name, arm, p.beta_m_per_rad, p.knn_k, p.hysteresis_m,
+             p.tf_midpoint_m, p.tf_slope_per_m, p.task_point_ee_m, p.task_point_head_m,
+             p.accel_limit_rad_s2, p.speed_fraction)
+    log.info("head filter alpha %g, restarted after gaps > %g s; control %g Hz, output %g Hz",
+             settings.alpha, settings.max_gap_s, settings.control_rate_hz,
+             settings.output_rate_hz)
+
+
 def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
           progress: Callable[[float], None] | None = None,
           truth: HeadTrack | None = None) -> AdaptResult:
@@ -492,6 +528,7 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     against ``truth``, the true head track, when given)."""
     from headadapt_cli.metrics import run_metrics, run_samples
 
+    _log_settings(settings, index.arm)
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress, track.source)
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,

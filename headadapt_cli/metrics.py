@@ -81,16 +81,11 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     ``truth`` (a HeadTrack of the true head pose, e.g. from a simulated log) is used for the task
     metrics when given; otherwise they use the head pose the run used.
     """
-    from headadapt_cli.adapt import (
-        FLAG_LAGGING,
-        FLAG_NAMES,
-        FLAG_PHASE_HOLD,
-        FLAG_UNREACHABLE,
-        accel_limits,
-    )
     from headadapt_cli.geometry import resample_poses
     from headadapt_cli.kinematics import camera_frame
+    from headadapt_cli.plan import FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE
     from headadapt_cli.taskmetrics import CAMERA_TASKS, task_metrics, task_samples
+    from headadapt_cli.timing import accel_limits
 
     p = settings.params
     knot = timed.knot

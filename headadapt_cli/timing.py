@@ -34,6 +34,14 @@ class TimedTrajectory:
     stretch_s: float
 
 
+def accel_limits(v_max_rad_s: np.ndarray, accel_rad_s2: float) -> np.ndarray:
+    """Per-joint acceleration limits [rad/s²]: ``accel_rad_s2`` for the joints of the slowest
+    velocity limit (Baxter's shoulders and elbows), scaled up with the velocity limit for faster
+    joints (the wrists), so every joint reaches its top speed in the same time."""
+    v = np.asarray(v_max_rad_s, dtype=float)
+    return accel_rad_s2 * v / v.min()
+
+
 def _blends(dt: np.ndarray, dq: np.ndarray, a_max: np.ndarray):
     v = dq / dt[:, None]
     n = dq.shape[1]

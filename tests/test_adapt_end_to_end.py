@@ -9,13 +9,14 @@ import pandas as pd
 import pytest
 from scenario import make_demos, moving_head_track
 
-from headadapt_cli.adapt import AdaptSettings, accel_limits, adapt
+from headadapt_cli.adapt import AdaptSettings, adapt
 from headadapt_cli.headtrack import clean_head_track, write_head_track
 from headadapt_cli.index import build_index
 from headadapt_cli.kinematics import ArmKinematics
 from headadapt_cli.model import write_demoset
 from headadapt_cli.outputs import SDK_CSV_COLUMNS
 from headadapt_cli.tasks import task_params
+from headadapt_cli.timing import accel_limits
 
 PARAMS = task_params("generic")
 

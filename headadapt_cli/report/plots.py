@@ -309,7 +309,7 @@ def plot_weights(ax, run, names: tuple[str, ...]):
 def plot_phase(ax, run, duration_demo_s: float | None):
     """Phase against time; phase holds (slowed for the head) and lagging shaded; the
     demonstration's pace (phase = t / duration) dashed."""
-    from headadapt_cli.adapt import FLAG_HEAD_STALE, FLAG_LAGGING, FLAG_PHASE_HOLD
+    from headadapt_cli.plan import FLAG_HEAD_STALE, FLAG_LAGGING, FLAG_PHASE_HOLD
 
     t = run["t_s"].to_numpy()
     flags = run["flags"].to_numpy()
@@ -397,7 +397,7 @@ def knot_rows(run) -> np.ndarray:
 def plot_ik_residual(ax, run, column: str, unit: str, tol: float | None):
     """IK residual ``column`` per control step, log scale, tolerance dashed, unreachable steps
     marked with red crosses."""
-    from headadapt_cli.adapt import FLAG_UNREACHABLE
+    from headadapt_cli.plan import FLAG_UNREACHABLE
 
     rows = knot_rows(run)
     t = run["t_s"].to_numpy()[rows]

@@ -1,0 +1,118 @@
+"""Waypoint construction: the adapted target at a phase for a head pose (selection, eq. 2, and
+transfer, eqs. 3–10), the look-ahead that computes the coming steps' waypoints in one batch, and
+the densification between two successive targets (METHOD.md step 7). Frames ``base``, ``head``,
+``ee``; units m, rad."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
+from headadapt_cli.index import DemoIndex, select
+from headadapt_cli.model import arm_slice
+from headadapt_cli.tasks import TaskParams
+from headadapt_cli.transfer import adapt_waypoint
+
+#: at most this many poses per control step between two targets: a jump of the target (a head
+#: far away) costs bounded work, its steps then longer than ``densify_step_m``/``_rad``
+MAX_DENSIFY_POSES = 100
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """The adapted target at one phase for one head pose (frames ``base``, ``head``)."""
+
+    T_base_ee_target: np.ndarray
+    T_head_ee_demo: np.ndarray
+    q_posture_rad: np.ndarray
+    gripper_pct: np.ndarray
+    tf: float
+    d_m: float
+    ids: np.ndarray
+    weights: np.ndarray
+
+
+def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarray,
+                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
+    """Select (eq. 2) and transfer (eqs. 3–10) demonstration waypoints for M successive steps
+    at phases ``phases`` (M,) with head poses ``T_base_head_now`` (M, 7), vectorised over the
+    steps; ``current`` is the demonstration chosen before (for the hysteresis)."""
+    phases = np.atleast_1d(np.asarray(phases, dtype=float))
+    heads_now = np.atleast_2d(T_base_head_now)
+    selection = select(index.heads_at_phase(phases), heads_now, params.beta_m_per_rad,
+                       params.knn_k, current, params.hysteresis_m)
+    ids, weights = selection.ids, selection.weights                      # (M, k)
+    heads, ees, qs, grippers = index.at_phase(phases, ids)
+    targets, tf, d_m = adapt_waypoint(ees, heads, heads_now[:, None], params.tf_slope_per_m,
+                                      params.tf_midpoint_m, params.task_point_ee,
+                                      params.task_point_head)
+    T_head_ee = pose_mul(pose_inv(heads), ees)
+    if ids.shape[1] == 1:
+        target, rel = targets[:, 0], T_head_ee[:, 0]
+    else:
+        target = np.concatenate([np.einsum("mk,mki->mi", weights, targets[..., :3]),
+                                 quat_mean(targets[..., 3:], weights)], axis=-1)
+        rel = np.concatenate([np.einsum("mk,mki->mi", weights, T_head_ee[..., :3]),
+                              quat_mean(T_head_ee[..., 3:], weights)], axis=-1)
+    q_posture = np.einsum("mk,mki->mi", weights, qs[..., arm_slice(index.arm)])
+    gripper = np.einsum("mk,mki->mi", weights, grippers)
+    tf_mean, d_mean = np.sum(weights * tf, axis=1), np.sum(weights * d_m, axis=1)
+    return [Waypoint(target[m], rel[m], q_posture[m], gripper[m], float(tf_mean[m]),
+                     float(d_mean[m]), ids[m], weights[m]) for m in range(len(phases))]
+
+
+def waypoint_at(index: DemoIndex, phase: float, T_base_head_now: np.ndarray, params: TaskParams,
+                current: int | None = None) -> Waypoint:
+    """:func:`waypoints_at` for one step."""
+    return waypoints_at(index, np.array([phase]), T_base_head_now[None], params, current)[0]
+
+
+class Lookahead:
+    """Waypoints of the coming steps computed in one vectorised batch, assuming the phase keeps
+    its full advance ``phase_step`` per step; a batch is dropped as soon as a step deviates (a
+    phase hold, another choice of demonstration). Batches grow while they hold and shrink after a
+    miss. ``heads`` (N + 1, 7) is the head pose of every control step up to ``last_step``."""
+
+    def __init__(self, index: DemoIndex, heads: np.ndarray, params: TaskParams,
+                 phase_step: float, last_step: int, largest: int = 256) -> None:
+        self.index, self.heads, self.params = index, heads, params
+        self.phase_step, self.last_step = phase_step, last_step
+        self.start, self.phase0, self.current = 0, -1.0, None
+        self.batch: list[Waypoint] = []
+        self.phases = np.zeros(0)
+        self.size, self.largest = 16, largest
+
+    def get(self, step: int, phase: float, current: int | None) -> tuple[Waypoint, float]:
+        """The waypoint of step ``step`` with full advance from ``phase``, and its phase."""
+        k = step - self.start
+        if not (0 <= k < len(self.batch) and self._phase_before(k) == phase
+                and self._current(k) == current):
+            if 0 <= k < len(self.batch):  # the plan deviated from the batch: smaller next time
+                self.size = max(4, self.size // 4)
+            steps = np.arange(step, min(step + self.size, self.last_step + 1))
+            self.phases = np.minimum(1.0, phase + (steps - step + 1) * self.phase_step)
+            self.batch = waypoints_at(self.index, self.phases, self.heads[steps], self.params,
+                                      current)
+            self.start, self.phase0, self.current, k = step, phase, current, 0
+            self.size = min(self.largest, self.size * 2)
+        return self.batch[k], float(self.phases[k])
+
+    def _phase_before(self, k: int) -> float:
+        return self.phase0 if k == 0 else float(self.phases[k - 1])
+
+    def _current(self, k: int) -> int | None:
+        return self.current if k == 0 else int(self.batch[k - 1].ids[0])
+
+
+def densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
+    """Poses from ``T0`` (excluded) to ``T1`` (included), no step above the given sizes, at
+    most :data:`MAX_DENSIFY_POSES` of them (longer steps then)."""
+    dist_m = math.dist(T0[:3].tolist(), T1[:3].tolist())
+    dot = min(1.0, abs(float(T0[3:] @ T1[3:])))
+    angle_rad = 2.0 * math.acos(dot)
+    steps = max(dist_m / step_m, angle_rad / step_rad)
+    n = max(1, math.ceil(steps)) if steps < MAX_DENSIFY_POSES else MAX_DENSIFY_POSES
+    return pose_interp(T0, T1, np.arange(1, n + 1) / n) if n > 1 else T1[None]

@@ -1,0 +1,78 @@
+"""``adapt`` logs what it decided (task and parameters, holds and lagging, unreachable waypoints,
+densified steps, the far-head stop) at INFO: shown with ``-v``, hidden without and with ``-q``."""
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+from scenario import make_demos, moving_head_track
+
+from headadapt_cli.headtrack import clean_head_track, write_head_track
+from headadapt_cli.kinematics import ArmKinematics
+from headadapt_cli.model import write_demoset
+from headadapt_cli.pipeline import build_index_file
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("adapt_log")
+    write_demoset(d / "demos.parquet", make_demos(ArmKinematics("left"), 3))
+    build_index_file([d / "demos.parquet"], d / "demos.index", 0.1, 1)
+    # a head partly out of reach (holds, lagging, unreachable waypoints), and one far away
+    for name, shift in (("reach", (0.8, 0.6, 0.5)), ("gone", (3.0, 0.0, 0.0))):
+        t, T = moving_head_track(shift=shift)
+        write_head_track(d / f"{name}.csv", clean_head_track(t, T, name))
+    return d
+
+
+def test_verbose_adapt_logs_its_decisions(files):
+    out = files / "verbose"
+    r = run_cli("-v", "adapt", files / "demos.index", files / "reach.csv", "-o", out,
+                "--allow-unreachable", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    err = r.stderr
+    assert "INFO: task book, left arm: beta 0.1 m/rad, k 1," in err
+    assert "INFO: head filter alpha 0.2, restarted after gaps > 0.5 s; control 20 Hz" in err
+    holds = re.findall(r"INFO: phase held or slowed from t=([\d.]+) s to t=([\d.]+) s", err)
+    lags = re.findall(r"INFO: lagging \(the arm at its speed limits\) from t=([\d.]+) s", err)
+    assert holds and lags
+    assert all(float(a) <= float(b) for a, b in holds)
+    # one line per span, not per step
+    summary = json.loads((out / "summary.json").read_text())["metrics"]
+    assert len(holds) < summary["phase_hold_s"] * 20
+    m = re.search(r"INFO: (\d+) waypoint\(s\) unreachable, the first at t=([\d.]+) s", err)
+    assert m and int(m.group(1)) == summary["ik_failures"] > 0
+    assert re.search(r"INFO: \d+ control step\(s\) densified \(\d+ pose\(s\) inserted\)", err)
+    assert "INFO: plan: " in err and "phase 1.000 reached" in err
+
+
+def test_far_head_stop_is_logged_before_the_error(files, tmp_path):
+    r = run_cli("-v", "adapt", files / "demos.index", files / "gone.csv", "-o", tmp_path / "o")
+    assert r.returncode == 3
+    lines = r.stderr.splitlines()
+    start = [i for i, s in enumerate(lines) if "out of the arm's reach; the run stops" in s]
+    error = [i for i, s in enumerate(lines) if s.startswith("headadapt: error:")]
+    assert len(start) == 1 and len(error) == 1 and start[0] < error[0]
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("flag", [None, "-q"])
+def test_without_verbose_no_decisions_are_logged(files, tmp_path, flag):
+    out = tmp_path / "run"
+    r = run_cli(*([flag] if flag else []), "adapt", files / "demos.index", files / "reach.csv",
+                "-o", out, "--allow-unreachable", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert "INFO" not in r.stderr and "phase held" not in r.stderr
+    assert (out / "summary.json").exists()
+    r = run_cli(*([flag] if flag else []), "adapt", files / "demos.index", files / "gone.csv",
+                "-o", tmp_path / "gone")
+    assert r.returncode == 3
+    assert [s for s in r.stderr.splitlines() if s] == [
+        s for s in r.stderr.splitlines() if s.startswith("headadapt: error:")]
