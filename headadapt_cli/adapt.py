@@ -108,6 +108,41 @@ SETTING_RANGES: dict[str, tuple[str, Range]] = {
 
 
 @dataclass(frozen=True)
+class AdaptOverrides:
+    """What a user chose for one run; ``None`` keeps the task preset's value (the index's for β
+    and k) or :class:`AdaptSettings`' default. Field names and units as in :class:`TaskParams`
+    and :class:`AdaptSettings`."""
+
+    beta_m_per_rad: float | None = None
+    knn_k: int | None = None
+    hysteresis_m: float | None = None
+    tf_midpoint_m: float | None = None
+    tf_slope_per_m: float | None = None
+    task_point_ee_m: tuple[float, float, float] | None = None
+    task_point_head_m: tuple[float, float, float] | None = None
+    accel_limit_rad_s2: float | None = None
+    speed_fraction: float | None = None
+    alpha: float | None = None
+    max_gap_s: float | None = None
+    output_rate_hz: float | None = None
+    control_rate_hz: float | None = None
+
+    def task_params(self, preset: TaskParams) -> TaskParams:
+        """``preset`` with the task-parameter overrides applied (checked as any TaskParams)."""
+        return preset.replace(**{name: getattr(self, name) for name in _PARAM_OVERRIDES})
+
+    def settings(self, params: TaskParams) -> AdaptSettings:
+        """:class:`AdaptSettings` for ``params`` with the setting overrides applied (checked)."""
+        chosen = {name: getattr(self, name) for name in _SETTING_OVERRIDES}
+        return AdaptSettings(params=params, **{k: v for k, v in chosen.items() if v is not None})
+
+
+_SETTING_OVERRIDES = ("alpha", "max_gap_s", "output_rate_hz", "control_rate_hz")
+_PARAM_OVERRIDES = tuple(f.name for f in dataclasses.fields(AdaptOverrides)
+                         if f.name not in _SETTING_OVERRIDES)
+
+
+@dataclass(frozen=True)
 class StepLimits:
     """The joint limits a control step of ``dt_s`` [s] keeps: velocity ``v_max_rad_s`` (URDF times
     ``speed_fraction``), acceleration ``a_max_rad_s2``, velocity change per step ``dv_max_rad_s``

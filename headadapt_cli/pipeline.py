@@ -5,11 +5,15 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from headadapt_cli import __version__
 from headadapt_cli.atomic import ADAPT_RUN, INDEX, claim_output, holds_outputs
 from headadapt_cli.clock import align
 from headadapt_cli.errors import UnreachableError, UsageError
+
+if TYPE_CHECKING:
+    from headadapt_cli.adapt import AdaptOverrides
 
 
 def _abs(path: str | Path) -> str:
@@ -36,8 +40,8 @@ def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per
 
 @holds_outputs
 def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: str | Path, *,
-                 task: str | None = None, overrides: dict | None = None,
-                 settings_overrides: dict | None = None, urdf: str | None = None,
+                 task: str | None = None, overrides: AdaptOverrides | None = None,
+                 urdf: str | None = None,
                  force: bool = False, allow_unreachable: bool = False, plots: bool = True,
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
@@ -49,8 +53,10 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     ``allow_unreachable``; then the outputs are written and the failures are in the summary.
     The truth is put in the head track's clock (:func:`headadapt_cli.clock.align`: as recorded,
     or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
+    ``overrides``: what the user chose; β and k default to the index's, the rest to the task
+    preset and :class:`~headadapt_cli.adapt.AdaptSettings`.
     """
-    from headadapt_cli.adapt import AdaptSettings, adapt
+    from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.headtrack import read_head_track
     from headadapt_cli.index import read_index
     from headadapt_cli.kinematics import ArmKinematics
@@ -64,16 +70,15 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     if task is None:
         known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]
         task = known[0] if known else "generic"
-    overrides = dict(overrides or {})
-    if overrides.get("knn_k") is None:
-        overrides["knn_k"] = index.knn_k
-    if overrides.get("beta_m_per_rad") is None:
-        overrides["beta_m_per_rad"] = index.beta_m_per_rad
-    params = task_params(task).replace(**overrides)
+    chosen = overrides or AdaptOverrides()
+    chosen = dataclasses.replace(
+        chosen, knn_k=index.knn_k if chosen.knn_k is None else chosen.knn_k,
+        beta_m_per_rad=index.beta_m_per_rad if chosen.beta_m_per_rad is None
+        else chosen.beta_m_per_rad)
+    params = chosen.task_params(task_params(task))
     if params.knn_k > index.n_demos:
         raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
-    settings = AdaptSettings(params=params, **{k: v for k, v in (settings_overrides or {}).items()
-                                              if v is not None})
+    settings = chosen.settings(params)
     track = read_head_track(head_track_path, head_topic=head_topic, head_source=head_source)
     truth, truth_alignment = None, None
     if truth_path is not None:

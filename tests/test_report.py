@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli import pipeline
+from headadapt_cli.adapt import AdaptOverrides
 from headadapt_cli.errors import UsageError
 from headadapt_cli.headtrack import clean_head_track, write_head_track
 from headadapt_cli.kinematics import ArmKinematics
@@ -62,7 +63,7 @@ def runs(tmp_path_factory, kin):
     pipeline.adapt_to_dir(d / "demos.index", d / "track.csv", d / "follow", task="video",
                           plots=False)
     pipeline.adapt_to_dir(d / "demos.index", d / "darting.csv", d / "book", task="book",
-                          overrides={"knn_k": 1}, allow_unreachable=True, plots=False)
+                          overrides=AdaptOverrides(knn_k=1), allow_unreachable=True, plots=False)
     book = json.loads((d / "book" / "summary.json").read_text())["metrics"]
     assert book["ik_failures"] > 0, "the scenario needs a run with unreachable waypoints"
     return d

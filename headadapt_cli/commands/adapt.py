@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import click
 
+from headadapt_cli.adapt import AdaptOverrides, AdaptSettings
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
-from headadapt_cli.tasks import PRESETS
+from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 
 
 @click.command("adapt")
@@ -29,17 +30,18 @@ from headadapt_cli.tasks import PRESETS
               help="Head task point in the head frame [m].")
 @click.option("--accel-limit", type=float, default=None,
               help="Shoulder/elbow acceleration limit [rad/s²] (wrists scaled by their speed "
-                   "limits; default 8).")
+                   f"limits; default {TaskParams.accel_limit_rad_s2:g}).")
 @click.option("--speed-fraction", type=float, default=None,
               help="Fraction of the URDF velocity limits the plan may use.")
-@click.option("--alpha", type=float, default=0.2, show_default=True,
-              help="EMA weight of the newest head sample.")
-@click.option("--max-gap", type=float, default=0.5, show_default=True,
-              help="Head gap [s] after which the filter restarts.")
-@click.option("--rate", type=float, default=100.0, show_default=True,
-              help="Output trajectory rate [Hz].")
-@click.option("--control-rate", type=float, default=20.0, show_default=True,
-              help="Control-step rate [Hz].")
+@click.option("--alpha", type=float, default=None,
+              help=f"EMA weight of the newest head sample.  [default: {AdaptSettings.alpha}]")
+@click.option("--max-gap", type=float, default=None,
+              help="Head gap [s] after which the filter restarts.  "
+                   f"[default: {AdaptSettings.max_gap_s}]")
+@click.option("--rate", type=float, default=None,
+              help=f"Output trajectory rate [Hz].  [default: {AdaptSettings.output_rate_hz}]")
+@click.option("--control-rate", type=float, default=None,
+              help=f"Control-step rate [Hz].  [default: {AdaptSettings.control_rate_hz}]")
 @click.option("--head-topic", default=None, help="Head-pose topic when HEAD_TRACK is a log.")
 @click.option("--head-source", type=click.Choice(["auto", "topic", "tf", "depth"]), default=None,
               help="Where the head pose comes from when HEAD_TRACK is a log (as for ingest).")
@@ -80,16 +82,18 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
     """
     from headadapt_cli.pipeline import adapt_to_dir
 
-    overrides = {"beta_m_per_rad": beta, "knn_k": knn_k, "hysteresis_m": hysteresis,
-                 "tf_midpoint_m": tf_midpoint, "tf_slope_per_m": tf_slope,
-                 "task_point_ee_m": task_point_ee, "task_point_head_m": task_point_head,
-                 "accel_limit_rad_s2": accel_limit, "speed_fraction": speed_fraction}
-    settings = {"alpha": alpha, "max_gap_s": max_gap, "output_rate_hz": rate,
-                "control_rate_hz": control_rate}
-    _check_options(task, overrides, settings)
+    overrides = AdaptOverrides(
+        beta_m_per_rad=beta, knn_k=knn_k, hysteresis_m=hysteresis, tf_midpoint_m=tf_midpoint,
+        tf_slope_per_m=tf_slope, task_point_ee_m=task_point_ee,
+        task_point_head_m=task_point_head, accel_limit_rad_s2=accel_limit,
+        speed_fraction=speed_fraction, alpha=alpha, max_gap_s=max_gap, output_rate_hz=rate,
+        control_rate_hz=control_rate)
+    # every option in its range before any file is read (UsageError, exit 2); the same checks
+    # run again once the index's β and k are known
+    overrides.settings(overrides.task_params(task_params(task or "generic")))
     with PhaseProgress(ctx, "adapting", enabled=not as_json) as progress:
         summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
-                               settings_overrides=settings, urdf=urdf, force=force,
+                               urdf=urdf, force=force,
                                allow_unreachable=allow_unreachable, plots=not no_plots,
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,
@@ -106,16 +110,6 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
                f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
-
-
-def _check_options(task: str | None, overrides: dict, settings: dict) -> None:
-    """Every option in its range before any file is read (UsageError, exit 2); the same checks
-    run again once the index's β and k are known."""
-    from headadapt_cli.adapt import AdaptSettings
-    from headadapt_cli.tasks import task_params
-
-    params = task_params(task or "generic").replace(**overrides)
-    AdaptSettings(params=params, **{k: v for k, v in settings.items() if v is not None})
 
 
 def _fmt(x) -> str:

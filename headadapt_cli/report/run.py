@@ -184,6 +184,7 @@ def _load_index(summary: dict, run_dir: Path, arm: str, missing: list[str]):
 def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str = "head_track",
                      what: str = "raw head track", required: bool = True
                      ) -> RawHeadTrack | None:
+    from headadapt_cli.adapt import AdaptSettings
     from headadapt_cli.headtrack import HeadSampler, read_head_track
 
     inputs = summary.get("inputs", {})
@@ -209,8 +210,8 @@ def _load_head_track(summary: dict, run_dir: Path, missing: list[str], key: str 
         shift_ns = int(clock["truth_alignment"]["shift_ns"])
         track = track.shifted(shift_ns).counted_from(int(clock["head_track_origin_ns"]))
     settings = summary.get("settings", {})
-    sampler = HeadSampler.from_track(track, float(settings.get("alpha", 0.2)),
-                                     float(settings.get("max_gap_s", 0.5)))
+    sampler = HeadSampler.from_track(track, float(settings.get("alpha", AdaptSettings.alpha)),
+                                     float(settings.get("max_gap_s", AdaptSettings.max_gap_s)))
     return RawHeadTrack(source=str(path), t_s=track.t_s, T_base_head=track.T_base_head,
                         t_filtered_s=sampler.t_s, T_base_head_filtered=sampler.T_base_head_filtered)
 
