@@ -128,6 +128,11 @@ class AdaptOverrides:
     output_rate_hz: float | None = None
     control_rate_hz: float | None = None
 
+    def or_defaults(self, **defaults: object) -> AdaptOverrides:
+        """A copy with ``defaults`` for the fields left ``None`` (e.g. the index's β and k)."""
+        return dataclasses.replace(self, **{name: value for name, value in defaults.items()
+                                            if getattr(self, name) is None})
+
     def task_params(self, preset: TaskParams) -> TaskParams:
         """``preset`` with the task-parameter overrides applied (checked as any TaskParams)."""
         return preset.replace(**{name: getattr(self, name) for name in _PARAM_OVERRIDES})

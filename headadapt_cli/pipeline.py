@@ -70,11 +70,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     if task is None:
         known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]
         task = known[0] if known else "generic"
-    chosen = overrides or AdaptOverrides()
-    chosen = dataclasses.replace(
-        chosen, knn_k=index.knn_k if chosen.knn_k is None else chosen.knn_k,
-        beta_m_per_rad=index.beta_m_per_rad if chosen.beta_m_per_rad is None
-        else chosen.beta_m_per_rad)
+    chosen = (overrides or AdaptOverrides()).or_defaults(knn_k=index.knn_k,
+                                                         beta_m_per_rad=index.beta_m_per_rad)
     params = chosen.task_params(task_params(task))
     if params.knn_k > index.n_demos:
         raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
