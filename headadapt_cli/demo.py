@@ -76,8 +76,8 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
                                allow_unreachable=True, **head)
-        m = summary["metrics"]
-        tm = summary.get("task_metrics") or {}
+        m = summary.metrics
+        tm = summary.task_metrics or {}
         rows.append(DemoRun(task, name, str(run_dir), m["duration_adapted_s"],
                             m["duration_demo_s"], m["task_error_mm"], m["ik_failures"],
                             tm.get("pass")))

@@ -12,6 +12,7 @@ import numpy as np
 
 from headadapt_cli.atomic import ADAPT_RUN, atomic_dir
 from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
+from headadapt_cli.summary import RunSummary
 
 #: Baxter SDK joint CSV header (joint_recorder.py / joint_trajectory_file_playback.py)
 SDK_CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["right"],
@@ -108,7 +109,7 @@ def write_json(path: Path, obj: dict) -> None:
     path.write_text(dumps_json(obj, indent=2, sort_keys=False) + "\n")
 
 
-def write_run(outdir: str | Path, result, index, kin, summary: dict, force: bool = False,
+def write_run(outdir: str | Path, result, index, kin, summary: RunSummary, force: bool = False,
               plots: bool = True) -> Path:
     """Write every output of an adapted run into ``outdir`` (complete or not at all)."""
     from headadapt_cli.trajectory_mcap import write_trajectory_mcap
@@ -121,6 +122,6 @@ def write_run(outdir: str | Path, result, index, kin, summary: dict, force: bool
         table.to_parquet(tmp / "trajectory.parquet", index=False)
         write_trajectory_mcap(tmp / "trajectory.mcap", result, table)
         if plots:
-            summary = {**summary, "plots": write_plots(tmp, table, kin)}
-        write_json(tmp / "summary.json", summary)
+            summary = summary.replace(plots=tuple(write_plots(tmp, table, kin)))
+        write_json(tmp / "summary.json", summary.to_json())
     return outdir

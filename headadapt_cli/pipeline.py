@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -11,6 +10,7 @@ from headadapt_cli import __version__
 from headadapt_cli.atomic import ADAPT_RUN, claim_output, holds_outputs
 from headadapt_cli.clock import align
 from headadapt_cli.errors import UnreachableError, UsageError
+from headadapt_cli.summary import RunClock, RunInputs, RunSummary
 
 if TYPE_CHECKING:
     from headadapt_cli.adapt import AdaptOverrides
@@ -46,7 +46,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
                  head_source: str | None = None, truth_topic: str | None = None,
-                 truth_align: str = "clock", truth_time_offset_s: float = 0.0) -> dict:
+                 truth_align: str = "clock", truth_time_offset_s: float = 0.0) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -87,29 +87,26 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
         truth = raw.shifted(truth_alignment.shift_ns).counted_from(track.t_origin_ns)
     kin = ArmKinematics(index.arm, urdf)
     result = adapt(index, track, settings, kin, progress, truth)
-    summary = {
-        **result.metrics,
-        "version": __version__,
-        "inputs": {"index": _abs(index_path), "head_track": _abs(head_track_path),
-                   "truth": None if truth_path is None else _abs(truth_path),
-                   "head_topic": head_topic, "head_source": head_source,
-                   "truth_topic": truth_topic if truth_path is not None else None,
-                   "urdf": _abs(urdf) if urdf else "example-robot-data baxter",
-                   "demonstrations": list(index.names)},
-        "arm": index.arm,
-        "settings": {**dataclasses.asdict(settings), "task": task},
-        "clock": {"stamps": "head track", "head_track_origin_ns": int(track.t_origin_ns),
-                  "truth_alignment": (None if truth_alignment is None
-                                      else truth_alignment.to_dict())},
-    }
-    failures = result.metrics["metrics"]["ik_failures"]
+    summary = RunSummary(
+        **{k: v for k, v in result.metrics.items() if k != "schema"},
+        version=__version__,
+        inputs=RunInputs(index=_abs(index_path), head_track=_abs(head_track_path),
+                         truth=None if truth_path is None else _abs(truth_path),
+                         head_topic=head_topic, head_source=head_source,
+                         truth_topic=truth_topic if truth_path is not None else None,
+                         urdf=_abs(urdf) if urdf else "example-robot-data baxter",
+                         demonstrations=tuple(index.names)),
+        arm=index.arm, task=task, settings=settings,
+        clock=RunClock(head_track_origin_ns=int(track.t_origin_ns),
+                       truth_alignment=(None if truth_alignment is None
+                                        else truth_alignment.to_dict())))
+    failures = summary.metrics["ik_failures"]
     if failures and not allow_unreachable:
-        ik = result.metrics["ik"]
+        ik = summary.ik
         raise UnreachableError(
             f"{failures} waypoint(s) unreachable within {settings.pos_tol_m * 1e3:g} mm / "
             f"{settings.rot_tol_rad:g} rad (first at t={ik['times_s'][0]:.2f} s, worst residual "
             f"{ik['max_pos_err_mm']:.1f} mm); nothing written (use --allow-unreachable to write "
             "the best effort)", path=head_track_path)
     write_run(outdir, result, index, kin, summary, force=force, plots=plots)
-    summary["outdir"] = str(outdir)
     return summary

@@ -99,11 +99,11 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                head_topic=head_topic, head_source=head_source,
                                truth_topic=truth_topic, truth_align=truth_align,
                                truth_time_offset_s=truth_time_offset_s)
-    m = summary["metrics"]
+    m = summary.metrics
     if as_json:
         from headadapt_cli.outputs import dumps_json
 
-        click.echo(dumps_json(summary))
+        click.echo(dumps_json({**summary.to_json(), "outdir": str(output)}))
         return
     click.echo(f"wrote {output}: {m['duration_adapted_s']:.2f} s adapted "
                f"(demo {m['duration_demo_s']:.2f} s), task-point error "
