@@ -20,7 +20,7 @@ def command(ctx: click.Context, samples: str, output: str) -> None:
     Example:
       headadapt demo sample_logs -o out
     """
-    from headadapt_cli.demo import run_demo
+    from headadapt_cli.sim.demo import run_demo
 
     quiet = ctx.find_root().obj.get("quiet", False)
     result = run_demo(samples, output,
