@@ -37,7 +37,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check headadapt_cli tests bench
 
 sample-logs: $(STAMP)
-	$(BIN)/python -m headadapt_cli.sim.samples sample_logs
+	$(BIN)/headadapt sample-logs -o sample_logs
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

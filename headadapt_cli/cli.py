@@ -30,6 +30,7 @@ COMMANDS = {
     "train-head-model": "train_head_model",
     "report": "report",
     "demo": "demo",
+    "sample-logs": "sample_logs",
 }
 
 

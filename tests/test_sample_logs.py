@@ -59,3 +59,12 @@ def test_comparison_forgives_last_bits_and_catches_real_changes(tmp_path):
 def test_samples_stay_small():
     total = sum(p.stat().st_size for p in SAMPLE_DIR.rglob("*") if p.is_file())
     assert total <= 20 * 1024 * 1024
+
+
+def test_sample_logs_command_refuses_a_folder_that_is_not_samples(tmp_path, capsys):
+    from entry import run
+
+    (tmp_path / "mine.txt").write_text("keep")
+    code, _, err = run(capsys, "sample-logs", "-o", tmp_path)
+    assert code == 2 and "not a sample_logs folder" in err
+    assert (tmp_path / "mine.txt").read_text() == "keep" and len(list(tmp_path.iterdir())) == 1

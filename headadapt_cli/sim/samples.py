@@ -1,4 +1,4 @@
-"""The committed ``sample_logs/``: ``python -m headadapt_cli.sim.samples sample_logs``.
+"""The committed ``sample_logs/``: ``headadapt sample-logs -o sample_logs`` (``make sample-logs``).
 
 Three tasks, each with three demonstrations and test head tracks (with ground truth):
 
@@ -10,13 +10,15 @@ Three tasks, each with three demonstrations and test head tracks (with ground tr
 
 from __future__ import annotations
 
-import json
-import shutil
-import sys
+import logging
+from collections.abc import Callable
 from pathlib import Path
 
+from headadapt_cli.errors import UsageError
 from headadapt_cli.sim.session import DepthOptions
 from headadapt_cli.sim.simulate import SimulateOptions, simulate
+
+log = logging.getLogger(__name__)
 
 SAMPLES = {
     "book": SimulateOptions(task="book", tracks=("static", "moving", "leave"), formats=("bag",),
@@ -70,24 +72,16 @@ def _task_line(task: str) -> str:
                      "estimator."}[task]
 
 
-def write_samples(out: Path) -> dict[str, dict]:
-    """Regenerate every sample under ``out`` (replacing what is there)."""
+def write_samples(out: str | Path, say: Callable[[str], None] = log.info) -> dict[str, dict]:
+    """Regenerate every sample under ``out``; a task folder is replaced only where headadapt
+    wrote it (``simulate``'s output rule)."""
+    out = Path(out)
+    if out.exists() and not (out / "README.md").exists() and any(out.iterdir()):
+        raise UsageError("exists and is not a sample_logs folder (no README.md)", path=out)
     out.mkdir(parents=True, exist_ok=True)
     manifests = {}
     for task, opts in SAMPLES.items():
-        print(f"simulating {task} ...", file=sys.stderr)
+        say(f"simulating {task} ...")
         manifests[task] = simulate(out / task, opts, force=True)
     (out / "README.md").write_text(readme(manifests) + "\n")
     return manifests
-
-
-if __name__ == "__main__":
-    target = Path(sys.argv[1] if len(sys.argv) > 1 else "sample_logs")
-    if target.exists() and not (target / "README.md").exists() and any(target.iterdir()):
-        sys.exit(f"{target} exists and is not a sample_logs folder")
-    for child in ("book", "bottle", "video"):
-        if (target / child).exists():
-            shutil.rmtree(target / child)
-    m = write_samples(target)
-    total = sum(f["bytes"] for v in m.values() for f in v["files"])
-    print(json.dumps({"files": sum(len(v["files"]) for v in m.values()), "bytes": total}))
