@@ -16,6 +16,7 @@ from headadapt_cli.errors import InputError, UsageError
 #: ``clock``: times as given (the default); ``start``: the second source's first time is moved
 #: onto the first source's first time, then the offset is added
 ALIGN_MODES = ("clock", "start")
+DEFAULT_ALIGN = ALIGN_MODES[0]
 NS = 1_000_000_000
 
 
@@ -42,7 +43,7 @@ class Alignment:
 
 
 def align(ref: tuple[int, int], ref_name: str, other: tuple[int, int], other_name: str, *,
-          mode: str = "clock", offset_s: float = 0.0, offset_option: str = "--time-offset",
+          mode: str = DEFAULT_ALIGN, offset_s: float = 0.0, offset_option: str = "--time-offset",
           align_option: str = "--align start", min_overlap_ns: int = 1) -> Alignment:
     """Put ``other`` (start, end) [ns] into the clock of ``ref`` (start, end) [ns].
 

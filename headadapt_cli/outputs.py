@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ import numpy as np
 from headadapt_cli.atomic import ADAPT_RUN, atomic_dir
 from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
 from headadapt_cli.summary import RunSummary
+
+log = logging.getLogger(__name__)
 
 #: Baxter SDK joint CSV header (joint_recorder.py / joint_trajectory_file_playback.py)
 SDK_CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["right"],
@@ -124,4 +127,6 @@ def write_run(outdir: str | Path, result, index, kin, summary: RunSummary, force
         if plots:
             summary = summary.replace(plots=tuple(write_plots(tmp, table, kin)))
         write_json(tmp / "summary.json", summary.to_json())
+        written = sorted(p.name for p in tmp.iterdir())
+    log.info("wrote %s: %s", outdir, ", ".join(written))
     return outdir

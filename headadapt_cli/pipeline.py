@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from headadapt_cli import __version__
 from headadapt_cli.atomic import ADAPT_RUN, claim_output, holds_outputs
-from headadapt_cli.clock import align
+from headadapt_cli.clock import DEFAULT_ALIGN, align
 from headadapt_cli.errors import UnreachableError, UsageError
 from headadapt_cli.summary import RunClock, RunInputs, RunSummary
 
@@ -46,7 +46,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
                  head_source: str | None = None, truth_topic: str | None = None,
-                 truth_align: str = "clock", truth_time_offset_s: float = 0.0) -> RunSummary:
+                 truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0
+                 ) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from headadapt_cli.adapt import AdaptOverrides, AdaptSettings
+from headadapt_cli.clock import ALIGN_MODES, DEFAULT_ALIGN
 from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
 from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 
@@ -49,13 +50,12 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
               help="True head track (CSV/Parquet, or a simulated log) for the task metrics.")
 @click.option("--truth-topic", default="/sim/head_pose_truth", show_default=True,
               help="Head-pose topic of the truth when --truth is a log.")
-@click.option("--truth-time-offset", "truth_time_offset_s", type=float, default=0.0,
-              show_default=True,
-              help="Seconds added to the --truth times to put them in the head track's clock.")
-@click.option("--align", "truth_align", type=click.Choice(["clock", "start"]), default="clock",
-              show_default=True,
-              help="clock: --truth and HEAD_TRACK as recorded, in one clock; start: line up "
-                   "the truth's first time with the track's on purpose.")
+@click.option("--truth-time-offset", "truth_time_offset_s", type=float, default=None,
+              help="Seconds added to the --truth times to put them in the head track's clock "
+                   "(0: as recorded).")
+@click.option("--align", "truth_align", type=click.Choice(ALIGN_MODES), default=None,
+              help="clock (default): --truth and HEAD_TRACK as recorded, in one clock; start: "
+                   "line up the truth's first time with the track's on purpose.")
 @click.option("--allow-unreachable", is_flag=True,
               help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
@@ -97,8 +97,8 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                allow_unreachable=allow_unreachable, plots=not no_plots,
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,
-                               truth_topic=truth_topic, truth_align=truth_align,
-                               truth_time_offset_s=truth_time_offset_s)
+                               truth_topic=truth_topic, truth_align=truth_align or DEFAULT_ALIGN,
+                               truth_time_offset_s=truth_time_offset_s or 0.0)
     m = summary.metrics
     if as_json:
         from headadapt_cli.outputs import dumps_json

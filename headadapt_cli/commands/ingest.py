@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from headadapt_cli.clock import ALIGN_MODES
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled, urdf_option
 
 
@@ -40,7 +41,7 @@ def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
 @click.option("--head-time-offset", "head_time_offset_s", type=float,
               help="Seconds added to the --head-track times to put them in the log's clock "
                    "(0: both are used as recorded).")
-@click.option("--align", type=click.Choice(["clock", "start"]),
+@click.option("--align", type=click.Choice(ALIGN_MODES),
               help="clock: the --head-track times as recorded (default); start: line up its "
                    "first time with the log's first arm stamp on purpose.")
 @click.option("--base-frame", help="Robot base frame (base).")

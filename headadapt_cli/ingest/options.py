@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from headadapt_cli.clock import ALIGN_MODES
+from headadapt_cli.clock import ALIGN_MODES, DEFAULT_ALIGN
 from headadapt_cli.errors import UsageError
 from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
 from headadapt_cli.model import ARMS
@@ -44,7 +44,7 @@ class IngestOptions:
     min_duration_s: float = 1.0
     urdf: str | None = None
     head_time_offset_s: float = 0.0
-    align: str = "clock"
+    align: str = DEFAULT_ALIGN
     max_message_mb: float = DEFAULT_MAX_MESSAGE_MB
 
     def __post_init__(self) -> None:
