@@ -59,6 +59,7 @@ class ChunkStream:
         """Up to ``limit`` (> 0) more uncompressed bytes; ``b""`` at the end of the data."""
         while True:
             dec = self._dec
+            assert dec is not None  # only a compressed chunk inflates
             if dec.eof:
                 rest = dec.unused_data + self._pending
                 if not rest and self._in_pos >= self._in_end:

@@ -104,6 +104,7 @@ def _convert(store: Typestore, desc: tuple, value: Any, where: str) -> Any:
     if kind == Nodetype.NAME:
         return to_store(store, arg, value)
     (sub_kind, sub_arg), size = arg
+    out: np.ndarray | list[Any]
     if sub_kind == Nodetype.BASE and isinstance(value, (bytes, bytearray, memoryview)):
         out = np.frombuffer(value, dtype=np.uint8).view(_DTYPES[sub_arg[0]])  # image data
     elif sub_kind == Nodetype.BASE and sub_arg[0] != "string":

@@ -176,7 +176,9 @@ class McapLogReader(LogReader):
         channel are read."""
         from headadapt_cli.logs.ros1 import _merge_chunks
 
+        assert self._reader is not None  # indexed reading needs the open reader
         summary = self._reader.get_summary()
+        assert summary is not None  # open() scans a file without a summary instead
         chunks = [ci for ci in summary.chunk_indexes
                   if not ci.message_index_offsets or wanted.intersection(ci.message_index_offsets)]
         if not ordered:

@@ -170,17 +170,17 @@ LAYOUTS = {
 
 def _flat(store: Typestore, msgtype: str, prefix: str = "") -> list[tuple[str, str]]:
     """Fields of ``msgtype`` flattened depth first as (path, base type)."""
-    out = []
-    for name, (kind, arg) in store.fielddefs[msgtype][1]:
+    out: list[tuple[str, str]] = []
+    for name, desc in store.fielddefs[msgtype][1]:
         path = prefix + name
-        if kind == Nodetype.BASE:
-            out.append((path, arg[0]))
-        elif kind == Nodetype.NAME:
-            out += _flat(store, arg, path + ".")
+        if desc[0] == Nodetype.BASE:
+            out.append((path, desc[1][0]))
+        elif desc[0] == Nodetype.NAME:
+            out += _flat(store, desc[1], path + ".")
         else:
-            (sub_kind, sub_arg), size = arg
-            inner = sub_arg[0] if sub_kind == Nodetype.BASE else sub_arg
-            out.append((path, f"{inner}[{size if kind == Nodetype.ARRAY else ''}]"))
+            sub, size = desc[1]
+            inner = sub[1][0] if sub[0] == Nodetype.BASE else sub[1]
+            out.append((path, f"{inner}[{size if desc[0] == Nodetype.ARRAY else ''}]"))
     return out
 
 

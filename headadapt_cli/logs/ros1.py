@@ -33,6 +33,7 @@ class Ros1BagReader(LogReader):
     kinds = ("ros1-bag",)
 
     def open(self) -> None:
+        from rosbags.interfaces import ConnectionExtRosbag1
         from rosbags.rosbag1 import Reader, ReaderError
 
         self.profile = "ros1"
@@ -54,15 +55,17 @@ class Ros1BagReader(LogReader):
             self.start_ns, self.end_ns = self._scan.start_ns, self._scan.end_ns
             return
         self._reader = reader
+        assert reader.bio is not None  # set by open()
         self._fd = reader.bio.fileno()
         self._chunk_heads: dict[int, tuple[str, int, int, int]] = {}
         self._rconns = {}
         for rc in reader.connections:
             decoder, why = _decoder_for(rc.msgtype, rc.msgdef.data, rc.digest)
-            index = reader.indexes.get(rc.id) or [None]
+            index = reader.indexes.get(rc.id)
+            assert isinstance(rc.ext, ConnectionExtRosbag1)  # a ROS 1 bag's connection
             self.connections.append(Connection(
                 rc.id, rc.topic, rc.msgtype, rc.msgcount, decoder, why, bool(rc.ext.latching),
-                index[0] and index[0].time, index[-1] and index[-1].time, ROS1))
+                index[0].time if index else None, index[-1].time if index else None, ROS1))
             self._rconns[rc.id] = rc
         if reader.message_count:
             self.start_ns, self.end_ns = reader.start_time, reader.end_time - 1
@@ -80,10 +83,12 @@ class Ros1BagReader(LogReader):
         conns = [c for c in self.connections if topics is None or c.topic in topics]
         if not conns:
             return
+        reader = self._reader
+        assert reader is not None  # open, and not salvaged (checked above)
         info = {c.conn: (c.topic, c.msgtype) for c in conns}
         targets: dict[int, list[tuple[int, int, int]]] = {}  # chunk -> (offset, time, conn)
         for c in conns:
-            for entry in self._reader.indexes.get(c.conn, ()):
+            for entry in reader.indexes.get(c.conn, ()):
                 targets.setdefault(entry.chunk_pos, []).append((entry.offset, entry.time, c.conn))
         for items in targets.values():
             items.sort()
@@ -91,7 +96,7 @@ class Ros1BagReader(LogReader):
             for pos in sorted(targets):
                 yield from self._chunk_messages(pos, targets[pos], info)
             return
-        starts = {ci.pos: ci.start_time for ci in self._reader.chunk_infos}
+        starts = {ci.pos: ci.start_time for ci in reader.chunk_infos}
         order = sorted(targets, key=lambda pos: (starts.get(pos, 0), pos))
         yield from _merge_chunks([(starts.get(pos, 0), pos) for pos in order],
                                  lambda pos: self._ordered_chunk(pos, targets[pos], info))
@@ -100,10 +105,12 @@ class Ros1BagReader(LogReader):
         if self._scan is not None:
             yield from super().first_messages()
             return
+        reader = self._reader
+        assert reader is not None  # open, and not salvaged (checked above)
         info = {c.conn: (c.topic, c.msgtype) for c in self.connections}
         firsts: dict[str, tuple] = {}
         for c in self.connections:
-            index = self._reader.indexes.get(c.conn)
+            index = reader.indexes.get(c.conn)
             if index and (c.topic not in firsts or index[0].time < firsts[c.topic][0].time):
                 firsts[c.topic] = (index[0], c.conn)
         targets: dict[int, list[tuple[int, int, int]]] = {}

@@ -19,7 +19,7 @@ class Rosbag2Reader(LogReader):
     kinds = ("rosbag2-sqlite3", "rosbag2-mcap")
 
     def open(self) -> None:
-        from rosbags.interfaces import MessageDefinitionFormat
+        from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat
         from rosbags.rosbag2 import Reader, ReaderError
 
         self.profile = "ros2"
@@ -43,6 +43,7 @@ class Rosbag2Reader(LogReader):
         for rc in reader.connections:
             fmt = fmts.get(rc.msgdef.format, "msg")
             decoder, why = make_decoder(rc.msgtype, CDR, rc.msgdef.data, fmt, rc.digest)
+            assert isinstance(rc.ext, ConnectionExtRosbag2)  # a rosbag2 connection
             latched = any(q.durability.name == "TRANSIENT_LOCAL"
                           for q in rc.ext.offered_qos_profiles)
             self.connections.append(Connection(rc.id, rc.topic, rc.msgtype, rc.msgcount,
@@ -82,6 +83,7 @@ class Rosbag2Reader(LogReader):
         """Messages of the ``.db3`` files in time order, each row's ``length(data)`` checked
         against the limit before its data is fetched."""
         limit = self.max_message_bytes
+        assert self._reader is not None  # open, and not read in parts
         outer = self._reader.storage
         for storage in getattr(outer, "storages", [outer]):
             by_name = {(c.topic, c.msgtype): c for c in storage.connections}
@@ -126,11 +128,13 @@ class Rosbag2Reader(LogReader):
         rconns = [rc for rc in self._rconns.values() if topics is None or rc.topic in topics]
         if not rconns:
             return
-        if self.kind == "rosbag2-sqlite3" and self._reader.compression_mode != "message":
+        reader = self._reader
+        assert reader is not None  # open, and not read in parts (checked above)
+        if self.kind == "rosbag2-sqlite3" and reader.compression_mode != "message":
             yield from self._sqlite_rows(rconns)
             return
         try:
-            for rc, t_ns, data in self._reader.messages(connections=rconns):
+            for rc, t_ns, data in reader.messages(connections=rconns):
                 if len(data) > self.max_message_bytes:
                     self.stats.too_big(rc.topic, len(data))
                     continue

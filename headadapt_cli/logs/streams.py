@@ -159,14 +159,15 @@ def collect_streams(log: LogReader, topics: dict[str, str | None], *, clock: str
         tf.require(frame)
     col = _Collector(topics, clock, tf, tf.require)
     handlers = col.handlers
-    span = (log.end_ns - log.start_ns) if log.start_ns is not None and log.end_ns else 0
+    start_ns = 0 if log.start_ns is None else log.start_ns
+    span = (log.end_ns - start_ns) if log.start_ns is not None and log.end_ns else 0
     counts = col.counts
     messages = log.messages(list(handlers), ordered=False, partial=True)
     for i, (topic, msgtype, log_ns, msg) in enumerate(messages):
         counts[topic]["messages"] += 1
         handlers[topic](topic, msgtype, log_ns, msg)
         if progress is not None and i % 512 == 0 and span > 0:
-            progress(max(0.0, min(1.0, (log_ns - log.start_ns) / span)))
+            progress(max(0.0, min(1.0, (log_ns - start_ns) / span)))
     if progress is not None:
         progress(1.0)
 

@@ -90,7 +90,7 @@ def inspect_log(path: str | Path, *, salvage: bool = False,
         if log.indexed_spans():  # counts and ranges from the index: only first messages read
             for t, info in log.topics().items():
                 counts[t] = info.count
-                if info.start_ns is not None:
+                if info.start_ns is not None and info.end_ns is not None:
                     spans[t] = [info.start_ns, info.end_ns]
             raws = log.first_messages()
         else:
@@ -101,9 +101,10 @@ def inspect_log(path: str | Path, *, salvage: bool = False,
                 span = spans.setdefault(raw.topic, [raw.log_time_ns, raw.log_time_ns])
                 span[0] = min(span[0], raw.log_time_ns)
                 span[1] = max(span[1], raw.log_time_ns)
-            if raw.topic not in first and decoders.get(raw.conn) is not None:
+            decoder = decoders.get(raw.conn)
+            if raw.topic not in first and decoder is not None:
                 try:
-                    first[raw.topic] = _detail(raw.msgtype, decoders[raw.conn](raw.data))
+                    first[raw.topic] = _detail(raw.msgtype, decoder(raw.data))
                 except Exception:  # counted below as a topic that does not decode
                     log.stats.undecodable[raw.topic] += 1
         if not log.indexed_spans():
@@ -114,13 +115,13 @@ def inspect_log(path: str | Path, *, salvage: bool = False,
         topics = []
         for topic in sorted(msgtypes):
             n = counts.get(topic, 0)
-            span = spans.get(topic)
-            info = TopicInfo(topic, msgtypes[topic], n, *(span or (None, None)))
+            topic_span = spans.get(topic)
+            info = TopicInfo(topic, msgtypes[topic], n, *(topic_span or (None, None)))
             frame, detail = first.get(topic, (None, ""))
             topics.append(TopicSummary(
                 topic, msgtypes[topic], n,
-                None if span is None else (span[0] - t0) * 1e-9,
-                None if span is None else (span[1] - t0) * 1e-9,
+                None if topic_span is None or t0 is None else (topic_span[0] - t0) * 1e-9,
+                None if topic_span is None or t0 is None else (topic_span[1] - t0) * 1e-9,
                 info.rate_hz, frame, detail, decodable.get(topic, True),
                 ",".join(sorted(e for e in encodings.get(topic, ()) if e))))
         found = {t.topic: TopicInfo(t.topic, t.msgtype, t.count) for t in topics}
@@ -132,7 +133,7 @@ def inspect_log(path: str | Path, *, salvage: bool = False,
         return LogSummary(
             str(path), kind, log.profile, log.size_bytes,
             None if t0 is None else t0 * 1e-9,
-            0.0 if t0 is None else (end - t0) * 1e-9,
+            0.0 if t0 is None or end is None else (end - t0) * 1e-9,
             sum(counts.values()), topics, dict(plan.topics), dict(plan.how), warnings,
             sorted({e for c in log.connections for e in [c.encoding] if e}),
             sum(1 for t in topics if t.decodable))
@@ -147,7 +148,7 @@ def _inspect_csv(path: Path) -> LogSummary:
     rate = (n - 1) / span if n > 1 and span > 0 else None
     columns = TopicSummary("(joint CSV)", "baxter joint CSV", n, float(data.t_s.min()),
                            float(data.t_s.max()), rate, None, f"{len(data.columns)} columns")
-    roles = {name: None for name in ROLES}
+    roles: dict[str, str | None] = {name: None for name in ROLES}
     roles["joints"] = "(joint CSV)"
     warnings = ["no head pose in a joint CSV: ingest needs --head-track FILE"]
     return LogSummary(str(path), CSV_KIND, "", path.stat().st_size, None, span, n, [columns],

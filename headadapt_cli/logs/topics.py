@@ -89,8 +89,8 @@ def plan_topics(found: Mapping[str, TopicInfo],
 
     A topic the user named that the log lacks, or whose type the role does not accept, is bad
     input (exit 1) naming the file, the topic, its type and the types accepted."""
-    overrides = {k: v for k, v in (overrides or {}).items() if v}
-    unknown = set(overrides) - set(ROLES)
+    named: dict[str, str] = {k: v for k, v in (overrides or {}).items() if v}
+    unknown = set(named) - set(ROLES)
     if unknown:
         raise UsageError(f"unknown topic role(s) {', '.join(sorted(unknown))}; "
                          f"roles are {', '.join(ROLES)}")
@@ -101,8 +101,8 @@ def plan_topics(found: Mapping[str, TopicInfo],
         typed = sorted(t for t, info in found.items()
                        if info.msgtype in role.msgtypes and info.count > 0)
         candidates[role.name] = tuple(typed)
-        if role.name in overrides:
-            topics[role.name] = _checked_override(role, overrides[role.name], found, path)
+        if role.name in named:
+            topics[role.name] = _checked_override(role, named[role.name], found, path)
             how[role.name] = "chosen"
             continue
         topics[role.name], how[role.name] = _choose(role, typed)

@@ -85,8 +85,11 @@ class LogWriter(ABC):
             msgtype, handle = self._topics[topic]
         except KeyError:
             raise ValueError(f"topic {topic} was not added") from None
-        if isinstance(message, (bytes, bytearray, memoryview)):
+        data: bytes | memoryview
+        if isinstance(message, (bytes, memoryview)):
             data = message
+        elif isinstance(message, bytearray):
+            data = bytes(message)
         else:
             msg = to_store(self.store, msgtype, message)
             data = (self.store.serialize_ros1(msg, msgtype) if self.serialization == ROS1
