@@ -192,6 +192,8 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     from headadapt_cli.headpose.refine import refine_head
 
     params = model.estimator
+    shape, refine = model.shape, model.refine
+    assert shape is not None and refine is not None  # estimate_frame refines only with both
     u0, u1, v0, v1 = ri.box_around(c, params.refine_radius_m)
     rv, ru = np.nonzero(fg[v0:v1, u0:u1])
     pts = ri.points(rv + v0, ru + u0)
@@ -206,7 +208,7 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if ball > params.max_sphere_fraction:
         return _none(f"the surface at the voted head is a ball ({100 * ball:.0f} % of its points "
                      f"on one sphere > {100 * params.max_sphere_fraction:.0f} %)", n)
-    res = refine_head(model.shape, pts, R, c, model.refine, R_votes)
+    res = refine_head(shape, pts, R, c, refine, R_votes)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         return _none(f"the surface at the voted head does not fit a head (RMS "
@@ -219,7 +221,7 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if res.vote_support < params.min_vote_support:
         return _none(f"the fitted head's orientation agrees with too few rotation votes "
                      f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)", n)
-    through = see_through_fraction(model.shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
+    through = see_through_fraction(shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
     if through > params.max_see_through:
         return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
                      f"of its cells > {100 * params.max_see_through:.0f} %)", n)

@@ -16,7 +16,7 @@ threshold).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,8 @@ class Forest:
     var_offset_m2: F32
     var_rot_rad2: F32
     n_samples: NDArray[np.int32]
+    #: derived in __post_init__: per node its rectangle rows and threshold (nodes, 9)
+    _table: F32 = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         # one row of 9 float32 per node (36 bytes read together): rectangle rows, threshold

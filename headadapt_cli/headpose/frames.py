@@ -30,16 +30,16 @@ R_FRONTAL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
 def los_rotate(d: ArrayLike, v: ArrayLike, inverse: bool = False) -> Array:
     """``R_los(d̂)·v`` (or ``R_los(d̂)ᵀ·v`` with ``inverse``) for directions ``d`` and vectors
     ``v``, both ``(..., 3)`` (Rodrigues' formula about ``z × d̂``; ``d`` need not be unit)."""
-    d = np.asarray(d, dtype=float)
-    v = np.asarray(v, dtype=float)
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    d_arr = np.asarray(d, dtype=float)
+    v_arr = np.asarray(v, dtype=float)
+    du = d_arr / np.linalg.norm(d_arr, axis=-1, keepdims=True)
     # axis·sin = z × d = (−d_y, d_x, 0); cos = d_z
-    ax = -d[..., 1]
-    ay = d[..., 0]
+    ax = -du[..., 1]
+    ay = du[..., 0]
     if inverse:
         ax, ay = -ax, -ay
-    c = d[..., 2]
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    c = du[..., 2]
+    vx, vy, vz = v_arr[..., 0], v_arr[..., 1], v_arr[..., 2]
     # a × v with a = (ax, ay, 0)
     cx, cy, cz = ay * vz, -ax * vz, ax * vy - ay * vx
     # a × (a × v)

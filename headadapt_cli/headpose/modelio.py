@@ -13,6 +13,7 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from headadapt_cli.headpose.shape import HeadShapeModel
 
 MODEL_FORMAT = "headadapt-headpose-forest"
 MODEL_VERSION = 2
-_FOREST_ARRAYS = {f.name: f.type for f in fields(Forest)}
+_FOREST_ARRAYS = {f.name: f.type for f in fields(Forest) if f.init}
 _DTYPES = {"roots": np.int32, "left": np.int32, "rects": np.int8, "thr": np.float32,
            "p_head": np.float32, "offset_m": np.float32, "rotvec": np.float32,
            "var_offset_m2": np.float32, "var_rot_rad2": np.float32, "n_samples": np.int32}
@@ -88,7 +89,8 @@ def save_model(path: str | Path, model: HeadPoseModel) -> None:
         arrays["shape_voxel_m"] = np.array(model.shape.voxel_m)
     arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
     with atomic_file(path, kind=HEADPOSE_MODEL) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+        # numpy's stub matches **arrays against allow_pickle: bool as well
+        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
 
 
 def load_model(path: str | Path | None = None) -> HeadPoseModel:
@@ -141,8 +143,9 @@ def _load(path: Path) -> HeadPoseModel:
         refine = None
         if meta.get("refine") is not None:
             r = dict(meta["refine"])
-            refine = RefineParams(**{k: tuple(v) if isinstance(v, list) else v
-                                     for k, v in r.items()})
+            values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                                      for k, v in r.items()}
+            refine = RefineParams(**values)
     except (KeyError, TypeError) as err:
         raise SchemaError(f"head-pose model settings are incomplete ({err})", path=path) from err
     if refine is not None and shape is None:

@@ -46,8 +46,9 @@ def sample_head_pose(rng: np.random.Generator, camera: PinholeCamera,
                      ranges: PoseRanges) -> NDArray[np.float64]:
     """``T_cam_head`` (7,) drawn over ``ranges``."""
     b = ranges.border
-    u = rng.uniform(b, 1.0 - b) * camera.width
-    v = rng.uniform(b, 1.0 - b) * camera.height
+    W, H = camera.size_px()
+    u = rng.uniform(b, 1.0 - b) * W
+    v = rng.uniform(b, 1.0 - b) * H
     z = rng.uniform(ranges.z_min_m, ranges.z_max_m)
     c = np.array([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z])
     ang = np.radians([ranges.yaw_deg, ranges.pitch_deg, ranges.roll_deg]) * rng.uniform(-1, 1, 3)

@@ -11,7 +11,8 @@ head. This module loads and samples the model; it does not import the simulator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +31,15 @@ class HeadShapeModel:
     fields: F32
     origin_m: NDArray[np.float64]
     voxel_m: float
+    # derived in __post_init__: the fields flat (voxels, 1 + K) and the mean's alone, per voxel
+    # and field value and gradient (voxels, 1 + K, 4) float16 and the mean's alone, the flat
+    # offsets of a cell's 8 corners and the flat-index step of each axis
+    _flat: F32 = field(init=False, repr=False)
+    _flat0: F32 = field(init=False, repr=False)
+    _taylor: NDArray[np.float16] = field(init=False, repr=False)
+    _taylor0: NDArray[np.float16] = field(init=False, repr=False)
+    _corners: NDArray[np.intp] = field(init=False, repr=False)
+    _strides: NDArray[np.intp] = field(init=False, repr=False)
 
     @property
     def n_modes(self) -> int:
@@ -45,12 +55,14 @@ class HeadShapeModel:
         object.__setattr__(self, "_flat0", np.ascontiguousarray(flat[:, 0]))
         # per voxel and field: value and gradient (float16 in memory: a quarter of float64)
         C = f.shape[3]
-        table = np.empty(f.shape[:3] + (C, 4), np.float16)
+        grid: NDArray[np.float16] = np.empty(f.shape[:3] + (C, 4), np.float16)
         for c in range(C):
-            table[..., c, 0] = f[..., c]
-            table[..., c, 1:] = np.stack(np.gradient(f[..., c].astype(np.float64),
-                                                     self.voxel_m), axis=-1)
-        table = table.reshape(-1, C, 4)
+            grid[..., c, 0] = f[..., c]
+            # a 3-D field has one gradient array per axis (numpy's stub: ndarray | Any)
+            grads = cast(tuple[NDArray[np.float64], ...],
+                         np.gradient(f[..., c].astype(np.float64), self.voxel_m))
+            grid[..., c, 1:] = np.stack(grads, axis=-1)
+        table = grid.reshape(-1, C, 4)
         object.__setattr__(self, "_taylor", table)
         object.__setattr__(self, "_taylor0", np.ascontiguousarray(table[:, 0]))
         object.__setattr__(self, "_corners", corners)

@@ -168,8 +168,7 @@ def _best_split(tp: TrainingPatches, ix: NDArray, y: NDArray, depth: int,
     ys = y[sub] - y[sub][hs].mean(0)          # centred: sums of squares stay accurate
     S = _node_stats(hs, ys)                                                # (n, 14)
     right = (V[:, None, :] >= thr[:, :, None]).reshape(K * T, -1)
-    sr = right.astype(np.float32) @ S.astype(np.float32)
-    sr = sr.astype(np.float64)
+    sr = (right.astype(np.float32) @ S.astype(np.float32)).astype(np.float64)
     sl = S.sum(0)[None, :] - sr
     w_reg = params.reg_weight * (1.0 - np.exp(-depth / params.reg_depth))
     u = _entropies(sl, w_reg) + _entropies(sr, w_reg)

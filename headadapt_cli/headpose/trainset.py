@@ -236,6 +236,7 @@ def biwi_frames(root, step: int = 10, head_radius_m: float = 0.11) -> Iterator[L
         H, W = d.shape
         x = (np.arange(W) - K.cx) / K.fx
         y = (np.arange(H) - K.cy) / K.fy
+        assert fr.T_cam_head is not None  # frames without a pose are skipped above
         c = fr.T_cam_head[:3]
         with np.errstate(invalid="ignore"):
             r2 = ((x[None, :] * d - c[0]) ** 2 + (y[:, None] * d - c[1]) ** 2 + (d - c[2]) ** 2)
