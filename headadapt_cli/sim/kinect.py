@@ -72,12 +72,12 @@ class RayGrid:
 @lru_cache(maxsize=8)
 def ray_grid(camera: PinholeCamera) -> RayGrid:
     """Cached :class:`RayGrid` of ``camera`` (arrays are read-only)."""
+    W, H = camera.size_px()
     xs, ys = camera.ray_xy()
     xy = ys[:, None] * xs[None, :]
     norm = np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0).astype(np.float32)
-    flat = np.arange(camera.width * camera.height, dtype=np.intp).reshape(camera.height,
-                                                                          camera.width)
-    cols = np.arange(camera.width, dtype=np.float32)
+    flat = np.arange(W * H, dtype=np.intp).reshape(H, W)
+    cols = np.arange(W, dtype=np.float32)
     for a in (xs, ys, xy, norm, flat, cols):
         a.setflags(write=False)
     return RayGrid(xs, ys, xy, norm, flat, cols)
@@ -233,7 +233,7 @@ def _jitter_tables(sigma_px: float, width: int) -> tuple[NDArray[np.int32], NDAr
 @lru_cache(maxsize=8)
 def _border_pixels(camera: PinholeCamera, margin: int) -> tuple[NDArray[np.intp], ...]:
     """Flat indices, rows and columns of the pixels within ``margin`` of the image border."""
-    H, W = camera.height, camera.width
+    W, H = camera.size_px()
     m = np.zeros((H, W), bool)
     m[:margin] = m[-margin:] = True
     m[:, :margin] = m[:, -margin:] = True
@@ -250,7 +250,7 @@ def lateral_jitter_index(camera: PinholeCamera, rng: np.random.Generator, sigma_
     :func:`kinect_lateral_sigma_px` exceeds 0.92 px) get a second draw with that wider σ.
     Offsets are clamped at the image border.
     """
-    H, W = camera.height, camera.width
+    W, H = camera.size_px()
     r = rng.integers(0, 65536, size=(H, W), dtype=np.uint16)
     du_t, dv_t, flat_t = _jitter_tables(round(float(sigma_px), 3), W)
     src = np.take(flat_t, r)
@@ -286,7 +286,7 @@ def apply_kinect_noise(camera: PinholeCamera, depth_exact_m: F32, cos_theta: F32
     per-pixel labels can follow the depth. The inputs are not modified. (Operations run in place
     on a few buffers: fresh full-image temporaries cost more than the arithmetic.)
     """
-    H, W = camera.height, camera.width
+    W, H = camera.size_px()
     if depth_exact_m.shape != (H, W) or cos_theta.shape != (H, W):
         raise ValueError(f"depth shape {depth_exact_m.shape} does not match camera {W}x{H}")
     f32 = np.float32

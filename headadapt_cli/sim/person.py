@@ -22,7 +22,7 @@ hair), :data:`LABEL_BODY` (neck, shoulders, chest, arms), :data:`LABEL_SCENE` (c
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from types import MappingProxyType
@@ -65,6 +65,18 @@ def ypr_matrix(yaw_rad: float, pitch_rad: float, roll_rad: float) -> Vec:
 def make_pose(R: ArrayLike, t: ArrayLike) -> Vec:
     """(7,) pose from a rotation matrix and a translation [m]."""
     return np.concatenate([np.asarray(t, dtype=float), matrix_to_quat(np.asarray(R, dtype=float))])
+
+
+def _float3(values: Iterable[float]) -> tuple[float, float, float]:
+    """Exactly three values as floats (a 3-vector field of a value)."""
+    a, b, c = (float(v) for v in values)
+    return a, b, c
+
+
+def _bgr3(values: Iterable[int]) -> tuple[int, int, int]:
+    """Exactly three values as ints (a bgr8 colour)."""
+    b, g, r = (int(v) for v in values)
+    return b, g, r
 
 
 def _rt(T: ArrayLike) -> tuple[Vec, Vec]:
@@ -306,7 +318,7 @@ def _head_parts(s: SubjectShape) -> Mapping[str, Ellipsoid]:
     k = s.head_scale
     cranium, face = _head_core(s)
     skin = Surface(LABEL_HEAD, s.skin_bgr)
-    lips_bgr = tuple(int(0.8 * c) for c in s.skin_bgr[:2]) + (min(255, s.skin_bgr[2]),)
+    lips_bgr = (int(0.8 * s.skin_bgr[0]), int(0.8 * s.skin_bgr[1]), min(255, s.skin_bgr[2]))
     parts: dict[str, Ellipsoid] = {"cranium": cranium, "face": face}
 
     def front(y: float, z: float) -> float:
@@ -395,12 +407,12 @@ def _random_subject(rng: np.random.Generator, name: str) -> SubjectShape:
     skin_i = u(0, len(_SKIN_TONES) - 1)
     lo = int(skin_i)
     f = skin_i - lo
-    skin = tuple(int(round((1 - f) * a + f * b)) for a, b in zip(_SKIN_TONES[lo],
+    skin = _bgr3(int(round((1 - f) * a + f * b)) for a, b in zip(_SKIN_TONES[lo],
                                                                 _SKIN_TONES[lo + 1], strict=True))
     return SubjectShape(
         name=name,
         head_scale=u(0.90, 1.10),
-        cranium_axes_m=tuple(float(a * u(0.94, 1.06)) for a in (0.095, 0.076, 0.093)),
+        cranium_axes_m=_float3(float(a * u(0.94, 1.06)) for a in (0.095, 0.076, 0.093)),
         face_width=u(0.88, 1.12), face_length=u(0.9, 1.1),
         brow_m=u(0.003, 0.013),
         nose_protrusion_m=u(0.015, 0.030), nose_width_m=u(0.011, 0.019),
@@ -410,7 +422,7 @@ def _random_subject(rng: np.random.Generator, name: str) -> SubjectShape:
         hair_style=style, hair_thickness_m=u(0.004, 0.022), hairline_m=u(-0.008, 0.016),
         hair_dropout=(u(0.3, 0.9) if dark else u(0.0, 0.1)) if style != "none" else 0.0,
         skin_bgr=skin, hair_bgr=_HAIR_COLOURS[hair_i],
-        shirt_bgr=tuple(int(c) for c in rng.integers(30, 230, 3)),
+        shirt_bgr=_bgr3(int(c) for c in rng.integers(30, 230, 3)),
         neck_radius_m=u(0.05, 0.066), neck_length_m=u(0.08, 0.12),
         shoulder_half_width_m=u(0.18, 0.24), torso_half_width_m=u(0.14, 0.19),
         torso_half_depth_m=u(0.09, 0.13),
@@ -481,10 +493,10 @@ def random_occluder(rng: np.random.Generator, subject: SubjectShape, T_cam_head:
     R = quat_to_matrix(q / np.linalg.norm(q))
     if kind == "sphere":
         size = (float(rng.uniform(0.03, 0.07)),) * 3
-        bgr = tuple(int(c) for c in rng.integers(20, 235, 3))
+        bgr = _bgr3(int(c) for c in rng.integers(20, 235, 3))
     elif kind == "box":
-        size = tuple(float(v) for v in rng.uniform(0.015, 0.08, 3))
-        bgr = tuple(int(c) for c in rng.integers(20, 235, 3))
+        size = _float3(float(v) for v in rng.uniform(0.015, 0.08, 3))
+        bgr = _bgr3(int(c) for c in rng.integers(20, 235, 3))
     else:
         size = (0.014, float(rng.uniform(0.038, 0.048)), float(rng.uniform(0.08, 0.095)))
         bgr = subject.skin_bgr
@@ -567,7 +579,7 @@ class Scene:
             self.chair, T_cam_chair=pose_mul(T_new_cam, self.chair.T_cam_chair))
         occ = tuple(replace(o, T_cam_occ=pose_mul(T_new_cam, o.T_cam_occ)) for o in self.occluders)
         return replace(self, T_cam_torso=pose_mul(T_new_cam, self.T_cam_torso),
-                       wall_distance_m=wall, wall_normal_cam=tuple(float(v) for v in n),
+                       wall_distance_m=wall, wall_normal_cam=_float3(float(v) for v in n),
                        chair=chair, occluders=occ)
 
 

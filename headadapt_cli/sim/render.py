@@ -12,7 +12,9 @@ pixel.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,7 +65,7 @@ class RenderedFrame:
 
 def _bbox_from_dual(camera: PinholeCamera, E: NDArray, cz: float) -> _Bbox | None:
     """Pixel box of a quadric with dual ``E = R S² Rᵀ − c cᵀ`` (ellipsoid); None if behind."""
-    W, H = camera.width, camera.height
+    W, H = camera.size_px()
     if E[2, 2] >= 0.0:                       # straddles the camera plane
         return (0, H, 0, W)
     if cz <= 0.0:
@@ -92,6 +94,7 @@ def _union(a: _Bbox | None, b: _Bbox | None) -> _Bbox | None:
 
 
 def _bbox(camera: PinholeCamera, p: Primitive) -> _Bbox | None:
+    W, H = camera.size_px()
     if isinstance(p, Ellipsoid):
         return _bbox_from_dual(camera, _ellipsoid_dual(p.centre_m, p.axes_m, p.R), p.centre_m[2])
     if isinstance(p, Capsule):
@@ -104,14 +107,14 @@ def _bbox(camera: PinholeCamera, p: Primitive) -> _Bbox | None:
         if np.all(corners[:, 2] <= NEAR_M):
             return None
         if np.any(corners[:, 2] <= NEAR_M):
-            return (0, camera.height, 0, camera.width)
+            return (0, H, 0, W)
         uv = camera.project(corners)
         c0 = max(int(np.floor(uv[:, 0].min())), 0)
-        c1 = min(int(np.ceil(uv[:, 0].max())) + 1, camera.width)
+        c1 = min(int(np.ceil(uv[:, 0].max())) + 1, W)
         r0 = max(int(np.floor(uv[:, 1].min())), 0)
-        r1 = min(int(np.ceil(uv[:, 1].max())) + 1, camera.height)
+        r1 = min(int(np.ceil(uv[:, 1].max())) + 1, H)
         return None if (r0 >= r1 or c0 >= c1) else (r0, r1, c0, c1)
-    return (0, camera.height, 0, camera.width)
+    return (0, H, 0, W)
 
 
 # --- intersections over a pixel box ------------------------------------------------------------
@@ -177,6 +180,7 @@ def _cast_ellipsoid(g: RayGrid, box: _Bbox, e: Ellipsoid) -> F32:
     if e.keep is None:
         return _quadric(g, box, M, e.centre_m)[0]
     t_in, t_out = _quadric(g, box, M, e.centre_m, want_exit=True)
+    assert t_out is not None  # want_exit=True
     n, o = e.keep
     nd = _lin(g, box, n)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -208,18 +212,20 @@ def _cast_capsule(g: RayGrid, box: _Bbox, cap: Capsule) -> F32:
 def _cast_box(g: RayGrid, box: _Bbox, bx: Box) -> F32:
     Rt = bx.R.T
     o = -Rt @ bx.centre_m
-    tnear = tfar = None
+    tnear: F32 | None = None
+    tfar: F32 | None = None
     with np.errstate(divide="ignore", invalid="ignore"):
         for i in range(3):
             inv = 1.0 / _lin(g, box, Rt[i])
             t1 = (float(-bx.half_m[i] - o[i])) * inv
             t2 = (float(bx.half_m[i] - o[i])) * inv
             tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
-            if tnear is None:
+            if tnear is None or tfar is None:
                 tnear, tfar = tn, tf
             else:
                 np.maximum(tnear, tn, out=tnear)
                 np.minimum(tfar, tf, out=tfar)
+        assert tnear is not None and tfar is not None  # set by the first axis
         hit = (tnear <= tfar) & (tnear > NEAR_M)
     np.copyto(tnear, np.float32(np.inf), where=~hit)
     return tnear
@@ -239,8 +245,9 @@ def _cast_plane(g: RayGrid, box: _Bbox, pl: Plane) -> F32:
     return t
 
 
-_CASTERS = {Ellipsoid: _cast_ellipsoid, Capsule: _cast_capsule, Box: _cast_box,
-            Plane: _cast_plane}
+#: The caster of each primitive type (each takes its own type as third argument).
+_CASTERS: dict[type, Callable[[RayGrid, _Bbox, Any], F32]] = {
+    Ellipsoid: _cast_ellipsoid, Capsule: _cast_capsule, Box: _cast_box, Plane: _cast_plane}
 
 
 # --- incidence angles at the visible hits -----------------------------------------------------
@@ -303,8 +310,8 @@ def _incidence(camera: PinholeCamera, prims: list[Primitive], boxes: list[_Bbox 
     cosines can start the image.
     """
     g = ray_grid(camera)
-    W = camera.width
-    cos = None
+    W, _ = camera.size_px()
+    cos: F32 | None = None
     for j in order:
         p, box, i = prims[j], boxes[j], j + 1
         if box is None:
@@ -312,6 +319,7 @@ def _incidence(camera: PinholeCamera, prims: list[Primitive], boxes: list[_Bbox 
         r0, r1, c0, c1 = box
         if cos is None:
             if first_covers:
+                assert isinstance(p, Plane)  # first_covers: the first primitive is a plane
                 cos = _plane_cos(g, box, p)
                 continue
             cos = np.zeros(z.shape, np.float32)
@@ -339,12 +347,13 @@ def cast_primitives(camera: PinholeCamera, prims: list[Primitive], *, need_cos: 
     """
     if len(prims) > 255:
         raise ValueError(f"at most 255 primitives, not {len(prims)}")
-    H, W = camera.height, camera.width
+    W, H = camera.size_px()
     g = ray_grid(camera)
     full = (0, H, 0, W)
     boxes: list[_Bbox | None] = [_bbox(camera, p) if cull else full for p in prims]
     order = sorted(range(len(prims)), key=lambda j: not isinstance(prims[j], Plane))
-    z = pid = None
+    z: F32 | None = None
+    pid: NDArray[np.uint8] | None = None
     first_covers = False
     for j in order:
         box = boxes[j]
@@ -356,7 +365,7 @@ def cast_primitives(camera: PinholeCamera, prims: list[Primitive], *, need_cos: 
             first_covers = isinstance(prims[j], Plane) and bool(hit.all())
             z, pid = t, hit.view(np.uint8) * np.uint8(j + 1)
             continue
-        if z is None:
+        if z is None or pid is None:
             z = np.full((H, W), np.inf, np.float32)
             pid = np.zeros((H, W), np.uint8)
         r0, r1, c0, c1 = box
@@ -364,7 +373,7 @@ def cast_primitives(camera: PinholeCamera, prims: list[Primitive], *, need_cos: 
         win = t < zb
         np.copyto(zb, t, where=win)
         np.copyto(pid[r0:r1, c0:c1], np.uint8(j + 1), where=win)
-    if z is None:
+    if z is None or pid is None:
         z = np.full((H, W), np.inf, np.float32)
         pid = np.zeros((H, W), np.uint8)
     cos = _incidence(camera, prims, boxes, order, z, pid, first_covers) if need_cos else None
@@ -394,6 +403,7 @@ def render_depth(camera: PinholeCamera, scene: Scene, T_cam_head: ArrayLike, *,
     rng = np.random.default_rng(0) if rng is None else rng
     drop_of = np.array([0.0] + [p.surface.dropout for p in prims], np.float32)
     hair = np.take(drop_of, pid) if drop_of.any() else None
+    assert cos is not None  # need_cos=noise
     depth, src = apply_kinect_noise(camera, z, cos, hair, rng, kinect)
     if src is not None:
         pid = np.take(pid, src)
@@ -411,6 +421,7 @@ def render_rgb(camera: PinholeCamera, scene: Scene, T_cam_head: ArrayLike, *,
     T_cam_head = np.asarray(T_cam_head, dtype=float)
     prims = scene_primitives(scene, T_cam_head)
     z, pid, cos = cast_primitives(camera, prims, need_cos=True)
+    assert cos is not None  # need_cos=True
     colours = np.array([(0, 0, 0)] + [p.surface.bgr for p in prims], np.float32)
     shade = np.float32(0.3) + np.float32(0.7) * cos
     img = colours[pid] * shade[..., None]
@@ -429,14 +440,15 @@ def _paint_eyes(camera: PinholeCamera, scene: Scene, T_cam_head: NDArray, z: F32
         return
     head_ids = np.array([0] + [p.surface.label == LABEL_HEAD for p in prims], bool)
     r_m = 0.0065 * s.head_scale
+    W, H = camera.size_px()
     for side in ("left", "right"):
         p = quat_rotate(T_cam_head[3:], s.eye_head_m(side)) + T_cam_head[:3]
         if p[2] <= NEAR_M:
             continue
         u, v = camera.project(p[None])[0]
         rad = camera.fx * r_m / p[2]
-        r0, r1 = max(int(v - rad - 1), 0), min(int(v + rad + 2), camera.height)
-        c0, c1 = max(int(u - rad - 1), 0), min(int(u + rad + 2), camera.width)
+        r0, r1 = max(int(v - rad - 1), 0), min(int(v + rad + 2), H)
+        c0, c1 = max(int(u - rad - 1), 0), min(int(u + rad + 2), W)
         if r0 >= r1 or c0 >= c1:
             continue
         vv, uu = np.mgrid[r0:r1, c0:c1]

@@ -166,7 +166,7 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
     else:
         u = ramp(1.0, duration_s * 0.7)
         moves = (0.12, -0.08, 0.05, 30.0, 0.0)
-    T = np.array([turned(H0, *(m * uk for m in moves[:3]), yaw_deg=moves[3] * uk,
+    T = np.array([turned(H0, moves[0] * uk, moves[1] * uk, moves[2] * uk, yaw_deg=moves[3] * uk,
                          pitch_deg=moves[4] * uk) for uk in u])
     sway = _sway(t, rng, 0.003, 0.8, np.array([0, 0, 0, 0, 0, 0, 1.0]))
     T = pose_mul(T, sway)
@@ -361,7 +361,7 @@ def _depth_frames(session: Session, opts: DepthOptions, seed: int):
         mm = depth_to_mm(frame.depth_m)
         msgs = [(DEPTH_TOPIC, {"header": {"stamp": stamp, "frame_id": "camera_depth_optical_frame"},
                                "height": cam_d.height, "width": cam_d.width, "encoding": "16UC1",
-                               "is_bigendian": 0, "step": cam_d.width * 2,
+                               "is_bigendian": 0, "step": cam_d.size_px()[0] * 2,
                                "data": mm.view(np.uint8).reshape(-1)}),
                 (DEPTH_INFO_TOPIC, _camera_info(cam_d, "camera_depth_optical_frame", stamp))]
         if opts.rgb:
@@ -370,7 +370,8 @@ def _depth_frames(session: Session, opts: DepthOptions, seed: int):
             rgb_header = {"stamp": stamp, "frame_id": "camera_rgb_optical_frame"}
             msgs += [(RGB_TOPIC, {"header": rgb_header,
                                   "height": cam_rgb.height, "width": cam_rgb.width,
-                                  "encoding": "bgr8", "is_bigendian": 0, "step": cam_rgb.width * 3,
+                                  "encoding": "bgr8", "is_bigendian": 0,
+                                  "step": cam_rgb.size_px()[0] * 3,
                                   "data": np.ascontiguousarray(bgr).reshape(-1)}),
                      (RGB_INFO_TOPIC, _camera_info(cam_rgb, "camera_rgb_optical_frame", stamp))]
         yield stamp, msgs
