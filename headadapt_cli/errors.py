@@ -47,9 +47,15 @@ class SchemaError(InputError):
 
 
 class UsageError(HeadadaptError):
-    """Options that do not fit together, an output that exists, ... (exit 2)."""
+    """Options that do not fit together, an output that exists, ... (exit 2).
+
+    A value outside its range (:func:`headadapt_cli.ranges.check_fields`) also names the
+    ``field``, its ``value`` and the ``problem``, for callers to rephrase; None otherwise."""
 
     exit_code = EXIT_USAGE
+    field: str | None = None
+    value: object = None
+    problem: str | None = None
 
 
 class UnreachableError(HeadadaptError):

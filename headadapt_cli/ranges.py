@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 
@@ -104,7 +105,7 @@ def check_point(option: str, value: object, limit_m: float = WORKSPACE_M) -> Non
     from headadapt_cli.errors import UsageError
 
     try:
-        xyz = [float(v) for v in value]  # type: ignore[union-attr]
+        xyz = [float(v) for v in value] if isinstance(value, Iterable) else []
     except (TypeError, ValueError):
         xyz = []
     if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz):

@@ -137,7 +137,7 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
     except TypeError as err:
         raise UsageError(f"bad ingest setting ({err})", path=path) from err
     except UsageError as err:
-        field = getattr(err, "field", None)
+        field = err.field
         if path is not None and field is not None and given.get(field) is None \
                 and field in (data.get("ingest") or {}):
             # the value came from the config file, not from the command line: say so
