@@ -106,7 +106,8 @@ def check_names(checks: Collection[Check], known: Collection[str]) -> None:
                          f"{', '.join(known)}")
 
 
-def evaluate(checks: Collection[Check], metrics_by_run: Mapping[str, Mapping[str, object]]
+def evaluate(checks: Collection[Check],
+             metrics_by_run: Mapping[str, Mapping[str, float | int | bool | None]]
              ) -> list[CheckResult]:
     """Every check on every run, in the order given."""
     out = []

@@ -150,8 +150,9 @@ def fig_head_track(run, opt: FigureOptions):
     for k, name in enumerate(("yaw", "pitch", "roll")):
         plots.plot_head_track_axis(
             axes[k, 1], f"head {name}", "deg",
-            (ht.t_s, raw_ang[:, k]) if ht is not None else None,
-            (ht.t_filtered_s, filt_ang[:, k]) if ht is not None else None,
+            (ht.t_s, raw_ang[:, k]) if ht is not None and raw_ang is not None else None,
+            (ht.t_filtered_s, filt_ang[:, k]) if ht is not None and filt_ang is not None
+            else None,
             (t_used, used_ang[:, k]), missing, end, min_span=1.0)
     axes[0, 0].legend(loc="best", fontsize=7)
     _bottom_xlabel_only(axes)

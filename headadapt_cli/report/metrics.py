@@ -127,7 +127,8 @@ def task_metric_specs(summary: RunSummary) -> dict[str, MetricSpec]:
     """Unit and meaning of each ``task_<figure>_<stat>`` of :func:`task_metrics_from_summary`."""
     out = {}
     head = (summary.task_metrics or {}).get("head")
-    against = {"truth": " (true head)", "used": " (head the run used)"}.get(head, "")
+    against = ({"truth": " (true head)", "used": " (head the run used)"}.get(head, "")
+               if isinstance(head, str) else "")
     for fig, stats in _task_figures(summary).items():
         unit, target = str(stats.get("unit", "")), stats.get("target")
         tgt = f", target {target}" if target else ""

@@ -59,7 +59,9 @@ def plot_head_axes(ax, T_base_head: np.ndarray, dims: tuple[str, ...] = ("x", "y
 
             ax.add_collection3d(Line3DCollection(segs, colors=colour, linewidths=1.5, label=lab))
         else:
-            ax.add_collection(LineCollection(segs, colors=colour, linewidths=1.5, label=lab))
+            # matplotlib types segments as a Sequence; an (N, 2, d) array is accepted
+            ax.add_collection(LineCollection(segs, colors=colour, linewidths=1.5,  # type: ignore[arg-type]
+                                             label=lab))
     return ax
 
 

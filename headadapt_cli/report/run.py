@@ -20,6 +20,8 @@ from headadapt_cli.errors import HeadadaptError, InputError, SchemaError
 from headadapt_cli.summary import RunSummary
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from headadapt_cli.tasks import TaskParams
 
 DEFAULT_URDF_NAME = "example-robot-data baxter"
@@ -68,7 +70,7 @@ class RunData:
     path: Path
     label: str
     summary: RunSummary
-    table: object
+    table: pd.DataFrame
     demo_names: tuple[str, ...] | None
     demo_phase: np.ndarray | None
     demo_T_base_ee: np.ndarray | None  # noqa: N815 (frames in the name)

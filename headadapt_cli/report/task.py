@@ -139,11 +139,13 @@ def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
     spec = TASKS.get(run.task)
     if run.T_base_cam is None or spec is None or not spec.needs_hand_camera:
         return None
+    assert spec.metric is not None  # a task that needs the hand camera has its metric
     cam = taskmetrics.HAND_CAMERA
     u, v, _ = taskmetrics.face_in_image(T_base_head, run.T_base_cam,
                                         run.params.task_point_head)
     radius_px = next(f.hi for f in spec.metric.figures if f.unit == "px")
-    return ImagePath(run.table["t_s"].to_numpy(), u, v, cam.width, cam.height, cam.cx, cam.cy,
+    width_px, height_px = cam.size_px()
+    return ImagePath(run.table["t_s"].to_numpy(), u, v, width_px, height_px, cam.cx, cam.cy,
                      radius_px)
 
 
@@ -159,6 +161,7 @@ def engine_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
     ee = _poses(run.table, "ee")
     samples = task_samples(spec.metric, T_base_head, ee, run.T_base_cam, run.params,
                            summary_only=False)
+    assert samples is not None  # the task has a metric (checked above)
     t = run.table["t_s"].to_numpy()
     out = []
     for f in spec.metric.figures:
