@@ -126,6 +126,7 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         if not any(x is not None and len(x) for x in (arm.joints, *arm.endpoint.values())):
             raise InputError(_no_arm_message(data), path=path)
         if head_track is None:
+            assert data.head is not None  # read with head=True
             head = data.head
         else:
             alignment = _align_track(head_track, arm, path, options)
@@ -226,6 +227,13 @@ def _valid(series: Series | None, cols: slice | None = None) -> Series | None:
         return None
     return Series(series.topic, series.t_ns[ok], v[ok], series.counts)
 
+def _valid_values(series: Series | None, cols: slice | None = None) -> NDArray:
+    """The values of :func:`_valid` ``(series, cols)``, for a series already found to have them."""
+    valid = _valid(series, cols)
+    assert valid is not None  # checked by ArmStreams.has_joints / has_arm
+    return valid.values
+
+
 def _interp(series: Series | None, t_grid: NDArray[np.int64], width: int) -> NDArray:
     """Columns of ``series`` linearly interpolated at ``t_grid`` (held at the ends); NaN columns
     where the series has no value."""
@@ -269,10 +277,10 @@ def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
     if len(present) == 1:
         return present[0], "the only arm recorded"
     if all(arm.has_joints(a) for a in ARMS):
-        motion = {a: _path_length(_valid(arm.joints, arm_slice(a)).values) for a in ARMS}
+        motion = {a: _path_length(_valid_values(arm.joints, arm_slice(a))) for a in ARMS}
         unit = "rad of joint travel"
     else:
-        motion = {a: _path_length(_valid(arm.endpoint[a]).values[:, :3]) for a in ARMS}
+        motion = {a: _path_length(_valid_values(arm.endpoint[a])[:, :3]) for a in ARMS}
         unit = "m of tool travel"
     hi, lo = sorted(ARMS, key=lambda a: -motion[a])
     if motion[hi] > 0 and motion[hi] >= MOTION_RATIO * motion[lo]:
@@ -333,7 +341,7 @@ def _gripper_segments(g: NDArray, warnings: list[str]) -> list[tuple[int, int]]:
     lo, hi = lo_v + 0.35 * (hi_v - lo_v), lo_v + 0.65 * (hi_v - lo_v)
     g = np.where(ok, g, np.interp(np.arange(len(g)), np.flatnonzero(ok), g[ok]))
     closed = g[0] < lo
-    start = 0 if closed else None
+    start = 0  # where the open segment began (read only while closed)
     out = []
     for i, v in enumerate(g):
         if not closed and v < lo:

@@ -76,21 +76,21 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     from headadapt_cli.model import DEMOSET, write_demoset
 
     output = Path(output)
-    paths = [Path(p) for p in paths]
-    if not paths:
+    log_paths = [Path(p) for p in paths]
+    if not log_paths:
         raise UsageError("no log given")
     jobs = DEFAULT_JOBS if jobs is None else jobs
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
-    if head_tracks and len(head_tracks) != len(paths):
-        raise UsageError(f"{len(head_tracks)} --head-track file(s) for {len(paths)} log(s): give "
-                         "one per log, in the same order")
-    claim_output(output, kind=DEMOSET, force=force, inputs=[*paths, *head_tracks])
-    names = _unique_names(paths)
-    tracks = list(head_tracks) or [None] * len(paths)
-    work = [(p, options, t, n) for p, t, n in zip(paths, tracks, names)]
+    if head_tracks and len(head_tracks) != len(log_paths):
+        raise UsageError(f"{len(head_tracks)} --head-track file(s) for {len(log_paths)} log(s): "
+                         "give one per log, in the same order")
+    claim_output(output, kind=DEMOSET, force=force, inputs=[*log_paths, *head_tracks])
+    names = _unique_names(log_paths)
+    tracks: list[str | Path | None] = list(head_tracks) or [None] * len(log_paths)
+    work = [(p, options, t, n) for p, t, n in zip(log_paths, tracks, names)]
     results: list[tuple[list[Demonstration], LogReport]] = []
-    if jobs == 1 or len(paths) == 1:
+    if jobs == 1 or len(log_paths) == 1:
         for i, (p, opts, t, n) in enumerate(work):
             cb = None if progress is None else (lambda f, i=i: progress(i, f))
             track = _head_track(t, opts) if t else None
@@ -98,14 +98,14 @@ def ingest(paths: Sequence[str | Path], output: str | Path, options: IngestOptio
     else:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(log_paths))) as pool:
             for i, res in enumerate(pool.map(_one, work)):
                 results.append(res)
                 if progress is not None:
                     progress(i, 1.0)
     demos = [d for ds, _ in results for d in ds]
     reports = [r for _, r in results]
-    settings = {"ingest": options.to_dict(), "logs": [str(p) for p in paths],
+    settings = {"ingest": options.to_dict(), "logs": [str(p) for p in log_paths],
                 "head_tracks": [str(t) for t in head_tracks],
                 "head_alignment": [r.head_alignment for r in reports]}
     write_demoset(output, demos, settings)

@@ -92,7 +92,10 @@ def read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
 
             depth_head = estimate_head_from_depth(lg, plan["depth"], base_frame=options.base_frame,
                                                   extrinsics=options.extrinsics)
-        frames = (options.head_frame,) if source == "tf" else ()
+        frames: tuple[str, ...] = ()
+        if source == "tf":
+            assert options.head_frame is not None  # the tf source has one (IngestOptions, auto)
+            frames = (options.head_frame,)
         streams = collect_streams(lg, {r: plan[r] for r in roles}, clock=options.clock,
                                   required_frames=frames, progress=progress)
         kind = lg.kind
@@ -152,6 +155,7 @@ def _head_samples(source: str, streams: LogStreams, plan: TopicPlan, options: In
         return head_from_topic(streams.head, streams.head_frames, streams.tf,
                                options.base_frame, extrinsics,
                                {"path": path, "topic": plan["head"]})
+    assert options.head_frame is not None  # the tf source has one (IngestOptions, auto)
     return head_from_tf(streams.tf, options.base_frame, options.head_frame, extrinsics,
                         {"path": path, "topic": plan["tf"]})
 

@@ -43,6 +43,7 @@ def head_track_from_log(path: str | Path, **options: Any) -> HeadTrack:
     """
     path = Path(path)
     data = read_log(path, load_options(**options), head=True, arm=False, progress=None)
+    assert data.head is not None  # read with head=True
     t_ns, T, counts = clean_head(data.head, path)
     return HeadTrack(t_s=(t_ns - t_ns[0]) * 1e-9, T_base_head=T, source=str(path),
                      counts=counts, t_origin_ns=int(t_ns[0]))
