@@ -190,7 +190,8 @@ def _foreign(path: Path, kind: OutputKind) -> str | None:
             return (f"it is a directory written by `headadapt {stamp.get('command')}`, not by "
                     f"`headadapt {kind.command}`")
         listed = set(stamp["files"]) if stamp else set()
-        shown, total = [], 0
+        shown: list[str] = []
+        total = 0
         for entry in _entries(path):
             if entry == STAMP_NAME or entry in listed:
                 continue
@@ -212,6 +213,7 @@ def _foreign(path: Path, kind: OutputKind) -> str | None:
 _AT_FDCWD = -100
 _RENAME_NOREPLACE = 1
 _RENAME_EXCHANGE = 2
+_renameat2: Callable[..., int] | None
 try:
     _renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
 except (AttributeError, OSError):  # not glibc ≥ 2.28: fall back to link / check-then-rename

@@ -17,6 +17,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import EllipsisType
 
 import numpy as np
 
@@ -172,7 +173,8 @@ def write_index(path: str | Path, index: DemoIndex) -> None:
             "beta_m_per_rad": float(index.beta_m_per_rad), "knn_k": int(index.knn_k)}
     meta["sha256"] = _digest(arrays, json.loads(json.dumps(meta)))
     with atomic_file(path, kind=INDEX) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+        # numpy's stub matches **arrays against allow_pickle: bool as well
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
 
 
 def read_index(path: str | Path) -> DemoIndex:
@@ -257,8 +259,8 @@ def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Pa
         i = int(np.flatnonzero(~(np.isfinite(dur) & (dur > 0)))[0])
         raise bad(f"duration_s[{i}] = {dur[i]:g}: must be finite and positive")
     active = arm_slice(meta["arm"])
-    checks = (("T_base_head", np.s_[...]), ("T_base_ee", np.s_[...]),
-              ("q_rad", np.s_[..., active]))
+    checks: tuple[tuple[str, _Columns], ...] = (
+        ("T_base_head", np.s_[...]), ("T_base_ee", np.s_[...]), ("q_rad", np.s_[..., active]))
     for name, cols in checks:
         a = arrays[name]
         _first_bad(name, ~np.isfinite(a) & _mask(a, cols), a, "must be finite", bad)
@@ -280,7 +282,11 @@ def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Pa
             raise bad(f"{name}[{i}, {j}] has a quaternion of norm {n[i, j]:.6g}, expected 1")
 
 
-def _mask(a: np.ndarray, cols: object) -> np.ndarray:
+#: An index of the columns of an array that are checked (all of them, or a slice of the last axis).
+_Columns = EllipsisType | tuple[EllipsisType, slice]
+
+
+def _mask(a: np.ndarray, cols: _Columns) -> np.ndarray:
     m = np.zeros(a.shape, dtype=bool)
     m[cols] = True
     return m

@@ -151,6 +151,7 @@ def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
     import pinocchio as pin
 
     with _captured_stderr() as parser_lines:
+        problem: ValueError | RuntimeError | None
         try:
             full = pin.buildModelFromUrdf(path)
         except (ValueError, RuntimeError) as err:

@@ -134,7 +134,7 @@ class HeadTrack:
 
     @property
     def valid(self) -> NDArray[np.bool_]:
-        return np.isfinite(self.T_base_head).all(axis=1)
+        return np.all(np.isfinite(self.T_base_head), axis=1)
 
 
 def demos_to_frame(demos: Sequence[Demonstration]):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def finite_json(obj: object) -> object:
     return obj
 
 
-def dumps_json(obj: object, **kwargs: object) -> str:
+def dumps_json(obj: object, **kwargs: Any) -> str:
     """``json.dumps`` of :func:`finite_json` ``(obj)``: always valid JSON, ``null`` for NaN."""
     return json.dumps(finite_json(obj), allow_nan=False, **kwargs)
 

@@ -138,8 +138,8 @@ def _settings(raw: dict, task: str):
     if "params" not in raw:
         return None
     fields = {f.name for f in dataclasses.fields(TaskParams)}
-    params = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.pop("params").items()
-              if k in fields}
+    params: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                              for k, v in raw.pop("params").items() if k in fields}
     settings = {f.name for f in dataclasses.fields(AdaptSettings)} - {"params"}
     return AdaptSettings(params=TaskParams(**{"name": task, **params}),
                          **{k: v for k, v in raw.items() if k in settings})

@@ -116,8 +116,9 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _video_values(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, np.ndarray]:
     u, v, z = face_in_image(T_base_head, T_base_cam, params.task_point_head)
     cam = HAND_CAMERA
+    width_px, _ = cam.size_px()
     offset_px = np.where(z > 0, np.hypot(u - cam.cx, v - cam.cy), np.inf)
-    return {"face_offset_pct_width": 100.0 * offset_px / cam.width, "face_offset_px": offset_px}
+    return {"face_offset_pct_width": 100.0 * offset_px / width_px, "face_offset_px": offset_px}
 
 
 def _book_values(T_base_head, T_base_ee, T_base_cam, params) -> dict[str, np.ndarray]:
@@ -143,7 +144,7 @@ VIDEO = TaskMetric((
     Figure("face_offset_pct_width", "% of width", "face-centre offset from the image centre",
            "offset", hi=5.0),
     Figure("face_offset_px", "px", "face-centre offset from the image centre", "offset",
-           hi=0.05 * HAND_CAMERA.width),
+           hi=0.05 * HAND_CAMERA.size_px()[0]),
 ), _video_values, needs_hand_camera=True)
 #: the book task: the book centre 0.35 ± 0.05 m from the eyes, its normal within 10° of the gaze
 BOOK = TaskMetric((

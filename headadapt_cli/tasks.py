@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -71,7 +72,7 @@ class TaskParams:
         check_point("--task-point-ee", self.task_point_ee_m, TASK_POINT_LIMIT_M)
         check_point("--task-point-head", self.task_point_head_m, TASK_POINT_LIMIT_M)
 
-    def replace(self, **overrides: object) -> TaskParams:
+    def replace(self, **overrides: Any) -> TaskParams:
         """A copy with the non-``None`` overrides applied (checked as any TaskParams)."""
         changes = {k: v for k, v in overrides.items() if v is not None}
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}

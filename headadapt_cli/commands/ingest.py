@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled, urdf_option
@@ -92,8 +94,7 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
     options = load_options(config, topics=tuple(topics.items()), **settings)
     show = progress_enabled(ctx)
     if show:
-        with click.progressbar(length=1000 * len(logs), label="ingest", file=click.get_text_stream(
-                "stderr")) as bar:
+        with click.progressbar(length=1000 * len(logs), label="ingest", file=sys.stderr) as bar:
             done = [0.0] * len(logs)
 
             def progress(i: int, fraction: float) -> None:

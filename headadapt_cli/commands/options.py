@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import TracebackType
+
 import click
 
 force_option = click.option("--force", is_flag=True,
@@ -32,9 +34,10 @@ class PhaseProgress:
             self._bar.__enter__()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         if self._bar is not None:
-            self._bar.__exit__(*exc)
+            self._bar.__exit__(exc_type, exc, tb)
 
     def __call__(self, fraction: float) -> None:
         n = int(min(max(fraction, 0.0), 1.0) * 1000)

@@ -80,7 +80,7 @@ class _StageBar:
 
     def __init__(self, ctx: click.Context) -> None:
         self.enabled = progress_enabled(ctx)
-        self.stage = None
+        self.stage: str | None = None
 
     def __call__(self, stage: str, fraction: float) -> None:
         if not self.enabled:
