@@ -32,9 +32,16 @@ test: $(STAMP)
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
-lint: $(STAMP)
-	@$(BIN)/pip install ruff >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+LINT_STAMP := $(VENV)/.lint-installed
+
+$(LINT_STAMP): $(STAMP)
+	@echo "install: ruff and mypy (log: $(LOG))"
+	@$(BIN)/pip install -e '.[test,lint]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@touch $(LINT_STAMP)
+
+lint: $(LINT_STAMP)
 	$(BIN)/ruff check headadapt_cli tests bench
+	$(BIN)/mypy
 
 sample-logs: $(STAMP)
 	$(BIN)/python -m headadapt_cli.sim.samples sample_logs
