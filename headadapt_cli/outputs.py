@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def finite_json(obj: object) -> object:
     return obj
 
 
-def dumps_json(obj: object, **kwargs: object) -> str:
+def dumps_json(obj: object, **kwargs: Any) -> str:
     """``json.dumps`` of :func:`finite_json` ``(obj)``: always valid JSON, ``null`` for NaN."""
     return json.dumps(finite_json(obj), allow_nan=False, **kwargs)
 
