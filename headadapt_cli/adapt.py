@@ -24,6 +24,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -128,7 +129,7 @@ class AdaptOverrides:
     output_rate_hz: float | None = None
     control_rate_hz: float | None = None
 
-    def or_defaults(self, **defaults: object) -> AdaptOverrides:
+    def or_defaults(self, **defaults: Any) -> AdaptOverrides:
         """A copy with ``defaults`` for the fields left ``None`` (e.g. the index's β and k)."""
         return dataclasses.replace(self, **{name: value for name, value in defaults.items()
                                             if getattr(self, name) is None})

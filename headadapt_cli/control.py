@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from headadapt_cli.index import DemoIndex
 from headadapt_cli.plan import FLAG_UNREACHABLE, Plan
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.waypoint import Waypoint, densify, waypoint_at
+
+if TYPE_CHECKING:
+    from headadapt_cli.kinematics import ArmKinematics
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +69,7 @@ class StepContext:
 
     index: DemoIndex
     params: TaskParams
-    kin: object
+    kin: ArmKinematics
     ik_options: dict
     phase_step: float
     limits: StepLimits

@@ -53,5 +53,6 @@ class Plan:
     def sample(self, knot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Head used, demonstrated ``T_head_ee`` and target at fractions ``u`` past ``knot``."""
         j = np.minimum(knot + 1, len(self.t_s) - 1)
-        return tuple(pose_interp(T[knot], T[j], u) for T in
-                     (self.T_base_head, self.T_head_ee_demo, self.T_base_ee_target))
+        return (pose_interp(self.T_base_head[knot], self.T_base_head[j], u),
+                pose_interp(self.T_head_ee_demo[knot], self.T_head_ee_demo[j], u),
+                pose_interp(self.T_base_ee_target[knot], self.T_base_ee_target[j], u))

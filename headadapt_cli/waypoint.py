@@ -80,7 +80,8 @@ class Lookahead:
                  phase_step: float, last_step: int, largest: int = 256) -> None:
         self.index, self.heads, self.params = index, heads, params
         self.phase_step, self.last_step = phase_step, last_step
-        self.start, self.phase0, self.current = 0, -1.0, None
+        self.start, self.phase0 = 0, -1.0
+        self.current: int | None = None
         self.batch: list[Waypoint] = []
         self.phases = np.zeros(0)
         self.size, self.largest = 16, largest
