@@ -10,6 +10,7 @@ import pytest
 from entry import run
 from test_logs_samples import CAM_FRAME, T_base_cam, endpoint_poses, make_recording, write_recording
 
+from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.ingest import demos_from_log, head_track_from_log, load_options
 from headadapt_cli.logs.writer import open_writer
@@ -168,6 +169,26 @@ def test_arm_auto_choice(tmp_path):
     assert report.arm == near
     demos, report = demos_from_log(tmp_path / "b.bag", load_options(arm="left"))
     assert demos[0].arm == "left" and report.arm_reason == "given"
+
+
+def test_arm_auto_choice_with_joints_of_one_arm_and_the_endpoint_of_the_other(tmp_path):
+    """The left arm's joints only, the right arm's endpoint only: tool travel compares them
+    (forward kinematics for the left); the right moves, is chosen, and lacks the joints a
+    demonstration needs: one clean error, not a crash."""
+    right = make_recording(duration_s=2.0, moving="right")
+    ee = endpoint_poses(right)["right"]
+    q = right.q_rad.copy()
+    q[:, 7:] = np.nan
+    endpoint = [(int(t), {"header": {"stamp": int(t), "frame_id": ""}, "pose": {
+        "position": dict(zip("xyz", map(float, T[:3]))),
+        "orientation": dict(zip("xyzw", map(float, T[3:])))}})
+        for t, T in zip(right.t_ns, ee)]
+    path = write_recording(tmp_path / "mixed.bag", "ros1-bag", replace(right, q_rad=q),
+                           endpoint=False,
+                           extra=(("/robot/limb/right/endpoint_state",
+                                   "baxter_core_msgs/msg/EndpointState", endpoint),))
+    with pytest.raises(InputError, match="no joint states of the right arm"):
+        demos_from_log(path, load_options())
 
 
 # --- time ------------------------------------------------------------------------------------

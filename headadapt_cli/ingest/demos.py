@@ -261,6 +261,14 @@ def _fk(arm: str, q_arm: NDArray, urdf: str | None) -> NDArray:
 
     return ArmKinematics(arm, urdf).fk_batch(q_arm)
 
+def _tool_positions(arm: ArmStreams, side: str, options: IngestOptions) -> NDArray:
+    """(N, 3) the tool positions of ``side``: its endpoint_state, else FK of its joints."""
+    ep = _valid(arm.endpoint.get(side))
+    if ep is not None:
+        return ep.values[:, :3]
+    return _fk(side, _valid_values(arm.joints, arm_slice(side)), options.urdf)[:, :3]
+
+
 def _path_length(values: NDArray) -> float:
     return float(np.linalg.norm(np.diff(values, axis=0), axis=1).sum()) if len(values) > 1 else 0.0
 
@@ -279,8 +287,8 @@ def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
     if all(arm.has_joints(a) for a in ARMS):
         motion = {a: _path_length(_valid_values(arm.joints, arm_slice(a))) for a in ARMS}
         unit = "rad of joint travel"
-    else:
-        motion = {a: _path_length(_valid_values(arm.endpoint[a])[:, :3]) for a in ARMS}
+    else:  # tool travel: from endpoint_state, or forward kinematics where an arm has none
+        motion = {a: _path_length(_tool_positions(arm, a, options)) for a in ARMS}
         unit = "m of tool travel"
     hi, lo = sorted(ARMS, key=lambda a: -motion[a])
     if motion[hi] > 0 and motion[hi] >= MOTION_RATIO * motion[lo]:
