@@ -11,3 +11,13 @@ def run(capsys, *args):
         main([str(a) for a in args])
     out = capsys.readouterr()
     return exit_.value.code, out.out, out.err
+
+
+def run_cli(*args, **kwargs):
+    """``python -m headadapt_cli ARGS`` in a process of its own (``subprocess.run`` keywords
+    such as ``cwd`` and ``env`` pass through): its CompletedProcess, text captured."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
+                          capture_output=True, text=True, **kwargs)

@@ -52,6 +52,17 @@ def make_demos(kin, n=3, task="book"):
             for i in range(n)]
 
 
+def write_demo_index(d, kin, n=3):
+    """``d/demos.parquet`` of :func:`make_demos` and its index ``d/demos.index`` (β 0.1, k 1),
+    written as the commands write them; returns the index path."""
+    from headadapt_cli.model import write_demoset
+    from headadapt_cli.pipeline import build_index_file
+
+    write_demoset(d / "demos.parquet", make_demos(kin, n))
+    build_index_file([d / "demos.parquet"], d / "demos.index", 0.1, 1)
+    return d / "demos.index"
+
+
 def moving_head_track(duration_s=12.0, rate_hz=30.0, shift=(0.05, -0.04, 0.03), yaw_deg=10.0,
                       move=(2.0, 5.0)):
     """Head track offset from every demonstration that moves (and turns) during ``move`` [s]."""

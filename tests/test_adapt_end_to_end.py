@@ -1,12 +1,11 @@
 """index + adapt end to end, on demonstrations taught on the real Baxter URDF."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from entry import run_cli
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli.adapt import AdaptSettings, adapt
@@ -76,11 +75,6 @@ def test_head_that_leaves_reach_is_reported_unreachable(kin, demos):
     res = adapt(build_index(demos), clean_head_track(t, T), AdaptSettings(params=PARAMS), kin)
     assert res.metrics["metrics"]["ik_failures"] > 0
     assert res.metrics["ik"]["times_s"]
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")

@@ -3,28 +3,19 @@ densified steps, the far-head stop) at INFO: shown with ``-v``, hidden without a
 
 import json
 import re
-import subprocess
-import sys
 
 import pytest
-from scenario import make_demos, moving_head_track
+from entry import run_cli
+from scenario import moving_head_track, write_demo_index
 
 from headadapt_cli.headtrack import clean_head_track, write_head_track
 from headadapt_cli.kinematics import ArmKinematics
-from headadapt_cli.model import write_demoset
-from headadapt_cli.pipeline import build_index_file
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("adapt_log")
-    write_demoset(d / "demos.parquet", make_demos(ArmKinematics("left"), 3))
-    build_index_file([d / "demos.parquet"], d / "demos.index", 0.1, 1)
+    write_demo_index(d, ArmKinematics("left"))
     # a head partly out of reach (holds, lagging, unreachable waypoints), and one far away
     for name, shift in (("reach", (0.8, 0.6, 0.5)), ("gone", (3.0, 0.0, 0.0))):
         t, T = moving_head_track(shift=shift)

@@ -4,31 +4,23 @@ and trajectory.mcap carries the grippers as Baxter publishes them."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
-from scenario import make_demos, moving_head_track
+from entry import run_cli
+from scenario import moving_head_track, write_demo_index
 
 from headadapt_cli.headtrack import clean_head_track, read_head_track, write_head_track
 from headadapt_cli.kinematics import ArmKinematics
-from headadapt_cli.model import write_demoset
 
 EPOCH_NS = 1_700_000_000_123_456_789
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("clock")
-    write_demoset(d / "demos.parquet", make_demos(ArmKinematics("left"), 3))
-    assert run_cli("index", d / "demos.parquet", "-o", d / "demos.index").returncode == 0
+    write_demo_index(d, ArmKinematics("left"))
     t, T = moving_head_track(duration_s=8.0)
     write_head_track(d / "relative.csv", clean_head_track(t, T, "relative"))
     write_head_track(d / "epoch.csv", clean_head_track(EPOCH_NS * 1e-9 + t, T, "epoch"))
