@@ -561,3 +561,19 @@ def test_page_renders_in_headless_chromium(chromium, cli_report, tmp_path):
 
     img = mpimg.imread(shot)
     assert img.shape[:2] == (2000, 1400) and float(img[..., :3].std()) > 0.05
+
+
+def test_figures_drawn_in_processes_equal_those_drawn_in_one(runs, tmp_path):
+    """--jobs 2 draws each run's figures in a pool: the same files, the same PNG pixels."""
+    from headadapt_cli.report.build import write_report
+
+    one = write_report([runs / "follow", runs / "book"], tmp_path / "one", jobs=1)
+    two = write_report([runs / "follow", runs / "book"], tmp_path / "two", jobs=2)
+    assert one.figures == two.figures and one.metrics == two.metrics
+    for files in one.figures.values():
+        for name in files:
+            if name.endswith(".png"):
+                assert (tmp_path / "one" / name).read_bytes() == \
+                    (tmp_path / "two" / name).read_bytes(), name
+    with pytest.raises(UsageError, match="--jobs 0"):
+        write_report([runs / "follow"], tmp_path / "none", jobs=0)

@@ -57,15 +57,17 @@ Example:
               help="Fail (exit 4) when EXPR holds for a run, e.g. 'final_error_mm>2'.")
 @click.option("--keep-out", "keep_out", type=float, default=KEEP_OUT_RADIUS_M, show_default=True,
               help="Radius [m] of the keep-out sphere around the head centre.")
+@click.option("-j", "--jobs", type=int, default=None,
+              help="Processes drawing the runs' figures (default: one per core).")
 @force_option
 @json_option
 @click.pass_context
-def command(ctx, runs, output, fail_on, keep_out, force, as_json):
+def command(ctx, runs, output, fail_on, keep_out, jobs, force, as_json):
     from headadapt_cli.report.build import write_report
 
     with PhaseProgress(ctx, "reporting", enabled=not as_json) as progress:
         result = write_report(runs, output, fail_on=fail_on, force=force,
-                              keep_out_radius_m=keep_out, progress=progress)
+                              keep_out_radius_m=keep_out, progress=progress, jobs=jobs)
     if as_json:
         from headadapt_cli.outputs import dumps_json
 

@@ -8,8 +8,10 @@ names checked before anything is written; a failing check does not stop the repo
 
 from __future__ import annotations
 
+import logging
+import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +32,8 @@ from headadapt_cli.report.metrics import (
 )
 
 REPORT_SCHEMA = "headadapt.report/1"
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -69,8 +73,10 @@ def _safe(label: str) -> str:
 def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
                  fail_on: Sequence[str] = (), force: bool = False,
                  keep_out_radius_m: float = KEEP_OUT_RADIUS_M,
-                 progress: Callable[[float], None] | None = None) -> ReportResult:
-    """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``."""
+                 progress: Callable[[float], None] | None = None,
+                 jobs: int | None = None) -> ReportResult:
+    """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``; the runs'
+    figures are drawn by ``jobs`` processes (default: one per core; the same bytes as one)."""
     from headadapt_cli import __version__
     from headadapt_cli.report.figures import FIGURES, FigureOptions, fig_compare, render
     from headadapt_cli.report.page import PageFigure, build_page
@@ -83,6 +89,8 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
         raise UsageError("no run directories given")
     if not keep_out_radius_m > 0:
         raise UsageError(f"--keep-out must be positive, not {keep_out_radius_m:g}")
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"--jobs {jobs}: must be at least 1")
     claim_output(outdir, kind=REPORT, force=force, inputs=run_paths)
     runs = [load_run(p, lb) for p, lb in zip(run_paths, run_labels(run_paths), strict=True)]
     metrics = {r.label: run_metrics(r, keep_out_radius_m) for r in runs}
@@ -100,17 +108,17 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     figure_files: dict[str, tuple[str, ...]] = {}
     with atomic_dir(outdir, force=force, kind=REPORT) as tmp:
         (tmp / "figures").mkdir()
-        for n, run in enumerate(runs, start=1):
+        for n, (run, rendered) in enumerate(zip(runs, _rendered(runs, opt, jobs),
+                                                strict=True), start=1):
             sub = Path("figures") / f"{n}_{_safe(run.label)}"
             (tmp / sub).mkdir()
             files = []
-            for kind in FIGURES:
-                png, svg = render(kind.build(run, opt))
-                png_name, svg_name = (sub / f"{kind.key}.png").as_posix(), \
-                    (sub / f"{kind.key}.svg").as_posix()
+            for key, png, svg in rendered:
+                png_name, svg_name = (sub / f"{key}.png").as_posix(), \
+                    (sub / f"{key}.svg").as_posix()
                 (tmp / png_name).write_bytes(png)
                 (tmp / svg_name).write_bytes(svg)
-                page_figures.append(PageFigure(kind.key, run.label, png, png_name, svg_name))
+                page_figures.append(PageFigure(key, run.label, png, png_name, svg_name))
                 files += [png_name, svg_name]
                 done += 1
                 if progress is not None:
@@ -135,3 +143,25 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
             build_page(runs, metrics, names, results, page_figures, FIGURES, compare,
                        __version__, specs), encoding="utf-8")
     return result
+
+
+def _run_figures(run, opt) -> list[tuple[str, bytes, bytes]]:
+    """(key, PNG, SVG) of every figure of one run."""
+    from headadapt_cli.report.figures import FIGURES, render
+
+    return [(kind.key, *render(kind.build(run, opt))) for kind in FIGURES]
+
+
+def _rendered(runs, opt, jobs: int | None) -> Iterator[list[tuple[str, bytes, bytes]]]:
+    """The figures of each run, in order: in this process, or drawn by a pool of processes
+    (they return bytes; only this process writes the report)."""
+    jobs = min(jobs or os.cpu_count() or 1, len(runs))
+    if jobs <= 1:
+        for run in runs:
+            yield _run_figures(run, opt)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    log.info("drawing the figures of %d runs in %d processes", len(runs), jobs)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        yield from pool.map(_run_figures, runs, [opt] * len(runs))
