@@ -12,10 +12,15 @@ def test_demo_pipeline_writes_runs_and_report(tmp_path, capsys):
     src = tmp_path / "logs"
     simulate(src / "bottle", SimulateOptions(task="bottle", demos=2, tracks=("moving",),
                                              formats=("mcap",), seed=4))
+    simulate(src / "book", SimulateOptions(task="book", demos=2, tracks=("static",),
+                                           formats=("bag",), seed=5))
     out_dir = tmp_path / "out"
-    code, out, err = run(capsys, "demo", src, "-o", out_dir)
+    # two task folders in two processes: each task's lines together, the rows in task order
+    code, out, err = run(capsys, "demo", src, "-o", out_dir, "--jobs", "2")
     assert code == 0, err
-    assert "bottle" in out and "report/index.html" in out and "[bottle] adapt" in err
+    assert "report/index.html" in out and "[bottle] adapt" in err and "[book] adapt" in err
+    table = [line.split()[:2] for line in out.splitlines() if line.startswith(("book", "bottle"))]
+    assert table == [["book", "static"], ["bottle", "moving"]]
     run_dir = out_dir / "bottle" / "runs" / "moving"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task_metrics"]["head"] == "truth"

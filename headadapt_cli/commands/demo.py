@@ -9,8 +9,11 @@ import click
 @click.argument("samples", type=click.Path(file_okay=False), default="sample_logs")
 @click.option("-o", "--output", type=click.Path(file_okay=False), default="out",
               show_default=True, help="Output folder (one folder per task, and report/).")
+@click.option("-j", "--jobs", type=int, default=None,
+              help="Task folders run at a time, and processes drawing the report "
+                   "(default: one per core).")
 @click.pass_context
-def command(ctx: click.Context, samples: str, output: str) -> None:
+def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> None:
     """Ingest, index and adapt every task folder of SAMPLES (default sample_logs), then write
     one report over every run; prints a table of the runs and where to look.
 
@@ -23,7 +26,9 @@ def command(ctx: click.Context, samples: str, output: str) -> None:
     from headadapt_cli.sim.demo import run_demo
 
     quiet = ctx.find_root().obj.get("quiet", False)
-    result = run_demo(samples, output,
+    if jobs is not None and jobs < 1:
+        raise click.BadParameter(f"{jobs}: must be at least 1", param_hint="--jobs")
+    result = run_demo(samples, output, jobs=jobs,
                       say=(lambda msg: None) if quiet else (lambda msg: click.echo(msg, err=True)))
     click.echo(f"\n{'task':8} {'track':8} {'adapted s':>9} {'demo s':>7} {'task err mm':>11} "
                f"{'IK fail':>7}  task metric")

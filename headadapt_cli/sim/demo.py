@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,9 +86,39 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
     return rows
 
 
+def _task_collecting(args: tuple[Path, Path]) -> tuple[list[DemoRun], list[str]]:
+    """:func:`run_task` in a worker process: its rows and the lines it would have said."""
+    said: list[str] = []
+    return run_task(*args, say=said.append), said
+
+
+def _run_tasks(tasks: list[Path], out: Path, say: Callable[[str], None],
+               jobs: int | None) -> list[list[DemoRun]]:
+    """The rows of every task folder, in order: one after the other, or in ``jobs`` processes
+    (the largest folders first; each task's lines said as it finishes)."""
+    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
+    if jobs <= 1:
+        return [run_task(t, out / t.name, say) for t in tasks]
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    def size(folder: Path) -> int:
+        return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+
+    rows: dict[Path, list[DemoRun]] = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_task_collecting, (t, out / t.name)): t
+                   for t in sorted(tasks, key=size, reverse=True)}
+        for future in as_completed(futures):
+            rows[futures[future]], said = future.result()
+            for line in said:
+                say(line)
+    return [rows[t] for t in tasks]
+
+
 def run_demo(src: str | Path, out: str | Path,
-             say: Callable[[str], None] = log.info) -> DemoResult:
-    """Every task folder of ``src`` through the pipeline into ``out``, then one report."""
+             say: Callable[[str], None] = log.info, jobs: int | None = None) -> DemoResult:
+    """Every task folder of ``src`` through the pipeline into ``out`` (``jobs`` task folders
+    at a time, default one per core), then one report."""
     from headadapt_cli.report.build import write_report
 
     src, out = Path(src), Path(out)
@@ -98,8 +129,8 @@ def run_demo(src: str | Path, out: str | Path,
                          path=src)
     t0 = time.perf_counter()
     rows: list[DemoRun] = []
-    for task_dir in tasks:
-        rows += run_task(task_dir, out / task_dir.name, say)
+    for task_rows in _run_tasks(tasks, out, say, jobs):
+        rows += task_rows
     say(f"report over {len(rows)} run(s)")
-    write_report([r.run_dir for r in rows], out / "report", force=True)
+    write_report([r.run_dir for r in rows], out / "report", force=True, jobs=jobs)
     return DemoResult(rows, str(out / "report" / "index.html"), time.perf_counter() - t0)
