@@ -36,11 +36,10 @@ def _pose(row: np.ndarray) -> dict:
 def write_trajectory_mcap(path: Path, result, table) -> None:
     """Write ``result`` (an adapt.AdaptResult) and its ``trajectory_table`` to ``path``."""
     from mcap_ros2.writer import Writer
-    from rosbags.typesys import Stores, get_typestore
 
     from headadapt_cli.logs.types import CDR, shipped_typestore
 
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    store = shipped_typestore(CDR)  # the standard ROS 2 messages and Baxter's
     t0 = int(result.t_origin_ns)
     t_ns = t0 + np.round(result.timed.t_s * 1e9).astype(np.int64)
     poses = {name: table[[f"{name}_{f}" for f in POSE_FIELDS]].to_numpy()
@@ -54,8 +53,7 @@ def write_trajectory_mcap(path: Path, result, table) -> None:
         schema = {t: w.register_msgdef(t, store.generate_msgdef(t, ros_version=2)[0])
                   for t in _TYPES}
         js, ps, tf = (schema[t] for t in _TYPES[:3])
-        gripper = w.register_msgdef(_GRIPPER, shipped_typestore(CDR).generate_msgdef(
-            _GRIPPER, ros_version=2)[0])
+        gripper = w.register_msgdef(_GRIPPER, store.generate_msgdef(_GRIPPER, ros_version=2)[0])
         for i, t in enumerate(t_ns.tolist()):
             hdr = {"stamp": _stamp(t), "frame_id": "base"}
             w.write_message("/robot/joint_states", js, {
