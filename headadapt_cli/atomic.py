@@ -535,12 +535,3 @@ def atomic_dir(path: str | os.PathLike[str], force: bool = False, *,
         finally:
             if tmp is not None:
                 _remove(tmp)
-
-
-def check_output_free(path: str | os.PathLike[str], force: bool) -> None:
-    """Refuse an existing output unless ``force`` (no lock, no ownership check: prefer
-    :func:`claim_output`)."""
-    path = Path(path)
-    _check_shape(path)
-    if os.path.lexists(path) and not force:
-        raise UsageError("output exists (use --force to replace it)", path=path)
