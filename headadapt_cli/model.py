@@ -123,13 +123,10 @@ class HeadTrack:
         t = self.t_clock_ns
         return int(t[0]), int(t[-1])
 
-    def shifted(self, shift_ns: int) -> HeadTrack:
-        """The same track with ``shift_ns`` added to its times (another clock)."""
-        return replace(self, t_origin_ns=int(self.t_origin_ns) + int(shift_ns))
-
-    def counted_from(self, origin_ns: int) -> HeadTrack:
-        """The same times, ``t_s`` counted from ``origin_ns`` of the clock (may be negative)."""
-        offset_s = (int(self.t_origin_ns) - int(origin_ns)) * 1e-9
+    def in_clock(self, shift_ns: int, origin_ns: int) -> HeadTrack:
+        """The track with ``shift_ns`` added to its times (put into another clock), ``t_s``
+        counted from ``origin_ns`` of that clock (may be negative)."""
+        offset_s = (int(self.t_origin_ns) + int(shift_ns) - int(origin_ns)) * 1e-9
         return replace(self, t_s=np.asarray(self.t_s) + offset_s, t_origin_ns=int(origin_ns))
 
     @property

@@ -85,7 +85,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                                 f"truth {truth_path}", mode=truth_align,
                                 offset_s=truth_time_offset_s,
                                 offset_option="--truth-time-offset", align_option="--align start")
-        truth = raw.shifted(truth_alignment.shift_ns).counted_from(track.t_origin_ns)
+        truth = raw.in_clock(truth_alignment.shift_ns, track.t_origin_ns)
     kin = ArmKinematics(index.arm, urdf)
     result = adapt(index, track, settings, kin, progress, truth)
     summary = RunSummary(

@@ -63,14 +63,20 @@ class RunSummary:
     plots: tuple[str, ...] = ()
 
     @property
+    def spec(self):
+        """The run's TaskSpec, or None for a task this headadapt does not define."""
+        from headadapt_cli.tasks import TASKS
+
+        return TASKS.get(self.task)
+
+    @property
     def params(self):
         """The task parameters the run used (a TaskParams; the task's defaults if unknown)."""
-        from headadapt_cli.tasks import TASKS, TaskParams
+        from headadapt_cli.tasks import TaskParams
 
         if self.settings is not None:
             return self.settings.params
-        spec = TASKS.get(self.task)
-        return spec.params if spec is not None else TaskParams(name=self.task)
+        return self.spec.params if self.spec is not None else TaskParams(name=self.task)
 
     def replace(self, **changes: Any) -> RunSummary:
         return dataclasses.replace(self, **changes)

@@ -211,7 +211,7 @@ def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
     if key != "head_track" and clock.truth_alignment:
         # the truth in the clock of the run's head track, as adapt put it there
         shift_ns = int(clock.truth_alignment["shift_ns"])
-        track = track.shifted(shift_ns).counted_from(clock.head_track_origin_ns)
+        track = track.in_clock(shift_ns, clock.head_track_origin_ns)
     settings = summary.settings or AdaptSettings(params=summary.params)
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     return RawHeadTrack(source=str(path), t_s=track.t_s, T_base_head=track.T_base_head,
@@ -232,7 +232,7 @@ def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missin
     limits = JointLimits(tuple(kin.joint_names), np.array(kin.lower_rad),
                          np.array(kin.upper_rad), np.array(kin.velocity_limit_rad_s))
     T_base_cam = None
-    if _needs_hand_camera(summary.task):
+    if summary.spec is not None and summary.spec.needs_hand_camera:
         try:
             q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
             T_base_cam = kin.fk_batch(q, frame=camera_frame(arm))
@@ -272,11 +272,3 @@ def run_labels(paths: list[Path]) -> list[str]:
         seen[n] = seen.get(n, 0) + 1
         out.append(n if names.count(n) == 1 else f"{n}#{seen[n]}")
     return out
-
-
-def _needs_hand_camera(task: str | None) -> bool:
-    """Whether the task's figures need the wrist camera's poses (its TaskSpec says)."""
-    from headadapt_cli.tasks import TASKS
-
-    spec = TASKS.get(task or "")
-    return spec is not None and spec.needs_hand_camera

@@ -134,9 +134,8 @@ def face_in_image(run, T_base_head: np.ndarray) -> ImagePath | None:
     """The face centre projected into the wrist camera (tasks that need the hand camera), or
     None for the others and without FK."""
     from headadapt_cli import taskmetrics
-    from headadapt_cli.tasks import TASKS
 
-    spec = TASKS.get(run.task)
+    spec = run.summary.spec
     if run.T_base_cam is None or spec is None or not spec.needs_hand_camera:
         return None
     assert spec.metric is not None  # a task that needs the hand camera has its metric
@@ -153,9 +152,8 @@ def engine_series(run, T_base_head: np.ndarray) -> list[TaskSeries]:
     """The task's figures per sample, as its TaskSpec defines them (the definitions the
     summary's ``task_metrics`` come from, and the figures only the report plots)."""
     from headadapt_cli.taskmetrics import task_samples
-    from headadapt_cli.tasks import TASKS
 
-    spec = TASKS.get(run.task)
+    spec = run.summary.spec
     if spec is None or spec.metric is None or (spec.needs_hand_camera and run.T_base_cam is None):
         return []
     ee = _poses(run.table, "ee")
