@@ -26,6 +26,9 @@ others (a small active set), so a joint that reaches a limit does not stall the 
 stops once the pose is that close and the next step is negligible, or when it stalls; the result
 is ``ok`` within the caller's tolerance (default 1 mm, 0.01 rad). An unreachable target gives
 ``ok=False`` with the residual of the closest configuration found, never an exception.
+The iteration runs compiled, on the arm's chain as plain arrays (:mod:`headadapt_cli.chain`:
+forward kinematics, Jacobian and the whole solve in one call; numba, compiled once on first use
+and cached on disk).
 
 Tracking (:meth:`ArmKinematics.solve_path`, :class:`PathTracker`) seeds each waypoint with the
 previous solution plus a predicted change. Known limit: a path that passes through the wrist
@@ -43,7 +46,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,6 +54,9 @@ from numpy.typing import ArrayLike, NDArray
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_to_matrix
 from headadapt_cli.model import ARM_JOINT_SUFFIXES
+
+if TYPE_CHECKING:
+    from headadapt_cli.chain import ChainSolver
 
 Array = NDArray[np.float64]
 
@@ -343,123 +349,22 @@ class ArmKinematics:
 
         Returns the configuration, its position [m] / rotation [rad] residual and the steps taken.
         """
-        jac, upd, log3, dposv = self._jac, self._upd, self._log3, self._dposv
-        model, data, fid, lwa = self._model, self._data, self._am.tool_id, self._lwa
-        mid, half = self._mid, self._half
-        amax = np.maximum.reduce
-        zone, margin = self._zone, self._margin
-        b = np.empty((6, 2))
-        eye6 = self._eye6
-        budget = posture_step
-        fine_p2, fine_r2 = FINE_POS_M**2, FINE_ROT_RAD**2
-        tol_p2, tol_r2 = pos_tol * pos_tol, rot_tol * rot_tol
-        w2 = ROT_WEIGHT_M_PER_RAD**2
-        best_q, best_p2, best_r2, best_cost = q, math.inf, math.inf, math.inf
-        prev_cost = math.inf
-        fine_q: Array | None = None
-        stalled = 0
-        it = 0
-        while True:
-            # computeFrameJacobian runs the forward kinematics but leaves data.oMf stale.
-            J = jac(model, data, q, fid, lwa)
-            M = upd(model, data, fid)
-            ev = p_des - M.translation
-            wv = log3(R_des.dot(M.rotation.T))
-            ep2 = float(ev.dot(ev))
-            er2 = float(wv.dot(wv))
-            fine = ep2 < fine_p2 and er2 < fine_r2
-            cost = ep2 + w2 * er2
-            if fine:
-                fine_q, fine_p2_, fine_r2_ = q, ep2, er2
-            if cost < best_cost:
-                best_q, best_p2, best_r2, best_cost = q, ep2, er2, cost
-            # stalled: steps that no longer reduce the error (the posture may trade some)
-            stalled = 0 if cost < 0.998 * prev_cost else stalled + 1
-            prev_cost = cost
-            if it >= max_iter:
-                break
-            if not fine and stalled >= (3 if (ep2 <= tol_p2 and er2 <= tol_r2) else 12):
-                if budget <= 0.0 or ep2 > tol_p2 or er2 > tol_r2:
-                    break
-                budget, stalled = 0.0, 0     # posture and pose disagree: polish the pose alone
-            e = np.concatenate((ev, wv))
-            lam = DAMPING_FLOOR + DAMPING_GAIN * (ep2 + w2 * er2)
-            A = J.dot(J.T)
-            A.flat[::7] += lam
-            z = None
-            if posture is not None and budget > 0.0:
-                z = posture - q
-                z *= POSTURE_GAIN
-            if avoid_limits and budget > 0.0:
-                u = q - mid
-                outer = np.abs(u) - zone
-                if amax(outer) > 0.0:
-                    push = np.where(outer > 0, -LIMIT_GAIN * np.sign(u) * outer / margin, 0.0)
-                    z = push if z is None else z + push
-            if z is None:
-                dq = J.T.dot(dposv(A, e)[1])
-            else:
-                # The posture moves q in the null space of J, and also along directions that J
-                # barely sees (near a singularity the posture picks the branch), through a
-                # stiffer damping than the pose correction's.
-                lam_p = lam if lam > POSTURE_DAMPING else POSTURE_DAMPING
-                if lam_p == lam:
-                    b[:, 0] = e
-                    b[:, 1] = J.dot(z)
-                    x = dposv(A, b)[1]
-                    dq_e, x_z = J.T.dot(x[:, 0]), x[:, 1]
-                else:
-                    dq_e = J.T.dot(dposv(A, e)[1])
-                    A += (lam_p - lam) * eye6
-                    x_z = dposv(A, J.dot(z))[1]
-                z -= J.T.dot(x_z)
-                zmax = amax(np.abs(z))
-                if zmax > budget:
-                    z *= budget / zmax
-                    zmax = budget
-                budget -= zmax
-                dq = z + dq_e
-            step = amax(np.abs(dq))
-            if step > MAX_STEP_RAD:
-                dq *= MAX_STEP_RAD / step
-            qn = q + dq
-            if amax(np.abs(qn - mid) - half) > 0.0:
-                qn = self._clamp_step(q, qn, dq, J, e, z, lam)
-                step = amax(np.abs(qn - q))
-            if fine and step < STEP_DONE_RAD:
-                break
-            q = qn
-            it += 1
-        if fine_q is not None:
-            return fine_q, math.sqrt(fine_p2_), math.sqrt(fine_r2_), it
-        return best_q, math.sqrt(best_p2), math.sqrt(best_r2), it
+        return self._solver.newton(q, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+                                   posture_step, avoid_limits)
 
-    def _clamp_step(self, q: Array, qn: Array, dq: Array, J: Array, e: Array, z: Array | None,
-                    lam: float) -> Array:
-        """Keep a step inside the limits: fix the joints that would leave them at the limit and
-        re-solve the pose correction (and posture pull) with the remaining joints."""
-        lo, hi = self._lo, self._hi
-        free = np.ones(7, dtype=bool)
-        for _ in range(3):
-            out = (qn < lo) | (qn > hi)
-            if not out.any():
-                return qn
-            free &= ~out
-            qc = np.clip(qn, lo, hi)
-            dq = qc - q
-            if not free.any():
-                return qc
-            Jf = J[:, free]
-            r = e - J[:, ~free] @ dq[~free]
-            A = Jf @ Jf.T
-            A.flat[::7] += lam
-            if z is None:
-                dq[free] = Jf.T.dot(self._dposv(A, r)[1])
-            else:
-                zf = z[free]
-                dq[free] = zf + Jf.T.dot(self._dposv(A, r - Jf.dot(zf))[1])
-            qn = q + dq
-        return np.clip(qn, lo, hi)
+    @functools.cached_property
+    def _solver(self) -> ChainSolver:
+        """The compiled solve on the chain from the model's root to the tool frame (model
+        order), built on first use."""
+        from headadapt_cli.chain import ChainSolver, chain_from_model, solver_constants
+
+        constants = solver_constants(
+            fine_pos_m=FINE_POS_M, fine_rot_rad=FINE_ROT_RAD, step_done_rad=STEP_DONE_RAD,
+            max_step_rad=MAX_STEP_RAD, damping_floor=DAMPING_FLOOR, damping_gain=DAMPING_GAIN,
+            posture_gain=POSTURE_GAIN, rot_weight_m_per_rad=ROT_WEIGHT_M_PER_RAD,
+            posture_damping=POSTURE_DAMPING, limit_margin=LIMIT_MARGIN, limit_gain=LIMIT_GAIN)
+        return ChainSolver(chain_from_model(self._model, self._am.tool_id), self._lo, self._hi,
+                           constants)
 
     def _target_one(self, T_base_target: ArrayLike) -> tuple[Array, Array]:
         """One target (7,) in base → position (3,) and rotation (3, 3) in the model's root."""
