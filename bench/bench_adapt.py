@@ -1,7 +1,10 @@
 """Adapt throughput: a 60 s head track at 20 Hz, 10 demonstrations, IK and timing included.
 
 Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×) and
-where the time goes. Run: ``.venv/bin/python bench/bench_adapt.py``.
+where the time goes. With TRAC-IK (``pytracik``) importable, it also tracks the adapted run's own
+targets (one per control step, each seeded with its previous solution) and compares the cost of
+a control step with its median solve (target: a step ≤ 2 TRAC-IK tracking solves).
+Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
 """
 
 from __future__ import annotations
@@ -12,8 +15,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from bench_ik import make_tracik  # noqa: E402
 from scenario import long_hold_demos, swaying_head_track  # noqa: E402
 
 from headadapt_cli.adapt import AdaptSettings, adapt  # noqa: E402
@@ -43,6 +49,20 @@ def main() -> None:
     print(f"adapt: {len(res.plan.t_s)} control steps, {wall / len(res.plan.t_s) * 1e6:.0f} us per "
           f"step; task error {res.metrics['metrics']['task_error_mm']:.3f} mm, "
           f"IK failures {res.metrics['metrics']['ik_failures']}")
+    step_us = wall / len(res.plan.t_s) * 1e6
+    solve = make_tracik(kin)
+    if solve is None:
+        print("tracik: pytracik not importable, no baseline")
+    else:
+        times = np.empty(len(res.plan.t_s))
+        q = res.plan.q_arm_rad[0]
+        for i, target in enumerate(res.plan.T_base_ee_target):
+            t0 = time.perf_counter()
+            q, _ = solve(target, q)
+            times[i] = time.perf_counter() - t0
+        tracik_us = float(np.median(times)) * 1e6
+        print(f"adapt per control step: {step_us:.0f} us; TRAC-IK tracking solve: "
+              f"{tracik_us:.0f} us; ratio {step_us / tracik_us:.2f}")
     if "--profile" in sys.argv:
         pr = cProfile.Profile()
         pr.enable()
