@@ -34,8 +34,50 @@ COMMANDS = {
 }
 
 
+#: command name -> its one-line help, listed by ``headadapt --help`` without importing the
+#: command (tests check that each is its command's own short help)
+SUMMARIES = {
+    "inspect": "Summarise LOGS: container, duration, topics (type, count, rate, frame) and the "
+               "topics ingest would use for head, joints, end-effector, gripper, depth, RGB, "
+               "camera info and tf.",
+    "ingest": "Ingest recorded LOGS (ROS 1 .bag, rosbag2 directories, MCAP, Baxter joint CSV with "
+              "--head-track) into one demonstration set, one demonstration per log (or per "
+              "--split piece).",
+    "index": "Align demonstrations by phase into an index that `adapt` reads.",
+    "adapt": "Adapt the demonstrations in INDEX to the head track HEAD_TRACK.",
+    "simulate": "Simulate a person teaching TASK to Baxter, and head tracks to adapt to.",
+    "estimate-head": "Estimate the head pose in every depth frame of LOG (16UC1 mm or 32FC1 m).",
+    "train-head-model": "Train a head-pose model on frames rendered by the simulator (and Biwi, "
+                        "if given).",
+    "report": "Report on one or more `adapt` output directories RUN...",
+    "demo": "Ingest, index and adapt every task folder of SAMPLES (default sample_logs), then "
+            "write one report over every run; prints a table of the runs and where to look.",
+    "sample-logs": "Simulate the committed sample logs (book, bottle, video) into OUTPUT and "
+                   "write its README.",
+}
+
+
 class LazyGroup(click.Group):
-    """Imports a command's module only when that command runs (``--help`` stays fast)."""
+    """Imports a command's module only when that command runs (``--help`` stays fast: it lists
+    the commands with their :data:`SUMMARIES`)."""
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        names = self.list_commands(ctx)
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        rows = []
+        for name in names:
+            summary = SUMMARIES.get(name)
+            if summary is None:
+                cmd = self.get_command(ctx, name)
+                if cmd is None or cmd.hidden:
+                    continue
+                rows.append((name, cmd.get_short_help_str(limit)))
+            else:
+                rows.append((name, click.utils.make_default_short_help(summary, limit)))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return [name for name, mod in COMMANDS.items()
