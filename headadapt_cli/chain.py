@@ -520,6 +520,52 @@ def newton(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
     return best_q, math.sqrt(best_p2), math.sqrt(best_r2), it
 
 
+@numba.njit(cache=True)
+def solve_pose(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
+               column: NDArray[np.int64], tool: Array, lo: Array, hi: Array, weights: Array,
+               constants: Array, T_base_target: Array, R_root_base: Array, p_root_base: Array,
+               q_seed: Array, posture: Array, has_posture: bool, max_iter: int, pos_tol: float,
+               rot_tol: float, posture_step: float, avoid_limits: bool
+               ) -> tuple[Array, float, float, int, bool]:
+    """:func:`newton` to a pose ``T_base_target`` (7,) (``x, y, z, qx, qy, qz, qw``, the
+    quaternion normalised here) in a base frame placed at ``R_root_base``, ``p_root_base`` in
+    the root frame, from ``q_seed`` clipped into the limits, pulled toward ``posture`` clipped
+    into the limits (none if it is not finite).
+
+    The last value is ``False`` (and nothing solved) when the pose or the seed is not finite or
+    the quaternion is zero."""
+    n = q_seed.shape[0]
+    for i in range(7):
+        if not math.isfinite(T_base_target[i]):
+            return q_seed.copy(), math.inf, math.inf, 0, False
+    x, y, z, w = T_base_target[3], T_base_target[4], T_base_target[5], T_base_target[6]
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if norm < 1e-12:
+        return q_seed.copy(), math.inf, math.inf, 0, False
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    R[1, 0], R[1, 1], R[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    R[2, 0], R[2, 1], R[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    R_des = R_root_base @ R
+    p_des = R_root_base @ T_base_target[:3] + p_root_base
+    q0 = np.empty(n)
+    for j in range(n):
+        if not math.isfinite(q_seed[j]):
+            return q_seed.copy(), math.inf, math.inf, 0, False
+        q0[j] = min(max(q_seed[j], lo[j]), hi[j])
+    pull = np.empty(n)
+    if has_posture:
+        for j in range(n):
+            if not math.isfinite(posture[j]):
+                has_posture = False
+            pull[j] = min(max(posture[j], lo[j]), hi[j])
+    q, pe, re, it = newton(placement, axis, prismatic, column, tool, lo, hi, weights, constants,
+                           q0, p_des, R_des, pull, has_posture, max_iter, pos_tol, rot_tol,
+                           posture_step, avoid_limits)
+    return q, pe, re, it, True
+
+
 def solver_constants(*, fine_pos_m: float, fine_rot_rad: float, step_done_rad: float,
                      max_step_rad: float, damping_floor: float, damping_gain: float,
                      posture_gain: float, rot_weight_m_per_rad: float, posture_damping: float,
@@ -573,6 +619,8 @@ class ChainSolver:
                 self.newton(np.clip(np.zeros(chain.n_dof), self._lo, self._hi), np.zeros(3),
                             np.eye(3), None, 1, 1e-3, 1e-2, 0.0, True)
                 self.fk_jacobian(np.zeros((1, chain.n_dof)))
+                self.solve_pose(np.array([0.0, 0, 0, 0, 0, 0, 1]), np.eye(3), np.zeros(3),
+                                np.zeros(chain.n_dof), None, 1, 1e-3, 1e-2, 0.0, False)
             ChainSolver._warm = True
 
     def fk(self, Q: Array) -> tuple[Array, Array]:
@@ -582,6 +630,18 @@ class ChainSolver:
     def fk_jacobian(self, Q: Array) -> tuple[Array, Array, Array]:
         """As :meth:`fk`, with the frame Jacobians (N, 6, n_dof), LOCAL_WORLD_ALIGNED."""
         return fk_jacobian(*self._geometry, np.ascontiguousarray(Q, dtype=float))
+
+    def solve_pose(self, T_base_target: Array, R_root_base: Array, p_root_base: Array,
+                   q_seed: Array, posture: Array | None, max_iter: int, pos_tol: float,
+                   rot_tol: float, posture_step: float, avoid_limits: bool
+                   ) -> tuple[Array, float, float, int, bool]:
+        """:func:`solve_pose` on this chain (``posture`` ``None``: no pull)."""
+        placement, axis, prismatic, column, tool = self._geometry
+        return solve_pose(placement, axis, prismatic, column, tool, self._lo, self._hi,
+                          self._weights, self._constants, T_base_target, R_root_base,
+                          p_root_base, q_seed, self._no_posture if posture is None else posture,
+                          posture is not None, int(max_iter), float(pos_tol), float(rot_tol),
+                          float(posture_step), bool(avoid_limits))
 
     def newton(self, q: Array, p_des: Array, R_des: Array, posture: Array | None,
                max_iter: int, pos_tol: float, rot_tol: float, posture_step: float,

@@ -411,11 +411,20 @@ class ArmKinematics:
         ``q_seed`` (7,) and pulled toward ``q_posture`` (7,) in the Jacobian's null space
         (``None`` or NaN: the least-norm change from the seed). ``posture_step_rad`` bounds the
         posture's motion of any joint over the whole solve (default: until it settles)."""
-        p_des, R_des = self._target_one(T_base_ee_target)
-        posture = self._posture_or_none(q_posture)
-        q, pe, re, it = self._newton(self._seed(q_seed), p_des, R_des, posture, max_iter,
-                                     pos_tol_m, rot_tol_rad, posture_step_rad, False)
-        return self._result(q, pe, re, it, pos_tol_m, rot_tol_rad)
+        T = np.asarray(T_base_ee_target, dtype=float)
+        seed = self._to_model(q_seed)
+        posture = None if q_posture is None else self._to_model(q_posture)
+        if T.shape == seed.shape == (7,) and (posture is None or posture.shape == (7,)):
+            # one compiled call: target and seed checked, posture (if finite) and seed clipped
+            q, pe, re, it, valid = self._solver.solve_pose(
+                T, self._am.R_world_base, self._am.p_world_base, seed, posture, max_iter,
+                pos_tol_m, rot_tol_rad, posture_step_rad, False)
+            if valid:
+                return self._result(q, pe, re, it, pos_tol_m, rot_tol_rad)
+        self._target_one(T)               # raise what is wrong with the target or the joints
+        self._seed(q_seed)
+        self._posture_or_none(q_posture)
+        raise ValueError(f"cannot solve for the target {T!r} from {q_seed!r}")
 
     def neutral_rad(self) -> Array:
         """The middle of every joint's range (7,) [rad]."""

@@ -295,3 +295,28 @@ def test_unknown_postures_mean_no_pull(kin):
     assert np.abs(Q[14] - q_alt).max() < 0.05 < np.abs(Q[-1] - q_alt).max()
     with pytest.raises(ValueError, match="q_posture of shape"):
         k.solve_path(np.repeat(target[None], 30, axis=0), q_alt, postures[:3])
+
+
+def test_bad_targets_and_seeds_are_refused(kin):
+    k = kin["left"]
+    q = k.neutral_rad()
+    target = k.fk(q)
+    bad = target.copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError, match="finite pose"):
+        k.solve(bad, q)
+    bad = target.copy()
+    bad[3:] = 0.0
+    with pytest.raises(ValueError, match="zero quaternion"):
+        k.solve(bad, q)
+    with pytest.raises(ValueError, match="finite joints"):
+        k.solve(target, np.full(7, np.inf))
+    with pytest.raises(ValueError, match="shape"):
+        k.solve(target[:3], q)
+    with pytest.raises(ValueError, match="shape"):
+        k.solve(target, q, q[:3])
+    # a quaternion not of unit length is normalised
+    scaled = target.copy()
+    scaled[3:] *= 3.0
+    np.testing.assert_allclose(k.solve(scaled, q + 0.05).q_rad, k.solve(target, q + 0.05).q_rad,
+                               atol=1e-12)
