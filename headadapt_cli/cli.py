@@ -13,7 +13,6 @@ import signal
 import sys
 
 import click
-from click.utils import make_default_short_help
 
 from headadapt_cli import __version__
 from headadapt_cli.errors import EXIT_USAGE, HeadadaptError, Interrupted
@@ -76,7 +75,7 @@ class LazyGroup(click.Group):
                     continue
                 rows.append((name, cmd.get_short_help_str(limit)))
             else:
-                rows.append((name, make_default_short_help(summary, limit)))
+                rows.append((name, click.Command(name, help=summary).get_short_help_str(limit)))
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 
