@@ -209,3 +209,29 @@ def test_big_endian_flags_and_steps_of_images(tmp_path):
     np.testing.assert_array_equal(rgb_u8(images["/camera/rgb/image_bgr"]), rgb)
     with pytest.raises(InputError, match="depth encoding 'yuv422'"):
         depth_m(images["/camera/depth/odd"], path=path, topic="/camera/depth/odd")
+
+
+def test_decoders_read_both_cdr_byte_orders_and_refuse_truncated_data():
+    from rosbags.serde import SerdeError
+
+    from headadapt_cli.logs.types import CDR, ROS1, make_decoder, shipped_typestore
+
+    store = shipped_typestore(CDR)
+    Pose = store.types["geometry_msgs/msg/Pose"]
+    Point = store.types["geometry_msgs/msg/Point"]
+    Quat = store.types["geometry_msgs/msg/Quaternion"]
+    pose = Pose(position=Point(x=1.0, y=2.0, z=3.0), orientation=Quat(x=0.0, y=0.0, z=0.6, w=0.8))
+    decoder, why = make_decoder("geometry_msgs/msg/Pose", CDR)
+    assert decoder is not None and decoder.source == "shipped", why
+    for little in (True, False):
+        data = bytes(store.serialize_cdr(pose, "geometry_msgs/msg/Pose", little_endian=little))
+        got = decoder(data)
+        assert (got.position.z, got.orientation.w) == (3.0, 0.8)
+        with pytest.raises(SerdeError, match="Could not deserialize"):
+            decoder(data[:20])
+    ros1 = shipped_typestore(ROS1)
+    data = bytes(ros1.serialize_ros1(pose, "geometry_msgs/msg/Pose"))
+    decoder, _ = make_decoder("geometry_msgs/Pose", ROS1)
+    assert decoder is not None and decoder(data).position.y == 2.0
+    with pytest.raises(SerdeError, match="size mismatch"):
+        decoder(data + b"\0")

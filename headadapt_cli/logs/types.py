@@ -13,11 +13,18 @@ from __future__ import annotations
 
 import functools
 import logging
+import struct
 from dataclasses import dataclass
 from importlib import resources
+from typing import Any, cast
 
+from rosbags.interfaces import Nodetype
+from rosbags.serde import SerdeError
+from rosbags.serde.cdr import generate_deserialize_cdr
+from rosbags.serde.ros1 import generate_deserialize_ros1
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _rosbags_typestore
+from rosbags.typesys.base import normalize_fieldname
 from rosbags.typesys.store import Typestore
 
 log = logging.getLogger(__name__)
@@ -87,8 +94,91 @@ def _store_from_definition(msgtype: str, text: str, fmt: str) -> Typestore:
     store.register(parse_definition(msgtype, text, fmt))
     if msgtype not in store.fielddefs:
         raise TypesysError(f"definition does not define {msgtype}")
-    store.get_msgdef(msgtype)  # resolves every nested type: KeyError if one is missing
+    _resolve(store, msgtype, set())   # KeyError if a nested type is missing
     return store
+
+
+def _resolve(store: Typestore, msgtype: str, seen: set[str]) -> None:
+    """Look up every type nested in ``msgtype`` (KeyError for one the store lacks)."""
+    seen.add(msgtype)
+    for _, desc in store.fielddefs[msgtype][1]:
+        while desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            desc = desc[1][0]
+        if desc[0] == Nodetype.NAME and desc[1] not in seen:
+            _resolve(store, desc[1], seen)
+
+
+class _ReadDef:
+    """What generated deserialisers use of one type: its fields, class and, generated when first
+    asked for, its own deserialiser in each layout."""
+
+    def __init__(self, readers: _Readers, typename: str) -> None:
+        # the generated code asks the store only for get_msgdef and max_sequence_length
+        self._store = cast(Typestore, readers)
+        self.fields = [(normalize_fieldname(name), desc)
+                       for name, desc in readers.store.fielddefs[typename][1]]
+        self.cls = readers.store.types[typename]
+
+    @functools.cached_property
+    def deserialize_ros1(self) -> Any:
+        return generate_deserialize_ros1(self.fields, self._store)
+
+    @functools.cached_property
+    def deserialize_cdr_le(self) -> Any:
+        return generate_deserialize_cdr(self.fields, self._store, "le")
+
+    @functools.cached_property
+    def deserialize_cdr_be(self) -> Any:
+        return generate_deserialize_cdr(self.fields, self._store, "be")
+
+
+class _Readers:
+    """The deserialisers of one store's types, each generated when first used.
+
+    rosbags' ``Typestore.get_msgdef`` generates fourteen functions per type (sizes, serialisers,
+    conversions) where reading needs one; that was most of the fixed cost of reading a log. This
+    stands in for the store in the generated code (which looks nested types up by
+    ``get_msgdef``); the checks and errors are ``Typestore.deserialize_ros1``/``_cdr``'s.
+    """
+
+    def __init__(self, store: Typestore) -> None:
+        self.store = store
+        self.max_sequence_length = store.max_sequence_length
+        self._defs: dict[str, _ReadDef] = {}
+
+    def get_msgdef(self, typename: str) -> _ReadDef:
+        d = self._defs.get(typename)
+        if d is None:
+            d = self._defs[typename] = _ReadDef(self, typename)
+        return d
+
+    def ros1(self, rawdata: bytes | memoryview, typename: str) -> object:
+        msgdef = self.get_msgdef(typename)
+        try:
+            message, pos = msgdef.deserialize_ros1(rawdata, 0, msgdef.cls, self)
+        except (struct.error, UnicodeDecodeError, ValueError) as exc:
+            raise SerdeError(f"Could not deserialize {typename!r}: {exc}") from exc
+        if pos != len(rawdata):
+            raise SerdeError(f"ROS1 message size mismatch for {typename!r}.")
+        return message
+
+    def cdr(self, rawdata: bytes | memoryview, typename: str) -> object:
+        if len(rawdata) < 4 or bytes(rawdata[:2]) not in {b"\x00\x00", b"\x00\x01"}:
+            raise SerdeError("Invalid or unsupported CDR encapsulation.")
+        msgdef = self.get_msgdef(typename)
+        func = msgdef.deserialize_cdr_le if rawdata[1] else msgdef.deserialize_cdr_be
+        try:
+            message, pos = func(rawdata[4:], 0, msgdef.cls, self)
+        except (struct.error, UnicodeDecodeError, ValueError) as exc:
+            raise SerdeError(f"Could not deserialize {typename!r}: {exc}") from exc
+        if pos + 4 + 3 < len(rawdata):
+            raise SerdeError(f"CDR message size mismatch for {typename!r}.")
+        return message
+
+
+@functools.lru_cache(maxsize=256)
+def _readers(store: Typestore) -> _Readers:
+    return _Readers(store)
 
 
 def _digest(store: Typestore, msgtype: str, serialization: str) -> str:
@@ -111,8 +201,8 @@ class Decoder:
 
     def __call__(self, data: bytes | memoryview) -> object:
         if self.serialization == ROS1:
-            return self.store.deserialize_ros1(data, self.msgtype)
-        return self.store.deserialize_cdr(data, self.msgtype)
+            return _readers(self.store).ros1(data, self.msgtype)
+        return _readers(self.store).cdr(data, self.msgtype)
 
 
 def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: str = "msg",
