@@ -114,7 +114,7 @@ def chain_from_model(model: Any, frame_id: int) -> Chain:
 
 # --- kernels ------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _axis_rotation(a: Array, theta: float, out: Array) -> None:
     """``out`` (3, 3) ← the rotation by ``theta`` [rad] about the unit axis ``a`` (Rodrigues)."""
     c, s = math.cos(theta), math.sin(theta)
@@ -260,7 +260,7 @@ def log3(R: Array, out: Array) -> None:
     out[0], out[1], out[2] = theta * a[0], theta * a[1], theta * a[2]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _cholesky_solve(A: Array, b: Array, L: Array, x: Array) -> None:
     """``x`` ← ``A⁻¹ b`` for a symmetric positive definite ``A`` (m, m); ``L`` scratch."""
     m = A.shape[0]

@@ -411,7 +411,7 @@ class ArmKinematics:
         ``q_seed`` (7,) and pulled toward ``q_posture`` (7,) in the Jacobian's null space
         (``None`` or NaN: the least-norm change from the seed). ``posture_step_rad`` bounds the
         posture's motion of any joint over the whole solve (default: until it settles)."""
-        T = np.asarray(T_base_ee_target, dtype=float)
+        T = np.array(T_base_ee_target, dtype=float)   # a copy: writable, one compiled variant
         seed = self._to_model(q_seed)
         posture = None if q_posture is None else self._to_model(q_posture)
         if T.shape == seed.shape == (7,) and (posture is None or posture.shape == (7,)):
