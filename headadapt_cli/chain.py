@@ -615,10 +615,10 @@ class ChainSolver:
         self._constants = np.asarray(constants, dtype=float)
         self._no_posture = np.zeros(chain.n_dof)
         if not ChainSolver._warm:
+            # the solves (FK and Jacobian alone, used by tests, compile when first called)
             with _compile_notice():
                 self.newton(np.clip(np.zeros(chain.n_dof), self._lo, self._hi), np.zeros(3),
                             np.eye(3), None, 1, 1e-3, 1e-2, 0.0, True)
-                self.fk_jacobian(np.zeros((1, chain.n_dof)))
                 self.solve_pose(np.array([0.0, 0, 0, 0, 0, 0, 1]), np.eye(3), np.zeros(3),
                                 np.zeros(chain.n_dof), None, 1, 1e-3, 1e-2, 0.0, False)
             ChainSolver._warm = True
@@ -638,8 +638,9 @@ class ChainSolver:
         """:func:`solve_pose` on this chain (``posture`` ``None``: no pull)."""
         placement, axis, prismatic, column, tool = self._geometry
         return solve_pose(placement, axis, prismatic, column, tool, self._lo, self._hi,
-                          self._weights, self._constants, T_base_target, R_root_base,
-                          p_root_base, q_seed, self._no_posture if posture is None else posture,
+                          self._weights, self._constants, T_base_target,
+                          np.ascontiguousarray(R_root_base), np.ascontiguousarray(p_root_base),
+                          q_seed, self._no_posture if posture is None else posture,
                           posture is not None, int(max_iter), float(pos_tol), float(rot_tol),
                           float(posture_step), bool(avoid_limits))
 
