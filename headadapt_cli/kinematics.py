@@ -1,10 +1,18 @@
-"""Baxter arm kinematics on a URDF with pinocchio: model loading, FK, IK (the only pinocchio user).
+"""Arm kinematics on a URDF with pinocchio: model loading, FK, IK (the only pinocchio user).
 
-One :class:`ArmKinematics` serves one arm (``left``/``right``): the URDF is loaded once per
-``(file, arm, tool frame)`` and reduced to the arm's seven joints ``<arm>_s0 … <arm>_w2`` (all other
-joints locked at their neutral value). Every pose is ``T_base_<frame>``, expressed in the robot's
-``base`` frame, as a ``(7,)`` array ``x, y, z`` [m], ``qx, qy, qz, qw``; joint vectors are ``(7,)``
-[rad] in ``ARM_JOINTS[arm]`` order.
+One :class:`ArmKinematics` serves one arm of a :class:`~headadapt_cli.robot.RobotSpec` (Baxter's
+``left``/``right``, a single-arm robot's ``arm``): the URDF is loaded once per ``(file, arm, tool
+frame)`` and reduced to the arm's n chain joints (Baxter: the seven ``<arm>_s0 … <arm>_w2``; all
+other joints locked at their neutral value). Joints the URDF declares continuous are modelled as
+revolute within ``CONTINUOUS_SPAN_RAD`` of the neutral posture, so every joint is one angle;
+:meth:`ArmKinematics.unwrap` removes a log's 2π wraps. Every pose is ``T_base_<frame>``, expressed
+in the robot's base frame (Baxter's ``base``), as a ``(7,)`` array ``x, y, z`` [m], ``qx, qy, qz,
+qw``; joint vectors are ``(n,)`` [rad] in the arm's ``joint_names`` order.
+
+With 7 joints the posture pull below acts in the null space (the self-motion); with 6 there is
+none, and the tracking warm start keeps the solution on the demonstrated branch; with fewer than 6
+(SO-101's five) the position is held and the orientation fitted in weighted least squares
+(``UNDERACTUATED_ROT_WEIGHT_M_PER_RAD``), ``ok`` deciding on the position alone.
 
 Inverse kinematics is Gauss–Newton / damped least squares on the 6-D pose error ``e`` (position
 [m] and rotation vector ``log3(R_target Rᵀ)`` [rad], both in ``base`` axes) with the frame Jacobian
@@ -36,6 +44,7 @@ other wrist branch — smoothly, without a jump, but away from the posture.
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import os
 import pathlib
@@ -50,12 +59,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_to_matrix
-from headadapt_cli.model import ARM_JOINT_SUFFIXES
+from headadapt_cli.robot import ArmSpec, RobotSpec, baxter_robot
 
 Array = NDArray[np.float64]
 
-BASE_FRAME = "base"
-BAXTER_URDF = "cmeel.prefix/share/example-robot-data/robots/baxter_description/urdf/baxter.urdf"
+log = logging.getLogger(__name__)
 
 # Solver constants. Fine tolerances are where a converging solve stops (well below the defaults
 # that decide ``ok``); the damping floor is in the units of J Jᵀ (m², rad²).
@@ -71,37 +79,38 @@ POSTURE_DAMPING = 1e-5       # [m²]: directions with singular value below ~1e-2
 PREDICT_POSTURE_SHARE = 0.5  # share of the posture's change in a tracking step's seed
 LIMIT_MARGIN = 0.08          # fraction of a joint's range near each limit where it is pushed back
 LIMIT_GAIN = 0.05            # push [rad] per step at the limit
+#: an arm of fewer than 6 joints holds the position and fits the orientation in weighted least
+#: squares, each radian of rotation error counting as this many metres of position error
+UNDERACTUATED_ROT_WEIGHT_M_PER_RAD = 0.02
+#: a continuous joint is modelled as revolute within ± this of its neutral value [rad]
+CONTINUOUS_SPAN_RAD = 2.0 * math.pi
 
 
 def default_urdf_path() -> pathlib.Path:
     """The Baxter URDF shipped by the ``example-robot-data`` package."""
-    import importlib.metadata
-
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError as err:
-        raise InputError("package example-robot-data is not installed; pass --urdf") from err
-    return pathlib.Path(str(dist.locate_file(BAXTER_URDF)))
+    return baxter_robot().urdf_path
 
 
 def arm_joint_names(arm: str) -> tuple[str, ...]:
-    """The seven joints of ``arm`` in solver order: ``<arm>_s0, s1, e0, e1, w0, w1, w2``."""
-    return tuple(f"{arm}_{s}" for s in ARM_JOINT_SUFFIXES)
+    """The seven joints of Baxter's ``arm``, solver order: ``<arm>_s0, s1, e0, e1, w0, w1, w2``."""
+    return baxter_robot().arm(arm).joint_names
 
 
 def default_tool_frame(arm: str) -> str:
     """The end-effector frame that Baxter's ``endpoint_state`` reports: ``<arm>_gripper``."""
-    return f"{arm}_gripper"
+    return baxter_robot().arm(arm).tool_frame
 
 
 def camera_frame(arm: str) -> str:
-    """The wrist camera's link frame: ``<arm>_hand_camera_link``."""
-    return f"{arm}_hand_camera_link"
+    """Baxter's wrist camera's link frame: ``<arm>_hand_camera_link``."""
+    frame = baxter_robot().arm(arm).camera_frame
+    assert frame is not None
+    return frame
 
 
 @dataclass(frozen=True)
 class IKResult:
-    """One IK answer: ``q_rad`` (7,) in ``ARM_JOINTS[arm]`` order, ``ok`` if within tolerance,
+    """One IK answer: ``q_rad`` (n,) in the arm's ``joint_names`` order, ``ok`` if within tolerance,
     the residual ``pos_err_m`` [m] / ``rot_err_rad`` [rad] of ``q_rad``, and the steps used."""
 
     q_rad: Array
@@ -139,21 +148,62 @@ class _ArmModel:
     lower_rad: Array
     upper_rad: Array
     velocity_limit_rad_s: Array
+    continuous: NDArray[np.bool_]  # joints the URDF declares continuous (modelled revolute)
     tool_frame: str
     tool_id: int
     R_world_base: Array           # the base frame in the model's root frame (fixed)
     p_world_base: Array
 
 
+def _revolute_continuous(text: str, joints: tuple[str, ...],
+                         centre_rad: tuple[float, ...]) -> tuple[str, tuple[str, ...]]:
+    """The URDF text with the chain's continuous joints made revolute, limited to
+    ``CONTINUOUS_SPAN_RAD`` either side of ``centre_rad`` (pinocchio models a continuous joint by
+    cos/sin, two q values; the solver needs one angle per joint). Returns the text (unchanged
+    when no chain joint is continuous) and the joints changed."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:
+        return text, ()          # pinocchio's parser names the problem
+    centre = dict(zip(joints, centre_rad, strict=True))
+    changed = []
+    for el in root.iter("joint"):
+        name = el.get("name", "")
+        if name in centre and el.get("type") == "continuous":
+            c = centre[name] if math.isfinite(centre[name]) else 0.0
+            el.set("type", "revolute")
+            lim = el.find("limit")
+            if lim is None:
+                lim = ET.SubElement(el, "limit", {"effort": "1", "velocity": "1"})
+            lim.set("lower", repr(c - CONTINUOUS_SPAN_RAD))
+            lim.set("upper", repr(c + CONTINUOUS_SPAN_RAD))
+            changed.append(name)
+    if not changed:
+        return text, ()
+    return ET.tostring(root, encoding="unicode"), tuple(changed)
+
+
 @functools.lru_cache(maxsize=16)
-def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
-    """Load ``path`` and reduce it to ``arm``; cached (``mtime_ns`` makes an edited file reload)."""
+def _load_arm(path: str, mtime_ns: int, base_frame: str, arm: str, names: tuple[str, ...],
+              tool: str, q_neutral: tuple[float, ...]) -> _ArmModel:
+    """Load ``path`` and reduce it to the chain ``names`` of ``arm``; cached (``mtime_ns`` makes
+    an edited file reload)."""
     import pinocchio as pin
 
+    try:
+        text = pathlib.Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"cannot read URDF: {err}", path=path) from err
+    text, continuous = _revolute_continuous(text, names, q_neutral)
+    if continuous:
+        log.debug("%s: continuous joint(s) %s modelled as revolute within ±%.3g rad of the "
+                  "neutral posture", path, ", ".join(continuous), CONTINUOUS_SPAN_RAD)
     with _captured_stderr() as parser_lines:
         problem: ValueError | RuntimeError | None
         try:
-            full = pin.buildModelFromUrdf(path)
+            full = pin.buildModelFromXML(text)
         except (ValueError, RuntimeError) as err:
             problem = err
         else:
@@ -163,11 +213,10 @@ def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
         raise InputError("not a valid URDF model" + (f" ({detail})" if detail else ""),
                          path=path) from problem
 
-    names = arm_joint_names(arm)
     missing = [n for n in names if not full.existJointName(n)]
     if missing:
         raise InputError(f"no {arm} arm: joint(s) {', '.join(missing)} missing", path=path)
-    missing_frames = [f for f in (BASE_FRAME, tool) if not full.existFrame(f)]
+    missing_frames = [f for f in (base_frame, tool) if not full.existFrame(f)]
     if missing_frames:
         raise InputError(f"frame(s) {', '.join(missing_frames)} missing", path=path)
 
@@ -178,8 +227,9 @@ def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
         jid = model.getJointId(n)
         if model.nqs[jid] != 1 or model.nvs[jid] != 1:
             raise InputError(f"joint {n} is not a revolute/prismatic joint with limits", path=path)
-    if model.nq != 7:
-        raise InputError(f"{arm} arm has {model.nq} degrees of freedom, expected 7", path=path)
+    if model.nq != len(names):
+        raise InputError(f"{arm} arm has {model.nq} degrees of freedom, expected {len(names)} "
+                         f"(joints {', '.join(names)})", path=path)
     q_index = tuple(int(model.idx_qs[model.getJointId(n)]) for n in names)
     idx = list(q_index)
     lower = np.array(model.lowerPositionLimit)[idx]
@@ -191,13 +241,14 @@ def _load_arm(path: str, mtime_ns: int, arm: str, tool: str) -> _ArmModel:
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"joint {n} has no usable velocity limit ({v})", path=path)
 
-    base = model.frames[model.getFrameId(BASE_FRAME)]
+    base = model.frames[model.getFrameId(base_frame)]
     if base.parentJoint != 0:
-        raise InputError(f"frame {BASE_FRAME} moves with the {arm} arm", path=path)
+        raise InputError(f"frame {base_frame} moves with the {arm} arm", path=path)
     R_wb = np.array(base.placement.rotation)
     p_wb = np.array(base.placement.translation)
     return _ArmModel(model=model, joint_names=names, q_index=q_index, lower_rad=lower,
-                     upper_rad=upper, velocity_limit_rad_s=vel, tool_frame=tool,
+                     upper_rad=upper, velocity_limit_rad_s=vel,
+                     continuous=np.array([n in continuous for n in names]), tool_frame=tool,
                      tool_id=int(model.getFrameId(tool)), R_world_base=R_wb,
                      p_world_base=p_wb)
 
@@ -213,27 +264,43 @@ def _cholesky_solver() -> Any:
 # --- the arm ------------------------------------------------------------------------------------
 
 class ArmKinematics:
-    """FK and IK of one Baxter arm (7 joints) with poses in the ``base`` frame.
+    """FK and IK of one arm of a robot (any chain of n revolute/prismatic joints) with poses in
+    the robot's base frame.
 
-    ``urdf``: a URDF file (default: :func:`default_urdf_path`); ``tool_frame``: the end-effector
-    frame (default ``<arm>_gripper``). Raises :class:`InputError` for a URDF that cannot be loaded
-    or lacks the arm's joints or frames.
+    ``robot``: a :class:`~headadapt_cli.robot.RobotSpec` and ``arm`` the name of one of its arms
+    (``None``: its first); or, as shorthand, the name of one of Baxter's arms (``"left"``,
+    ``"right"``) for the default robot. ``urdf`` replaces the robot's URDF file, ``tool_frame``
+    the arm's tool frame. Raises :class:`InputError` for a URDF that cannot be loaded or lacks the
+    arm's joints or frames.
     """
 
-    def __init__(self, arm: str, urdf: str | os.PathLike[str] | None = None,
+    def __init__(self, robot: RobotSpec | str, arm: str | None = None, *,
+                 urdf: str | os.PathLike[str] | None = None,
                  tool_frame: str | None = None) -> None:
         import pinocchio as pin
 
-        path = pathlib.Path(urdf) if urdf is not None else default_urdf_path()
+        if isinstance(robot, str):
+            arm = robot
+            robot = baxter_robot()
+        if urdf is not None:
+            robot = robot.with_urdf(pathlib.Path(urdf))
+        path = robot.urdf_path
+        if arm is not None and arm not in robot.arm_names:
+            raise InputError(f"no {arm} arm: robot {robot.name}'s arms are "
+                             f"{', '.join(robot.arm_names)}", path=path)
+        spec: ArmSpec = robot.arm(arm)
         try:
             mtime_ns = path.stat().st_mtime_ns
         except OSError as err:
             raise InputError(f"cannot read URDF: {err.strerror}", path=path) from err
         if not path.is_file():
             raise InputError("URDF is not a file", path=path)
-        tool = tool_frame if tool_frame is not None else default_tool_frame(arm)
-        am = _load_arm(str(path.resolve()), mtime_ns, arm, tool)
+        tool = tool_frame if tool_frame is not None else spec.tool_frame
+        am = _load_arm(str(path.resolve()), mtime_ns, robot.base_frame, spec.name,
+                       spec.joint_names, tool, spec.q_neutral_rad)
+        n = len(am.joint_names)
         self._am = am
+        self._n = n
         self._pin = pin
         self._model = am.model
         self._data = am.model.createData()
@@ -245,7 +312,7 @@ class ArmKinematics:
         self._frame_ids: dict[str, int] = {am.tool_frame: am.tool_id}
         # The solver works in model q order; for Baxter this is the same as joint_names order.
         self._perm = np.asarray(am.q_index)
-        self._identity_perm = bool(np.array_equal(self._perm, np.arange(7)))
+        self._identity_perm = bool(np.array_equal(self._perm, np.arange(n)))
         self._lo = np.array(am.lower_rad)
         self._hi = np.array(am.upper_rad)
         if not self._identity_perm:
@@ -258,23 +325,63 @@ class ArmKinematics:
         self._half = 0.5 * (self._hi - self._lo)
         self._margin = LIMIT_MARGIN * (self._hi - self._lo)
         self._zone = self._half - self._margin
+        #: fewer than 6 joints: the rotation error is weighted (least squares), not cancelled
+        self.underactuated = n < 6
+        self._rot_w = UNDERACTUATED_ROT_WEIGHT_M_PER_RAD if self.underactuated else 1.0
+        self.robot = robot
+        self.spec = spec
         self.urdf_path = path
-        self.arm = arm
+        self.arm = spec.name
         self.tool_frame = am.tool_frame
         self.joint_names = am.joint_names
         self.lower_rad = am.lower_rad.copy()
         self.upper_rad = am.upper_rad.copy()
-        self.velocity_limit_rad_s = am.velocity_limit_rad_s.copy()
-        self.lower_rad.flags.writeable = False
-        self.upper_rad.flags.writeable = False
-        self.velocity_limit_rad_s.flags.writeable = False
+        self.velocity_limit_rad_s = (np.array(spec.velocity_limit_rad_s)
+                                     if spec.velocity_limit_rad_s is not None
+                                     else am.velocity_limit_rad_s.copy())
+        self.continuous = am.continuous.copy()
+        for a in (self.lower_rad, self.upper_rad, self.velocity_limit_rad_s, self.continuous):
+            a.flags.writeable = False
+
+    @property
+    def n_joints(self) -> int:
+        """The arm's number of joints n (joint vectors are (n,))."""
+        return self._n
+
+    @property
+    def base_frame(self) -> str:
+        return self.robot.base_frame
+
+    def q_neutral_rad(self) -> Array:
+        """The arm's neutral posture (n,) [rad]: the robot description's, else mid-range."""
+        q = np.array(self.spec.q_neutral_rad, dtype=float)
+        mid = 0.5 * (self.lower_rad + self.upper_rad)
+        return np.where(np.isfinite(q), q, mid)
+
+    def unwrap(self, Q_rad: ArrayLike) -> Array:
+        """Joint rows (N, n) [rad] with the continuous joints unwrapped (no 2π jumps between
+        rows) and shifted by whole turns into their modelled range, nearest the neutral."""
+        Q = np.array(Q_rad, dtype=float)
+        if not self.continuous.any() or Q.ndim != 2 or len(Q) == 0:
+            return Q
+        two_pi = 2.0 * math.pi
+        q0 = self.q_neutral_rad()
+        for j in np.flatnonzero(self.continuous):
+            col = Q[:, j]
+            ok = np.isfinite(col)
+            if not ok.any():
+                continue
+            v = np.unwrap(col[ok])
+            v -= two_pi * round((float(v[0]) - q0[j]) / two_pi)
+            col[ok] = v
+        return Q
 
     # -- conversions between joint_names order and the model's q order --
 
     def _to_model(self, q_rad: ArrayLike) -> Array:
         q = np.array(q_rad, dtype=float)
-        if q.shape[-1:] != (7,):
-            raise ValueError(f"expected joint vectors of shape (..., 7), got {q.shape}")
+        if q.shape[-1:] != (self._n,):
+            raise ValueError(f"expected joint vectors of shape (..., {self._n}), got {q.shape}")
         if self._identity_perm:
             return q
         out = np.empty_like(q)
@@ -311,11 +418,11 @@ class ArmKinematics:
     # -- forward kinematics --
 
     def fk(self, q_rad: ArrayLike, frame: str | None = None) -> Array:
-        """``T_base_<frame>`` (7,) at joints ``q_rad`` (7,) [rad]; default frame: the tool."""
+        """``T_base_<frame>`` (7,) at joints ``q_rad`` (n,) [rad]; default frame: the tool."""
         return self.fk_batch(np.asarray(q_rad, dtype=float)[None, :], frame)[0]
 
     def fk_batch(self, Q_rad: ArrayLike, frame: str | None = None) -> Array:
-        """``T_base_<frame>`` (N, 7) at joints ``Q_rad`` (N, 7) [rad]."""
+        """``T_base_<frame>`` (N, 7) at joints ``Q_rad`` (N, n) [rad]."""
         pin = self._pin
         Q = self._to_model(np.atleast_2d(np.asarray(Q_rad, dtype=float)))
         fid = self._frame_id(frame)
@@ -354,6 +461,11 @@ class ArmKinematics:
         fine_p2, fine_r2 = FINE_POS_M**2, FINE_ROT_RAD**2
         tol_p2, tol_r2 = pos_tol * pos_tol, rot_tol * rot_tol
         w2 = ROT_WEIGHT_M_PER_RAD**2
+        rot_w = self._rot_w
+        if self.underactuated:
+            # position held, orientation fitted: no rotation tolerance to meet
+            fine_r2 = tol_r2 = math.inf
+            w2 = rot_w * rot_w
         best_q, best_p2, best_r2, best_cost = q, math.inf, math.inf, math.inf
         prev_cost = math.inf
         fine_q: Array | None = None
@@ -382,6 +494,9 @@ class ArmKinematics:
                 if budget <= 0.0 or ep2 > tol_p2 or er2 > tol_r2:
                     break
                 budget, stalled = 0.0, 0     # posture and pose disagree: polish the pose alone
+            if rot_w != 1.0:
+                J[3:] *= rot_w
+                wv = wv * rot_w
             e = np.concatenate((ev, wv))
             lam = DAMPING_FLOOR + DAMPING_GAIN * (ep2 + w2 * er2)
             A = J.dot(J.T)
@@ -439,7 +554,7 @@ class ArmKinematics:
         """Keep a step inside the limits: fix the joints that would leave them at the limit and
         re-solve the pose correction (and posture pull) with the remaining joints."""
         lo, hi = self._lo, self._hi
-        free = np.ones(7, dtype=bool)
+        free = np.ones(self._n, dtype=bool)
         for _ in range(3):
             out = (qn < lo) | (qn > hi)
             if not out.any():
@@ -480,30 +595,35 @@ class ArmKinematics:
 
     def _seed(self, q_rad: ArrayLike) -> Array:
         q = self._to_model(q_rad)
-        if q.shape != (7,) or not np.isfinite(q).all():
-            raise ValueError(f"expected finite joints of shape (7,), got {q!r}")
+        if q.shape != (self._n,) or not np.isfinite(q).all():
+            raise ValueError(f"expected finite joints of shape ({self._n},), got {q!r}")
         return np.clip(q, self._lo, self._hi)
 
     def _posture_or_none(self, q_posture: ArrayLike | None) -> Array | None:
-        """A posture (7,) in model order within the limits; ``None`` if absent or not finite."""
+        """A posture (n,) in model order within the limits; ``None`` if absent or not finite."""
         if q_posture is None:
             return None
         q = self._to_model(q_posture)
-        if q.shape != (7,):
-            raise ValueError(f"expected a posture of shape (7,), got {q.shape}")
+        if q.shape != (self._n,):
+            raise ValueError(f"expected a posture of shape ({self._n},), got {q.shape}")
         return np.clip(q, self._lo, self._hi) if np.isfinite(q).all() else None
+
+    def _within(self, pe: float, re: float, pos_tol_m: float, rot_tol_rad: float) -> bool:
+        """A residual within tolerance (an arm of fewer than 6 joints: the position only)."""
+        return pe <= pos_tol_m and (self.underactuated or re <= rot_tol_rad)
 
     def _result(self, q: Array, pe: float, re: float, it: int, pos_tol_m: float,
                 rot_tol_rad: float) -> IKResult:
-        return IKResult(q_rad=self._from_model(q).copy(), ok=pe <= pos_tol_m and re <= rot_tol_rad,
+        return IKResult(q_rad=self._from_model(q).copy(),
+                        ok=self._within(pe, re, pos_tol_m, rot_tol_rad),
                         pos_err_m=pe, rot_err_rad=re, iterations=it)
 
     def solve(self, T_base_ee_target: ArrayLike, q_seed: ArrayLike,
               q_posture: ArrayLike | None = None, *, pos_tol_m: float = 1e-3,
               rot_tol_rad: float = 1e-2, max_iter: int = 100,
               posture_step_rad: float = math.inf) -> IKResult:
-        """Joints (7,) [rad] putting the tool at ``T_base_ee_target`` (7,), warm-started at
-        ``q_seed`` (7,) and pulled toward ``q_posture`` (7,) in the Jacobian's null space
+        """Joints (n,) [rad] putting the tool at ``T_base_ee_target`` (7,), warm-started at
+        ``q_seed`` (n,) and pulled toward ``q_posture`` (n,) in the Jacobian's null space
         (``None`` or NaN: the least-norm change from the seed). ``posture_step_rad`` bounds the
         posture's motion of any joint over the whole solve (default: until it settles)."""
         p_des, R_des = self._target_one(T_base_ee_target)
@@ -513,12 +633,12 @@ class ArmKinematics:
         return self._result(q, pe, re, it, pos_tol_m, rot_tol_rad)
 
     def neutral_rad(self) -> Array:
-        """The middle of every joint's range (7,) [rad]."""
+        """The middle of every joint's range (n,) [rad]."""
         return 0.5 * (self.lower_rad + self.upper_rad)
 
     def random_q(self, rng: np.random.Generator, n: int | None = None) -> Array:
-        """Uniform joint configurations within the limits, (7,) or (n, 7) [rad]."""
-        size = (7,) if n is None else (n, 7)
+        """Uniform joint configurations within the limits, (n_joints,) or (n, n_joints) [rad]."""
+        size = (self._n,) if n is None else (n, self._n)
         return rng.uniform(self.lower_rad, self.upper_rad, size=size)
 
     def solve_cold(self, T_base_ee_target: ArrayLike, *, rng: np.random.Generator | None = None,
@@ -542,7 +662,7 @@ class ArmKinematics:
             total += it
             if pe + w * re < best[1] + w * best[2]:
                 best = (q, pe, re)
-            if pe <= pos_tol_m and re <= rot_tol_rad:
+            if self._within(pe, re, pos_tol_m, rot_tol_rad):
                 break
         return self._result(*best, total, pos_tol_m, rot_tol_rad)
 
@@ -557,19 +677,19 @@ class ArmKinematics:
             seed = np.clip(seed, self._lo, self._hi)
         out = self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
                            posture_step, True)
-        if posture is not None and (out[1] > pos_tol or out[2] > rot_tol):
+        if posture is not None and not self._within(out[1], out[2], pos_tol, rot_tol):
             # The continuation is stuck (e.g. on another wrist branch, against a limit): try
             # from the posture itself. Reaching the waypoint then costs a jump, which the result
             # shows; otherwise the closest configuration of the continuation is kept.
             retry = self._newton(posture, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
                                  math.inf, True)
-            if retry[1] <= pos_tol and retry[2] <= rot_tol:
+            if self._within(retry[1], retry[2], pos_tol, rot_tol):
                 return retry
         return out
 
     def tracker(self, q_start: ArrayLike, *, pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2,
                 max_iter: int = 50, posture_step_rad: float = 0.02) -> PathTracker:
-        """A :class:`PathTracker` starting at ``q_start`` (7,) [rad]: :meth:`solve_path` one
+        """A :class:`PathTracker` starting at ``q_start`` (n,) [rad]: :meth:`solve_path` one
         waypoint at a time, for callers whose next target depends on the last solution."""
         return PathTracker(self, q_start, pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad,
                            max_iter=max_iter, posture_step_rad=posture_step_rad)
@@ -579,18 +699,18 @@ class ArmKinematics:
                    rot_tol_rad: float = 1e-2, max_iter: int = 50,
                    posture_step_rad: float = 0.02
                    ) -> tuple[Array, NDArray[np.bool_], Array, Array]:
-        """Track ``targets`` (N, 7) from ``q_start`` (7,).
+        """Track ``targets`` (N, 7) from ``q_start`` (n,).
 
         Each waypoint is warm-started at the previous solution plus a predicted change (the last
         change, blended with the posture's), so the arm follows one branch and never jumps to
-        another. It is pulled toward ``q_posture[i]`` (N, 7) (``None``, or a row with NaN: no
+        another. It is pulled toward ``q_posture[i]`` (N, n) (``None``, or a row with NaN: no
         posture, least-norm motion), with joints also kept off their limits; this pull adds at
         most ``posture_step_rad`` per waypoint to the predicted motion, so an abrupt change of
         posture is followed smoothly. A waypoint that the continuation cannot reach is solved
         again from its posture (reaching it with a jump that shows in ``Q``); one that still
         fails keeps its closest configuration, and the next starts from there unpredicted.
 
-        Returns ``Q`` (N, 7) [rad], ``ok`` (N,), ``pos_err`` (N,) [m], ``rot_err`` (N,) [rad].
+        Returns ``Q`` (N, n) [rad], ``ok`` (N,), ``pos_err`` (N,) [m], ``rot_err`` (N,) [rad].
         """
         p_des, R_des = self._target_world(targets)
         if p_des.ndim != 2:
@@ -600,20 +720,20 @@ class ArmKinematics:
         postures: list[Array | None] = [None] * n
         if q_posture is not None:
             P = self._to_model(q_posture)
-            if P.shape != (n, 7):
-                raise ValueError(f"expected q_posture of shape ({n}, 7), got {P.shape}")
+            if P.shape != (n, self._n):
+                raise ValueError(f"expected q_posture of shape ({n}, {self._n}), got {P.shape}")
             P = np.clip(P, self._lo, self._hi)
             postures = [row if np.isfinite(row).all() else None for row in P]
-        Q = np.empty((n, 7))
+        Q = np.empty((n, self._n))
         pos_err = np.empty(n)
         rot_err = np.empty(n)
         track = self._track
-        dq_pred = np.zeros(7)
+        dq_pred = np.zeros(self._n)
         for i in range(n):
             q_new, pe, re, _ = track(q, dq_pred, p_des[i], R_des[i], postures[i], max_iter,
                                      pos_tol_m, rot_tol_rad, posture_step_rad)
-            if pe > pos_tol_m or re > rot_tol_rad:
-                dq_pred = np.zeros(7)       # a failed waypoint predicts nothing
+            if not self._within(pe, re, pos_tol_m, rot_tol_rad):
+                dq_pred = np.zeros(self._n)       # a failed waypoint predicts nothing
             else:
                 dq_pred = q_new - q
                 p_now, p_next = postures[i], postures[i + 1] if i + 1 < n else None
@@ -623,7 +743,7 @@ class ArmKinematics:
             Q[i] = q
             pos_err[i] = pe
             rot_err[i] = re
-        ok = (pos_err <= pos_tol_m) & (rot_err <= rot_tol_rad)
+        ok = (pos_err <= pos_tol_m) & (self.underactuated | (rot_err <= rot_tol_rad))
         return self._from_model(Q), ok, pos_err, rot_err
 
 
@@ -642,7 +762,7 @@ class PathTracker:
                  posture_step_rad: float = 0.02) -> None:
         self._kin = kin
         self._q = kin._seed(q_start)
-        self._dq_pred = np.zeros(7)
+        self._dq_pred = np.zeros(kin.n_joints)
         self._posture: Array | None = None
         self._tol = (pos_tol_m, rot_tol_rad)
         self._max_iter = max_iter
@@ -650,11 +770,11 @@ class PathTracker:
 
     @property
     def q_rad(self) -> Array:
-        """The last solution (7,) [rad] (``q_start`` before the first step)."""
+        """The last solution (n,) [rad] (``q_start`` before the first step)."""
         return self._kin._from_model(self._q).copy()
 
     def step(self, T_base_ee_target: ArrayLike, q_posture: ArrayLike | None = None) -> IKResult:
-        """Solve the next waypoint ``T_base_ee_target`` (7,), pulled toward ``q_posture`` (7,)."""
+        """Solve the next waypoint ``T_base_ee_target`` (7,), pulled toward ``q_posture`` (n,)."""
         kin = self._kin
         p_des, R_des = kin._target_one(T_base_ee_target)
         posture = kin._posture_or_none(q_posture)
@@ -662,6 +782,6 @@ class PathTracker:
             self._dq_pred = _predict(self._dq_pred, posture - self._posture)
         q, pe, re, it = kin._track(self._q, self._dq_pred, p_des, R_des, posture,
                                    self._max_iter, *self._tol, self._posture_step)
-        self._dq_pred = q - self._q if (pe <= self._tol[0] and re <= self._tol[1]) else 0.0 * q
+        self._dq_pred = q - self._q if kin._within(pe, re, *self._tol) else 0.0 * q
         self._q, self._posture = q, posture
         return kin._result(q, pe, re, it, *self._tol)

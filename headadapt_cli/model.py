@@ -24,18 +24,20 @@ from numpy.typing import NDArray
 from headadapt_cli.atomic import OutputKind, schema_prefix
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.ranges import WORKSPACE_M
+from headadapt_cli.robot import BAXTER_ARMS, BAXTER_JOINT_SUFFIXES, RobotSpec, baxter_robot
 
 DEMOSET_SCHEMA = "headadapt.demoset/1"
 SCHEMA_KEY = b"headadapt.schema"
 
-ARMS = ("left", "right")
-ARM_JOINT_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
-ARM_JOINTS = {arm: tuple(f"{arm}_{s}" for s in ARM_JOINT_SUFFIXES) for arm in ARMS}
-ALL_ARM_JOINTS = ARM_JOINTS["left"] + ARM_JOINTS["right"]
+# Baxter's names, from its robot description (files of schema version 1 are Baxter's)
+ARMS = tuple(a.name for a in BAXTER_ARMS)
+ARM_JOINT_SUFFIXES = BAXTER_JOINT_SUFFIXES
+ARM_JOINTS = {a.name: a.joint_names for a in BAXTER_ARMS}
+ALL_ARM_JOINTS = tuple(j for a in BAXTER_ARMS for j in a.joint_names)
 POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 HEAD_COLUMNS = tuple(f"head_{f}" for f in POSE_FIELDS)
 EE_COLUMNS = tuple(f"ee_{f}" for f in POSE_FIELDS)
-GRIPPER_COLUMNS = ("left_gripper", "right_gripper")
+GRIPPER_COLUMNS = tuple(f"{a}_gripper" for a in ARMS)
 #: the EndEffectorId written with gripper states (baxter_core_msgs/EndEffectorState)
 GRIPPER_ID = 65538
 
@@ -43,26 +45,30 @@ Array = NDArray[np.float64]
 
 
 #: Baxter's untucked neutral posture of the left arm [rad]; the right arm mirrors s0, e0, w0, w2
-NEUTRAL_LEFT_RAD = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
-_MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+NEUTRAL_LEFT_RAD = np.array(BAXTER_ARMS[0].q_neutral_rad)
 
 
-def neutral_arm_rad(arm: str) -> np.ndarray:
-    """Untucked neutral posture [rad] of ``arm`` (s0 … w2)."""
-    return NEUTRAL_LEFT_RAD * (1.0 if arm == "left" else _MIRROR)
+def neutral_arm_rad(arm: str, robot: RobotSpec | None = None) -> np.ndarray:
+    """The neutral posture [rad] of ``robot``'s (default Baxter's) ``arm``, in its joint order."""
+    if robot is None:
+        return np.array(next(a for a in BAXTER_ARMS if a.name == arm).q_neutral_rad)
+    return np.array(robot.arm(arm).q_neutral_rad)
 
 
 def arm_slice(arm: str) -> slice:
-    """Columns of ``arm``'s seven joints in an ``ALL_ARM_JOINTS``-ordered array."""
-    return slice(0, 7) if arm == "left" else slice(7, 14)
+    """Columns of Baxter's ``arm``'s seven joints in an ``ALL_ARM_JOINTS``-ordered array (for any
+    robot: :meth:`RobotSpec.arm_slice`)."""
+    start = ARMS.index(arm) * len(ARM_JOINT_SUFFIXES)
+    return slice(start, start + len(ARM_JOINT_SUFFIXES))
 
 
 @dataclass(frozen=True)
 class Demonstration:
-    """One kinesthetic demonstration on one clock.
+    """One kinesthetic demonstration on one clock, by arm ``arm`` of ``robot``.
 
-    ``t_s`` (T,) seconds from the start; ``T_base_head``, ``T_base_ee`` (T, 7);
-    ``q_rad`` (T, 14) in ``ALL_ARM_JOINTS`` order; ``gripper_pct`` (T, 2) left, right.
+    ``t_s`` (T,) seconds from the start; ``T_base_head``, ``T_base_ee`` (T, 7) in the robot's
+    base frame; ``q_rad`` (T, J) in ``robot.all_joint_names`` order (Baxter: the 14 joints
+    ``ALL_ARM_JOINTS``); ``gripper_pct`` (T, A), one column per arm (Baxter: left, right).
     """
 
     name: str
@@ -74,16 +80,18 @@ class Demonstration:
     T_base_ee: Array
     q_rad: Array
     gripper_pct: Array
+    robot: RobotSpec = field(default_factory=baxter_robot)
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
-        shapes = {"T_base_head": (n, 7), "T_base_ee": (n, 7), "q_rad": (n, 14),
-                  "gripper_pct": (n, 2)}
+        shapes = {"T_base_head": (n, 7), "T_base_ee": (n, 7),
+                  "q_rad": (n, len(self.robot.all_joint_names)),
+                  "gripper_pct": (n, len(self.robot.arms))}
         for name, shape in shapes.items():
             if np.shape(getattr(self, name)) != shape:
                 raise ValueError(f"{name} has shape {np.shape(getattr(self, name))}, want {shape}")
-        if self.arm not in ARMS:
-            raise ValueError(f"arm must be one of {ARMS}, not {self.arm!r}")
+        if self.arm not in self.robot.arm_names:
+            raise ValueError(f"arm must be one of {self.robot.arm_names}, not {self.arm!r}")
 
     @property
     def duration_s(self) -> float:
@@ -91,8 +99,8 @@ class Demonstration:
 
     @property
     def q_arm_rad(self) -> Array:
-        """(T, 7) joints of the demonstrating arm."""
-        return self.q_rad[:, arm_slice(self.arm)]
+        """(T, n) joints of the demonstrating arm, in its chain order."""
+        return self.q_rad[:, self.robot.arm_slice(self.arm)]
 
 
 @dataclass(frozen=True)

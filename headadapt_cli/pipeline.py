@@ -86,7 +86,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                                 offset_s=truth_time_offset_s,
                                 offset_option="--truth-time-offset", align_option="--align start")
         truth = raw.in_clock(truth_alignment.shift_ns, track.t_origin_ns)
-    kin = ArmKinematics(index.arm, urdf)
+    kin = ArmKinematics(index.arm, urdf=urdf)
     result = adapt(index, track, settings, kin, progress, truth)
     summary = RunSummary(
         **{k: v for k, v in result.metrics.items() if k != "schema"},

@@ -16,6 +16,7 @@ This module only describes; loading the kinematic model is :mod:`headadapt_cli.k
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -125,13 +126,37 @@ class RobotSpec:
         for a in self.arms:
             if a.name == name:
                 return a
-        raise UsageError(f"robot {self.name} has no arm {name!r}; its arms: "
-                         f"{', '.join(self.arm_names)}")
+        raise self._no_arm(name)
 
     @property
     def all_joint_names(self) -> tuple[str, ...]:
         """Every arm's joints, arms in order (Baxter: ``left_s0 … right_w2``)."""
         return tuple(j for a in self.arms for j in a.joint_names)
+
+    def arm_slice(self, name: str) -> slice:
+        """The columns of arm ``name``'s joints in an ``all_joint_names``-ordered array."""
+        start = 0
+        for a in self.arms:
+            if a.name == name:
+                return slice(start, start + a.dof)
+            start += a.dof
+        raise self._no_arm(name)
+
+    def arm_index(self, name: str) -> int:
+        """The position of arm ``name`` in :attr:`arms` (its gripper column)."""
+        if name not in self.arm_names:
+            raise self._no_arm(name)
+        return self.arm_names.index(name)
+
+    @property
+    def gripper_columns(self) -> tuple[str, ...]:
+        """The gripper column [%] of each arm in files: ``<arm>_gripper`` (Baxter's
+        ``left_gripper``, ``right_gripper``), ``gripper`` for a single-arm robot."""
+        return tuple("gripper" if self.single_arm else f"{a.name}_gripper" for a in self.arms)
+
+    def _no_arm(self, name: str) -> UsageError:
+        return UsageError(f"robot {self.name} has no arm {name!r}; its arms: "
+                          f"{', '.join(self.arm_names)}")
 
     @property
     def urdf_name(self) -> str:
@@ -173,7 +198,8 @@ def example_robot_data_path(relative: str) -> Path:
     return Path(str(dist.locate_file(f"{_ERD_ROBOTS}/{relative}")))
 
 
-_BAXTER_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+#: Baxter's joint names are ``<arm>_<suffix>``, base to tool
+BAXTER_JOINT_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 #: Baxter's untucked neutral posture of the left arm [rad]; the right arm mirrors s0, e0, w0, w2
 _BAXTER_NEUTRAL_LEFT = (0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0)
 _BAXTER_MIRROR = (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
@@ -182,10 +208,14 @@ _BAXTER_MIRROR = (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
 def _baxter_arm(side: str) -> ArmSpec:
     sign = (1.0,) * 7 if side == "left" else _BAXTER_MIRROR
     return ArmSpec(
-        name=side, joint_names=tuple(f"{side}_{s}" for s in _BAXTER_SUFFIXES),
+        name=side, joint_names=tuple(f"{side}_{s}" for s in BAXTER_JOINT_SUFFIXES),
         tool_frame=f"{side}_gripper",
         q_neutral_rad=tuple(q * s for q, s in zip(_BAXTER_NEUTRAL_LEFT, sign, strict=True)),
         gripper_source="end-effector-state", camera_frame=f"{side}_hand_camera_link")
+
+
+#: Baxter's arms, left then right (what files of schema version 1 hold)
+BAXTER_ARMS = (_baxter_arm("left"), _baxter_arm("right"))
 
 
 def _preset_table() -> dict[str, tuple[str, str, str, tuple[ArmSpec, ...]]]:
@@ -193,7 +223,7 @@ def _preset_table() -> dict[str, tuple[str, str, str, tuple[ArmSpec, ...]]]:
     pi = math.pi
     return {
         "baxter": ("baxter_description/urdf/baxter.urdf", "base", "baxter_description",
-                   (_baxter_arm("left"), _baxter_arm("right"))),
+                   BAXTER_ARMS),
         # Kinova JACO2 6-DOF (j2s6s200): joints 1, 4 and 6 are continuous. Neutral: the
         # kinova-ros "home" posture. Fingers: kinova-ros publishes their angle in /joint_states,
         # 0 rad open … about 1.3 rad closed (these joints are fixed in this URDF).
@@ -253,6 +283,12 @@ def preset_robot(name: str) -> RobotSpec:
     urdf, base, description, arms = table[name]
     return RobotSpec(name=name, urdf_path=example_robot_data_path(urdf), base_frame=base,
                      arms=arms, description=description)
+
+
+@functools.lru_cache(maxsize=1)
+def baxter_robot() -> RobotSpec:
+    """The default robot (Baxter, its URDF from example-robot-data), built once."""
+    return preset_robot(DEFAULT_ROBOT)
 
 
 def custom_robot(urdf: Path, base_frame: str, tool_frame: str, arm_joints: Sequence[str],

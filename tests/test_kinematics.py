@@ -263,7 +263,7 @@ def test_urdf_without_the_arm_is_refused(tmp_path):
     path = tmp_path / "stub.urdf"
     path.write_text(MINIMAL_URDF)
     with pytest.raises(InputError, match=r"stub\.urdf.*no left arm.*left_s0"):
-        ArmKinematics("left", path)
+        ArmKinematics("left", urdf=path)
     with pytest.raises(InputError, match="no middle arm"):
         ArmKinematics("middle")
 
@@ -272,10 +272,10 @@ def test_unreadable_urdfs_are_refused(tmp_path, capfd):
     broken = tmp_path / "broken.urdf"
     broken.write_text("<robot name='x'><link name=")
     with pytest.raises(InputError, match=r"broken\.urdf: not a valid URDF"):
-        ArmKinematics("left", broken)
+        ArmKinematics("left", urdf=broken)
     assert capfd.readouterr().err == ""          # the parser's own chatter is not shown
     with pytest.raises(InputError, match=r"missing\.urdf: cannot read URDF"):
-        ArmKinematics("left", tmp_path / "missing.urdf")
+        ArmKinematics("left", urdf=tmp_path / "missing.urdf")
     with pytest.raises(InputError, match="frame.*no_such_tool.*missing"):
         ArmKinematics("left", tool_frame="no_such_tool")
     with pytest.raises(InputError, match="frame left_hand_camera missing"):

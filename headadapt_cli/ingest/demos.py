@@ -259,7 +259,7 @@ def _poses_at(series: Series, t_ns: NDArray[np.int64]) -> NDArray:
 def _fk(arm: str, q_arm: NDArray, urdf: str | None) -> NDArray:
     from headadapt_cli.kinematics import ArmKinematics
 
-    return ArmKinematics(arm, urdf).fk_batch(q_arm)
+    return ArmKinematics(arm, urdf=urdf).fk_batch(q_arm)
 
 def _tool_positions(arm: ArmStreams, side: str, options: IngestOptions) -> NDArray:
     """(N, 3) the tool positions of ``side``: its endpoint_state, else FK of its joints."""

@@ -225,7 +225,7 @@ def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missin
     urdf = summary.inputs.urdf or DEFAULT_URDF_NAME
     path = None if urdf == DEFAULT_URDF_NAME else _resolve(urdf, run_dir)
     try:
-        kin = ArmKinematics(arm, path)
+        kin = ArmKinematics(arm, urdf=path)
     except HeadadaptError as err:
         missing.append(f"joint limits and wrist camera not shown: {err}")
         return None, None
