@@ -45,7 +45,7 @@ from headadapt_cli.errors import UsageError
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex
 from headadapt_cli.metrics import RunSamples
-from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
+from headadapt_cli.model import HeadTrack, neutral_arm_rad
 from headadapt_cli.plan import (
     FLAG_DENSIFIED,
     FLAG_HEAD_STALE,
@@ -63,7 +63,7 @@ from headadapt_cli.ranges import (
     check_fields,
 )
 from headadapt_cli.tasks import TaskParams
-from headadapt_cli.timing import TimedTrajectory, accel_limits, time_parameterize
+from headadapt_cli.timing import TimedTrajectory, time_parameterize
 from headadapt_cli.waypoint import Lookahead, waypoint_at
 
 log = logging.getLogger(__name__)
@@ -153,7 +153,7 @@ def step_context(index: DemoIndex, settings: AdaptSettings, kin) -> StepContext:
     """The shared values of one plan's control steps (``kin`` an ArmKinematics)."""
     params = settings.params
     dt = 1.0 / settings.control_rate_hz
-    a_lim = accel_limits(kin.velocity_limit_rad_s, params.accel_limit_rad_s2)
+    a_lim = kin.accel_limit_rad_s2(params.accel_limit_rad_s2)
     limits = StepLimits(dt, kin.velocity_limit_rad_s * params.speed_fraction, a_lim, a_lim * dt,
                         kin.lower_rad, kin.upper_rad)
     ik_options = {"pos_tol_m": settings.pos_tol_m, "rot_tol_rad": settings.rot_tol_rad,
@@ -183,7 +183,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     rows = PlanRows()
     rows.add(0.0, 0.0, ik.q_rad, first, heads[0], ik, int(stale[0]), 0)
     state = StepState(phase=0.0, T_base_head=heads[0], current=int(first.ids[0]),
-                      prev_target=first.T_base_ee_target, q_rad=ik.q_rad, v_rad_s=np.zeros(7))
+                      prev_target=first.T_base_ee_target, q_rad=ik.q_rad,
+                      v_rad_s=np.zeros(kin.n_joints))
     ahead = Lookahead(index, heads, ctx.params, ctx.phase_step, last_step)
     far, completed = FarWatch(), False
     for step in range(1, last_step + 1):
@@ -258,8 +259,8 @@ class AdaptResult:
 
     plan: Plan
     timed: TimedTrajectory   # the active arm's joints at the output rate
-    q_all_rad: np.ndarray    # (M, 14) both arms at the output samples
-    gripper_pct: np.ndarray  # (M, 2)
+    q_all_rad: np.ndarray    # (M, J) every arm at the output samples (robot.all_joint_names)
+    gripper_pct: np.ndarray  # (M, A) one per arm
     T_base_ee_achieved: np.ndarray  # (M, 7) FK of the output joints
     arm: str
     settings: AdaptSettings
@@ -291,19 +292,22 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress, track.source)
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
-                              accel_limits(kin.velocity_limit_rad_s,
-                                           settings.params.accel_limit_rad_s2),
+                              kin.accel_limit_rad_s2(settings.params.accel_limit_rad_s2),
                               settings.output_rate_hz)
-    # the idle arm holds the posture its demonstration recorded at the start
+    # the robot's other arms (Baxter's idle arm) hold the posture their demonstration recorded
+    # at the start
+    robot = index.robot
     first = int(plan.selected[0, 0])
-    idle = "right" if index.arm == "left" else "left"
-    q_idle = index.q_rad[first, 0, arm_slice(idle)]
-    if not np.isfinite(q_idle).all():
-        q_idle = neutral_arm_rad(idle)   # an idle arm the demonstration did not record
     M = len(timed.t_s)
-    q_all = np.empty((M, 14))
-    q_all[:, arm_slice(index.arm)] = timed.q_rad
-    q_all[:, arm_slice(idle)] = q_idle
+    q_all = np.empty((M, len(robot.all_joint_names)))
+    for other in robot.arm_names:
+        if other == index.arm:
+            continue
+        q_idle = index.q_rad[first, 0, robot.arm_slice(other)]
+        if not np.isfinite(q_idle).all():
+            q_idle = neutral_arm_rad(other, robot)   # an idle arm the demonstration did not record
+        q_all[:, robot.arm_slice(other)] = q_idle
+    q_all[:, robot.arm_slice(index.arm)] = timed.q_rad
     grip = plan.gripper_pct[timed.knot]
     grip = np.where(np.isfinite(grip), grip, 100.0)
     achieved = kin.fk_batch(timed.q_rad)

@@ -3,15 +3,18 @@
 Demonstrations of different lengths are aligned by phase ``s = (t − t0) / duration`` in [0, 1]
 and resampled on one phase grid of ``P`` points (P = the longest demonstration's sample count).
 
-Index file, schema ``headadapt.index/1``: a NumPy ``.npz`` with the arrays of :class:`DemoIndex`
-and a ``meta`` JSON string (schema, names, arm, tasks, sources, parameters and a SHA-256 of the
-arrays and of the rest of ``meta``, so a damaged file is refused rather than half-read). Reading
-also checks every value: shapes against the names, finite poses within the workspace, β and k in
-their ranges, so a file edited with its checksum recomputed is refused too.
+Index file, schema ``headadapt.index/2``: a NumPy ``.npz`` with the arrays of :class:`DemoIndex`
+and a ``meta`` JSON string (schema, names, arm, tasks, sources, parameters, the ``robot`` — name,
+URDF file name, SHA-256 of its text, arms and joints — and a SHA-256 of the arrays and of the rest
+of ``meta``, so a damaged file is refused rather than half-read). An index is used only with the
+robot and URDF it was built with; one of schema ``headadapt.index/1`` (no robot) is Baxter's.
+Reading also checks every value: shapes against the names, finite poses within the workspace,
+β and k in their ranges, so a file edited with its checksum recomputed is refused too.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Sequence
@@ -24,10 +27,13 @@ import numpy as np
 from headadapt_cli.atomic import OutputKind, npz_meta, schema_prefix
 from headadapt_cli.errors import InputError, SchemaError, UsageError
 from headadapt_cli.geometry import head_distance, pose_interp, resample_poses
-from headadapt_cli.model import ARMS, Demonstration, arm_slice
+from headadapt_cli.model import Demonstration
 from headadapt_cli.ranges import WORKSPACE_M, fmt_value
+from headadapt_cli.robot import RobotChoice, RobotSpec, baxter_robot, robot_of_record, v1_robot
 
-INDEX_SCHEMA = "headadapt.index/1"
+INDEX_SCHEMA = "headadapt.index/2"
+#: the first version: Baxter's, no robot entry (still read)
+INDEX_SCHEMA_V1 = "headadapt.index/1"
 _ARRAYS = ("phase", "duration_s", "T_base_head", "T_base_ee", "q_rad", "gripper_pct")
 _META_KEYS = ("schema", "names", "tasks", "sources", "arm", "beta_m_per_rad", "knn_k")
 #: quaternions of an index are unit to within this (they are normalised when it is built)
@@ -36,10 +42,12 @@ UNIT_QUAT_TOL = 1e-3
 
 @dataclass(frozen=True)
 class DemoIndex:
-    """N demonstrations on a phase grid of P points (frames: ``base``; units m, rad, s, %).
+    """N demonstrations by arm ``arm`` of ``robot`` on a phase grid of P points (frames: the
+    robot's base; units m, rad, s, %).
 
-    ``T_base_head``, ``T_base_ee`` (N, P, 7); ``q_rad`` (N, P, 14) both arms; ``gripper_pct``
-    (N, P, 2); ``duration_s`` (N,); ``phase`` (P,) from 0 to 1.
+    ``T_base_head``, ``T_base_ee`` (N, P, 7); ``q_rad`` (N, P, J) every arm's joints in
+    ``robot.all_joint_names`` order (Baxter: 14); ``gripper_pct`` (N, P, A) one per arm;
+    ``duration_s`` (N,); ``phase`` (P,) from 0 to 1.
     """
 
     names: tuple[str, ...]
@@ -54,6 +62,7 @@ class DemoIndex:
     gripper_pct: np.ndarray
     beta_m_per_rad: float
     knn_k: int
+    robot: RobotSpec = dataclasses.field(default_factory=baxter_robot)
 
     @property
     def n_demos(self) -> int:
@@ -61,8 +70,8 @@ class DemoIndex:
 
     @property
     def q_arm_rad(self) -> np.ndarray:
-        """(N, P, 7) joints of the demonstrating arm."""
-        return self.q_rad[..., arm_slice(self.arm)]
+        """(N, P, n) joints of the demonstrating arm."""
+        return self.q_rad[..., self.robot.arm_slice(self.arm)]
 
     def _bracket(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.clip(np.asarray(s, dtype=float), 0.0, 1.0) * (len(self.phase) - 1)
@@ -77,7 +86,7 @@ class DemoIndex:
     def at_phase(self, s: np.ndarray, ids: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Demonstrations ``ids`` (M, k) at phases ``s`` (M,): heads and ee (M, k, 7), q
-        (M, k, 14), gripper (M, k, 2). Poses are lerped/slerped between grid points."""
+        (M, k, J), gripper (M, k, A). Poses are lerped/slerped between grid points."""
         i, u = self._bracket(s)
         i0, i1, uu = i[:, None], i[:, None] + 1, u[:, None]
         head = pose_interp(self.T_base_head[ids, i0], self.T_base_head[ids, i1], uu)
@@ -107,6 +116,11 @@ def build_index(demos: Sequence[Demonstration], beta_m_per_rad: float = 0.1,
                              f"{seen[d.name].source} and {d.source}): ids must be unique; "
                              "rename one or index the sets separately")
         seen[d.name] = d
+    robot = demos[0].robot
+    other = next((d for d in demos if d.robot.record() != robot.record()), None)
+    if other is not None:
+        raise InputError(f"demonstrations of two robots ({robot.name}, {other.robot.name} in "
+                         f"{other.source}): index each robot's demonstrations separately")
     arms = sorted({d.arm for d in demos})
     if len(arms) > 1:
         raise UsageError(f"demonstrations use both arms ({', '.join(arms)}); index each arm's "
@@ -136,7 +150,7 @@ def build_index(demos: Sequence[Demonstration], beta_m_per_rad: float = 0.1,
         sources=tuple(d.source for d in demos), arm=arms[0], phase=phase,
         duration_s=np.array([d.duration_s for d in demos]), T_base_head=np.stack(heads),
         T_base_ee=np.stack(ees), q_rad=np.stack(qs), gripper_pct=np.stack(gs),
-        beta_m_per_rad=float(beta_m_per_rad), knn_k=int(knn_k))
+        beta_m_per_rad=float(beta_m_per_rad), knn_k=int(knn_k), robot=robot)
 
 
 def _digest(arrays: dict[str, np.ndarray], meta: dict) -> str:
@@ -164,22 +178,25 @@ INDEX = OutputKind("an index", recognise=_is_index)
 
 
 def write_index(path: str | Path, index: DemoIndex) -> None:
-    """Write ``index`` atomically (schema ``headadapt.index/1``)."""
+    """Write ``index`` atomically (schema ``headadapt.index/2``)."""
     from headadapt_cli.atomic import atomic_file
 
     arrays = {name: np.asarray(getattr(index, name)) for name in _ARRAYS}
     meta = {"schema": INDEX_SCHEMA, "names": list(index.names), "tasks": list(index.tasks),
             "sources": list(index.sources), "arm": index.arm,
-            "beta_m_per_rad": float(index.beta_m_per_rad), "knn_k": int(index.knn_k)}
+            "beta_m_per_rad": float(index.beta_m_per_rad), "knn_k": int(index.knn_k),
+            "robot": index.robot.record()}
     meta["sha256"] = _digest(arrays, json.loads(json.dumps(meta)))
     with atomic_file(path, kind=INDEX) as tmp, open(tmp, "wb") as f:
         # numpy's stub matches **arrays against allow_pickle: bool as well
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
 
 
-def read_index(path: str | Path) -> DemoIndex:
+def read_index(path: str | Path, robot: RobotSpec | RobotChoice | None = None) -> DemoIndex:
     """Read an index; refuse another schema version, a damaged file, or values out of range
-    (:func:`check_index_values`), each as a one-line SchemaError naming the file."""
+    (:func:`check_index_values`), each as a one-line SchemaError naming the file. ``robot``: the
+    robot the command line names (``None``: the one the index records, a preset); an index built
+    for another robot or URDF is refused (:func:`~headadapt_cli.robot.robot_of_record`)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such index file", path=path)
@@ -189,7 +206,7 @@ def read_index(path: str | Path) -> DemoIndex:
             if not isinstance(meta, dict):
                 raise SchemaError("index meta is not a JSON object; rebuild it with "
                                   "`headadapt index`", path=path)
-            if meta.get("schema") != INDEX_SCHEMA:
+            if meta.get("schema") not in (INDEX_SCHEMA, INDEX_SCHEMA_V1):
                 raise SchemaError(f"index schema is {meta.get('schema')!r}, expected "
                                   f"{INDEX_SCHEMA!r}; rebuild it with `headadapt index`",
                                   path=path)
@@ -202,16 +219,27 @@ def read_index(path: str | Path) -> DemoIndex:
     if meta.get("sha256") != _digest(arrays, meta):
         raise SchemaError("checksum mismatch (damaged or edited file, or written by an older "
                           "headadapt): rebuild with `headadapt index`", path=path)
-    check_index_values(meta, arrays, path)
+    if meta["schema"] == INDEX_SCHEMA_V1:
+        spec = v1_robot(robot, path)
+    else:
+        record = meta.get("robot")
+        if not isinstance(record, dict):
+            raise SchemaError("index meta lacks its robot entry; rebuild it with "
+                              "`headadapt index`", path=path)
+        spec = robot_of_record(record, robot, path)
+    check_index_values(meta, arrays, path, spec)
     return DemoIndex(names=tuple(meta["names"]), tasks=tuple(meta["tasks"]),
                      sources=tuple(meta["sources"]), arm=meta["arm"],
                      beta_m_per_rad=float(meta["beta_m_per_rad"]), knn_k=int(meta["knn_k"]),
-                     **{k: np.asarray(v, dtype=float) for k, v in arrays.items()})
+                     robot=spec, **{k: np.asarray(v, dtype=float) for k, v in arrays.items()})
 
 
-def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Path) -> None:
-    """Refuse an index whose meta or arrays do not fit together or hold values out of range:
-    one SchemaError naming the file, the entry, the value and what was expected."""
+def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Path,
+                       robot: RobotSpec | None = None) -> None:
+    """Refuse an index whose meta or arrays do not fit together (and with ``robot``, default
+    Baxter) or hold values out of range: one SchemaError naming the file, the entry, the value
+    and what was expected."""
+    robot = baxter_robot() if robot is None else robot
     from headadapt_cli.tasks import PARAM_RANGES
 
     def bad(message: str) -> SchemaError:
@@ -232,8 +260,8 @@ def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Pa
     for key in ("tasks", "sources"):
         if len(meta[key]) != N:
             raise bad(f"meta {key} has {len(meta[key])} entries for {N} demonstration names")
-    if meta["arm"] not in ARMS:
-        raise bad(f"meta arm = {meta['arm']!r}: must be one of {', '.join(ARMS)}")
+    if meta["arm"] not in robot.arm_names:
+        raise bad(f"meta arm = {meta['arm']!r}: must be one of {', '.join(robot.arm_names)}")
     for key, field in (("beta_m_per_rad", "beta_m_per_rad"), ("knn_k", "knn_k")):
         problem = PARAM_RANGES[field][1].problem(meta[key])
         if problem is None and key == "knn_k" and meta[key] > N:
@@ -243,7 +271,8 @@ def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Pa
             raise bad(f"index {short} = {fmt_value(meta[key])}: {problem}")
     P = int(np.shape(arrays["phase"])[0]) if np.ndim(arrays["phase"]) == 1 else -1
     shapes = {"phase": (P,), "duration_s": (N,), "T_base_head": (N, P, 7),
-              "T_base_ee": (N, P, 7), "q_rad": (N, P, 14), "gripper_pct": (N, P, 2)}
+              "T_base_ee": (N, P, 7), "q_rad": (N, P, len(robot.all_joint_names)),
+              "gripper_pct": (N, P, len(robot.arms))}
     for name, shape in shapes.items():
         a = arrays[name]
         if not np.issubdtype(a.dtype, np.floating) or a.shape != shape or P < 2:
@@ -258,7 +287,7 @@ def check_index_values(meta: dict, arrays: dict[str, np.ndarray], path: str | Pa
     if not (np.isfinite(dur) & (dur > 0)).all():
         i = int(np.flatnonzero(~(np.isfinite(dur) & (dur > 0)))[0])
         raise bad(f"duration_s[{i}] = {dur[i]:g}: must be finite and positive")
-    active = arm_slice(meta["arm"])
+    active = robot.arm_slice(meta["arm"])
     checks: tuple[tuple[str, _Columns], ...] = (
         ("T_base_head", np.s_[...]), ("T_base_ee", np.s_[...]), ("q_rad", np.s_[..., active]))
     for name, cols in checks:

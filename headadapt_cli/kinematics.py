@@ -340,6 +340,8 @@ class ArmKinematics:
                                      if spec.velocity_limit_rad_s is not None
                                      else am.velocity_limit_rad_s.copy())
         self.continuous = am.continuous.copy()
+        #: the wrist camera's frame (z the optical axis): the robot description's, else the tool
+        self.hand_camera_frame = spec.camera_frame or am.tool_frame
         for a in (self.lower_rad, self.upper_rad, self.velocity_limit_rad_s, self.continuous):
             a.flags.writeable = False
 
@@ -351,6 +353,15 @@ class ArmKinematics:
     @property
     def base_frame(self) -> str:
         return self.robot.base_frame
+
+    def accel_limit_rad_s2(self, accel_rad_s2: float) -> Array:
+        """Per-joint acceleration limits (n,) [rad/s²]: the robot description's, else
+        :func:`headadapt_cli.timing.accel_limits` of ``accel_rad_s2`` and the velocity limits."""
+        from headadapt_cli.timing import accel_limits
+
+        if self.spec.acceleration_limit_rad_s2 is not None:
+            return np.array(self.spec.acceleration_limit_rad_s2)
+        return accel_limits(self.velocity_limit_rad_s, accel_rad_s2)
 
     def q_neutral_rad(self) -> Array:
         """The arm's neutral posture (n,) [rad]: the robot description's, else mid-range."""

@@ -82,11 +82,9 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     metrics when given; otherwise they use the head pose the run used.
     """
     from headadapt_cli.geometry import resample_poses
-    from headadapt_cli.kinematics import camera_frame
     from headadapt_cli.plan import FLAG_LAGGING, FLAG_NAMES, FLAG_PHASE_HOLD, FLAG_UNREACHABLE
     from headadapt_cli.taskmetrics import task_metrics, task_samples
     from headadapt_cli.tasks import TASKS
-    from headadapt_cli.timing import accel_limits
 
     p = settings.params
     knot = timed.knot
@@ -119,8 +117,8 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
         "task_time_s": _f(np.sum(dt_out[in_task])),
         "min_ee_head_distance_m": _f(dist_head.min()),
         "max_joint_speed_fraction": _f(speed_frac.max()),
-        "max_joint_accel_fraction": _f(np.max(np.abs(acc) / accel_limits(
-            kin.velocity_limit_rad_s, p.accel_limit_rad_s2))) if len(acc) else 0.0,
+        "max_joint_accel_fraction": _f(np.max(np.abs(acc) / kin.accel_limit_rad_s2(
+            p.accel_limit_rad_s2))) if len(acc) else 0.0,
         "ik_failures": int(bad.size),
         "selection_switches": switches,
         "duration_demo_s": _f(np.mean(index.duration_s)),
@@ -137,9 +135,12 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
         T_head_task = T_base_head
     spec = TASKS.get(p.name)
     metric = spec.metric if spec is not None else None
-    T_base_cam = (kin.fk_batch(timed.q_rad, frame=camera_frame(kin.arm))
+    T_base_cam = (kin.fk_batch(timed.q_rad, frame=kin.hand_camera_frame)
                   if metric is not None and metric.needs_hand_camera else None)
     hold = samples.in_hold
+    ik_extra = (_orientation_not_held(samples.T_base_ee_target, T_base_ee_achieved,
+                                      settings.rot_tol_rad)
+                if getattr(kin, "underactuated", False) else {})
     samples = task_samples(metric, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))
@@ -155,10 +156,25 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
                "times_s": [round(float(t), 3) for t in plan.t_s[bad][:50]],
                "max_pos_err_mm": _f(plan.ik_pos_err_m.max() * 1e3),
                "max_rot_err_deg": _f(np.degrees(plan.ik_rot_err_rad.max())),
-               "residuals_mm": [round(float(e) * 1e3, 3) for e in plan.ik_pos_err_m[bad][:50]]},
+               "residuals_mm": [round(float(e) * 1e3, 3) for e in plan.ik_pos_err_m[bad][:50]],
+               **ik_extra},
         "joint_speed_max_fraction": {
             name: _f(f) for name, f in zip(kin.joint_names, speed_frac.max(axis=0))},
         "waypoints": {"count": int(len(plan.t_s)), "inserted": int(plan.inserted.sum()),
                       **flag_counts},
         "timing": {"stretch_s": _f(timed.stretch_s), "samples": int(len(timed.t_s))},
     }
+
+
+def _orientation_not_held(T_target: np.ndarray, T_achieved: np.ndarray,
+                          rot_tol_rad: float) -> dict:
+    """For an arm of fewer than 6 joints (position held, orientation fitted): the largest
+    rotation residual about each tool axis [deg] and the axes where it exceeds ``rot_tol_rad``."""
+    from scipy.spatial.transform import Rotation
+
+    r = (Rotation.from_quat(T_achieved[:, 3:]).inv()
+         * Rotation.from_quat(T_target[:, 3:])).as_rotvec()          # tool axes
+    worst = np.abs(r).max(axis=0) if len(r) else np.zeros(3)
+    axes = [a for a, w in zip("xyz", worst) if w > rot_tol_rad]
+    return {"orientation_held": not axes, "axes_not_held": axes,
+            "max_rot_err_deg_about": {a: _f(np.degrees(w)) for a, w in zip("xyz", worst)}}

@@ -3,12 +3,16 @@
 Units: metres, radians, seconds, gripper position in % (0 closed … 100 open).
 Poses are ``(…, 7)`` arrays ``x, y, z, qx, qy, qz, qw`` named ``T_<frame>_<frame>``.
 
-Demonstration-set file, schema ``headadapt.demoset/1``: one row per sample, columns
-``demo`` (str id), ``task``, ``source`` (log path), ``arm`` (``left``/``right``), ``t_s``
-(seconds from the demonstration's start), ``head_{x,y,z,qx,qy,qz,qw}`` (``T_base_head``),
-``ee_{x,y,z,qx,qy,qz,qw}`` (``T_base_ee``, ``ee`` = ``<arm>_gripper``), the 14 arm joints
-``left_s0 … right_w2`` [rad] (NaN where not recorded) and ``left_gripper``, ``right_gripper`` [%].
-The schema string is stored in the Parquet key-value metadata under ``headadapt.schema``.
+Demonstration-set file, schema ``headadapt.demoset/2``: one row per sample, columns
+``demo`` (str id), ``task``, ``source`` (log path), ``arm`` (Baxter's ``left``/``right``, a
+single-arm robot's ``arm``), ``t_s`` (seconds from the demonstration's start),
+``head_{x,y,z,qx,qy,qz,qw}`` (``T_base_head``), ``ee_{x,y,z,qx,qy,qz,qw}`` (``T_base_ee``, ``ee``
+the arm's tool frame, Baxter's ``<arm>_gripper``), the robot's arm joints by name [rad] (Baxter:
+``left_s0 … right_w2``; NaN where not recorded) and one gripper column per arm [%] (Baxter's
+``left_gripper``, ``right_gripper``; ``gripper``). The schema string is stored in the Parquet
+key-value metadata under ``headadapt.schema``, the robot (name, URDF file name, SHA-256 of its
+text, arms and joints) under ``headadapt.robot``. Files of schema ``headadapt.demoset/1`` (no
+robot entry) are Baxter's.
 """
 
 from __future__ import annotations
@@ -24,10 +28,22 @@ from numpy.typing import NDArray
 from headadapt_cli.atomic import OutputKind, schema_prefix
 from headadapt_cli.errors import InputError, SchemaError
 from headadapt_cli.ranges import WORKSPACE_M
-from headadapt_cli.robot import BAXTER_ARMS, BAXTER_JOINT_SUFFIXES, RobotSpec, baxter_robot
+from headadapt_cli.robot import (
+    BAXTER_ARMS,
+    BAXTER_JOINT_SUFFIXES,
+    RobotChoice,
+    RobotSpec,
+    baxter_robot,
+    robot_of_record,
+    v1_robot,
+)
 
-DEMOSET_SCHEMA = "headadapt.demoset/1"
+DEMOSET_SCHEMA = "headadapt.demoset/2"
+#: the first version: Baxter's 14 joints, no robot entry (still read, as Baxter)
+DEMOSET_SCHEMA_V1 = "headadapt.demoset/1"
 SCHEMA_KEY = b"headadapt.schema"
+#: Parquet key-value metadata of the robot (:meth:`RobotSpec.record`, JSON)
+ROBOT_KEY = b"headadapt.robot"
 
 # Baxter's names, from its robot description (files of schema version 1 are Baxter's)
 ARMS = tuple(a.name for a in BAXTER_ARMS)
@@ -143,7 +159,7 @@ class HeadTrack:
 
 
 def demos_to_frame(demos: Sequence[Demonstration]):
-    """The demonstration-set table (pandas DataFrame) of ``demos``."""
+    """The demonstration-set table (pandas DataFrame) of ``demos`` (all of one robot)."""
     import pandas as pd
 
     parts = []
@@ -152,8 +168,8 @@ def demos_to_frame(demos: Sequence[Demonstration]):
             "demo": d.name, "task": d.task, "source": d.source, "arm": d.arm, "t_s": d.t_s}
         cols.update(dict(zip(HEAD_COLUMNS, d.T_base_head.T)))
         cols.update(dict(zip(EE_COLUMNS, d.T_base_ee.T)))
-        cols.update(dict(zip(ALL_ARM_JOINTS, d.q_rad.T)))
-        cols.update(dict(zip(GRIPPER_COLUMNS, d.gripper_pct.T)))
+        cols.update(dict(zip(d.robot.all_joint_names, d.q_rad.T)))
+        cols.update(dict(zip(d.robot.gripper_columns, d.gripper_pct.T)))
         parts.append(pd.DataFrame(cols))
     return pd.concat(parts, ignore_index=True)
 
@@ -189,17 +205,27 @@ def write_demoset(path: str | Path, demos: Sequence[Demonstration],
     names = [d.name for d in demos]
     if len(set(names)) != len(names):
         raise InputError(f"demonstration names are not unique: {names}", path=path)
+    robot = demos[0].robot
+    other = next((d for d in demos if d.robot.record() != robot.record()), None)
+    if other is not None:
+        raise InputError(f"demonstrations of two robots ({robot.name} and {other.robot.name}, "
+                         f"{other.name!r}): write one set per robot", path=path)
     table = pa.Table.from_pandas(demos_to_frame(demos), preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[SCHEMA_KEY] = DEMOSET_SCHEMA.encode()
+    meta[ROBOT_KEY] = json.dumps(robot.record()).encode()
     meta[b"headadapt.settings"] = json.dumps(settings or {}).encode()
     table = table.replace_schema_metadata(meta)
     with atomic_file(path, kind=DEMOSET) as tmp:
         pq.write_table(table, tmp)
 
 
-def read_demoset(path: str | Path) -> list[Demonstration]:
-    """Read a demonstration set; refuse another schema version or a damaged file."""
+def read_demoset(path: str | Path, robot: RobotSpec | RobotChoice | None = None
+                 ) -> list[Demonstration]:
+    """Read a demonstration set; refuse another schema version or a damaged file. ``robot``:
+    the robot the command line names (``None``: the one the file records, a preset); a file
+    recorded with another robot or URDF is refused (:func:`robot_of_record`). Files of schema
+    version 1 are Baxter's."""
     import pyarrow.parquet as pq
 
     path = Path(path)
@@ -209,13 +235,26 @@ def read_demoset(path: str | Path) -> list[Demonstration]:
         table = pq.read_table(path)
     except Exception as err:  # pyarrow raises several types for damaged files
         raise SchemaError(f"not a readable Parquet demonstration set ({err})", path=path) from err
-    schema = (table.schema.metadata or {}).get(SCHEMA_KEY, b"").decode()
-    if schema != DEMOSET_SCHEMA:
+    meta = table.schema.metadata or {}
+    schema = meta.get(SCHEMA_KEY, b"").decode()
+    if schema == DEMOSET_SCHEMA_V1:
+        spec = v1_robot(robot, path)
+    elif schema == DEMOSET_SCHEMA:
+        try:
+            record = json.loads(meta.get(ROBOT_KEY, b"").decode())
+            if not isinstance(record, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, UnicodeDecodeError) as err:
+            raise SchemaError(f"metadata {ROBOT_KEY.decode()} is not a robot entry ({err})",
+                              path=path) from err
+        spec = robot_of_record(record, robot, path)
+    else:
         raise SchemaError(f"schema is {schema or 'missing'!r}, expected {DEMOSET_SCHEMA!r}",
                           path=path)
     df = table.to_pandas()
+    joints, grippers = spec.all_joint_names, spec.gripper_columns
     required = ("demo", "task", "source", "arm", "t_s", *HEAD_COLUMNS, *EE_COLUMNS,
-                *ALL_ARM_JOINTS, *GRIPPER_COLUMNS)
+                *joints, *grippers)
     missing = [c for c in required if c not in df.columns]
     if missing:
         raise SchemaError(f"columns missing: {', '.join(missing)}", path=path)
@@ -224,7 +263,7 @@ def read_demoset(path: str | Path) -> list[Demonstration]:
     df = df.reset_index(drop=True)
     demos = []
     for name, g in df.groupby("demo", sort=False):
-        _check_demo_rows(str(name), g, path)
+        _check_demo_rows(str(name), g, path, spec)
         t = g["t_s"].to_numpy(float)
         if len(t) < 2 or np.any(np.diff(t) <= 0):
             raise SchemaError(f"demonstration {name!r}: time is not increasing", path=path)
@@ -234,14 +273,14 @@ def read_demoset(path: str | Path) -> list[Demonstration]:
                 arm=str(g["arm"].iloc[0]), t_s=t,
                 T_base_head=g[list(HEAD_COLUMNS)].to_numpy(float),
                 T_base_ee=g[list(EE_COLUMNS)].to_numpy(float),
-                q_rad=g[list(ALL_ARM_JOINTS)].to_numpy(float),
-                gripper_pct=g[list(GRIPPER_COLUMNS)].to_numpy(float)))
+                q_rad=g[list(joints)].to_numpy(float),
+                gripper_pct=g[list(grippers)].to_numpy(float), robot=spec))
         except ValueError as err:
             raise SchemaError(f"demonstration {name!r}: {err}", path=path) from err
     return demos
 
 
-def _check_demo_rows(name: str, g, path: Path) -> None:
+def _check_demo_rows(name: str, g, path: Path, robot: RobotSpec) -> None:
     """Refuse what would make one demonstration of the rows ``g`` wrong, naming the Parquet
     file, the row (1-based, in the file) and the column: rows of one id that are not one run
     (two demonstrations sharing an id), rows that disagree on task, source or arm, times that
@@ -260,7 +299,8 @@ def _check_demo_rows(name: str, g, path: Path) -> None:
                               f"({', '.join(map(repr, values[:3]))}): demonstration ids must be "
                               "unique", path=path)
     arm = str(g["arm"].iloc[0])
-    columns = ["t_s", *HEAD_COLUMNS, *EE_COLUMNS, *ARM_JOINTS.get(arm, ())]
+    arm_joints = (robot.arm(arm).joint_names if arm in robot.arm_names else ())
+    columns = ["t_s", *HEAD_COLUMNS, *EE_COLUMNS, *arm_joints]
     values = g[columns].to_numpy(float)
     wrong = ~np.isfinite(values)
     if wrong.any():

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from headadapt_cli.atomic import ADAPT_RUN, atomic_dir
-from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, POSE_FIELDS
+from headadapt_cli.model import ARM_JOINTS, POSE_FIELDS
+from headadapt_cli.robot import RobotSpec, baxter_robot
 from headadapt_cli.summary import RunSummary
 
 log = logging.getLogger(__name__)
@@ -23,16 +24,19 @@ SDK_CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["rig
                    "right_gripper")
 
 
-def sdk_joint_table(t_s: np.ndarray, q_all_rad: np.ndarray, gripper_pct: np.ndarray):
-    """The Baxter SDK joint CSV as a DataFrame: time [s], angles [rad], grippers [0–100]."""
+def sdk_joint_table(t_s: np.ndarray, q_all_rad: np.ndarray, gripper_pct: np.ndarray,
+                    robot: RobotSpec | None = None):
+    """The joint CSV as a DataFrame: time [s], angles [rad], grippers [0–100] in
+    :attr:`RobotSpec.joint_csv_columns` (default Baxter: the SDK's layout, ``SDK_CSV_COLUMNS``;
+    a single-arm robot: ``time,<joint names>,gripper``)."""
     import pandas as pd
 
+    robot = baxter_robot() if robot is None else robot
     cols = {"time": t_s}
-    cols.update(dict(zip(ARM_JOINTS["left"], q_all_rad[:, :7].T)))
-    cols["left_gripper"] = gripper_pct[:, 0]
-    cols.update(dict(zip(ARM_JOINTS["right"], q_all_rad[:, 7:].T)))
-    cols["right_gripper"] = gripper_pct[:, 1]
-    return pd.DataFrame(cols, columns=list(SDK_CSV_COLUMNS))
+    for i, (arm, g) in enumerate(zip(robot.arms, robot.gripper_columns, strict=True)):
+        cols.update(dict(zip(arm.joint_names, q_all_rad[:, robot.arm_slice(arm.name)].T)))
+        cols[g] = gripper_pct[:, i]
+    return pd.DataFrame(cols, columns=list(robot.joint_csv_columns))
 
 
 def trajectory_table(result, index):
@@ -40,16 +44,17 @@ def trajectory_table(result, index):
     import pandas as pd
 
     plan, timed, smp = result.plan, result.timed, result.samples
+    robot = index.robot
     k = timed.knot
     cols: dict[str, object] = {"t_s": timed.t_s, "t_plan_s": plan.t_s[k],
                                "t_track_s": smp.t_track_s}
-    cols.update({f"q_{n}": c for n, c in zip(ALL_ARM_JOINTS, result.q_all_rad.T)})
-    names = ARM_JOINTS[result.arm]
+    cols.update({f"q_{n}": c for n, c in zip(robot.all_joint_names, result.q_all_rad.T)})
+    names = robot.arm(result.arm).joint_names
     cols.update({f"qd_{n}": c for n, c in zip(names, timed.qd_rad_s.T)})
     for prefix, T in (("target", smp.T_base_ee_target), ("ee", result.T_base_ee_achieved),
                       ("head", smp.T_base_head)):
         cols.update({f"{prefix}_{f}": c for f, c in zip(POSE_FIELDS, T.T)})
-    cols["left_gripper"], cols["right_gripper"] = result.gripper_pct.T
+    cols.update(dict(zip(robot.gripper_columns, result.gripper_pct.T)))
     cols["phase"] = plan.phase[k]
     cols["tf"] = plan.tf[k]
     cols["d_m"] = plan.d_m[k]
@@ -120,11 +125,12 @@ def write_run(outdir: str | Path, result, index, kin, summary: RunSummary, force
 
     outdir = Path(outdir)
     with atomic_dir(outdir, force=force, kind=ADAPT_RUN) as tmp:
-        sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct).to_csv(
+        sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct,
+                        index.robot).to_csv(
             tmp / "joints.csv", index=False, float_format="%.6f")
         table = trajectory_table(result, index)
         table.to_parquet(tmp / "trajectory.parquet", index=False)
-        write_trajectory_mcap(tmp / "trajectory.mcap", result, table)
+        write_trajectory_mcap(tmp / "trajectory.mcap", result, table, index.robot)
         if plots:
             summary = summary.replace(plots=tuple(write_plots(tmp, table, kin)))
         write_json(tmp / "summary.json", summary.to_json())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,6 +15,7 @@ from headadapt_cli.summary import RunClock, RunInputs, RunSummary
 
 if TYPE_CHECKING:
     from headadapt_cli.adapt import AdaptOverrides
+    from headadapt_cli.robot import RobotChoice, RobotSpec
 
 
 def _abs(path: str | Path) -> str:
@@ -23,16 +25,22 @@ def _abs(path: str | Path) -> str:
 
 @holds_outputs
 def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per_rad: float,
-                     knn_k: int, force: bool = False) -> dict:
-    """``headadapt index``: read demonstration sets, align by phase, write the index."""
+                     knn_k: int, force: bool = False,
+                     robot: RobotChoice | RobotSpec | None = None) -> dict:
+    """``headadapt index``: read demonstration sets, align by phase, write the index. ``robot``:
+    the command line's (``None``: the one the sets record)."""
     from headadapt_cli.index import INDEX, build_index, write_index
     from headadapt_cli.model import read_demoset
+    from headadapt_cli.robot import RobotChoice
 
+    if isinstance(robot, RobotChoice):
+        robot.check()
     claim_output(out, kind=INDEX, force=force, inputs=demosets)
-    demos = [d for path in demosets for d in read_demoset(path)]
+    demos = [d for path in demosets for d in read_demoset(path, robot)]
     index = build_index(demos, beta_m_per_rad=beta_m_per_rad, knn_k=knn_k)
     write_index(out, index)
     return {"index": str(out), "demonstrations": list(index.names), "arm": index.arm,
+            "robot": index.robot.name,
             "tasks": sorted(set(index.tasks)), "phase_points": len(index.phase),
             "durations_s": [round(float(x), 3) for x in index.duration_s],
             "beta_m_per_rad": index.beta_m_per_rad, "k": index.knn_k}
@@ -41,7 +49,7 @@ def build_index_file(demosets: Sequence[str | Path], out: str | Path, beta_m_per
 @holds_outputs
 def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: str | Path, *,
                  task: str | None = None, overrides: AdaptOverrides | None = None,
-                 urdf: str | None = None,
+                 urdf: str | None = None, robot: RobotChoice | None = None,
                  force: bool = False, allow_unreachable: bool = False, plots: bool = True,
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
@@ -55,19 +63,27 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     The truth is put in the head track's clock (:func:`headadapt_cli.clock.align`: as recorded,
     or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
     ``overrides``: what the user chose; β and k default to the index's, the rest to the task
-    preset and :class:`~headadapt_cli.adapt.AdaptSettings`.
+    preset and :class:`~headadapt_cli.adapt.AdaptSettings`. ``robot``: the command line's robot
+    options (``urdf`` a shorthand for its ``--urdf``); the index's robot by default, and an index
+    built for another robot or URDF is refused.
     """
     from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.index import read_index
     from headadapt_cli.ingest.track import read_head_track_any
     from headadapt_cli.kinematics import ArmKinematics
     from headadapt_cli.outputs import write_run
+    from headadapt_cli.robot import RobotChoice
     from headadapt_cli.tasks import PRESETS, task_params
 
     outdir = Path(outdir)
+    choice = robot if robot is not None else RobotChoice()
+    if urdf is not None:
+        choice = dataclasses.replace(choice, urdf=Path(urdf))
+    choice.check()
     claim_output(outdir, kind=ADAPT_RUN, force=force,
-                 inputs=(index_path, head_track_path, truth_path, urdf))
-    index = read_index(index_path)
+                 inputs=(index_path, head_track_path, truth_path, choice.urdf,
+                         choice.robot_file))
+    index = read_index(index_path, choice)
     if task is None:
         known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]
         task = known[0] if known else "generic"
@@ -86,7 +102,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                                 offset_s=truth_time_offset_s,
                                 offset_option="--truth-time-offset", align_option="--align start")
         truth = raw.in_clock(truth_alignment.shift_ns, track.t_origin_ns)
-    kin = ArmKinematics(index.arm, urdf=urdf)
+    kin = ArmKinematics(index.robot, index.arm)
     result = adapt(index, track, settings, kin, progress, truth)
     summary = RunSummary(
         **{k: v for k, v in result.metrics.items() if k != "schema"},
@@ -95,9 +111,11 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                          truth=None if truth_path is None else _abs(truth_path),
                          head_topic=head_topic, head_source=head_source,
                          truth_topic=truth_topic if truth_path is not None else None,
-                         urdf=_abs(urdf) if urdf else "example-robot-data baxter",
+                         urdf=(_abs(index.robot.urdf_path)
+                               if choice.urdf or choice.robot_file or choice.arm_joints
+                               else f"example-robot-data {index.robot.name}"),
                          demonstrations=tuple(index.names)),
-        arm=index.arm, task=task, settings=settings,
+        arm=index.arm, robot=index.robot.record(), task=task, settings=settings,
         clock=RunClock(head_track_origin_ns=int(track.t_origin_ns),
                        truth_alignment=(None if truth_alignment is None
                                         else truth_alignment.to_dict())))

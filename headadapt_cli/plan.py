@@ -25,7 +25,7 @@ FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
 class Plan:
     """The adapted execution, one waypoint per control step.
 
-    ``t_s`` (K,) [s]; ``phase`` (K,); ``q_arm_rad`` (K, 7); ``T_base_ee_target``,
+    ``t_s`` (K,) [s]; ``phase`` (K,); ``q_arm_rad`` (K, n); ``T_base_ee_target``,
     ``T_base_head`` (head used), ``T_head_ee_demo`` (K, 7); ``tf``, ``d_m`` (K,);
     ``selected`` and ``weights`` (K, k); ``flags`` (K,) bit set of FLAG_*; IK residuals
     ``ik_pos_err_m``, ``ik_rot_err_rad`` (K,), the worst over the step's densified poses, of which

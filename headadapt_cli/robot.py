@@ -80,6 +80,11 @@ class ArmSpec:
     def dof(self) -> int:
         return len(self.joint_names)
 
+    def gripper_position(self, pct: float) -> float:
+        """The gripper joint's position [rad or m] at ``pct`` % open (inverse of
+        :meth:`gripper_pct`)."""
+        return self.gripper_closed + (self.gripper_open - self.gripper_closed) * pct / 100.0
+
     def gripper_pct(self, position: float) -> float:
         """The gripper joint's position mapped to % (0 closed … 100 open), clipped."""
         span = self.gripper_open - self.gripper_closed
@@ -154,6 +159,21 @@ class RobotSpec:
         ``left_gripper``, ``right_gripper``), ``gripper`` for a single-arm robot."""
         return tuple("gripper" if self.single_arm else f"{a.name}_gripper" for a in self.arms)
 
+    @property
+    def joint_csv_columns(self) -> tuple[str, ...]:
+        """The joint CSV header: ``time``, then each arm's joints and gripper column [%] (for
+        Baxter the SDK's ``time,left_s0,…,left_w2,left_gripper,right_s0,…,right_gripper``)."""
+        cols = ["time"]
+        for a, g in zip(self.arms, self.gripper_columns, strict=True):
+            cols += [*a.joint_names, g]
+        return tuple(cols)
+
+    @property
+    def is_baxter(self) -> bool:
+        """Whether the robot has Baxter's arms and joints (its topics and messages apply)."""
+        return [(a.name, a.joint_names) for a in self.arms] == [(a.name, a.joint_names)
+                                                                for a in BAXTER_ARMS]
+
     def _no_arm(self, name: str) -> UsageError:
         return UsageError(f"robot {self.name} has no arm {name!r}; its arms: "
                           f"{', '.join(self.arm_names)}")
@@ -176,6 +196,12 @@ class RobotSpec:
     def identity(self) -> dict[str, str]:
         """What files record of the robot: ``name``, ``urdf`` (file name), ``urdf_sha256``."""
         return {"name": self.name, "urdf": self.urdf_name, "urdf_sha256": self.urdf_sha256}
+
+    def record(self) -> dict[str, Any]:
+        """What demonstration sets and indexes record: :meth:`identity` and each arm's name and
+        joints (``arms``)."""
+        return {**self.identity(),
+                "arms": [{"name": a.name, "joints": list(a.joint_names)} for a in self.arms]}
 
     def with_urdf(self, urdf: Path) -> RobotSpec:
         """The same robot described by another URDF file (``--urdf`` with a preset)."""
@@ -459,4 +485,86 @@ def resolve_robot(robot: str | None = None, robot_file: Path | None = None,
     log.debug("robot %s: URDF %s, base frame %s, arms %s", spec.name, spec.urdf_path,
               spec.base_frame, ", ".join(f"{a.name} ({a.dof} joints, tool {a.tool_frame})"
                                          for a in spec.arms))
+    return spec
+
+
+@dataclass(frozen=True)
+class RobotChoice:
+    """What the command line says of the robot (``--robot``, ``--robot-file``, ``--urdf``,
+    ``--base-frame``, ``--tool-frame``, ``--arm-joints``), each ``None``/empty when not given;
+    :meth:`resolve` makes the :class:`RobotSpec`."""
+
+    robot: str | None = None
+    robot_file: Path | None = None
+    urdf: Path | None = None
+    base_frame: str | None = None
+    tool_frame: str | None = None
+    arm_joints: tuple[str, ...] = ()
+
+    @property
+    def given(self) -> bool:
+        """Whether any robot option was given."""
+        return any(v not in (None, ()) for v in (self.robot, self.robot_file, self.urdf,
+                                                  self.base_frame, self.tool_frame,
+                                                  self.arm_joints))
+
+    def check(self) -> None:
+        """Refuse options that do not fit together (a UsageError) before any file is read (those
+        that describe a robot by themselves; the rest complete the one a file records)."""
+        if self.arm_joints or self.robot_file is not None or self.robot is not None:
+            self.resolve()
+
+    def resolve(self, recorded: str | None = None) -> RobotSpec:
+        """The robot: :func:`resolve_robot` of the options; without ``--robot`` (or a robot
+        description of its own) the preset ``recorded`` (the one a file was written for) if it
+        is one, else the default."""
+        name = self.robot
+        if (name is None and self.robot_file is None and not self.arm_joints
+                and recorded in PRESETS):
+            name = recorded
+        return resolve_robot(name, self.robot_file, self.urdf, self.base_frame,
+                             self.tool_frame, self.arm_joints)
+
+
+def robot_of_record(record: Mapping[str, Any], given: RobotSpec | RobotChoice | None,
+                    path: str | Path) -> RobotSpec:
+    """The robot a file written for ``record`` (:meth:`RobotSpec.record`) is used with: ``given``
+    (the command line's) or, without one, the preset the record names. Refuses, naming ``path``,
+    a robot whose arms, joints or URDF text (SHA-256) differ from the recorded ones."""
+    name = str(record.get("name", "?"))
+    urdf = str(record.get("urdf", "?"))
+    sha = str(record.get("urdf_sha256", ""))
+    if isinstance(given, RobotChoice):
+        given = given.resolve(name) if given.given else None
+    if given is None:
+        if name not in PRESETS:
+            raise UsageError(f"written for robot {name!r} (URDF {urdf}), not a preset: describe "
+                             "it again (--robot-file, or --urdf with --base-frame, --tool-frame, "
+                             "--arm-joints)")
+        given = preset_robot(name)
+    arms = [(str(a.get("name")), tuple(str(j) for j in a.get("joints", ())))
+            for a in record.get("arms", ())]
+    mine = [(a.name, a.joint_names) for a in given.arms]
+    if arms != mine:
+        def text(a: list[tuple[str, tuple[str, ...]]]) -> str:
+            return "; ".join(f"{n}: {', '.join(j)}" for n, j in a)
+
+        raise InputError(f"written for robot {name} with arms {text(arms)}, not robot "
+                         f"{given.name}'s {text(mine)}", path=path)
+    if sha != given.urdf_sha256:
+        raise InputError(f"written for robot {name} with URDF {urdf} (SHA-256 {sha[:12]}…), not "
+                         f"{given.urdf_path} (SHA-256 {given.urdf_sha256[:12]}…): pass the URDF "
+                         "it was built with (--urdf), or build it again", path=path)
+    return given
+
+
+def v1_robot(given: RobotSpec | RobotChoice | None, path: str | Path) -> RobotSpec:
+    """The robot of a file of schema version 1 (no robot entry): Baxter, optionally with another
+    URDF of it; any other robot is refused, naming ``path``."""
+    if isinstance(given, RobotChoice):
+        given = given.resolve(DEFAULT_ROBOT) if given.given else None
+    spec = baxter_robot() if given is None else given
+    if not spec.is_baxter:
+        raise InputError(f"a file of schema version 1 holds Baxter's demonstrations, not robot "
+                         f"{spec.name}'s: drop the robot options", path=path)
     return spec

@@ -57,6 +57,8 @@ class RunSummary:
     version: str = ""
     inputs: RunInputs = field(default_factory=RunInputs)
     arm: str = "left"
+    #: the robot (:meth:`~headadapt_cli.robot.RobotSpec.record`: name, URDF, its SHA-256, arms)
+    robot: dict[str, Any] | None = None
     task: str = "generic"
     settings: Any = None  # headadapt_cli.adapt.AdaptSettings (None: the file had none)
     clock: RunClock = field(default_factory=RunClock)
@@ -91,6 +93,7 @@ class RunSummary:
             "inputs": {**dataclasses.asdict(self.inputs),
                        "demonstrations": list(self.inputs.demonstrations)},
             "arm": self.arm,
+            **({"robot": self.robot} if self.robot is not None else {}),
             "settings": ({**dataclasses.asdict(self.settings), "task": self.task}
                          if self.settings is not None else {"task": self.task}),
             "clock": dataclasses.asdict(self.clock),
@@ -120,6 +123,7 @@ class RunSummary:
                 waypoints=dict(obj.get("waypoints") or {}),
                 timing=dict(obj.get("timing") or {}), version=str(obj.get("version", "")),
                 inputs=_inputs(obj.get("inputs") or {}), arm=str(obj.get("arm", "left")),
+                robot=obj.get("robot"),
                 task=task, settings=_settings(raw_settings, task),
                 clock=RunClock(**(obj.get("clock") or {})),
                 plots=tuple(obj.get("plots") or ()))

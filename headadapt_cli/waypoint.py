@@ -12,7 +12,6 @@ import numpy as np
 
 from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
 from headadapt_cli.index import DemoIndex, select
-from headadapt_cli.model import arm_slice
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.transfer import adapt_waypoint
 
@@ -57,7 +56,7 @@ def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarr
                                  quat_mean(targets[..., 3:], weights)], axis=-1)
         rel = np.concatenate([np.einsum("mk,mki->mi", weights, T_head_ee[..., :3]),
                               quat_mean(T_head_ee[..., 3:], weights)], axis=-1)
-    q_posture = np.einsum("mk,mki->mi", weights, qs[..., arm_slice(index.arm)])
+    q_posture = np.einsum("mk,mki->mi", weights, qs[..., index.robot.arm_slice(index.arm)])
     gripper = np.einsum("mk,mki->mi", weights, grippers)
     tf_mean, d_mean = np.sum(weights * tf, axis=1), np.sum(weights * d_m, axis=1)
     return [Waypoint(target[m], rel[m], q_posture[m], gripper[m], float(tf_mean[m]),

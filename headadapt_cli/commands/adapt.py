@@ -6,7 +6,7 @@ import click
 
 from headadapt_cli.adapt import AdaptOverrides, AdaptSettings
 from headadapt_cli.clock import ALIGN_MODES, DEFAULT_ALIGN
-from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, urdf_option
+from headadapt_cli.commands.options import PhaseProgress, force_option, json_option, robot_options
 from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 
 
@@ -59,18 +59,20 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 @click.option("--allow-unreachable", is_flag=True,
               help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
-@urdf_option
+@robot_options()
 @force_option
 @json_option
 @click.pass_context
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
             control_rate, head_topic, head_source, truth_path, truth_topic, truth_time_offset_s,
-            truth_align, allow_unreachable, no_plots, urdf, force, as_json):
+            truth_align, allow_unreachable, no_plots, robot, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
-    same columns, or a robot log that `ingest` reads. Writes joints.csv (Baxter SDK format),
+    same columns, or a robot log that `ingest` reads. The robot is the index's (--robot and the
+    other robot options must name the same robot and URDF). Writes joints.csv (Baxter SDK format;
+    time,<joint names>,gripper for other robots),
     trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT. Times are used as
     recorded: the outputs are stamped in HEAD_TRACK's clock, and --truth must share it (or be
     put in it with --truth-time-offset or --align start).
@@ -93,7 +95,7 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
     overrides.settings(overrides.task_params(task_params(task or "generic")))
     with PhaseProgress(ctx, "adapting", enabled=not as_json) as progress:
         summary = adapt_to_dir(index, head_track, output, task=task, overrides=overrides,
-                               urdf=urdf, force=force,
+                               robot=robot, force=force,
                                allow_unreachable=allow_unreachable, plots=not no_plots,
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,

@@ -24,7 +24,9 @@ if TYPE_CHECKING:
 
     from headadapt_cli.tasks import TaskParams
 
-DEFAULT_URDF_NAME = "example-robot-data baxter"
+#: summary.json's inputs.urdf for a preset's own URDF: ``example-robot-data <robot>``
+DEFAULT_URDF_PREFIX = "example-robot-data "
+DEFAULT_URDF_NAME = DEFAULT_URDF_PREFIX + "baxter"
 _REQUIRED_COLUMNS = ("t_s", "phase", "tf", "error_mm", "error_deg", "flags", "demo_0", "weight_0",
                      "ee_x", "target_x", "head_x")
 
@@ -159,7 +161,6 @@ def read_table(run_dir: Path):
 
 def _load_index(summary: RunSummary, run_dir: Path, arm: str, missing: list[str]):
     from headadapt_cli.index import read_index
-    from headadapt_cli.model import arm_slice
 
     path = _resolve(summary.inputs.index, run_dir)
     if path is None:
@@ -169,7 +170,7 @@ def _load_index(summary: RunSummary, run_dir: Path, arm: str, missing: list[str]
         missing.append(f"demonstration paths not shown: index file {path} is missing")
         return None
     try:
-        index = read_index(path)
+        index = read_index(path, _run_robot(summary, run_dir))
     except HeadadaptError as err:
         missing.append(f"demonstration paths not shown: {err}")
         return None
@@ -179,7 +180,7 @@ def _load_index(summary: RunSummary, run_dir: Path, arm: str, missing: list[str]
                        "demonstrations than the run used")
         return None
     return index.names, index.phase, index.T_base_ee, index.T_base_head, \
-        index.q_rad[..., arm_slice(arm)]
+        index.q_rad[..., index.robot.arm_slice(arm)]
 
 
 def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
@@ -218,14 +219,23 @@ def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
                         t_filtered_s=sampler.t_s, T_base_head_filtered=sampler.T_base_head_filtered)
 
 
+def _run_robot(summary: RunSummary, run_dir: Path):
+    """The robot the run used (a RobotSpec): its preset, with the URDF file the run named."""
+    from headadapt_cli.robot import DEFAULT_ROBOT, preset_robot
+
+    name = str((summary.robot or {}).get("name", DEFAULT_ROBOT))
+    spec = preset_robot(name)
+    urdf = summary.inputs.urdf or DEFAULT_URDF_NAME
+    path = None if urdf.startswith(DEFAULT_URDF_PREFIX) else _resolve(urdf, run_dir)
+    return spec if path is None else spec.with_urdf(path)
+
+
 def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missing: list[str]
                      ) -> tuple[JointLimits | None, np.ndarray | None]:
-    from headadapt_cli.kinematics import ArmKinematics, camera_frame
+    from headadapt_cli.kinematics import ArmKinematics
 
-    urdf = summary.inputs.urdf or DEFAULT_URDF_NAME
-    path = None if urdf == DEFAULT_URDF_NAME else _resolve(urdf, run_dir)
     try:
-        kin = ArmKinematics(arm, urdf=path)
+        kin = ArmKinematics(_run_robot(summary, run_dir), arm)
     except HeadadaptError as err:
         missing.append(f"joint limits and wrist camera not shown: {err}")
         return None, None
@@ -235,7 +245,7 @@ def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missin
     if summary.spec is not None and summary.spec.needs_hand_camera:
         try:
             q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
-            T_base_cam = kin.fk_batch(q, frame=camera_frame(arm))
+            T_base_cam = kin.fk_batch(q, frame=kin.hand_camera_frame)
         except HeadadaptError as err:
             missing.append(f"wrist-camera image not shown: {err}")
     return limits, T_base_cam

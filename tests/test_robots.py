@@ -1,0 +1,191 @@
+"""Any arm, not only Baxter: JACO (6 joints, three continuous), Panda (7), SO-101 (5) through the
+data model, IK and adapt; files of schema version 1 still read as Baxter's."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from robot_scenario import moving_track, task_demos, write_track_csv
+
+from headadapt_cli.cli import main
+from headadapt_cli.errors import InputError
+from headadapt_cli.index import read_index
+from headadapt_cli.kinematics import ArmKinematics
+from headadapt_cli.model import read_demoset, write_demoset
+from headadapt_cli.robot import preset_robot
+
+#: (head position, head quaternion, joint seed) per robot and task, found by
+#: robot_scenario.task_scene (fixed here: the search takes seconds)
+SCENES = {
+    ("jaco", "book"): ([0.9, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
+                       [4.739, 5.278, 5.218, 3.142, 3.202, -0.027]),
+}
+
+
+def run_cli(*args):
+    """``headadapt ARGS`` through the real entry point, in this process: (exit code, everything
+    it printed)."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        with pytest.raises(SystemExit) as exit_:
+            main([str(a) for a in args])
+    return exit_.value.code, buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def kins():
+    return {name: ArmKinematics(preset_robot(name)) for name in ("jaco", "panda", "so101")}
+
+
+def _scene(kin, task):
+    found = SCENES.get((kin.robot.name, task))
+    if found is None:
+        return None
+    p, q, seed = found
+    return np.array([*p, *q]), np.array(seed)
+
+
+def test_continuous_joints_are_one_angle_each_and_unwrapped(kins):
+    kin = kins["jaco"]
+    assert kin.n_joints == 6 and kin.continuous.tolist() == [True, False, False, True, False,
+                                                             True]
+    # modelled revolute within 2π of the neutral posture
+    q0 = kin.q_neutral_rad()
+    assert np.allclose(kin.upper_rad[kin.continuous] - q0[kin.continuous], 2 * np.pi)
+    # a log that wraps at ±π comes out without 2π jumps, in range, with the same tool poses
+    t = np.linspace(0.0, 1.0, 40)
+    Q = q0 + np.outer(t, [2.5, 0.2, -0.2, 2.0, 0.1, 3.0])
+    wrapped = (Q + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(np.diff(wrapped, axis=0)).max() > 6.0
+    Q_back = kin.unwrap(wrapped)
+    assert np.abs(np.diff(Q_back, axis=0)).max() < 0.2
+    assert (Q_back >= kin.lower_rad).all() and (Q_back <= kin.upper_rad).all()
+    assert np.allclose(kin.fk_batch(Q_back)[:, :3], kin.fk_batch(Q)[:, :3], atol=1e-9)
+
+
+def test_five_joint_arm_holds_the_position_and_reports_the_orientation(kins):
+    kin = kins["so101"]
+    assert kin.underactuated
+    q = kin.q_neutral_rad()
+    T = kin.fk(q)
+    # the same position, the tool turned 20° about its x axis: no 5-joint posture has both
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_quat(T[3:]) * Rotation.from_euler("x", 20, degrees=True)
+    target = np.concatenate([T[:3], R.as_quat()])
+    r = kin.solve(target, q)
+    assert r.ok
+    assert r.pos_err_m <= 1e-3
+    assert 0.0 < r.rot_err_rad < np.radians(20.0) + 1e-6
+    # a path along it: every waypoint's position within 1 mm
+    path = np.repeat(target[None], 5, axis=0)
+    path[:, 0] += np.linspace(0.0, 0.02, 5)
+    Q, ok, pos_err, rot_err = kin.solve_path(path, q)
+    assert ok.all() and pos_err.max() <= 1e-3 and rot_err.max() > 0.01
+
+
+@pytest.fixture(scope="module")
+def jaco_book(tmp_path_factory, kins):
+    d = tmp_path_factory.mktemp("jaco")
+    kin = kins["jaco"]
+    demos, head0 = task_demos(kin, "book", n=2, scene=_scene(kin, "book"))
+    write_demoset(d / "demos.parquet", demos)
+    t, T = moving_track(head0, duration_s=5.0)
+    write_track_csv(d / "track.csv", t, T)
+    code, out = run_cli("index", str(d / "demos.parquet"), "-o", str(d / "demos.index"))
+    assert code == 0, out
+    assert "robot jaco" in out
+    res = run_cli("adapt", str(d / "demos.index"), str(d / "track.csv"), "-o", str(d / "run"),
+                  "--task", "book", "--truth", str(d / "track.csv"), "--no-plots")
+    return d, res
+
+
+def test_jaco_files_carry_the_robot(jaco_book, kins):
+    d, _ = jaco_book
+    demos = read_demoset(d / "demos.parquet")
+    assert demos[0].robot.name == "jaco" and demos[0].arm == "arm"
+    assert demos[0].q_rad.shape[1] == 6
+    index = read_index(d / "demos.index")
+    assert index.robot.name == "jaco"
+    cols = pd.read_parquet(d / "demos.parquet").columns
+    assert "j2s6s200_joint_1" in cols and "gripper" in cols and "left_s0" not in cols
+
+
+def test_jaco_book_adapts_in_the_robots_names(jaco_book):
+    d, (code, out) = jaco_book
+    assert code == 0, out
+    summary = json.loads((d / "run" / "summary.json").read_text())
+    assert summary["robot"]["name"] == "jaco" and summary["arm"] == "arm"
+    assert summary["metrics"]["task_pass"] is True
+    assert summary["metrics"]["ik_failures"] == 0
+    joints = pd.read_csv(d / "run" / "joints.csv")
+    assert list(joints.columns) == ["time", *(f"j2s6s200_joint_{i}" for i in range(1, 7)),
+                                    "gripper"]
+    # continuous joints: no 2π jumps in the output
+    assert np.abs(np.diff(joints.iloc[:, 1:7].to_numpy(), axis=0)).max() < 0.2
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([d / "run" / "trajectory.mcap"]) as r:
+        conns = {c.topic: c for c in r.connections}
+        assert "/joint_states" in conns and "/robot/joint_states" not in conns
+        _, _, raw = next(r.messages([conns["/joint_states"]]))
+        msg = r.deserialize(raw, conns["/joint_states"].msgtype)
+        assert list(msg.name)[:6] == [f"j2s6s200_joint_{i}" for i in range(1, 7)]
+        assert "j2s6s200_joint_finger_1" in list(msg.name)
+
+
+def test_an_index_refuses_another_urdf(jaco_book, tmp_path):
+    d, _ = jaco_book
+    other = tmp_path / "kinova_edited.urdf"
+    other.write_text(preset_robot("jaco").urdf_path.read_text() + "\n<!-- edited -->\n")
+    code, out = run_cli("adapt", str(d / "demos.index"), str(d / "track.csv"), "-o",
+                        str(tmp_path / "run"), "--urdf", str(other))
+    assert code == 1
+    assert "demos.index" in out and "kinova.urdf" in out
+    assert "SHA-256" in out and "kinova_edited.urdf" in out
+    assert not (tmp_path / "run").exists()
+    code, out = run_cli("adapt", str(d / "demos.index"), str(d / "track.csv"), "-o",
+                        str(tmp_path / "run"), "--robot", "panda")
+    assert code == 1 and "written for robot jaco" in out
+    with pytest.raises(InputError, match="written for robot jaco"):
+        read_demoset(d / "demos.parquet", preset_robot("baxter"))
+
+
+def test_a_demoset_of_schema_1_still_adapts_as_baxter(tmp_path):
+    import pyarrow.parquet as pq
+    from scenario import make_demos, moving_head_track
+
+    write_demoset(tmp_path / "new.parquet", make_demos(ArmKinematics("left"), 2))
+    table = pq.read_table(tmp_path / "new.parquet")
+    meta = {k: v for k, v in table.schema.metadata.items() if k != b"headadapt.robot"}
+    meta[b"headadapt.schema"] = b"headadapt.demoset/1"
+    pq.write_table(table.replace_schema_metadata(meta), tmp_path / "old.parquet")
+    (demo, _) = read_demoset(tmp_path / "old.parquet")
+    assert demo.robot.name == "baxter" and demo.q_rad.shape[1] == 14
+    with pytest.raises(InputError, match="schema version 1 holds Baxter's"):
+        read_demoset(tmp_path / "old.parquet", preset_robot("jaco"))
+    t, T = moving_head_track(duration_s=3.0)
+    write_track_csv(tmp_path / "track.csv", t, T)
+    assert run_cli("index", str(tmp_path / "old.parquet"), "-o",
+                   str(tmp_path / "d.index"))[0] == 0
+    code, out = run_cli("adapt", str(tmp_path / "d.index"), str(tmp_path / "track.csv"), "-o",
+                        str(tmp_path / "run"), "--no-plots")
+    assert code == 0, out
+    joints = pd.read_csv(tmp_path / "run" / "joints.csv")
+    assert list(joints.columns)[:2] == ["time", "left_s0"] and "right_gripper" in joints.columns
+    code, out = run_cli("adapt", str(tmp_path / "d.index"), str(tmp_path / "track.csv"), "-o",
+                        str(tmp_path / "run2"), "--robot", "jaco")
+    assert code == 1 and "written for robot baxter" in out
+
+
+def test_arm_joints_need_their_frames(tmp_path):
+    code, out = run_cli("index", str(tmp_path / "x.parquet"), "-o", str(tmp_path / "x.index"),
+                        "--arm-joints", "a,b")
+    assert code == 2
+    assert "--arm-joints needs --urdf, --base-frame, --tool-frame" in out
