@@ -189,3 +189,84 @@ def test_arm_joints_need_their_frames(tmp_path):
                         "--arm-joints", "a,b")
     assert code == 2
     assert "--arm-joints needs --urdf, --base-frame, --tool-frame" in out
+
+
+# --- ingest of any arm's log ---------------------------------------------------------------
+
+def _jaco_recording(kin, n=41, rate_hz=20.0):
+    """Joints of a JACO motion (continuous joint 1 passing ±π), the fingers half closed, and an
+    upright head 0.4 m in front of the tool."""
+    t = np.arange(n) / rate_hz
+    q0 = kin.q_neutral_rad()
+    u = t / t[-1]
+    Q = q0 + np.outer(np.sin(np.pi * u), [-1.8, 0.15, -0.1, 0.3, 0.2, 0.4])
+    T_ee = kin.fk_batch(Q)
+    head = T_ee[0].copy()
+    head[0] += 0.4
+    head[3:] = [0.0, 0.0, 1.0, 0.0]
+    return t, Q, head
+
+
+def _write_jaco_log(path, container, kin, t, Q, head):
+    from headadapt_cli.logs.writer import open_writer
+
+    names = [*kin.joint_names, "j2s6s200_joint_finger_1", "j2s6s200_joint_finger_2"]
+    wrapped = (Q + np.pi) % (2 * np.pi) - np.pi          # as a driver publishes them
+    with open_writer(path, container) as w:
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        w.add_topic("/head_pose", "geometry_msgs/msg/PoseStamped")
+        for ti, q in zip(t, wrapped):
+            ns = 10**9 + int(round(ti * 1e9))
+            w.write("/joint_states", ns, {"header": {"stamp": ns}, "name": names,
+                                          "position": [*q, 0.65, 0.65]})
+            w.write("/head_pose", ns, {"header": {"stamp": ns, "frame_id": "base"},
+                                       "pose": {"position": dict(zip("xyz", head[:3])),
+                                                "orientation": dict(zip("xyzw", head[3:]))}})
+
+
+@pytest.mark.parametrize("container", ["mcap-ros2", "ros1-bag"])
+def test_ingest_a_jaco_log(tmp_path, kins, container):
+    kin = kins["jaco"]
+    t, Q, head = _jaco_recording(kin)
+    log_path = tmp_path / ("feed.mcap" if container == "mcap-ros2" else "feed.bag")
+    _write_jaco_log(log_path, container, kin, t, Q, head)
+    code, out = run_cli("ingest", log_path, "-o", tmp_path / "d.parquet", "--robot", "jaco")
+    assert code == 0, out
+    assert "arm arm (the robot's arm)" in out and "end-effector forward kinematics" in out
+    (demo,) = read_demoset(tmp_path / "d.parquet")
+    assert demo.robot.name == "jaco" and demo.arm == "arm"
+    # unwrapped: the recorded motion, no 2π jump; tool poses its forward kinematics
+    q = demo.q_arm_rad
+    assert np.abs(np.diff(q, axis=0)).max() < 0.2
+    np.testing.assert_allclose(q[0], Q[0], atol=1e-6)
+    np.testing.assert_allclose(demo.T_base_ee[:, :3], kin.fk_batch(q)[:, :3], atol=1e-9)
+    # fingers 0.65 rad of 0 (open) … 1.3 (closed): half open
+    np.testing.assert_allclose(demo.gripper_pct[:, 0], 50.0, atol=1e-6)
+    # Baxter's arm is not in this log; --arm is Baxter's
+    code, out = run_cli("ingest", log_path, "-o", tmp_path / "e.parquet", "--robot", "jaco",
+                        "--arm", "left")
+    assert code == 2 and "robot jaco has one arm; --arm is for Baxter" in out
+    assert not (tmp_path / "e.parquet").exists()
+
+
+def test_ingest_a_generic_joint_csv(tmp_path, kins):
+    kin = kins["panda"]
+    t = np.arange(30) / 20.0
+    Q = kin.q_neutral_rad() + np.outer(np.sin(t), np.linspace(0.1, 0.3, 7))
+    cols = ["time", *kin.joint_names, "gripper"]
+    pd.DataFrame(np.column_stack([t, Q, np.full(len(t), 80.0)]), columns=cols).to_csv(
+        tmp_path / "rec.csv", index=False)
+    head = kin.fk(Q[0])
+    head[0] += 0.4
+    write_track_csv(tmp_path / "head.csv", t, np.repeat(head[None], len(t), axis=0))
+    code, out = run_cli("ingest", tmp_path / "rec.csv", "--head-track", tmp_path / "head.csv",
+                        "-o", tmp_path / "d.parquet", "--robot", "panda")
+    assert code == 0, out
+    (demo,) = read_demoset(tmp_path / "d.parquet")
+    assert demo.robot.name == "panda"
+    np.testing.assert_allclose(demo.q_arm_rad[0], Q[0], atol=1e-9)
+    np.testing.assert_allclose(demo.gripper_pct, 80.0)
+    # the Baxter layout is not this robot's
+    code, out = run_cli("ingest", tmp_path / "rec.csv", "--head-track", tmp_path / "head.csv",
+                        "-o", tmp_path / "b.parquet")
+    assert code == 1 and "no arm joint column of robot baxter" in out

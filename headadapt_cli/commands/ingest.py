@@ -7,7 +7,13 @@ import sys
 import click
 
 from headadapt_cli.clock import ALIGN_MODES
-from headadapt_cli.commands.options import force_option, json_option, progress_enabled, urdf_option
+from headadapt_cli.commands.options import (
+    force_option,
+    json_option,
+    progress_enabled,
+    robot_options,
+)
+from headadapt_cli.robot import RobotChoice
 
 
 def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
@@ -65,16 +71,19 @@ def _topic_pairs(values: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
               help="Largest message read [MB] (64); larger ones are refused on the topics "
               "used, skipped elsewhere.")
 @click.option("-j", "--jobs", type=int, help="Logs read in parallel (1).")
-@urdf_option
+@robot_options(base_frame=False)
 @force_option
 @json_option
 @click.pass_context
 def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str | None,
             head_tracks: tuple[str, ...], joints_topic: str | None,
             topic_pairs: tuple[str, ...], jobs: int | None, force: bool, as_json: bool,
-            **settings: object) -> None:
+            robot: RobotChoice, **settings: object) -> None:
     """Ingest recorded LOGS (ROS 1 .bag, rosbag2 directories, MCAP, Baxter joint CSV with
     --head-track) into one demonstration set, one demonstration per log (or per --split piece).
+    Any arm (--robot, --robot-file, --urdf with --arm-joints): its sensor_msgs/JointState with the
+    robot's joint names, the tool pose by forward kinematics, the gripper from its joint; a joint
+    CSV time,<joint names>…[,gripper].
 
     \b
     Examples:
@@ -83,6 +92,7 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
       headadapt ingest rec.csv --head-track rec_head.csv -o demos.parquet
       headadapt ingest rec.csv --head-track head.bag --head-topic /tracker/head -o d.parquet
       headadapt ingest long.bag -o demos.parquet --split gripper --json
+      headadapt ingest feeding.mcap --robot jaco --head-topic /head_pose -o jaco.parquet
     Exit codes: 0 ok, 1 bad input (unreadable log, missing topic, no overlap, ...), 2 usage.
     Nothing is written unless every log is ingested.
     """
@@ -92,6 +102,8 @@ def command(ctx: click.Context, logs: tuple[str, ...], output: str, config: str 
     topics = dict(_topic_pairs(topic_pairs))
     if joints_topic:
         topics["joints"] = joints_topic
+    if robot.given:
+        settings["robot"] = robot.resolve()
     options = load_options(config, topics=tuple(topics.items()), **settings)
     show = progress_enabled(ctx)
     if show:

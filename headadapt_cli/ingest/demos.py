@@ -46,7 +46,8 @@ from headadapt_cli.ingest.source import (
 )
 from headadapt_cli.logs.head import HeadSamples
 from headadapt_cli.logs.series import Series, clean
-from headadapt_cli.model import ARMS, Demonstration, HeadTrack, arm_slice
+from headadapt_cli.model import Demonstration, HeadTrack
+from headadapt_cli.robot import RobotSpec, baxter_robot
 
 log = logging.getLogger(__name__)
 
@@ -58,16 +59,17 @@ NS = 1_000_000_000
 
 @dataclass(frozen=True)
 class ArmStreams:
-    """The robot side of one log: joints (N, 14) ``ALL_ARM_JOINTS`` order [rad], endpoint poses
-    per arm (N, 7), gripper per arm (N, 1) [%], all on stamps [ns]."""
+    """The robot side of one log: joints (N, J) in ``robot.all_joint_names`` order [rad],
+    endpoint poses per arm (N, 7), gripper per arm (N, 1) [%], all on stamps [ns]."""
 
     joints: Series | None
     endpoint: dict[str, Series | None]
     gripper: dict[str, Series | None]
+    robot: RobotSpec = dataclasses.field(default_factory=baxter_robot)
 
     def has_joints(self, arm: str) -> bool:
         return self.joints is not None and int(np.count_nonzero(
-            np.isfinite(self.joints.values[:, arm_slice(arm)]).all(axis=1))) >= 2
+            np.isfinite(self.joints.values[:, self.robot.arm_slice(arm)]).all(axis=1))) >= 2
 
     def has_arm(self, arm: str) -> bool:
         ep = self.endpoint.get(arm)
@@ -115,14 +117,15 @@ def demos_from_log(path: str | Path, options: IngestOptions, *,
         if head_track is None:
             raise UsageError("a Baxter joint CSV has no head pose: give --head-track FILE",
                              path=path)
-        arm = _csv_streams(path)
+        arm = _csv_streams(path, options.robot_spec)
         alignment = _align_track(head_track, arm, path, options)
         head = _track_samples(head_track, alignment)
         topics: dict[str, str | None] = {"joints": "(joint CSV)"}
     else:
         data = read_log(path, options, head=head_track is None, arm=True, progress=progress)
         s = data.streams
-        arm = ArmStreams(s.joints, s.endpoint, _grippers(s))
+        arm = ArmStreams(s.joints, s.endpoint, _grippers(s, options.robot_spec),
+                         options.robot_spec)
         if not any(x is not None and len(x) for x in (arm.joints, *arm.endpoint.values())):
             raise InputError(_no_arm_message(data), path=path)
         if head_track is None:
@@ -183,10 +186,10 @@ def _align_track(track: HeadTrack, arm: ArmStreams, path: Path,
              alignment.offset_s, alignment.overlap_start_ns / NS, alignment.overlap_end_ns / NS)
     return alignment
 
-def _grippers(streams) -> dict[str, Series | None]:
-    """Gripper [%] per arm: EndEffectorState, else the finger joints."""
+def _grippers(streams, robot: RobotSpec) -> dict[str, Series | None]:
+    """Gripper [%] per arm: EndEffectorState, else the finger (gripper) joints."""
     out = {}
-    for i, arm in enumerate(ARMS):
+    for i, arm in enumerate(robot.arm_names):
         g = streams.gripper.get(arm)
         if g is None and streams.fingers is not None:
             ok = np.isfinite(streams.fingers.values[:, i])
@@ -196,18 +199,18 @@ def _grippers(streams) -> dict[str, Series | None]:
         out[arm] = g
     return out
 
-def _csv_streams(path: Path) -> ArmStreams:
+def _csv_streams(path: Path, robot: RobotSpec) -> ArmStreams:
     from headadapt_cli.logs.baxter_csv import read_joint_csv
 
-    data = read_joint_csv(path)
+    data = read_joint_csv(path, robot)
     t_ns = np.round(data.t_s * NS).astype(np.int64)
     joints = clean("(joint CSV)", t_ns, data.q_rad)
     gripper = {}
-    for i, arm in enumerate(ARMS):
+    for i, (arm, col) in enumerate(zip(robot.arm_names, robot.gripper_columns, strict=True)):
         ok = np.isfinite(data.gripper_pct[:, i])
-        gripper[arm] = (clean(f"(joint CSV) {arm}_gripper", t_ns[ok], data.gripper_pct[ok, i])
+        gripper[arm] = (clean(f"(joint CSV) {col}", t_ns[ok], data.gripper_pct[ok, i])
                         if ok.any() else None)
-    return ArmStreams(joints, {a: None for a in ARMS}, gripper)
+    return ArmStreams(joints, {a: None for a in robot.arm_names}, gripper, robot)
 
 def _track_samples(track: HeadTrack, alignment: Alignment) -> HeadSamples:
     t_ns = track.t_clock_ns + alignment.shift_ns
@@ -256,21 +259,39 @@ def _poses_at(series: Series, t_ns: NDArray[np.int64]) -> NDArray:
     ok = np.isfinite(T).all(axis=1)
     return resample_poses((series.t_ns[ok] - base) * 1e-9, T[ok], (t_ns - base) * 1e-9)
 
-def _fk(arm: str, q_arm: NDArray, urdf: str | None) -> NDArray:
+def _fk(robot: RobotSpec, arm: str, q_arm: NDArray) -> NDArray:
     from headadapt_cli.kinematics import ArmKinematics
 
-    return ArmKinematics(arm, urdf=urdf).fk_batch(q_arm)
+    return ArmKinematics(robot, arm).fk_batch(q_arm)
 
 def _tool_positions(arm: ArmStreams, side: str, options: IngestOptions) -> NDArray:
     """(N, 3) the tool positions of ``side``: its endpoint_state, else FK of its joints."""
     ep = _valid(arm.endpoint.get(side))
     if ep is not None:
         return ep.values[:, :3]
-    return _fk(side, _valid_values(arm.joints, arm_slice(side)), options.urdf)[:, :3]
+    return _fk(arm.robot, side, _valid_values(arm.joints, arm.robot.arm_slice(side)))[:, :3]
 
 
 def _path_length(values: NDArray) -> float:
     return float(np.linalg.norm(np.diff(values, axis=0), axis=1).sum()) if len(values) > 1 else 0.0
+
+def _unwrapped(arm: ArmStreams, side: str) -> ArmStreams:
+    """``arm`` with the continuous joints of ``side`` unwrapped (a log may wrap them at ±π)."""
+    from headadapt_cli.kinematics import ArmKinematics
+
+    if arm.joints is None:
+        return arm
+    kin = ArmKinematics(arm.robot, side)
+    if not kin.continuous.any():
+        return arm
+    sl = arm.robot.arm_slice(side)
+    values = arm.joints.values.copy()
+    values[:, sl] = kin.unwrap(values[:, sl])
+    log.debug("continuous joint(s) %s unwrapped", ", ".join(
+        n for n, c in zip(kin.joint_names, kin.continuous) if c))
+    return dataclasses.replace(arm, joints=Series(arm.joints.topic, arm.joints.t_ns, values,
+                                                  arm.joints.counts))
+
 
 def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
                 path: str) -> tuple[str, str]:
@@ -279,22 +300,27 @@ def _choose_arm(arm: ArmStreams, head: Series, options: IngestOptions,
             raise InputError(f"--arm {options.arm}: the log has no joint states or "
                              f"endpoint_state of the {options.arm} arm", path=path)
         return options.arm, "given"
-    present = [a for a in ARMS if arm.has_arm(a)]
+    arms = arm.robot.arm_names
+    present = [a for a in arms if arm.has_arm(a)]
     if not present:
-        raise InputError("no joint states or endpoint_state of either arm", path=path)
+        raise InputError("no joint states or endpoint_state of "
+                         + ("the arm's joints " + ", ".join(arm.robot.all_joint_names)
+                            if arm.robot.single_arm else "either arm"), path=path)
     if len(present) == 1:
-        return present[0], "the only arm recorded"
-    if all(arm.has_joints(a) for a in ARMS):
-        motion = {a: _path_length(_valid_values(arm.joints, arm_slice(a))) for a in ARMS}
+        return present[0], ("the robot's arm" if arm.robot.single_arm
+                            else "the only arm recorded")
+    if all(arm.has_joints(a) for a in arms):
+        motion = {a: _path_length(_valid_values(arm.joints, arm.robot.arm_slice(a)))
+                  for a in arms}
         unit = "rad of joint travel"
     else:  # tool travel: from endpoint_state, or forward kinematics where an arm has none
-        motion = {a: _path_length(_tool_positions(arm, a, options)) for a in ARMS}
+        motion = {a: _path_length(_tool_positions(arm, a, options)) for a in arms}
         unit = "m of tool travel"
-    hi, lo = sorted(ARMS, key=lambda a: -motion[a])
+    hi, lo = sorted(arms, key=lambda a: -motion[a])
     if motion[hi] > 0 and motion[hi] >= MOTION_RATIO * motion[lo]:
         return hi, f"moves most ({motion[hi]:.2f} vs {motion[lo]:.2f} {unit})"
-    dist = {a: _mean_head_distance(arm, a, head, options) for a in ARMS}
-    near, far = sorted(ARMS, key=lambda a: dist[a])
+    dist = {a: _mean_head_distance(arm, a, head, options) for a in arms}
+    near, far = sorted(arms, key=lambda a: dist[a])
     return near, (f"both arms move alike ({motion[hi]:.2f} vs {motion[lo]:.2f} {unit}); closer "
                   f"to the head ({dist[near]:.2f} vs {dist[far]:.2f} m)")
 
@@ -306,8 +332,9 @@ def _mean_head_distance(arm: ArmStreams, side: str, head: Series,
     if ep is not None:
         T_ee = _poses_at(ep, t)
     else:
-        q = _valid(arm.joints, arm_slice(side))
-        T_ee = _fk(side, _interp(q, t, 7), options.urdf)
+        sl = arm.robot.arm_slice(side)
+        q = _valid(arm.joints, sl)
+        T_ee = _fk(arm.robot, side, _interp(q, t, sl.stop - sl.start))
     return float(np.linalg.norm(T_ee[:, :3] - _poses_at(head, t)[:, :3], axis=1).mean())
 
 def _gap_list(name: str, t_ns: NDArray[np.int64], origin: int, max_gap_s: float) -> list[dict]:
@@ -401,7 +428,9 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
     hv = Series(head.topic or head.source, head_t[ok], head_T[ok], {})
     side, reason = _choose_arm(arm, hv, options, source)
     log.info("%s: %s arm (%s)", source, side, reason)
-    joints = _valid(arm.joints, arm_slice(side))
+    robot = arm.robot
+    arm = _unwrapped(arm, side)
+    joints = _valid(arm.joints, robot.arm_slice(side))
     if joints is None:
         raise InputError(f"no joint states of the {side} arm (the demonstration needs its "
                          "joints)", path=path)
@@ -418,14 +447,15 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
             "not overlap in time", path=path, topic=hv.topic, time_s=_rel_s(t0, origin))
     n = int(np.floor((t1 - t0) / step_ns)) + 1
     t_grid = t0 + np.round(np.arange(n) * step_ns).astype(np.int64)
-    q = _interp(arm.joints, t_grid, 14)
-    grip = np.column_stack([_interp(arm.gripper.get(a), t_grid, 1) for a in ARMS])
+    q = _interp(arm.joints, t_grid, len(robot.all_joint_names))
+    grip = np.column_stack([_interp(arm.gripper.get(a), t_grid, 1) for a in robot.arm_names])
+    q_side = q[:, robot.arm_slice(side)]
     if ep is None:
-        T_ee, ee_source = _fk(side, q[:, arm_slice(side)], options.urdf), "forward kinematics"
+        T_ee, ee_source = _fk(robot, side, q_side), "forward kinematics"
         disagreement = None
     else:
         T_ee, ee_source = _poses_at(ep, t_grid), ep.topic
-        fk = _fk(side, q[:, arm_slice(side)], options.urdf)
+        fk = _fk(robot, side, q_side)
         dp, dr = pose_distance(T_ee, fk)
         disagreement = {"median_m": float(np.median(dp)), "max_m": float(dp.max()),
                         "median_rad": float(np.median(dr)), "max_rad": float(dr.max())}
@@ -453,7 +483,7 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
         log.info("%s: gap of %.3f s in %s at %.3f s (longer than --max-gap %g s)", source,
                  g["length_s"], g["stream"], g["start_s"], options.max_gap_s)
     t_rel = (t_grid - origin) * 1e-9
-    segments = _segments(options, t_rel, grip[:, ARMS.index(side)], warnings)
+    segments = _segments(options, t_rel, grip[:, robot.arm_index(side)], warnings)
     demos = []
     for k, (a, b) in enumerate(segments):
         t_s = (t_grid[a:b] - t_grid[a]) * 1e-9
@@ -461,7 +491,7 @@ def build_demonstrations(name: str, task: str, source: str, arm: ArmStreams, hea
         demos.append(Demonstration(
             name=demo_name, task=task, source=source, arm=side, t_s=t_s,
             T_base_head=_filter_head(t_s, H[a:b], in_gap[a:b], options),
-            T_base_ee=T_ee[a:b], q_rad=q[a:b], gripper_pct=grip[a:b]))
+            T_base_ee=T_ee[a:b], q_rad=q[a:b], gripper_pct=grip[a:b], robot=robot))
     info = {"arm": side, "arm_reason": reason, "ee_source": ee_source,
             "ee_disagreement": disagreement, "gaps": gaps, "warnings": warnings,
             "start_s": _rel_s(t0, origin)}

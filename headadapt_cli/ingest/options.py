@@ -15,11 +15,10 @@ import numpy as np
 from headadapt_cli.clock import ALIGN_MODES, DEFAULT_ALIGN
 from headadapt_cli.errors import UsageError
 from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
-from headadapt_cli.model import ARMS
+from headadapt_cli.robot import RobotSpec, baxter_robot, preset_robot
 
 CLOCKS = ("header", "log")
 HEAD_SOURCES = ("auto", "topic", "tf", "depth")
-ARM_CHOICES = ("auto", *ARMS)
 
 
 @dataclass(frozen=True)
@@ -46,14 +45,33 @@ class IngestOptions:
     head_time_offset_s: float = 0.0
     align: str = DEFAULT_ALIGN
     max_message_mb: float = DEFAULT_MAX_MESSAGE_MB
+    #: the robot (None: Baxter); a config file's ``robot = "jaco"`` names a preset
+    robot: RobotSpec | None = None
+
+    @property
+    def robot_spec(self) -> RobotSpec:
+        return baxter_robot() if self.robot is None else self.robot
 
     def __post_init__(self) -> None:
         from headadapt_cli.ranges import ALPHA, INGEST_RATE_HZ, POSITIVE, check_fields
 
+        if isinstance(self.robot, str):
+            object.__setattr__(self, "robot", preset_robot(self.robot))
+        if self.urdf is not None and Path(self.urdf) != self.robot_spec.urdf_path:
+            object.__setattr__(self, "robot", self.robot_spec.with_urdf(Path(self.urdf)))
+        if self.robot is not None and self.base_frame == IngestOptions.base_frame:
+            # the default base frame is the robot's
+            object.__setattr__(self, "base_frame", self.robot.base_frame)
+        arms = self.robot_spec.arm_names
+        if self.arm != "auto" and self.arm not in arms:
+            raise UsageError(f"--arm {self.arm}: robot {self.robot_spec.name} has "
+                             + ("one arm; --arm is for Baxter's left and right arms"
+                                if self.robot_spec.single_arm
+                                else f"the arms {', '.join(arms)}"))
+
         check_fields(self, {"rate_hz": ("--rate", INGEST_RATE_HZ), "alpha": ("--alpha", ALPHA),
                             "max_gap_s": ("--max-gap", POSITIVE)})
         checks = [
-            (self.arm in ARM_CHOICES, f"--arm must be one of {', '.join(ARM_CHOICES)}"),
             (self.head_source in HEAD_SOURCES,
              f"--head-source must be one of {', '.join(HEAD_SOURCES)}"),
             (self.clock in CLOCKS, f"--clock must be one of {', '.join(CLOCKS)}"),
@@ -90,8 +108,12 @@ class IngestOptions:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        d = dataclasses.asdict(dataclasses.replace(self, robot=None))
         d["topics"] = dict(self.topics)
+        if self.robot is None:
+            del d["robot"]
+        else:
+            d["robot"] = self.robot.name
         return d
 
 

@@ -83,7 +83,8 @@ def read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
             require(plan, "joints", found, path, "joint state")
         if source == "topic":
             require(plan, "head", found, path, "head pose")
-        roles = list(ARM_ROLES) if arm else []
+        # Baxter's endpoint_state and gripper topics; any other arm: its joint states alone
+        roles = (list(ARM_ROLES) if options.robot_spec.is_baxter else ["joints"]) if arm else []
         if source in ("topic", "tf"):
             roles += ["tf", "tf_static"] + (["head"] if source == "topic" else [])
         _log_topics(path, plan, roles + (["depth"] if source == "depth" else []))
@@ -96,7 +97,8 @@ def read_log(path: Path, options: IngestOptions, *, head: bool, arm: bool,
         if source == "tf":
             assert options.head_frame is not None  # the tf source has one (IngestOptions, auto)
             frames = (options.head_frame,)
-        streams = collect_streams(lg, {r: plan[r] for r in roles}, clock=options.clock,
+        streams = collect_streams(lg, {r: plan[r] for r in roles}, robot=options.robot_spec,
+                                  clock=options.clock,
                                   required_frames=frames, progress=progress)
         kind = lg.kind
         skipped = [f"{c.topic}: {c.count} message(s) of {c.msgtype} not read ({c.why})"

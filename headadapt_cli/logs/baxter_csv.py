@@ -1,8 +1,10 @@
-"""The Baxter SDK joint CSV of ``joint_recorder.py`` (read and write).
+"""The Baxter SDK joint CSV of ``joint_recorder.py`` (read and write), and the same layout for
+any robot.
 
 Header ``time,left_s0,…,left_w2,left_gripper,right_s0,…,right_w2,right_gripper``: time [s] from
-the start of the recording, joint angles [rad], gripper position [%] (0 closed … 100 open).
-Columns are found by name; an arm or gripper whose columns are absent is NaN.
+the start of the recording, joint angles [rad], gripper position [%] (0 closed … 100 open). For
+another robot ``time,<joint names>…[,gripper]`` (:attr:`RobotSpec.joint_csv_columns`). Columns
+are found by name; an arm or gripper whose columns are absent is NaN.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.model import ALL_ARM_JOINTS, ARM_JOINTS, GRIPPER_COLUMNS
+from headadapt_cli.model import ARM_JOINTS
+from headadapt_cli.robot import RobotSpec, baxter_robot
 
 CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["right"],
                "right_gripper")
@@ -23,8 +26,9 @@ CSV_COLUMNS = ("time", *ARM_JOINTS["left"], "left_gripper", *ARM_JOINTS["right"]
 
 @dataclass(frozen=True)
 class JointCsv:
-    """Rows of a joint CSV: ``t_s`` (N,) [s], ``q_rad`` (N, 14) in ``ALL_ARM_JOINTS`` order,
-    ``gripper_pct`` (N, 2) left, right; ``columns`` as found in the header."""
+    """Rows of a joint CSV: ``t_s`` (N,) [s], ``q_rad`` (N, J) in the robot's
+    ``all_joint_names`` order (Baxter: 14), ``gripper_pct`` (N, A) one per arm (Baxter: left,
+    right); ``columns`` as found in the header."""
 
     t_s: NDArray[np.float64]
     q_rad: NDArray[np.float64]
@@ -32,9 +36,12 @@ class JointCsv:
     columns: tuple[str, ...]
 
 
-def read_joint_csv(path: str | Path) -> JointCsv:
-    """Read a Baxter joint CSV; a bad header or a non-numeric cell is an error naming the row."""
+def read_joint_csv(path: str | Path, robot: RobotSpec | None = None) -> JointCsv:
+    """Read a joint CSV of ``robot`` (default Baxter); a bad header or a non-numeric cell is an
+    error naming the row."""
     path = Path(path)
+    robot = baxter_robot() if robot is None else robot
+    joints, grippers = robot.all_joint_names, robot.gripper_columns
     try:
         with path.open(newline="") as f:
             rows = list(csv.reader(f))
@@ -47,10 +54,10 @@ def read_joint_csv(path: str | Path) -> JointCsv:
         raise InputError(f"joint CSV header must start with 'time', not {header[:1]}",
                          path=path)
     index = {name: i for i, name in enumerate(header)}
-    if not any(j in index for j in ALL_ARM_JOINTS):
-        raise InputError(f"joint CSV has no arm joint column (expected {','.join(CSV_COLUMNS)})",
-                         path=path)
-    wanted = ("time", *ALL_ARM_JOINTS, *GRIPPER_COLUMNS)
+    if not any(j in index for j in joints):
+        raise InputError(f"joint CSV has no arm joint column of robot {robot.name} (expected "
+                         f"{','.join(robot.joint_csv_columns)})", path=path)
+    wanted = ("time", *joints, *grippers)
     cols = [index.get(name) for name in wanted]
     data = np.full((len(rows) - 1, len(wanted)), np.nan)
     for r, row in enumerate(rows[1:]):
@@ -69,7 +76,8 @@ def read_joint_csv(path: str | Path) -> JointCsv:
         raise InputError("joint CSV has a header but no rows", path=path)
     if not np.isfinite(data[:, 0]).all():
         raise InputError("joint CSV has non-finite times", path=path)
-    return JointCsv(data[:, 0], data[:, 1:15], data[:, 15:17], header)
+    n = len(joints)
+    return JointCsv(data[:, 0], data[:, 1:1 + n], data[:, 1 + n:], header)
 
 
 def write_joint_csv(path: str | Path, t_s: NDArray[np.float64], q_rad: NDArray[np.float64],

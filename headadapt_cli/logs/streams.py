@@ -19,19 +19,20 @@ from headadapt_cli.logs.base import LogReader, ReadStats
 from headadapt_cli.logs.fields import frame_name, stamp_ns, stamped_pose, transform7
 from headadapt_cli.logs.series import Rows, Series, clean
 from headadapt_cli.logs.tf import TfTree
-from headadapt_cli.model import ALL_ARM_JOINTS, ARMS
+from headadapt_cli.model import ARMS
+from headadapt_cli.robot import RobotSpec, baxter_robot
 
 #: gripper finger joints (URDF, prismatic) and their travel [m]: 0 closed ... travel open
 FINGER_JOINTS = {"l_gripper_l_finger_joint": 0, "l_gripper_r_finger_joint": 0,
                  "r_gripper_l_finger_joint": 1, "r_gripper_r_finger_joint": 1}
 FINGER_TRAVEL_M = 0.020833
-_ARM_INDEX = {name: i for i, name in enumerate(ALL_ARM_JOINTS)}
 
 
 @dataclass(frozen=True)
 class LogStreams:
-    """The cleaned streams of one log. ``head`` values are ``T_frame_head`` (7) plus the index
-    of the frame in ``head_frames``; ``fingers`` are gripper opening [%] from finger joints."""
+    """The cleaned streams of one log. ``joints`` in the robot's ``all_joint_names`` order;
+    ``head`` values are ``T_frame_head`` (7) plus the index of the frame in ``head_frames``;
+    ``fingers`` are each arm's gripper opening [%] from its finger (gripper) joints."""
 
     joints: Series | None
     fingers: Series | None
@@ -52,8 +53,18 @@ class _Collector:
     """Per-topic handlers filling row buffers while the log streams by."""
 
     def __init__(self, topics: dict[str, str | None], clock: str, tf: TfTree,
-                 head_frame_cb: Callable[[str], None]) -> None:
+                 head_frame_cb: Callable[[str], None], robot: RobotSpec) -> None:
         self.topics = topics
+        self.robot = robot
+        self._arm_index = {name: i for i, name in enumerate(robot.all_joint_names)}
+        self._width = len(self._arm_index)
+        # gripper joints: Baxter's fingers (0 closed … FINGER_TRAVEL_M open), else each arm's
+        # gripper joint(s) as its robot description maps them to %
+        if robot.is_baxter:
+            self._fingers = dict(FINGER_JOINTS)
+        else:
+            self._fingers = {j: k for k, a in enumerate(robot.arms)
+                             if a.gripper_source == "joint" for j in a.gripper_joints}
         self.clock = clock
         self.tf = tf
         self.head_frame_cb = head_frame_cb
@@ -93,8 +104,9 @@ class _Collector:
         names = tuple(msg.name)
         maps = self._name_maps.get(names)
         if maps is None:
-            arm = [(i, _ARM_INDEX[n]) for i, n in enumerate(names) if n in _ARM_INDEX]
-            fing = [(i, FINGER_JOINTS[n]) for i, n in enumerate(names) if n in FINGER_JOINTS]
+            index, fingers = self._arm_index, self._fingers
+            arm = [(i, index[n]) for i, n in enumerate(names) if n in index]
+            fing = [(i, fingers[n]) for i, n in enumerate(names) if n in fingers]
             maps = self._name_maps[names] = (
                 np.array([a for a, _ in arm], dtype=int), np.array([b for _, b in arm], dtype=int),
                 np.array([a for a, _ in fing], dtype=int), np.array([b for _, b in fing],
@@ -107,16 +119,19 @@ class _Collector:
             return
         t = self._stamp(topic, msg.header.stamp, log_ns)
         if len(src):
-            row = np.full(14, np.nan)
+            row = np.full(self._width, np.nan)
             row[dst] = pos[src]
-            self._rows("joints", 14).append(t, row)
+            self._rows("joints", self._width).append(t, row)
         if len(fsrc):
-            opening = np.full(2, np.nan)
-            for side in (0, 1):
+            arms = self.robot.arms
+            opening = np.full(len(arms), np.nan)
+            for side in range(len(arms)):
                 vals = pos[fsrc[fdst == side]]
                 if len(vals):
-                    opening[side] = 100.0 * np.mean(np.abs(vals)) / FINGER_TRAVEL_M
-            self._rows("fingers", 2).append(t, opening)
+                    opening[side] = (100.0 * np.mean(np.abs(vals)) / FINGER_TRAVEL_M
+                                     if self.robot.is_baxter
+                                     else arms[side].gripper_pct(float(np.mean(vals))))
+            self._rows("fingers", len(arms)).append(t, opening)
 
     def _endpoint(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
         p, q = msg.pose.position, msg.pose.orientation
@@ -147,8 +162,10 @@ class _Collector:
 
 def collect_streams(log: LogReader, topics: dict[str, str | None], *, clock: str = "header",
                     tf: TfTree | None = None, required_frames: tuple[str, ...] = (),
-                    progress: Callable[[float], None] | None = None) -> LogStreams:
-    """Read ``log`` once, keeping only the numeric streams of the roles in ``topics``.
+                    progress: Callable[[float], None] | None = None,
+                    robot: RobotSpec | None = None) -> LogStreams:
+    """Read ``log`` once, keeping only the numeric streams of the roles in ``topics``; joint
+    states by the names of ``robot``'s joints (default Baxter's).
 
     ``required_frames``: tf frames whose chain to the root must be kept in full (a head frame
     given by name); head frames named by the head topic's headers are added as they appear.
@@ -157,7 +174,7 @@ def collect_streams(log: LogReader, topics: dict[str, str | None], *, clock: str
     tf = tf if tf is not None else TfTree()
     for frame in required_frames:
         tf.require(frame)
-    col = _Collector(topics, clock, tf, tf.require)
+    col = _Collector(topics, clock, tf, tf.require, baxter_robot() if robot is None else robot)
     handlers = col.handlers
     start_ns = 0 if log.start_ns is None else log.start_ns
     span = (log.end_ns - start_ns) if log.start_ns is not None and log.end_ns else 0
