@@ -1,7 +1,9 @@
-"""Inverse-kinematics figures for the Baxter left arm, and TRAC-IK on the same targets if installed.
+"""Inverse-kinematics figures for a robot's arm, and TRAC-IK on the same targets if installed.
 
-    python bench/bench_ik.py [--n-cold 2000] [--paths 5] [--waypoints 2000] [--seed 0]
+    python bench/bench_ik.py [--robot baxter|jaco|panda|ur5|xarm7|so101|all] [--n-cold 2000]
+                             [--paths 5] [--waypoints 2000] [--seed 0]
 
+``--robot`` (default baxter: its left arm) runs one preset, ``all`` each in turn.
 Cold start: targets are the tool poses of uniform random joint configurations within the limits
 (so all reachable); success means 1 mm and 0.01 rad, checked by forward kinematics.
 Tracking: smooth joint curves as the demonstrated posture; the path to track is the tool pose of
@@ -22,7 +24,8 @@ import time
 import numpy as np
 
 from headadapt_cli import geometry as g
-from headadapt_cli.kinematics import ArmKinematics, default_urdf_path
+from headadapt_cli.kinematics import ArmKinematics
+from headadapt_cli.robot import DEFAULT_ROBOT, PRESETS, preset_robot
 
 POS_TOL_M = 1e-3
 ROT_TOL_RAD = 1e-2
@@ -30,11 +33,11 @@ MAX_JUMP_RAD = 0.2
 
 
 def smooth_paths(kin: ArmKinematics, rng: np.random.Generator, n_paths: int, n: int):
-    """Yield (Q_demo, Q_ref) pairs (n, 7): a smooth demonstrated curve and the path to track."""
+    """Yield (Q_demo, Q_ref) pairs (n, J): a smooth demonstrated curve and the path to track."""
     s = np.linspace(0.0, 1.0, n)[:, None]
     half = 0.5 * (kin.upper_rad - kin.lower_rad)
     for _ in range(n_paths):
-        ph = rng.uniform(0.0, 2 * np.pi, (3, 7))
+        ph = rng.uniform(0.0, 2 * np.pi, (3, kin.n_joints))
         wave = 0.6 * np.sin(2 * np.pi * s + ph[0]) + 0.4 * np.sin(4 * np.pi * s + ph[1])
         Q_demo = kin.neutral_rad() + 0.6 * half * wave
         Q_ref = Q_demo + 0.2 * np.sin(np.pi * s) * np.sin(6 * np.pi * s + ph[2])
@@ -42,7 +45,7 @@ def smooth_paths(kin: ArmKinematics, rng: np.random.Generator, n_paths: int, n: 
 
 
 def within(kin: ArmKinematics, Q: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Which solutions (N, 7) reach their targets (N, 7) within tolerance, by FK."""
+    """Which solutions (N, J) reach their targets (N, 7) within tolerance, by FK."""
     dp, dr = g.pose_distance(kin.fk_batch(Q), T)
     return (dp <= POS_TOL_M) & (dr <= ROT_TOL_RAD)
 
@@ -61,7 +64,7 @@ def ms(x) -> str:
 
 def bench_cold(kin, targets, rng):
     times = np.empty(len(targets))
-    Q = np.empty((len(targets), 7))
+    Q = np.empty((len(targets), kin.n_joints))
     for i, T in enumerate(targets):
         t0 = time.perf_counter()
         r = kin.solve_cold(T, rng=rng)
@@ -94,10 +97,16 @@ def make_tracik(kin):
         import pytracik
     except ImportError:
         return None
-    solver = pytracik.TRAC_IK("base", kin.tool_frame, default_urdf_path().read_text(), 0.005,
-                              1e-5, pytracik.SolveType.Speed)
-    if pytracik.get_num_joints(solver) != 7:
-        raise SystemExit("TRAC-IK chain does not have 7 joints")
+    try:
+        solver = pytracik.TRAC_IK(kin.base_frame, kin.tool_frame, kin.urdf_path.read_text(),
+                                  0.005, 1e-5, pytracik.SolveType.Speed)
+        joints = pytracik.get_num_joints(solver)
+    except Exception as err:  # pytracik raises several types for a chain it cannot load
+        print(f"tracik: cannot load the chain {kin.base_frame} → {kin.tool_frame} ({err})")
+        return None
+    if joints != kin.n_joints:
+        print(f"tracik: its chain has {joints} joints, not the arm's {kin.n_joints}")
+        return None
 
     def solve(T, seed):
         r = pytracik.ik(solver, seed, *T[:3], *T[3:])
@@ -108,7 +117,7 @@ def make_tracik(kin):
 
 def bench_tracik_cold(kin, solve, targets):
     times = np.empty(len(targets))
-    Q = np.empty((len(targets), 7))
+    Q = np.empty((len(targets), kin.n_joints))
     seed = kin.neutral_rad()
     for i, T in enumerate(targets):
         t0 = time.perf_counter()
@@ -135,13 +144,21 @@ def bench_tracik_track(kin, solve, paths):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", choices=(*PRESETS, "all"), default=DEFAULT_ROBOT)
     ap.add_argument("--n-cold", type=int, default=2000)
     ap.add_argument("--paths", type=int, default=5)
     ap.add_argument("--waypoints", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    for name in PRESETS if args.robot == "all" else (args.robot,):
+        bench_robot(name, args)
 
-    kin = ArmKinematics("left")
+
+def bench_robot(name: str, args: argparse.Namespace) -> None:
+    kin = ArmKinematics(preset_robot(name))
+    print(f"robot {name}, arm {kin.arm}: {kin.n_joints} joints "
+          f"({int(kin.continuous.sum())} continuous), {kin.base_frame} → {kin.tool_frame}"
+          + ("; orientation fitted in least squares" if kin.underactuated else ""))
     rng = np.random.default_rng(args.seed)
     targets = kin.fk_batch(kin.random_q(rng, args.n_cold))
     paths = list(smooth_paths(kin, rng, args.paths, args.waypoints))
@@ -166,7 +183,7 @@ def main() -> None:
 
     solve = make_tracik(kin)
     if solve is None:
-        print("tracik: pytracik not importable, no baseline")
+        print("tracik: no baseline (pytracik not importable, or the chain did not load)")
         return
     ok, t = bench_tracik_cold(kin, solve, targets)
     print(f"tracik cold: success {100 * ok.mean():.2f} % (n={len(ok)}), median "
