@@ -270,3 +270,35 @@ def test_ingest_a_generic_joint_csv(tmp_path, kins):
     code, out = run_cli("ingest", tmp_path / "rec.csv", "--head-track", tmp_path / "head.csv",
                         "-o", tmp_path / "b.parquet")
     assert code == 1 and "no arm joint column of robot baxter" in out
+
+
+def test_five_joint_arm_adapts_and_says_which_axes_were_not_held(tmp_path, kins):
+    from headadapt_cli.model import Demonstration
+    from headadapt_cli.sim.scenario import turned
+
+    kin = kins["so101"]
+    t = np.arange(0.0, 3.0, 0.05)
+    q0 = kin.q_neutral_rad()
+    Q = q0 + np.outer(np.sin(np.pi * t / t[-1]), [0.2, 0.1, -0.1, 0.1, 0.0])
+    T_ee = kin.fk_batch(Q)
+    head = np.array([T_ee[0, 0] + 0.3, T_ee[0, 1], T_ee[0, 2], 0.0, 0.0, 1.0, 0.0])
+    robot = kin.robot
+    demo = Demonstration(name="d0", task="generic", source="taught", arm="arm", t_s=t,
+                         T_base_head=np.repeat(head[None], len(t), axis=0), T_base_ee=T_ee,
+                         q_rad=Q, gripper_pct=np.full((len(t), 1), 100.0), robot=robot)
+    write_demoset(tmp_path / "d.parquet", [demo])
+    # the head turns 15° and drops 2 cm: the tool should turn with it, which 5 joints cannot
+    tt = np.arange(0.0, 3.0, 1 / 30)
+    u = np.clip(tt / 1.5, 0.0, 1.0)
+    track = np.array([turned(head, 0.0, 0.0, -0.02 * x, 15.0 * x, 10.0 * x) for x in u])
+    write_track_csv(tmp_path / "track.csv", tt, track)
+    assert run_cli("index", tmp_path / "d.parquet", "-o", tmp_path / "d.index")[0] == 0
+    code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
+                        tmp_path / "run", "--no-plots")
+    assert code == 0, out
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["robot"]["name"] == "so101"
+    assert s["metrics"]["ik_failures"] == 0 and s["ik"]["max_pos_err_mm"] <= 1.0
+    assert s["ik"]["orientation_held"] is False and s["ik"]["axes_not_held"]
+    assert set(s["ik"]["axes_not_held"]) <= {"x", "y", "z"}
+    assert max(s["ik"]["max_rot_err_deg_about"].values()) > 0.6
