@@ -58,7 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_to_matrix
+from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_rotate, quat_to_matrix
 from headadapt_cli.robot import ArmSpec, RobotSpec, baxter_robot
 
 Array = NDArray[np.float64]
@@ -340,8 +340,8 @@ class ArmKinematics:
                                      if spec.velocity_limit_rad_s is not None
                                      else am.velocity_limit_rad_s.copy())
         self.continuous = am.continuous.copy()
-        #: the wrist camera's frame (z the optical axis): the robot description's, else the tool
-        self.hand_camera_frame = spec.camera_frame or am.tool_frame
+        #: the wrist camera's frame (z the optical axis), None if the robot description has none
+        self.hand_camera_frame = spec.camera_frame
         for a in (self.lower_rad, self.upper_rad, self.velocity_limit_rad_s, self.continuous):
             a.flags.writeable = False
 
@@ -353,6 +353,17 @@ class ArmKinematics:
     @property
     def base_frame(self) -> str:
         return self.robot.base_frame
+
+    def hand_camera_poses(self, Q_rad: ArrayLike, camera_in_tool_m: ArrayLike) -> Array:
+        """``T_base_cam`` (N, 7) at joints ``Q_rad`` (N, n): the robot's wrist camera frame, or,
+        for an arm without one, a camera at ``camera_in_tool_m`` (3,) in the tool frame looking
+        along the tool's z axis (a task's camera task point)."""
+        if self.hand_camera_frame is not None:
+            return self.fk_batch(Q_rad, frame=self.hand_camera_frame)
+        T = self.fk_batch(Q_rad)
+        T[:, :3] += quat_rotate(T[:, 3:], np.broadcast_to(np.asarray(camera_in_tool_m, float),
+                                                         T[:, :3].shape))
+        return T
 
     def accel_limit_rad_s2(self, accel_rad_s2: float) -> Array:
         """Per-joint acceleration limits (n,) [rad/s²]: the robot description's, else
@@ -686,7 +697,10 @@ class ArmKinematics:
         seed = q + dq_pred
         if np.maximum.reduce(np.abs(seed - self._mid) - self._half) > 0.0:
             seed = np.clip(seed, self._lo, self._hi)
-        out = self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+        # 7 joints: the posture pull acts in the self-motion; 6 or fewer have none, and the
+        # pull would drag the solution toward another branch: the warm start's is continued
+        pull = posture if self._n > 6 else None
+        out = self._newton(seed, p_des, R_des, pull, max_iter, pos_tol, rot_tol,
                            posture_step, True)
         if posture is not None and not self._within(out[1], out[2], pos_tol, rot_tol):
             # The continuation is stuck (e.g. on another wrist branch, against a limit): try

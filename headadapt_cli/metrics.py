@@ -135,7 +135,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
         T_head_task = T_base_head
     spec = TASKS.get(p.name)
     metric = spec.metric if spec is not None else None
-    T_base_cam = (kin.fk_batch(timed.q_rad, frame=kin.hand_camera_frame)
+    T_base_cam = (kin.hand_camera_poses(timed.q_rad, p.task_point_ee)
                   if metric is not None and metric.needs_hand_camera else None)
     hold = samples.in_hold
     ik_extra = (_orientation_not_held(samples.T_base_ee_target, T_base_ee_achieved,

@@ -245,7 +245,7 @@ def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missin
     if summary.spec is not None and summary.spec.needs_hand_camera:
         try:
             q = table[[f"q_{n}" for n in kin.joint_names]].to_numpy()
-            T_base_cam = kin.fk_batch(q, frame=kin.hand_camera_frame)
+            T_base_cam = kin.hand_camera_poses(q, summary.params.task_point_ee)
         except HeadadaptError as err:
             missing.append(f"wrist-camera image not shown: {err}")
     return limits, T_base_cam
