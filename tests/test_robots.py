@@ -22,6 +22,14 @@ from headadapt_cli.robot import preset_robot
 SCENES = {
     ("jaco", "book"): ([0.9, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
                        [4.739, 5.278, 5.218, 3.142, 3.202, -0.027]),
+    ("jaco", "bottle"): ([0.0, 0.9, 0.6], [0.0, 0.0, -0.7071, 0.7071],
+                         [6.268, 1.202, 2.237, 6.283, 4.177, 0.015]),
+    ("panda", "book"): ([0.63, 0.63, 0.6], [0.0, 0.0, -0.9239, 0.3827],
+                        [0.671, -1.081, 0.309, -2.631, 1.849, 3.176, -0.791]),
+    ("panda", "video"): ([0.0, 0.9, 0.6], [0.0, 0.0, -0.7071, 0.7071],
+                         [0.567, -1.273, 0.853, -2.632, 2.306, 2.513, -0.699]),
+    ("panda", "bottle"): ([0.75, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
+                          [-1.89, 1.33, 2.157, -2.558, -2.42, 2.364, 2.217]),
 }
 
 
@@ -104,6 +112,23 @@ def jaco_book(tmp_path_factory, kins):
     res = run_cli("adapt", str(d / "demos.index"), str(d / "track.csv"), "-o", str(d / "run"),
                   "--task", "book", "--truth", str(d / "track.csv"), "--no-plots")
     return d, res
+
+
+@pytest.mark.parametrize("robot,task", [k for k in SCENES if k != ("jaco", "book")])
+def test_tasks_end_to_end_on_other_arms(tmp_path, kins, robot, task):
+    kin = kins[robot]
+    demos, head0 = task_demos(kin, task, n=2, scene=_scene(kin, task))
+    write_demoset(tmp_path / "demos.parquet", demos)
+    t, T = moving_track(head0, duration_s=5.0)
+    write_track_csv(tmp_path / "track.csv", t, T)
+    assert run_cli("index", tmp_path / "demos.parquet", "-o", tmp_path / "d.index")[0] == 0
+    code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
+                        tmp_path / "run", "--task", task, "--truth", tmp_path / "track.csv",
+                        "--no-plots")
+    assert code == 0, out
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["robot"]["name"] == robot and s["metrics"]["ik_failures"] == 0
+    assert s["task_metrics"]["pass"] is True, s["task_metrics"]
 
 
 def test_jaco_files_carry_the_robot(jaco_book, kins):
