@@ -698,7 +698,8 @@ class ArmKinematics:
         if np.maximum.reduce(np.abs(seed - self._mid) - self._half) > 0.0:
             seed = np.clip(seed, self._lo, self._hi)
         # 7 joints: the posture pull acts in the self-motion; 6 or fewer have none, and the
-        # pull would drag the solution toward another branch: the warm start's is continued
+        # pull (as the posture's change in the predicted seed) would drag the solution toward
+        # another branch: the warm start's is continued
         pull = posture if self._n > 6 else None
         out = self._newton(seed, p_des, R_des, pull, max_iter, pos_tol, rot_tol,
                            posture_step, True)
@@ -762,7 +763,7 @@ class ArmKinematics:
             else:
                 dq_pred = q_new - q
                 p_now, p_next = postures[i], postures[i + 1] if i + 1 < n else None
-                if p_now is not None and p_next is not None:
+                if p_now is not None and p_next is not None and self._n > 6:
                     dq_pred = _predict(dq_pred, p_next - p_now)
             q = q_new
             Q[i] = q
@@ -803,7 +804,7 @@ class PathTracker:
         kin = self._kin
         p_des, R_des = kin._target_one(T_base_ee_target)
         posture = kin._posture_or_none(q_posture)
-        if posture is not None and self._posture is not None:
+        if posture is not None and self._posture is not None and kin.n_joints > 6:
             self._dq_pred = _predict(self._dq_pred, posture - self._posture)
         q, pe, re, it = kin._track(self._q, self._dq_pred, p_des, R_des, posture,
                                    self._max_iter, *self._tol, self._posture_step)

@@ -57,6 +57,8 @@ class IngestOptions:
 
         if isinstance(self.robot, str):
             object.__setattr__(self, "robot", preset_robot(self.robot))
+        elif self.robot is not None and not isinstance(self.robot, RobotSpec):
+            raise UsageError(f"robot = {self.robot!r}: expected a preset's name")
         if self.urdf is not None and Path(self.urdf) != self.robot_spec.urdf_path:
             object.__setattr__(self, "robot", self.robot_spec.with_urdf(Path(self.urdf)))
         if self.robot is not None and self.base_frame == IngestOptions.base_frame:
