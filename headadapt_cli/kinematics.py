@@ -82,6 +82,8 @@ LIMIT_GAIN = 0.05            # push [rad] per step at the limit
 #: an arm of fewer than 6 joints holds the position and fits the orientation in weighted least
 #: squares, each radian of rotation error counting as this many metres of position error
 UNDERACTUATED_ROT_WEIGHT_M_PER_RAD = 0.02
+#: seeds a cold solve of such an arm tries after one holds the position, for the orientation
+UNDERACTUATED_EXTRA_SEEDS = 3
 #: a continuous joint is modelled as revolute within ± this of its neutral value [rad]
 CONTINUOUS_SPAN_RAD = 2.0 * math.pi
 
@@ -668,24 +670,35 @@ class ArmKinematics:
                    max_iter: int = 60) -> IKResult:
         """IK without a warm start: from the middle of the joint ranges, then from up to
         ``restarts`` uniform random seeds (``rng``, default seeded 0) until one is within
-        tolerance; otherwise the best residual found, with ``ok=False``. ``iterations`` counts
-        the steps of all attempts."""
+        tolerance; otherwise the best residual found, with ``ok=False``. An arm of fewer than 6
+        joints, once a seed holds the position, tries ``UNDERACTUATED_EXTRA_SEEDS`` more for a
+        closer orientation unless it is within ``rot_tol_rad``. ``iterations`` counts the steps
+        of all attempts."""
         rng = np.random.default_rng(0) if rng is None else rng
         p_des, R_des = self._target_one(T_base_ee_target)
         w = ROT_WEIGHT_M_PER_RAD
         best = (self._mid, math.inf, math.inf)
+        best_key = (True, math.inf)
         total = 0
         seed = self._mid
+        extra = 0
         for attempt in range(restarts + 1):
             if attempt:
                 seed = self._to_model(self.random_q(rng))
             q, pe, re, it = self._newton(seed, p_des, R_des, None, max_iter, pos_tol_m,
                                          rot_tol_rad, 0.0, avoid_limits=False)
             total += it
-            if pe + w * re < best[1] + w * best[2]:
-                best = (q, pe, re)
-            if self._within(pe, re, pos_tol_m, rot_tol_rad):
+            # positions held first, then the closest orientation (the pose residual otherwise)
+            held = pe <= pos_tol_m and self.underactuated
+            key = (not held, re if held else pe + w * re)
+            if key < best_key:
+                best, best_key = (q, pe, re), key
+            if pe <= pos_tol_m and re <= rot_tol_rad:
                 break
+            if held:
+                extra += 1
+                if extra > UNDERACTUATED_EXTRA_SEEDS:
+                    break
         return self._result(*best, total, pos_tol_m, rot_tol_rad)
 
     def _track(self, q: Array, dq_pred: Array, p_des: Array, R_des: Array,
