@@ -30,7 +30,13 @@ SCENES = {
                          [0.567, -1.273, 0.853, -2.632, 2.306, 2.513, -0.699]),
     ("panda", "bottle"): ([0.75, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
                           [-1.89, 1.33, 2.157, -2.558, -2.42, 2.364, 2.217]),
+    # JACO's tool, pointed out at the face 0.64 m away, can back off only 3 cm along its axis
+    ("jaco", "video"): ([1.1, 0.0, 0.4], [0.0, 0.0, 1.0, 0.0],
+                        [4.709, 5.285, 3.859, 3.142, 4.568, 0.003]),
 }
+#: how far a demonstration starts back from the task along the tool's z axis [m], where not the
+#: scenario's default
+RETRACT_M = {("jaco", "video"): 0.03}
 
 
 def run_cli(*args):
@@ -117,7 +123,8 @@ def jaco_book(tmp_path_factory, kins):
 @pytest.mark.parametrize("robot,task", [k for k in SCENES if k != ("jaco", "book")])
 def test_tasks_end_to_end_on_other_arms(tmp_path, kins, robot, task):
     kin = kins[robot]
-    demos, head0 = task_demos(kin, task, n=2, scene=_scene(kin, task))
+    extra = {"retract_m": RETRACT_M[robot, task]} if (robot, task) in RETRACT_M else {}
+    demos, head0 = task_demos(kin, task, n=2, scene=_scene(kin, task), **extra)
     write_demoset(tmp_path / "demos.parquet", demos)
     t, T = moving_track(head0, duration_s=5.0)
     write_track_csv(tmp_path / "track.csv", t, T)
