@@ -140,7 +140,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     hold = samples.in_hold
     ik_extra = (_orientation_not_held(samples.T_base_ee_target, T_base_ee_achieved,
                                       settings.rot_tol_rad)
-                if getattr(kin, "underactuated", False) else {})
+                if kin.underactuated else {})
     samples = task_samples(metric, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))

@@ -214,6 +214,20 @@ def test_a_demoset_of_schema_1_still_adapts_as_baxter(tmp_path):
     code, out = run_cli("adapt", str(tmp_path / "d.index"), str(tmp_path / "track.csv"), "-o",
                         str(tmp_path / "run2"), "--robot", "jaco")
     assert code == 1 and "written for robot baxter" in out
+    # an index of schema version 1 (no robot entry, as written before) is Baxter's
+    from headadapt_cli.index import _digest
+
+    with np.load(tmp_path / "d.index") as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(str(z["meta"]))
+    meta = {k: v for k, v in meta.items() if k not in ("robot", "sha256")}
+    meta["schema"] = "headadapt.index/1"
+    meta["sha256"] = _digest(arrays, meta)
+    with open(tmp_path / "old.index", "wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+    assert read_index(tmp_path / "old.index").robot.name == "baxter"
+    with pytest.raises(InputError, match="schema version 1 holds Baxter's"):
+        read_index(tmp_path / "old.index", preset_robot("panda"))
 
 
 def test_arm_joints_need_their_frames(tmp_path):
