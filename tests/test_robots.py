@@ -126,7 +126,7 @@ def test_tasks_end_to_end_on_other_arms(tmp_path, kins, robot, task):
     extra = {"retract_m": RETRACT_M[robot, task]} if (robot, task) in RETRACT_M else {}
     demos, head0 = task_demos(kin, task, n=2, scene=_scene(kin, task), **extra)
     write_demoset(tmp_path / "demos.parquet", demos)
-    t, T = moving_track(head0, duration_s=5.0)
+    t, T = moving_track(head0, duration_s=4.0, move=(0.8, 2.4))
     write_track_csv(tmp_path / "track.csv", t, T)
     assert run_cli("index", tmp_path / "demos.parquet", "-o", tmp_path / "d.index")[0] == 0
     code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
