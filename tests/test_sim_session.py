@@ -96,3 +96,77 @@ def test_simulate_command_writes_logs_and_manifest(tmp_path):
     r = subprocess.run([sys.executable, "-m", "headadapt_cli", "simulate", "bottle", "-o", out],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "exists" in r.stderr
+
+
+# --- a Kinova JACO beside a wheelchair -------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def jaco():
+    from headadapt_cli.robot import preset_robot
+
+    return ArmKinematics(preset_robot("jaco"))
+
+
+@pytest.mark.parametrize("task", ["book", "video", "bottle"])
+def test_jaco_demonstrations_reach_the_task_pose_from_beside_the_wheelchair(jaco, task):
+    from headadapt_cli.sim.scenario import setting
+
+    where = setting(jaco.robot)
+    sessions = demonstration_sessions(jaco, task, 2, seed=1)
+    for s in sessions:
+        assert s.q_rad.shape[1] == 6 and "wheelchair" in s.setting.description
+        demo = session_demonstration(s, jaco)
+        rel = pose_mul(pose_inv(demo.T_base_head), demo.T_base_ee)
+        dp, dr = pose_distance(rel, where.T_head_tool(task)[None])
+        assert dp.min() < 0.006 and np.degrees(dr[np.argmin(dp)]) < 2.5
+        # the person sits beside the arm's base, the head at wheelchair height above it
+        head = demo.T_base_head[0, :3]
+        assert 0.4 < head[2] < 0.6 and 0.35 < np.hypot(head[0], head[1]) < 0.65
+        assert np.all(np.isfinite(demo.q_rad))
+        assert np.all((demo.q_rad >= jaco.lower_rad) & (demo.q_rad <= jaco.upper_rad))
+
+
+def test_jaco_log_has_the_kinova_ros_topics(jaco, tmp_path):
+    s = track_session(jaco, "bottle", "moving", seed=2, duration_s=1.0)
+    path = tmp_path / "jaco.mcap"
+    counts = write_session_log(path, "mcap-ros2", s, jaco, seed=2)
+    tool_topic = "/j2s6s200_driver/out/tool_pose"
+    assert set(counts) == {"/tf_static", "/joint_states", tool_topic, TRUTH_TOPIC, TRACKER_TOPIC}
+    with AnyReader([path]) as r:
+        conns = {c.topic: c for c in r.connections}
+        assert conns["/joint_states"].msgtype == "sensor_msgs/msg/JointState"
+        states = [r.deserialize(raw, "sensor_msgs/msg/JointState")
+                  for _, _, raw in r.messages(connections=[conns["/joint_states"]])]
+        poses = [r.deserialize(raw, "geometry_msgs/msg/PoseStamped")
+                 for _, _, raw in r.messages(connections=[conns[tool_topic]])]
+    assert len(states) == len(poses) == len(s.t_s) == counts["/joint_states"]
+    assert list(states[0].name) == [f"j2s6s200_joint_{i}" for i in range(1, 7)] + [
+        "j2s6s200_joint_finger_1", "j2s6s200_joint_finger_2"]
+    np.testing.assert_allclose(states[0].position[:6], s.q_arm_rad[0], atol=1e-12)
+    np.testing.assert_allclose(states[0].position[6:], 0.0, atol=1e-12)     # open: 0 rad
+    # the driver's tool pose is the tool frame's forward kinematics in j2s6s200_link_base
+    assert poses[0].header.frame_id == "j2s6s200_link_base"
+    p = poses[0].pose
+    T_link_ee = np.array([p.position.x, p.position.y, p.position.z, p.orientation.x,
+                          p.orientation.y, p.orientation.z, p.orientation.w])
+    T_base_link = jaco.fk(s.q_arm_rad[0], frame="j2s6s200_link_base")
+    dp, dr = pose_distance(pose_mul(T_base_link, T_link_ee)[None], jaco.fk(s.q_arm_rad[0])[None])
+    assert dp[0] < 1e-9 and dr[0] < 1e-9
+
+
+def test_simulate_command_on_jaco_and_an_unknown_robot(tmp_path, capsys):
+    from entry import run
+
+    out = tmp_path / "jaco"
+    code, stdout, err = run(capsys, "simulate", "book", "--robot", "jaco", "-o", out, "--demos",
+                            "1", "--tracks", "1", "--format", "mcap")
+    assert code == 0, err
+    assert "of task book on jaco" in stdout
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["robot"] == "jaco" and manifest["arm"] == "arm"
+    assert [f["path"] for f in manifest["files"]] == ["demos/book-demo0.mcap",
+                                                      "tracks/book-track-static.mcap"]
+    assert all("/joint_states" in f["topics"] for f in manifest["files"])
+    code, _, err = run(capsys, "simulate", "book", "--robot", "ur5", "-o", tmp_path / "ur5")
+    assert code == 2 and "unknown robot 'ur5' for simulate; one of baxter, jaco" in err
+    assert not (tmp_path / "ur5").exists()

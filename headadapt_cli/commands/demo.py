@@ -30,15 +30,15 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
         raise click.BadParameter(f"{jobs}: must be at least 1", param_hint="--jobs")
     result = run_demo(samples, output, jobs=jobs,
                       say=(lambda msg: None) if quiet else (lambda msg: click.echo(msg, err=True)))
-    click.echo(f"\n{'task':8} {'track':8} {'adapted s':>9} {'demo s':>7} {'task err mm':>11} "
-               f"{'IK fail':>7}  task metric")
+    click.echo(f"\n{'task':8} {'track':8} {'robot':7} {'adapted s':>9} {'demo s':>7} "
+               f"{'task err mm':>11} {'IK fail':>7}  task metric")
     for r in result.runs:
         err = "n/a" if r.task_error_mm is None else f"{r.task_error_mm:.1f}"
         verdict = {True: "pass", False: "FAIL", None: "-"}[r.task_pass]
-        click.echo(f"{r.task:8} {r.track:8} {r.duration_s:9.2f} {r.demo_s:7.2f} "
+        click.echo(f"{r.task:8} {r.track:8} {r.robot:7} {r.duration_s:9.2f} {r.demo_s:7.2f} "
                    f"{err:>11} {r.ik_failures:7d}  {verdict}")
     click.echo(f"\nDone in {result.elapsed_s:.0f} s. Look at:")
-    click.echo(f"  {output}/<task>/runs/<track>/joints.csv          Baxter joint trajectories")
+    click.echo(f"  {output}/<task>/runs/<track>/joints.csv          joint trajectories")
     click.echo(f"  {output}/<task>/runs/<track>/trajectory.mcap     open in Foxglove")
     click.echo(f"  {output}/<task>/runs/<track>/summary.json, *.png  figures and metrics")
     click.echo(f"  {result.report}                  the report of every run")

@@ -10,8 +10,8 @@ import click
               show_default=True, help="The sample_logs folder to (re)write.")
 @click.pass_context
 def command(ctx: click.Context, output: str) -> None:
-    """Simulate the committed sample logs (book, bottle, video) into OUTPUT and write its
-    README. A task folder is replaced only where headadapt wrote it.
+    """Simulate the committed sample logs (Baxter's book, bottle, video; JACO's bottle) into
+    OUTPUT and write its README. A task folder is replaced only where headadapt wrote it.
 
     \b
     Example:

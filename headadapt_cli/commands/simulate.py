@@ -1,10 +1,12 @@
-"""``headadapt simulate``: simulated demonstrations and head tracks as Baxter logs."""
+"""``headadapt simulate``: simulated demonstrations and head tracks as robot logs (Baxter, or a
+Kinova JACO beside a wheelchair)."""
 
 from __future__ import annotations
 
 import click
 
 from headadapt_cli.commands.options import force_option, json_option, progress_enabled
+from headadapt_cli.robot import DEFAULT_ROBOT
 from headadapt_cli.tasks import SIM_TASKS
 
 
@@ -22,6 +24,9 @@ def _resolution(ctx, param, value: str):
 @click.argument("task", type=click.Choice(SIM_TASKS))
 @click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
               help="Output directory (demos/, tracks/, manifest.json).")
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True,
+              help="baxter (a person standing before it) or jaco (a Kinova JACO j2s6s200 on "
+                   "the right side rail of the wheelchair the person sits in).")
 @click.option("--demos", default=3, show_default=True, help="Demonstrations to record.")
 @click.option("--tracks", default=4, show_default=True,
               help="Test head tracks (static, turn, moving, leave; first N).")
@@ -44,17 +49,20 @@ def _resolution(ctx, param, value: str):
 @force_option
 @json_option
 @click.pass_context
-def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_in_demos, resolution,
-            depth_rate, no_rgb, bag_compression, no_tracker, force, as_json):
-    """Simulate a person teaching TASK to Baxter, and head tracks to adapt to.
+def command(ctx, task, output, robot, demos, tracks, seed, subject, fmt, depth, depth_in_demos,
+            resolution, depth_rate, no_rgb, bag_compression, no_tracker, force, as_json):
+    """Simulate a person teaching TASK to a robot, and head tracks to adapt to.
 
-    Writes demos/*.bag|mcap (joint states at 100 Hz with the real robot's layout, endpoint and
-    gripper state, /tf_static with the Kinect, the true head pose on /sim/head_pose_truth and a
-    tracker's noisy estimate on /head_tracker/pose) and tracks/*: static, turn, moving, leave.
+    Writes demos/*.bag|mcap (the robot's topics at 100 Hz: Baxter's joint states in the real
+    robot's layout, endpoint and gripper state; JACO's /joint_states with its finger joints and
+    the kinova-ros tool pose; /tf_static with the Kinect, the true head pose on
+    /sim/head_pose_truth and a tracker's noisy estimate on /head_tracker/pose) and tracks/*:
+    static, turn, moving, leave.
 
     \b
-    Example:
+    Examples:
       headadapt simulate book -o sim_book --demos 3 --format both --depth --resolution 320x240
+      headadapt simulate bottle --robot jaco -o sim_jaco --format mcap
     """
     from headadapt_cli.sim.session import DepthOptions
     from headadapt_cli.sim.simulate import SimulateOptions, simulate
@@ -70,7 +78,7 @@ def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_i
     opts = SimulateOptions(task=task, demos=demos, tracks=TRACKS[:tracks], seed=seed,
                            formats=formats,
                            depth=depth_opts, depth_in_demos=depth_in_demos,
-                           tracker=not no_tracker, subject=subject,
+                           tracker=not no_tracker, subject=subject, robot=robot,
                            compression=None if bag_compression == "none" else bag_compression)
     show = progress_enabled(ctx) and not as_json
     manifest = simulate(output, opts, force=force,
@@ -81,4 +89,4 @@ def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_i
 
         click.echo(dumps_json(manifest))
     else:
-        click.echo(f"wrote {output}: {len(manifest['files'])} log(s) of task {task}")
+        click.echo(f"wrote {output}: {len(manifest['files'])} log(s) of task {task} on {robot}")

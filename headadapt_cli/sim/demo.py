@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from headadapt_cli.errors import InputError
+from headadapt_cli.robot import DEFAULT_ROBOT
 from headadapt_cli.sim.session import TRACKER_TOPIC, TRUTH_TOPIC
 
 log = logging.getLogger(__name__)
@@ -24,11 +25,12 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DemoRun:
-    """One adapted run of the demo: its task and track, durations [s], task-point error [mm],
-    IK failures and the task metric's verdict (``None``: the task has none)."""
+    """One adapted run of the demo: its task, track and robot, durations [s], task-point error
+    [mm], IK failures and the task metric's verdict (``None``: the task has none)."""
 
     task: str
     track: str
+    robot: str
     run_dir: str
     duration_s: float
     demo_s: float
@@ -51,6 +53,12 @@ def head_options(manifest: dict) -> dict:
     return {"head_source": "depth"}
 
 
+def robot_options(manifest: dict) -> dict:
+    """Which robot recorded a sample's logs: the manifest's ``robot`` (absent: Baxter's)."""
+    robot = manifest.get("robot", DEFAULT_ROBOT)
+    return {} if robot == DEFAULT_ROBOT else {"robot": robot}
+
+
 def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[DemoRun]:
     """Ingest, index and adapt one task folder; returns one row per run."""
     from headadapt_cli.ingest.driver import ingest
@@ -60,29 +68,32 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
     manifest = json.loads((task_dir / "manifest.json").read_text())
     task = manifest["task"]
     head = head_options(manifest)
+    robot = robot_options(manifest)
+    label = task_dir.name
     demos = sorted(p for p in (task_dir / "demos").iterdir() if p.suffix in (".bag", ".mcap"))
     tracks = sorted(p for p in (task_dir / "tracks").iterdir() if p.suffix in (".bag", ".mcap"))
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say(f"[{task}] ingest {len(demos)} demonstration(s) "
+    say(f"[{label}] ingest {len(demos)} demonstration(s) "
         f"({'depth head-pose estimator' if 'head_source' in head else 'tracker topic'})")
-    ingest(demos, out / "demos.parquet", load_options(task=task, **head), force=True)
+    ingest(demos, out / "demos.parquet", load_options(task=task, **head, **robot), force=True)
     build_index_file([out / "demos.parquet"], out / "demos.index", 0.1, 1, force=True)
     rows = []
     for track in tracks:
         name = track.stem.split("-track-")[-1]
         run_dir = out / "runs" / name
-        say(f"[{task}] adapt to track '{name}'")
+        say(f"[{label}] adapt to track '{name}'")
         # unreachable waypoints (a head leaving the demonstrated range) are written and counted
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
                                allow_unreachable=True, **head)
         m = summary.metrics
         tm = summary.task_metrics or {}
-        rows.append(DemoRun(task, name, str(run_dir), m["duration_adapted_s"],
+        rows.append(DemoRun(task, name, manifest.get("robot", DEFAULT_ROBOT), str(run_dir),
+                            m["duration_adapted_s"],
                             m["duration_demo_s"], m["task_error_mm"], m["ik_failures"],
                             tm.get("pass")))
-    say(f"[{task}] done in {time.perf_counter() - t0:.1f} s")
+    say(f"[{label}] done in {time.perf_counter() - t0:.1f} s")
     return rows
 
 

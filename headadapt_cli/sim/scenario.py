@@ -1,8 +1,14 @@
-"""Where things are in a simulated session: the Kinect on the robot, the person, the tasks.
+"""Where things are in a simulated session: the robot, the person, the Kinect, the tasks.
 
-Frames follow METHOD.md (``base``, ``head``, ``ee``) and the Kinect driver's tf chain
-``camera_link → camera_{rgb,depth}_frame → camera_{rgb,depth}_optical_frame`` (the optical frames
-2.5 cm apart). All poses (7,) ``x, y, z, qx, qy, qz, qw``; metres, radians.
+A :class:`Setting` places a robot's arm and a person for each robot the simulator knows
+(:data:`SIM_ROBOTS`): Baxter standing before a person, its Kinect on the head mount; a Kinova JACO
+mounted on the right side rail of a wheelchair beside the person sitting in it, a Kinect on a mast
+before the wheelchair. The robot's own facts (URDF, joints, gripper) come from its
+:class:`~headadapt_cli.robot.RobotSpec`.
+
+Frames follow METHOD.md (the robot's base frame, ``head``, ``ee``) and the Kinect driver's tf
+chain ``camera_link → camera_{rgb,depth}_frame → camera_{rgb,depth}_optical_frame`` (the optical
+frames 2.5 cm apart). All poses (7,) ``x, y, z, qx, qy, qz, qw``; metres, radians.
 """
 
 from __future__ import annotations
@@ -12,7 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from headadapt_cli.errors import UsageError
 from headadapt_cli.geometry import pose_mul
+from headadapt_cli.robot import RobotSpec
 from headadapt_cli.tasks import task_spec
 
 #: optical frame (z forward, x right, y down) in its REP-103 parent frame (x forward, z up)
@@ -94,14 +102,72 @@ def comfortable_solution(kin, T_base_ee: np.ndarray, tries: int = 8) -> np.ndarr
 _R_HEAD_TOOL = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 
 
-
-def T_head_tool_task(task: str) -> np.ndarray:
-    """The demonstrated tool pose at the task, relative to the head (``T_head_ee``)."""
+def T_head_tool_task(task: str, R_head_tool: np.ndarray = _R_HEAD_TOOL) -> np.ndarray:
+    """The demonstrated tool pose at the task, relative to the head (``T_head_ee``), the tool
+    turned ``R_head_tool`` (its z axis toward the face; the default: Baxter's)."""
     spec = task_spec(task)
     p = spec.params
     # the tool's task point ``sim_distance_m`` along the gaze axis from the head's
     target = p.task_point_head + np.array([spec.sim_distance_m, 0.0, 0.0])
-    return _pose(_R_HEAD_TOOL, target - _R_HEAD_TOOL @ p.task_point_ee)
+    return _pose(R_head_tool, target - R_head_tool @ p.task_point_ee)
+
+
+# --- the robots' settings ------------------------------------------------------------------------
+
+#: the robots the simulator places beside a person
+SIM_ROBOTS = ("baxter", "jaco")
+
+#: A JACO on the wheelchair's right side rail, its base at armrest height by the front of the
+#: seat: the wheelchair faces the base's −y (the side the arm's home posture reaches to), the
+#: person's left is +x. The seated person's head centre is 0.50 m above the arm's base, 0.40 m to
+#: its left and 0.30 m behind it.
+WHEELCHAIR_HEAD_M = (0.40, 0.30, 0.50)
+WHEELCHAIR_YAW_DEG = -90.0
+#: the Kinect on a mast before the wheelchair, 0.70 m ahead of the head and 0.20 m to its right
+WHEELCHAIR_KINECT_M = (0.20, -0.40, 0.55)
+#: the tool at the task, its z axis toward the face: JACO's tool frame points its x axis out of
+#: the hand, so the hand reaches across the face from the arm's side (the person's right), turned
+#: 50° down about z (coming from above the shoulder): every joint at least 12 % of its range from
+#: its limits over the three tasks' demonstrations
+_R_HEAD_TOOL_SIDE = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]) @ \
+    Rotation.from_euler("z", 50.0, degrees=True).as_matrix()
+
+
+@dataclass(frozen=True, eq=False)
+class Setting:
+    """A robot's arm beside a person: ``robot`` and the teaching ``arm``, the person's nominal
+    head pose ``T_base_head`` (7,), the Kinect ``rig``, the tool's orientation at the task
+    relative to the head ``R_head_tool`` (3, 3), and what it is (``description``)."""
+
+    robot: RobotSpec
+    arm: str
+    T_base_head: np.ndarray
+    rig: KinectRig
+    R_head_tool: np.ndarray
+    description: str
+
+    def T_head_tool(self, task: str) -> np.ndarray:
+        """The demonstrated tool pose of ``task`` relative to the head."""
+        return T_head_tool_task(task, self.R_head_tool)
+
+
+def setting(robot: RobotSpec, arm: str | None = None) -> Setting:
+    """Where ``robot``'s ``arm`` (default: its first) and the person are; a UsageError for a
+    robot the simulator has no setting for."""
+    a = robot.arm(arm).name
+    if robot.name == "baxter":
+        H0 = nominal_head(a)
+        return Setting(robot, a, H0, default_rig(H0), _R_HEAD_TOOL,
+                       f"a person standing before Baxter, turned toward its {a} arm")
+    if robot.name == "jaco":
+        H0 = _pose(Rotation.from_euler("z", WHEELCHAIR_YAW_DEG, degrees=True).as_matrix(),
+                   WHEELCHAIR_HEAD_M)
+        T_opt = look_at_optical(WHEELCHAIR_KINECT_M, H0[:3])
+        R_link = Rotation.from_quat(T_opt[3:]).as_matrix() @ R_LINK_OPTICAL.T
+        return Setting(robot, a, H0, KinectRig(_pose(R_link, T_opt[:3])), _R_HEAD_TOOL_SIDE,
+                       "a person in a wheelchair, the JACO on its right side rail")
+    raise UsageError(f"the simulator has no setting for robot {robot.name!r}; one of "
+                     f"{', '.join(SIM_ROBOTS)}")
 
 
 def perturb(T: np.ndarray, rng: np.random.Generator, pos_m: float, yaw_deg: float,

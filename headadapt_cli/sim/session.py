@@ -1,13 +1,17 @@
 """Simulated sessions: demonstrations taught by a person, head tracks to adapt to, and the logs a
-Baxter with a Kinect records of them (FORMATS.md).
+robot with a Kinect records of them (FORMATS.md), in the robot's
+:class:`~headadapt_cli.sim.scenario.Setting`.
 
-Everything is deterministic for a seed. The robot's topics are those of the real robot:
+Everything is deterministic for a seed. The robot's topics are those of the real robot. Baxter:
 ``/robot/joint_states`` at 100 Hz with the 17-name layout plus the gripper fingers as separate
-one-name messages, ``/robot/limb/<arm>/endpoint_state`` at 100 Hz, the gripper state at 20 Hz and
-``/tf_static`` with the Kinect's chain. The person's head: the ground truth on
-``/sim/head_pose_truth`` (``base``), and a tracker-like estimate on ``/head_tracker/pose`` in
-``camera_rgb_optical_frame`` with noise, dropouts and latency; optionally 16UC1 depth frames on
-``/camera/depth/image_raw`` (``camera_depth_optical_frame``) with ``camera_info`` and RGB.
+one-name messages, ``/robot/limb/<arm>/endpoint_state`` at 100 Hz, the gripper state at 20 Hz.
+Kinova JACO (kinova-ros): ``/joint_states`` at 100 Hz with the arm's joints and the finger joints
+(their angle, from the gripper's opening) and ``/<type>_driver/out/tool_pose`` at 100 Hz in
+``<type>_link_base``. Both: ``/tf_static`` with the Kinect's chain; the person's head, the
+ground truth on ``/sim/head_pose_truth`` (the robot's base frame), and a tracker-like estimate on
+``/head_tracker/pose`` in ``camera_rgb_optical_frame`` with noise, dropouts and latency;
+optionally 16UC1 depth frames on ``/camera/depth/image_raw`` (``camera_depth_optical_frame``)
+with ``camera_info`` and RGB.
 """
 
 from __future__ import annotations
@@ -19,17 +23,16 @@ import numpy as np
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_inv, pose_mul, quat_rotate, resample_poses
-from headadapt_cli.model import ALL_ARM_JOINTS, GRIPPER_ID, Demonstration, neutral_arm_rad
+from headadapt_cli.model import GRIPPER_ID, Demonstration
 from headadapt_cli.sim.scenario import (
     KinectRig,
-    T_head_tool_task,
+    Setting,
     comfortable_solution,
-    default_rig,
-    nominal_head,
     perturb,
+    setting,
     turned,
 )
-from headadapt_cli.sim.teach import TeachingProfile, teach_demonstration
+from headadapt_cli.sim.teach import TeachingProfile, robot_rows, teach_path
 
 T0_NS = 1_700_000_000_000_000_000   # sessions start at a fixed epoch: byte-identical reruns
 JOINT_NAMES_REAL = ("head_nod", "head_pan", "left_e0", "left_e1", "left_s0", "left_s1", "left_w0",
@@ -44,6 +47,8 @@ DEPTH_TOPIC = "/camera/depth/image_raw"
 DEPTH_INFO_TOPIC = "/camera/depth/camera_info"
 RGB_TOPIC = "/camera/rgb/image_color"
 RGB_INFO_TOPIC = "/camera/rgb/camera_info"
+#: the joint states of a ROS arm stack other than Baxter's (kinova-ros, ros_control)
+JOINT_STATES_TOPIC = "/joint_states"
 
 
 @dataclass(frozen=True)
@@ -60,12 +65,13 @@ class TrackerModel:
 
 @dataclass(frozen=True)
 class Session:
-    """One recording: the arm's joints (100 Hz) and the person's true head track.
+    """One recording in ``setting``: the robot's joints (100 Hz) and the person's true head track.
 
-    ``t_s`` (T,) [s]; ``q_rad`` (T, 14) both arms; ``gripper_pct`` (T,) of ``arm``;
-    ``head_t_s`` (H,), ``T_base_head`` (H, 7) the truth at the tracker's rate.
-    ``subject_index``: which of the seed's subject shapes the person is (the same person sits
-    for the demonstrations and the test tracks); ``stream_index`` seeds this recording's noise.
+    ``t_s`` (T,) [s]; ``q_rad`` (T, J) every joint of the robot (``all_joint_names`` order;
+    Baxter: both arms); ``gripper_pct`` (T,) of ``arm``; ``head_t_s`` (H,), ``T_base_head``
+    (H, 7) the truth at the tracker's rate. ``subject_index``: which of the seed's subject shapes
+    the person is (the same person sits for the demonstrations and the test tracks);
+    ``stream_index`` seeds this recording's noise.
     """
 
     name: str
@@ -76,11 +82,20 @@ class Session:
     gripper_pct: np.ndarray
     head_t_s: np.ndarray
     T_base_head: np.ndarray
-    rig: KinectRig
+    setting: Setting
     subject_index: int = 0
     stream_index: int = 0
     kind: str = "demonstration"
     meta: dict = field(default_factory=dict)
+
+    @property
+    def rig(self) -> KinectRig:
+        return self.setting.rig
+
+    @property
+    def q_arm_rad(self) -> np.ndarray:
+        """(T, n) the joints of ``arm``."""
+        return self.q_rad[:, self.setting.robot.arm_slice(self.arm)]
 
 
 def _human_profile(rng: np.random.Generator) -> TeachingProfile:
@@ -101,37 +116,38 @@ def _sway(t: np.ndarray, rng: np.random.Generator, amp_m: float, amp_deg: float,
 
 
 def demonstration_sessions(kin, task: str, n: int, seed: int, subject: int = 0) -> list[Session]:
-    """``n`` demonstrations of ``task`` by ``kin.arm``, each with its own head pose and timing.
+    """``n`` demonstrations of ``task`` by ``kin.arm`` of ``kin.robot``, each with its own head
+    pose and timing.
 
-    Heads spread ±4 cm and ±10° yaw, ±6° pitch, ±4° roll around :func:`nominal_head`; the path
-    to the head-relative task pose wobbles a little (a via-point bump in joint space), as a
+    Heads spread ±4 cm and ±10° yaw, ±6° pitch, ±4° roll around the setting's nominal head; the
+    path to the head-relative task pose wobbles a little (a via-point bump in joint space), as a
     person guiding the arm does.
     """
     rng = np.random.default_rng([seed, 1])
-    H0 = nominal_head(kin.arm)
-    rig = default_rig(H0)
-    T_rel = T_head_tool_task(task)
+    where = setting(kin.robot, kin.arm)
+    H0 = where.T_base_head
+    T_rel = where.T_head_tool(task)
     seed_q = comfortable_solution(kin, pose_mul(H0, T_rel))
     sessions = []
     for i in range(n):
+        name = f"{task}-demo{i}"
         for _attempt in range(50):   # a person sits where the arm can reach the task pose
             head = H0 if i == 0 else perturb(H0, rng, 0.04, 10.0, 6.0, 4.0)
             profile = _human_profile(rng)
             try:
-                demo = teach_demonstration(kin, head, T_rel, name=f"{task}-demo{i}", task=task,
-                                           profile=profile, q_seed=seed_q,
-                                           wobble_rad=rng.normal(0.0, 0.04, 7))
+                t, Q = teach_path(kin, head, T_rel, name=name, profile=profile, q_seed=seed_q,
+                                  wobble_rad=rng.normal(0.0, 0.04, kin.n_joints))
                 break
             except InputError:
                 continue
         else:
             raise InputError(f"no reachable head pose found for demonstration {i} of {task}")
-        head_t = np.arange(0.0, demo.t_s[-1] + 1e-9, 1.0 / TrackerModel.rate_hz)
+        head_t = np.arange(0.0, t[-1] + 1e-9, 1.0 / TrackerModel.rate_hz)
         sessions.append(Session(
-            name=demo.name, task=task, arm=kin.arm, t_s=demo.t_s, q_rad=demo.q_rad,
-            gripper_pct=np.full(len(demo.t_s), 100.0), head_t_s=head_t,
-            T_base_head=_sway(head_t, rng, 0.004, 1.0, head), rig=rig, subject_index=subject,
-            stream_index=i,
+            name=name, task=task, arm=kin.arm, t_s=t, q_rad=robot_rows(kin, Q),
+            gripper_pct=np.full(len(t), 100.0), head_t_s=head_t,
+            T_base_head=_sway(head_t, rng, 0.004, 1.0, head), setting=where,
+            subject_index=subject, stream_index=i,
             meta={"T_base_head_demo": head.tolist()}))
     return sessions
 
@@ -147,7 +163,8 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
     if kind not in TRACKS:
         raise ValueError(f"track kind must be one of {TRACKS}, not {kind!r}")
     rng = np.random.default_rng([seed, 2, TRACKS.index(kind)])
-    H0 = nominal_head(kin.arm)
+    where = setting(kin.robot, kin.arm)
+    H0 = where.T_base_head
     t = np.arange(0.0, duration_s, 1.0 / TrackerModel.rate_hz)
 
     def ramp(t0: float, t1: float) -> np.ndarray:
@@ -170,15 +187,12 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
                          pitch_deg=moves[4] * uk) for uk in u])
     sway = _sway(t, rng, 0.003, 0.8, np.array([0, 0, 0, 0, 0, 0, 1.0]))
     T = pose_mul(T, sway)
-    q_rest = neutral_arm_rad(kin.arm) if rest_q_rad is None else rest_q_rad
+    q_rest = kin.q_neutral_rad() if rest_q_rad is None else rest_q_rad
     ts = np.arange(0.0, duration_s, 0.01)
-    q_all = np.empty((len(ts), 14))
-    q_all[:, :7] = neutral_arm_rad("left")
-    q_all[:, 7:] = neutral_arm_rad("right")
-    q_all[:, (0 if kin.arm == "left" else 7):(7 if kin.arm == "left" else 14)] = q_rest
+    q_all = robot_rows(kin, np.repeat(np.asarray(q_rest, float)[None], len(ts), axis=0))
     return Session(name=f"{task}-track-{kind}", task=task, arm=kin.arm, t_s=ts, q_rad=q_all,
                    gripper_pct=np.full(len(ts), 100.0), head_t_s=t, T_base_head=T,
-                   rig=default_rig(H0), subject_index=subject,
+                   setting=where, subject_index=subject,
                    stream_index=100 + TRACKS.index(kind), kind="track",
                    meta={"track": kind})
 
@@ -247,9 +261,6 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
     """
     from headadapt_cli.logs.writer import open_writer
 
-    arm = session.arm
-    T_ee = kin.fk_batch(session.q_rad[:, (0 if arm == "left" else 7):(7 if arm == "left" else 14)])
-    index = {n: i for i, n in enumerate(ALL_ARM_JOINTS)}
     counts: dict[str, int] = {}
     events: list[tuple[int, int, str, dict]] = []   # (log time, order, topic, message)
 
@@ -262,44 +273,21 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
                                  "rotation": {"x": T[3], "y": T[4], "z": T[5], "w": T[6]}}}
                   for parent, child, T in session.rig.static_transforms()]
     emit(0.0, "/tf_static", {"transforms": transforms})
-    fingers = FINGERS[arm]
-    for k, t in enumerate(session.t_s):
-        stamp = _stamp(t)
-        pos = [0.0 if n.startswith(("head", "torso")) else float(session.q_rad[k, index[n]])
-               for n in JOINT_NAMES_REAL]
-        emit(t, "/robot/joint_states", {"header": {"stamp": stamp, "frame_id": ""},
-                                        "name": list(JOINT_NAMES_REAL), "position": pos,
-                                        "velocity": [0.0] * 17, "effort": [0.0] * 17})
-        if k % 5 == 0:
-            finger = 0.020833 * session.gripper_pct[k] / 100.0
-            for name, sign in zip(fingers, (1.0, -1.0)):
-                emit(t, "/robot/joint_states", {"header": {"stamp": stamp, "frame_id": ""},
-                                                "name": [name], "position": [sign * finger],
-                                                "velocity": [0.0], "effort": [0.0]})
-            emit(t, f"/robot/end_effector/{arm}_gripper/state", {
-                "timestamp": stamp, "id": GRIPPER_ID, "enabled": 1, "calibrated": 1, "ready": 1,
-                "moving": 0, "gripping": 0, "missed": 0, "error": 0, "reverse": 0,
-                "position": float(session.gripper_pct[k]), "force": 0.0, "state": "{}",
-                "command": "", "command_sender": "", "command_sequence": 0})
-        emit(t, f"/robot/limb/{arm}/endpoint_state", {
-            "header": {"stamp": stamp, "frame_id": "base"}, "pose": _pose_msg(T_ee[k]),
-            "twist": {"linear": {"x": 0.0, "y": 0.0, "z": 0.0},
-                      "angular": {"x": 0.0, "y": 0.0, "z": 0.0}},
-            "wrench": {"force": {"x": 0.0, "y": 0.0, "z": 0.0},
-                       "torque": {"x": 0.0, "y": 0.0, "z": 0.0}}})
+    topics = {"/tf_static": "tf2_msgs/msg/TFMessage"}
+    if kin.robot.name == "baxter":
+        topics.update(_baxter_messages(session, kin, emit))
+    else:
+        topics.update(_joint_state_messages(session, kin, emit))
+    base = kin.robot.base_frame
     for t, T in zip(session.head_t_s, session.T_base_head):
-        emit(t, TRUTH_TOPIC, {"header": {"stamp": _stamp(t), "frame_id": "base"},
+        emit(t, TRUTH_TOPIC, {"header": {"stamp": _stamp(t), "frame_id": base},
                               "pose": _pose_msg(T)})
     if tracker is not None:
         for stamp_s, log_s, T in zip(*tracker_observations(session, tracker, seed)):
             emit(log_s, TRACKER_TOPIC, {"header": {"stamp": _stamp(stamp_s),
                                                    "frame_id": "camera_rgb_optical_frame"},
                                         "pose": _pose_msg(T)})
-    topics = {"/tf_static": "tf2_msgs/msg/TFMessage",
-              "/robot/joint_states": "sensor_msgs/msg/JointState",
-              f"/robot/end_effector/{arm}_gripper/state": "baxter_core_msgs/msg/EndEffectorState",
-              f"/robot/limb/{arm}/endpoint_state": "baxter_core_msgs/msg/EndpointState",
-              TRUTH_TOPIC: "geometry_msgs/msg/PoseStamped"}
+    topics[TRUTH_TOPIC] = "geometry_msgs/msg/PoseStamped"
     if tracker is not None:
         topics[TRACKER_TOPIC] = "geometry_msgs/msg/PoseStamped"
     frames = _depth_frames(session, depth, seed) if depth is not None else None
@@ -330,6 +318,88 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
             w.write(nxt[2], nxt[0], nxt[3])
             nxt = next(pending, None)
     return counts
+
+
+def _baxter_messages(session: Session, kin, emit: Callable[[float, str, dict], None]
+                     ) -> dict[str, str]:
+    """Baxter's joint states (17 names, fingers on their own), endpoint and gripper states;
+    returns their topics and types."""
+    arm = session.arm
+    T_ee = kin.fk_batch(session.q_arm_rad)
+    index = {n: i for i, n in enumerate(kin.robot.all_joint_names)}
+    fingers = FINGERS[arm]
+    for k, t in enumerate(session.t_s):
+        stamp = _stamp(t)
+        pos = [0.0 if n.startswith(("head", "torso")) else float(session.q_rad[k, index[n]])
+               for n in JOINT_NAMES_REAL]
+        emit(t, "/robot/joint_states", {"header": {"stamp": stamp, "frame_id": ""},
+                                        "name": list(JOINT_NAMES_REAL), "position": pos,
+                                        "velocity": [0.0] * 17, "effort": [0.0] * 17})
+        if k % 5 == 0:
+            finger = 0.020833 * session.gripper_pct[k] / 100.0
+            for name, sign in zip(fingers, (1.0, -1.0)):
+                emit(t, "/robot/joint_states", {"header": {"stamp": stamp, "frame_id": ""},
+                                                "name": [name], "position": [sign * finger],
+                                                "velocity": [0.0], "effort": [0.0]})
+            emit(t, f"/robot/end_effector/{arm}_gripper/state", {
+                "timestamp": stamp, "id": GRIPPER_ID, "enabled": 1, "calibrated": 1, "ready": 1,
+                "moving": 0, "gripping": 0, "missed": 0, "error": 0, "reverse": 0,
+                "position": float(session.gripper_pct[k]), "force": 0.0, "state": "{}",
+                "command": "", "command_sender": "", "command_sequence": 0})
+        emit(t, f"/robot/limb/{arm}/endpoint_state", {
+            "header": {"stamp": stamp, "frame_id": "base"}, "pose": _pose_msg(T_ee[k]),
+            "twist": {"linear": {"x": 0.0, "y": 0.0, "z": 0.0},
+                      "angular": {"x": 0.0, "y": 0.0, "z": 0.0}},
+            "wrench": {"force": {"x": 0.0, "y": 0.0, "z": 0.0},
+                       "torque": {"x": 0.0, "y": 0.0, "z": 0.0}}})
+    return {"/robot/joint_states": "sensor_msgs/msg/JointState",
+            f"/robot/end_effector/{arm}_gripper/state": "baxter_core_msgs/msg/EndEffectorState",
+            f"/robot/limb/{arm}/endpoint_state": "baxter_core_msgs/msg/EndpointState"}
+
+
+def kinova_driver(kin) -> str | None:
+    """The kinova-ros driver's robot type of a Kinova arm (``j2s6s200``, the prefix of its joint
+    names ``j2s6s200_joint_1 …``), None for another arm."""
+    if kin.robot.name != "jaco":
+        return None
+    return kin.spec.joint_names[0].rsplit("_joint_", 1)[0]
+
+
+def tool_pose_topic(kin) -> tuple[str, str] | None:
+    """(topic, frame) of the tool pose the arm's ROS driver publishes (kinova-ros:
+    ``/<type>_driver/out/tool_pose`` in ``<type>_link_base``), None if it publishes none."""
+    driver = kinova_driver(kin)
+    if driver is None:
+        return None
+    return f"/{driver}_driver/out/tool_pose", f"{driver}_link_base"
+
+
+def _joint_state_messages(session: Session, kin, emit: Callable[[float, str, dict], None]
+                          ) -> dict[str, str]:
+    """A ROS arm stack's ``/joint_states`` (the arm's joints, then its gripper joints at the
+    gripper's opening) and the driver's tool pose, if it publishes one; returns their topics
+    and types."""
+    spec = kin.spec
+    names = list(spec.joint_names) + list(spec.gripper_joints)
+    Q = session.q_arm_rad
+    finger = spec.gripper_closed + (spec.gripper_open - spec.gripper_closed) * \
+        session.gripper_pct / 100.0
+    zeros = [0.0] * len(names)
+    for k, t in enumerate(session.t_s):
+        pos = [float(q) for q in Q[k]] + [float(finger[k])] * len(spec.gripper_joints)
+        emit(t, JOINT_STATES_TOPIC, {"header": {"stamp": _stamp(t), "frame_id": ""},
+                                     "name": names, "position": pos, "velocity": zeros,
+                                     "effort": zeros})
+    topics = {JOINT_STATES_TOPIC: "sensor_msgs/msg/JointState"}
+    tool = tool_pose_topic(kin)
+    if tool is not None:
+        topic, frame = tool
+        T_frame_ee = pose_mul(pose_inv(kin.fk(Q[0], frame=frame))[None], kin.fk_batch(Q))
+        for t, T in zip(session.t_s, T_frame_ee):
+            emit(t, topic, {"header": {"stamp": _stamp(t), "frame_id": frame},
+                            "pose": _pose_msg(T)})
+        topics[topic] = "geometry_msgs/msg/PoseStamped"
+    return topics
 
 
 def _depth_frames(session: Session, opts: DepthOptions, seed: int):
@@ -381,9 +451,9 @@ def session_demonstration(session: Session, kin, rate_hz: float = 20.0) -> Demon
     """The ground-truth demonstration of a session on a ``rate_hz`` clock (for tests)."""
     t = np.arange(0.0, session.t_s[-1] + 1e-9, 1.0 / rate_hz)
     q = np.column_stack([np.interp(t, session.t_s, c) for c in session.q_rad.T])
-    sl = slice(0, 7) if session.arm == "left" else slice(7, 14)
     return Demonstration(name=session.name, task=session.task, source="truth", arm=session.arm,
                          t_s=t,
                          T_base_head=resample_poses(session.head_t_s, session.T_base_head, t),
-                         T_base_ee=kin.fk_batch(q[:, sl]), q_rad=q,
-                         gripper_pct=np.full((len(t), 2), 100.0))
+                         T_base_ee=kin.fk_batch(q[:, kin.robot.arm_slice(session.arm)]),
+                         q_rad=q, gripper_pct=np.full((len(t), len(kin.robot.arms)), 100.0),
+                         robot=kin.robot)

@@ -1,4 +1,5 @@
-"""``headadapt simulate``: a task's demonstrations and test head tracks as robot logs."""
+"""``headadapt simulate``: a task's demonstrations and test head tracks as robot logs, on Baxter
+or a wheelchair-mounted Kinova JACO (:data:`~headadapt_cli.sim.scenario.SIM_ROBOTS`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from pathlib import Path
 
 from headadapt_cli.atomic import SIMULATION, atomic_dir, claim_output, holds_outputs
 from headadapt_cli.errors import UsageError
+from headadapt_cli.robot import DEFAULT_ROBOT, preset_robot
+from headadapt_cli.sim.scenario import SIM_ROBOTS
 from headadapt_cli.sim.session import (
     TRACKS,
     DepthOptions,
@@ -25,7 +28,8 @@ FORMATS = {"bag": ("ros1-bag", ".bag"), "mcap": ("mcap-ros2", ".mcap")}
 
 @dataclass(frozen=True)
 class SimulateOptions:
-    """What to simulate: counts, seed, containers, depth frames and the tracker topic."""
+    """What to simulate: the robot (a preset of :data:`SIM_ROBOTS`) and its arm (``None``: its
+    first), counts, seed, containers, depth frames and the tracker topic."""
 
     task: str
     demos: int = 3
@@ -35,11 +39,15 @@ class SimulateOptions:
     depth: DepthOptions | None = None
     depth_in_demos: bool = False
     tracker: bool = True
-    arm: str = "left"
+    arm: str | None = None
     compression: str | None = None
     subject: int = 0
+    robot: str = DEFAULT_ROBOT
 
     def check(self) -> None:
+        if self.robot not in SIM_ROBOTS:
+            raise UsageError(f"unknown robot {self.robot!r} for simulate; one of "
+                             f"{', '.join(SIM_ROBOTS)}")
         if self.task not in SIM_TASKS:
             raise UsageError(f"unknown task {self.task!r}; one of {', '.join(SIM_TASKS)}")
         if self.demos < 1:
@@ -58,15 +66,19 @@ def simulate(out: str | Path, opts: SimulateOptions, force: bool = False,
     from headadapt_cli.kinematics import ArmKinematics
 
     opts.check()
+    robot = preset_robot(opts.robot)
+    arm = robot.arm(opts.arm).name
     claim_output(out, kind=SIMULATION, force=force)
-    kin = ArmKinematics(opts.arm)
+    kin = ArmKinematics(robot, arm)
     sessions = demonstration_sessions(kin, opts.task, opts.demos, opts.seed, opts.subject)
-    rest = sessions[0].q_rad[0, :7] if opts.arm == "left" else sessions[0].q_rad[0, 7:]
+    rest = sessions[0].q_arm_rad[0]
     duration = max(s.t_s[-1] for s in sessions) + 3.0
     tracks = [track_session(kin, opts.task, kind, opts.seed, duration, rest, opts.subject)
               for kind in opts.tracks]
     tracker = TrackerModel() if opts.tracker else None
-    manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": opts.arm,
+    # the robot is named when it is not the default (manifests without it are Baxter's)
+    manifest: dict = {"task": opts.task, "seed": opts.seed, "arm": arm,
+                      **({"robot": robot.name} if robot.name != DEFAULT_ROBOT else {}),
                       "subject": opts.subject,
                       "tracker_topic": opts.tracker, "files": []}
     with atomic_dir(out, force=force, kind=SIMULATION) as tmp:

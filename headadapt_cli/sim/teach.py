@@ -13,7 +13,7 @@ import numpy as np
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.geometry import pose_interp, pose_mul, quat_rotate
-from headadapt_cli.model import Demonstration, arm_slice, neutral_arm_rad
+from headadapt_cli.model import Demonstration, neutral_arm_rad
 
 
 @dataclass(frozen=True)
@@ -33,18 +33,17 @@ def min_jerk(u: np.ndarray) -> np.ndarray:
     return u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
-def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray, *, name: str,
-                        task: str, profile: TeachingProfile = TeachingProfile(),
-                        q_seed: np.ndarray | None = None, source: str = "simulated",
-                        gripper_pct: float = 100.0,
-                        wobble_rad: np.ndarray | None = None) -> Demonstration:
-    """A demonstration of ``kin.arm`` reaching ``T_base_head · T_head_ee_task`` and back.
+def teach_path(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray, *, name: str,
+               profile: TeachingProfile = TeachingProfile(), q_seed: np.ndarray | None = None,
+               wobble_rad: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Times (T,) [s] and the joints (T, n) of ``kin.arm`` reaching ``T_base_head ·
+    T_head_ee_task`` and back.
 
-    ``wobble_rad`` (7,): a joint-space bump, ``sin(π u)`` over the approach and the retreat, that
+    ``wobble_rad`` (n,): a joint-space bump, ``sin(π u)`` over the approach and the retreat, that
     bends the path the way a person guiding the arm does (zero at the ends, so the start and
     task poses are kept)."""
     T_task = pose_mul(T_base_head, T_head_ee_task)
-    seed = neutral_arm_rad(kin.arm) if q_seed is None else q_seed
+    seed = kin.q_neutral_rad() if q_seed is None else q_seed
     ik = kin.solve(T_task, seed, seed)
     if not ik.ok:
         ik = kin.solve_cold(T_task, rng=np.random.default_rng(0))
@@ -73,12 +72,30 @@ def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray
         bump = np.sin(np.pi * u_up) - 0.6 * np.sin(np.pi * u_down)
         Q = np.clip(Q + bump[:, None] * np.asarray(wobble_rad, float), kin.lower_rad,
                     kin.upper_rad)
-    q_all = np.empty((len(t), 14))
-    q_all[:, arm_slice(kin.arm)] = Q
-    idle = "right" if kin.arm == "left" else "left"
-    q_all[:, arm_slice(idle)] = neutral_arm_rad(idle)
+    return t, Q
+
+
+def robot_rows(kin, Q_arm: np.ndarray) -> np.ndarray:
+    """(T, J) every joint of ``kin.robot`` (``all_joint_names`` order): ``kin.arm``'s from
+    ``Q_arm`` (T, n), the other arms' at their neutral posture."""
+    robot = kin.robot
+    q_all = np.tile(np.concatenate([neutral_arm_rad(a, robot) for a in robot.arm_names]),
+                    (len(Q_arm), 1))
+    q_all[:, robot.arm_slice(kin.arm)] = Q_arm
+    return q_all
+
+
+def teach_demonstration(kin, T_base_head: np.ndarray, T_head_ee_task: np.ndarray, *, name: str,
+                        task: str, profile: TeachingProfile = TeachingProfile(),
+                        q_seed: np.ndarray | None = None, source: str = "simulated",
+                        gripper_pct: float = 100.0,
+                        wobble_rad: np.ndarray | None = None) -> Demonstration:
+    """A demonstration of ``kin.arm`` reaching ``T_base_head · T_head_ee_task`` and back
+    (:func:`teach_path`), on ``kin.robot``."""
+    t, Q = teach_path(kin, T_base_head, T_head_ee_task, name=name, profile=profile,
+                      q_seed=q_seed, wobble_rad=wobble_rad)
     return Demonstration(
         name=name, task=task, source=source, arm=kin.arm, t_s=t,
         T_base_head=np.repeat(np.asarray(T_base_head, float)[None], len(t), axis=0),
-        T_base_ee=kin.fk_batch(Q), q_rad=q_all,
-        gripper_pct=np.full((len(t), 2), gripper_pct))
+        T_base_ee=kin.fk_batch(Q), q_rad=robot_rows(kin, Q),
+        gripper_pct=np.full((len(t), len(kin.robot.arms)), gripper_pct), robot=kin.robot)
