@@ -1,5 +1,5 @@
-"""`headadapt demo` (`make demo`'s pipeline) on a small simulated set: ingest, index, adapt,
-report — through the command's real entry point."""
+"""`headadapt demo` (`make demo`'s pipeline) on a small simulated set, Baxter's and a JACO's:
+ingest, index, adapt, report — through the command's real entry point."""
 
 import json
 
@@ -12,19 +12,25 @@ def test_demo_pipeline_writes_runs_and_report(tmp_path, capsys):
     src = tmp_path / "logs"
     simulate(src / "bottle", SimulateOptions(task="bottle", demos=2, tracks=("moving",),
                                              formats=("mcap",), seed=4))
-    simulate(src / "book", SimulateOptions(task="book", demos=2, tracks=("static",),
-                                           formats=("bag",), seed=5))
+    # a JACO beside a wheelchair, its kinova-ros topics in a ROS 1 bag
+    simulate(src / "jaco-book", SimulateOptions(task="book", robot="jaco", demos=2,
+                                                tracks=("static",), formats=("bag",), seed=5))
     out_dir = tmp_path / "out"
     # two task folders in two processes: each task's lines together, the rows in task order
     code, out, err = run(capsys, "demo", src, "-o", out_dir, "--jobs", "2")
     assert code == 0, err
-    assert "report/index.html" in out and "[bottle] adapt" in err and "[book] adapt" in err
-    table = [line.split()[:2] for line in out.splitlines() if line.startswith(("book", "bottle"))]
-    assert table == [["book", "static"], ["bottle", "moving"]]
+    assert "report/index.html" in out and "[bottle] adapt" in err and "[jaco-book] adapt" in err
+    table = [line.split() for line in out.splitlines() if line.startswith(("book", "bottle"))]
+    assert [row[:3] for row in table] == [["bottle", "moving", "baxter"],
+                                          ["book", "static", "jaco"]]
+    assert [row[-1] for row in table] == ["pass", "pass"]
     run_dir = out_dir / "bottle" / "runs" / "moving"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task_metrics"]["head"] == "truth"
     assert (run_dir / "joints.csv").exists() and (run_dir / "trajectory.mcap").exists()
+    jaco_run = out_dir / "jaco-book" / "runs" / "static"
+    assert json.loads((jaco_run / "summary.json").read_text())["robot"]["name"] == "jaco"
+    assert (jaco_run / "joints.csv").read_text().startswith("time,j2s6s200_joint_1,")
     assert (out_dir / "report" / "index.html").stat().st_size > 10_000
     # a second demo into the same folder replaces what the first wrote, and a file of the
     # user's beside the runs stays

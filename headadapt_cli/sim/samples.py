@@ -1,11 +1,14 @@
 """The committed ``sample_logs/``: ``headadapt sample-logs -o sample_logs`` (``make sample-logs``).
 
-Three tasks, each with three demonstrations and test head tracks (with ground truth):
+Baxter's three tasks, each with three demonstrations and test head tracks (with ground truth),
+and one set on a Kinova JACO:
 
 - ``book``: ROS 1 bags (lz4 chunks), the tracker's head-pose topic; tracks static, moving, leave.
 - ``bottle``: ROS 2 MCAP (zstd), the tracker's head-pose topic; tracks turn, moving.
 - ``video``: ROS 2 MCAP with Kinect depth frames (320x240, 10 Hz) and **no** head-pose topic:
   the head pose comes from the depth head-pose estimator; track moving.
+- ``jaco-bottle``: the bottle task on a JACO (j2s6s200) beside a wheelchair, kinova-ros topics,
+  ROS 2 MCAP, the tracker's head-pose topic; track moving.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ SAMPLES = {
     "video": SimulateOptions(task="video", tracks=("moving",), formats=("mcap",), seed=3,
                              depth=DepthOptions(320, 240, 10.0, rgb=False), depth_in_demos=True,
                              tracker=False),
+    "jaco-bottle": SimulateOptions(task="bottle", robot="jaco", tracks=("moving",),
+                                   formats=("mcap",), seed=6),
 }
 
 _WHAT = {"static": "a head offset 5 cm and turned 12° from every demonstration, still",
@@ -38,14 +43,20 @@ _WHAT = {"static": "a head offset 5 cm and turned 12° from every demonstration,
 def readme(manifests: dict[str, dict]) -> str:
     """The sample_logs README: every file, its topics and counts, and what it shows."""
     lines = ["# Sample logs", "",
-             "Simulated sessions of a person teaching Baxter the paper's three tasks, and head "
-             "tracks to adapt to. Regenerate with `make sample-logs` (deterministic: the same "
+             "Simulated sessions of a person teaching Baxter the paper's three tasks, and a "
+             "Kinova JACO the bottle task, and head tracks to adapt to. Regenerate with "
+             "`make sample-logs` (deterministic: the same "
              "messages; numbers equal to 1e-9 of their scale on another machine or library "
              "build). `make demo` runs the whole pipeline on them.", "",
-             "Every log has `/robot/joint_states` (100 Hz, the real robot's 17-name layout plus "
-             "the gripper fingers as separate one-name messages), "
+             "Every Baxter log has `/robot/joint_states` (100 Hz, the real robot's 17-name "
+             "layout plus the gripper fingers as separate one-name messages), "
              "`/robot/limb/left/endpoint_state` (100 Hz), "
-             "`/robot/end_effector/left_gripper/state` (20 Hz), `/tf_static` (the Kinect's "
+             "`/robot/end_effector/left_gripper/state` (20 Hz). Every JACO log (a j2s6s200 on "
+             "the right side rail of the wheelchair the person sits in, as kinova-ros records "
+             "it) has `/joint_states` (100 Hz: `j2s6s200_joint_1` … `_6` and the finger joints "
+             "`j2s6s200_joint_finger_1`, `_2`, 0 rad open) and "
+             "`/j2s6s200_driver/out/tool_pose` (100 Hz, `j2s6s200_link_base`). "
+             "Both have `/tf_static` (the Kinect's "
              "chain) and the true head pose on `/sim/head_pose_truth` (`base`, 30 Hz). "
              "`/head_tracker/pose` is a tracker's estimate in `camera_rgb_optical_frame` "
              "(2 mm / 1° noise, 3 % dropouts and one 0.7 s gap, 50 ms latency). "
@@ -69,7 +80,9 @@ def _task_line(task: str) -> str:
             "bottle": "Bring the bottle's mouth 1 cm from the person's mouth. ROS 2 MCAP.",
             "video": "Point the wrist camera at the face from 50 cm. ROS 2 MCAP with depth "
                      "frames and no head-pose topic: the head comes from the depth "
-                     "estimator."}[task]
+                     "estimator.",
+            "jaco-bottle": "The bottle task on a Kinova JACO beside the wheelchair: its mouth "
+                           "1 cm from the person's mouth. ROS 2 MCAP, kinova-ros topics."}[task]
 
 
 def write_samples(out: str | Path, say: Callable[[str], None] = log.info) -> dict[str, dict]:

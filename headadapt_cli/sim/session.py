@@ -274,7 +274,7 @@ def write_session_log(path, container: str, session: Session, kin, seed: int, *,
                   for parent, child, T in session.rig.static_transforms()]
     emit(0.0, "/tf_static", {"transforms": transforms})
     topics = {"/tf_static": "tf2_msgs/msg/TFMessage"}
-    if kin.robot.name == "baxter":
+    if kin.robot.is_baxter:
         topics.update(_baxter_messages(session, kin, emit))
     else:
         topics.update(_joint_state_messages(session, kin, emit))
@@ -382,11 +382,10 @@ def _joint_state_messages(session: Session, kin, emit: Callable[[float, str, dic
     spec = kin.spec
     names = list(spec.joint_names) + list(spec.gripper_joints)
     Q = session.q_arm_rad
-    finger = spec.gripper_closed + (spec.gripper_open - spec.gripper_closed) * \
-        session.gripper_pct / 100.0
     zeros = [0.0] * len(names)
     for k, t in enumerate(session.t_s):
-        pos = [float(q) for q in Q[k]] + [float(finger[k])] * len(spec.gripper_joints)
+        finger = spec.gripper_position(float(session.gripper_pct[k]))
+        pos = [float(q) for q in Q[k]] + [finger] * len(spec.gripper_joints)
         emit(t, JOINT_STATES_TOPIC, {"header": {"stamp": _stamp(t), "frame_id": ""},
                                      "name": names, "position": pos, "velocity": zeros,
                                      "effort": zeros})
