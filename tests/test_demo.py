@@ -28,6 +28,9 @@ def test_demo_pipeline_writes_runs_and_report(tmp_path, capsys):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task_metrics"]["head"] == "truth"
     assert (run_dir / "joints.csv").exists() and (run_dir / "trajectory.mcap").exists()
+    # every run's figures are drawn once, in the report
+    assert not list(run_dir.glob("*.png"))
+    assert list((out_dir / "report" / "figures").rglob("*.png"))
     jaco_run = out_dir / "jaco-book" / "runs" / "static"
     assert json.loads((jaco_run / "summary.json").read_text())["robot"]["name"] == "jaco"
     assert (jaco_run / "joints.csv").read_text().startswith("time,j2s6s200_joint_1,")

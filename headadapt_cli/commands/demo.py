@@ -40,5 +40,5 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
     click.echo(f"\nDone in {result.elapsed_s:.0f} s. Look at:")
     click.echo(f"  {output}/<task>/runs/<track>/joints.csv          joint trajectories")
     click.echo(f"  {output}/<task>/runs/<track>/trajectory.mcap     open in Foxglove")
-    click.echo(f"  {output}/<task>/runs/<track>/summary.json, *.png  figures and metrics")
-    click.echo(f"  {result.report}                  the report of every run")
+    click.echo(f"  {output}/<task>/runs/<track>/summary.json        metrics")
+    click.echo(f"  {result.report}                  every run's figures and metrics")

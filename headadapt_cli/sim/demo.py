@@ -1,8 +1,9 @@
 """The whole pipeline on simulated sample logs (``headadapt demo``, run by ``make demo``).
 
 For each task folder of the samples (``demos/`` and ``tracks/`` logs and a ``manifest.json``,
-see sample_logs/README.md): ingest the demonstrations, build the index, adapt to every test
-track (task metrics against the track's ground truth), then one report over every run.
+see sample_logs/README.md): ingest the demonstrations (on the manifest's robot), build the index,
+adapt to every test track (task metrics against the track's ground truth; the run folders
+without their own PNG figures), then one report over every run, with every run's figures.
 Everything lands under the output folder; outputs are replaced only where headadapt wrote them.
 """
 
@@ -83,10 +84,11 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
         name = track.stem.split("-track-")[-1]
         run_dir = out / "runs" / name
         say(f"[{label}] adapt to track '{name}'")
-        # unreachable waypoints (a head leaving the demonstrated range) are written and counted
+        # unreachable waypoints (a head leaving the demonstrated range) are written and counted;
+        # the run's figures are the report's (drawn once, there)
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
-                               allow_unreachable=True, **head)
+                               allow_unreachable=True, plots=False, **head)
         m = summary.metrics
         tm = summary.task_metrics or {}
         rows.append(DemoRun(task, name, manifest.get("robot", DEFAULT_ROBOT), str(run_dir),
