@@ -58,7 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_to_matrix
+from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_rotate, quat_to_matrix
 from headadapt_cli.robot import ArmSpec, RobotSpec, baxter_robot
 
 Array = NDArray[np.float64]
@@ -82,6 +82,8 @@ LIMIT_GAIN = 0.05            # push [rad] per step at the limit
 #: an arm of fewer than 6 joints holds the position and fits the orientation in weighted least
 #: squares, each radian of rotation error counting as this many metres of position error
 UNDERACTUATED_ROT_WEIGHT_M_PER_RAD = 0.02
+#: seeds a cold solve of such an arm tries after one holds the position, for the orientation
+UNDERACTUATED_EXTRA_SEEDS = 3
 #: a continuous joint is modelled as revolute within ± this of its neutral value [rad]
 CONTINUOUS_SPAN_RAD = 2.0 * math.pi
 
@@ -340,8 +342,8 @@ class ArmKinematics:
                                      if spec.velocity_limit_rad_s is not None
                                      else am.velocity_limit_rad_s.copy())
         self.continuous = am.continuous.copy()
-        #: the wrist camera's frame (z the optical axis): the robot description's, else the tool
-        self.hand_camera_frame = spec.camera_frame or am.tool_frame
+        #: the wrist camera's frame (z the optical axis), None if the robot description has none
+        self.hand_camera_frame = spec.camera_frame
         for a in (self.lower_rad, self.upper_rad, self.velocity_limit_rad_s, self.continuous):
             a.flags.writeable = False
 
@@ -353,6 +355,17 @@ class ArmKinematics:
     @property
     def base_frame(self) -> str:
         return self.robot.base_frame
+
+    def hand_camera_poses(self, Q_rad: ArrayLike, camera_in_tool_m: ArrayLike) -> Array:
+        """``T_base_cam`` (N, 7) at joints ``Q_rad`` (N, n): the robot's wrist camera frame, or,
+        for an arm without one, a camera at ``camera_in_tool_m`` (3,) in the tool frame looking
+        along the tool's z axis (a task's camera task point)."""
+        if self.hand_camera_frame is not None:
+            return self.fk_batch(Q_rad, frame=self.hand_camera_frame)
+        T = self.fk_batch(Q_rad)
+        T[:, :3] += quat_rotate(T[:, 3:], np.broadcast_to(np.asarray(camera_in_tool_m, float),
+                                                         T[:, :3].shape))
+        return T
 
     def accel_limit_rad_s2(self, accel_rad_s2: float) -> Array:
         """Per-joint acceleration limits (n,) [rad/s²]: the robot description's, else
@@ -657,24 +670,35 @@ class ArmKinematics:
                    max_iter: int = 60) -> IKResult:
         """IK without a warm start: from the middle of the joint ranges, then from up to
         ``restarts`` uniform random seeds (``rng``, default seeded 0) until one is within
-        tolerance; otherwise the best residual found, with ``ok=False``. ``iterations`` counts
-        the steps of all attempts."""
+        tolerance; otherwise the best residual found, with ``ok=False``. An arm of fewer than 6
+        joints, once a seed holds the position, tries ``UNDERACTUATED_EXTRA_SEEDS`` more for a
+        closer orientation unless it is within ``rot_tol_rad``. ``iterations`` counts the steps
+        of all attempts."""
         rng = np.random.default_rng(0) if rng is None else rng
         p_des, R_des = self._target_one(T_base_ee_target)
         w = ROT_WEIGHT_M_PER_RAD
         best = (self._mid, math.inf, math.inf)
+        best_key = (True, math.inf)
         total = 0
         seed = self._mid
+        extra = 0
         for attempt in range(restarts + 1):
             if attempt:
                 seed = self._to_model(self.random_q(rng))
             q, pe, re, it = self._newton(seed, p_des, R_des, None, max_iter, pos_tol_m,
                                          rot_tol_rad, 0.0, avoid_limits=False)
             total += it
-            if pe + w * re < best[1] + w * best[2]:
-                best = (q, pe, re)
-            if self._within(pe, re, pos_tol_m, rot_tol_rad):
+            # positions held first, then the closest orientation (the pose residual otherwise)
+            held = pe <= pos_tol_m and self.underactuated
+            key = (not held, re if held else pe + w * re)
+            if key < best_key:
+                best, best_key = (q, pe, re), key
+            if pe <= pos_tol_m and re <= rot_tol_rad:
                 break
+            if held:
+                extra += 1
+                if extra > UNDERACTUATED_EXTRA_SEEDS:
+                    break
         return self._result(*best, total, pos_tol_m, rot_tol_rad)
 
     def _track(self, q: Array, dq_pred: Array, p_des: Array, R_des: Array,
@@ -686,7 +710,11 @@ class ArmKinematics:
         seed = q + dq_pred
         if np.maximum.reduce(np.abs(seed - self._mid) - self._half) > 0.0:
             seed = np.clip(seed, self._lo, self._hi)
-        out = self._newton(seed, p_des, R_des, posture, max_iter, pos_tol, rot_tol,
+        # 7 joints: the posture pull acts in the self-motion; 6 or fewer have none, and the
+        # pull (as the posture's change in the predicted seed) would drag the solution toward
+        # another branch: the warm start's is continued
+        pull = posture if self._n > 6 else None
+        out = self._newton(seed, p_des, R_des, pull, max_iter, pos_tol, rot_tol,
                            posture_step, True)
         if posture is not None and not self._within(out[1], out[2], pos_tol, rot_tol):
             # The continuation is stuck (e.g. on another wrist branch, against a limit): try
@@ -748,7 +776,7 @@ class ArmKinematics:
             else:
                 dq_pred = q_new - q
                 p_now, p_next = postures[i], postures[i + 1] if i + 1 < n else None
-                if p_now is not None and p_next is not None:
+                if p_now is not None and p_next is not None and self._n > 6:
                     dq_pred = _predict(dq_pred, p_next - p_now)
             q = q_new
             Q[i] = q
@@ -789,7 +817,7 @@ class PathTracker:
         kin = self._kin
         p_des, R_des = kin._target_one(T_base_ee_target)
         posture = kin._posture_or_none(q_posture)
-        if posture is not None and self._posture is not None:
+        if posture is not None and self._posture is not None and kin.n_joints > 6:
             self._dq_pred = _predict(self._dq_pred, posture - self._posture)
         q, pe, re, it = kin._track(self._q, self._dq_pred, p_des, R_des, posture,
                                    self._max_iter, *self._tol, self._posture_step)

@@ -22,7 +22,21 @@ from headadapt_cli.robot import preset_robot
 SCENES = {
     ("jaco", "book"): ([0.9, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
                        [4.739, 5.278, 5.218, 3.142, 3.202, -0.027]),
+    ("jaco", "bottle"): ([0.0, 0.9, 0.6], [0.0, 0.0, -0.7071, 0.7071],
+                         [6.268, 1.202, 2.237, 6.283, 4.177, 0.015]),
+    ("panda", "book"): ([0.63, 0.63, 0.6], [0.0, 0.0, -0.9239, 0.3827],
+                        [0.671, -1.081, 0.309, -2.631, 1.849, 3.176, -0.791]),
+    ("panda", "video"): ([0.0, 0.9, 0.6], [0.0, 0.0, -0.7071, 0.7071],
+                         [0.567, -1.273, 0.853, -2.632, 2.306, 2.513, -0.699]),
+    ("panda", "bottle"): ([0.75, 0.0, 0.6], [0.0, 0.0, 1.0, 0.0],
+                          [-1.89, 1.33, 2.157, -2.558, -2.42, 2.364, 2.217]),
+    # JACO's tool, pointed out at the face 0.64 m away, can back off only 3 cm along its axis
+    ("jaco", "video"): ([1.1, 0.0, 0.4], [0.0, 0.0, 1.0, 0.0],
+                        [4.709, 5.285, 3.859, 3.142, 4.568, 0.003]),
 }
+#: how far a demonstration starts back from the task along the tool's z axis [m], where not the
+#: scenario's default
+RETRACT_M = {("jaco", "video"): 0.03}
 
 
 def run_cli(*args):
@@ -106,6 +120,24 @@ def jaco_book(tmp_path_factory, kins):
     return d, res
 
 
+@pytest.mark.parametrize("robot,task", [k for k in SCENES if k != ("jaco", "book")])
+def test_tasks_end_to_end_on_other_arms(tmp_path, kins, robot, task):
+    kin = kins[robot]
+    extra = {"retract_m": RETRACT_M[robot, task]} if (robot, task) in RETRACT_M else {}
+    demos, head0 = task_demos(kin, task, n=2, scene=_scene(kin, task), **extra)
+    write_demoset(tmp_path / "demos.parquet", demos)
+    t, T = moving_track(head0, duration_s=4.0, move=(0.8, 2.4))
+    write_track_csv(tmp_path / "track.csv", t, T)
+    assert run_cli("index", tmp_path / "demos.parquet", "-o", tmp_path / "d.index")[0] == 0
+    code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
+                        tmp_path / "run", "--task", task, "--truth", tmp_path / "track.csv",
+                        "--no-plots")
+    assert code == 0, out
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["robot"]["name"] == robot and s["metrics"]["ik_failures"] == 0
+    assert s["task_metrics"]["pass"] is True, s["task_metrics"]
+
+
 def test_jaco_files_carry_the_robot(jaco_book, kins):
     d, _ = jaco_book
     demos = read_demoset(d / "demos.parquet")
@@ -182,6 +214,20 @@ def test_a_demoset_of_schema_1_still_adapts_as_baxter(tmp_path):
     code, out = run_cli("adapt", str(tmp_path / "d.index"), str(tmp_path / "track.csv"), "-o",
                         str(tmp_path / "run2"), "--robot", "jaco")
     assert code == 1 and "written for robot baxter" in out
+    # an index of schema version 1 (no robot entry, as written before) is Baxter's
+    from headadapt_cli.index import _digest
+
+    with np.load(tmp_path / "d.index") as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(str(z["meta"]))
+    meta = {k: v for k, v in meta.items() if k not in ("robot", "sha256")}
+    meta["schema"] = "headadapt.index/1"
+    meta["sha256"] = _digest(arrays, meta)
+    with open(tmp_path / "old.index", "wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+    assert read_index(tmp_path / "old.index").robot.name == "baxter"
+    with pytest.raises(InputError, match="schema version 1 holds Baxter's"):
+        read_index(tmp_path / "old.index", preset_robot("panda"))
 
 
 def test_arm_joints_need_their_frames(tmp_path):
@@ -270,3 +316,35 @@ def test_ingest_a_generic_joint_csv(tmp_path, kins):
     code, out = run_cli("ingest", tmp_path / "rec.csv", "--head-track", tmp_path / "head.csv",
                         "-o", tmp_path / "b.parquet")
     assert code == 1 and "no arm joint column of robot baxter" in out
+
+
+def test_five_joint_arm_adapts_and_says_which_axes_were_not_held(tmp_path, kins):
+    from headadapt_cli.model import Demonstration
+    from headadapt_cli.sim.scenario import turned
+
+    kin = kins["so101"]
+    t = np.arange(0.0, 3.0, 0.05)
+    q0 = kin.q_neutral_rad()
+    Q = q0 + np.outer(np.sin(np.pi * t / t[-1]), [0.2, 0.1, -0.1, 0.1, 0.0])
+    T_ee = kin.fk_batch(Q)
+    head = np.array([T_ee[0, 0] + 0.3, T_ee[0, 1], T_ee[0, 2], 0.0, 0.0, 1.0, 0.0])
+    robot = kin.robot
+    demo = Demonstration(name="d0", task="generic", source="taught", arm="arm", t_s=t,
+                         T_base_head=np.repeat(head[None], len(t), axis=0), T_base_ee=T_ee,
+                         q_rad=Q, gripper_pct=np.full((len(t), 1), 100.0), robot=robot)
+    write_demoset(tmp_path / "d.parquet", [demo])
+    # the head turns 15° and drops 2 cm: the tool should turn with it, which 5 joints cannot
+    tt = np.arange(0.0, 3.0, 1 / 30)
+    u = np.clip(tt / 1.5, 0.0, 1.0)
+    track = np.array([turned(head, 0.0, 0.0, -0.02 * x, 15.0 * x, 10.0 * x) for x in u])
+    write_track_csv(tmp_path / "track.csv", tt, track)
+    assert run_cli("index", tmp_path / "d.parquet", "-o", tmp_path / "d.index")[0] == 0
+    code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
+                        tmp_path / "run", "--no-plots")
+    assert code == 0, out
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["robot"]["name"] == "so101"
+    assert s["metrics"]["ik_failures"] == 0 and s["ik"]["max_pos_err_mm"] <= 1.0
+    assert s["ik"]["orientation_held"] is False and s["ik"]["axes_not_held"]
+    assert set(s["ik"]["axes_not_held"]) <= {"x", "y", "z"}
+    assert max(s["ik"]["max_rot_err_deg_about"].values()) > 0.6
