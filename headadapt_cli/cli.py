@@ -31,6 +31,7 @@ COMMANDS = {
     "report": "report",
     "demo": "demo",
     "sample-logs": "sample_logs",
+    "batch": "batch",
 }
 
 

@@ -3,8 +3,9 @@
 Every error a user can cause is a :class:`HeadadaptError`; the command line prints its message on
 one line and exits with ``exit_code``. Anything else is a bug and gets a traceback.
 
-Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed; 130 and 143
-when SIGINT or SIGTERM stopped the run (:class:`Interrupted`, 128 + the signal's number).
+Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed, 5 some jobs
+of a batch failed; 130 and 143 when SIGINT or SIGTERM stopped the run (:class:`Interrupted`,
+128 + the signal's number).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 EXIT_UNREACHABLE = 3
 EXIT_CHECK_FAILED = 4
+EXIT_JOBS_FAILED = 5
 
 
 class HeadadaptError(Exception):

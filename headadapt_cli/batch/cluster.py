@@ -1,0 +1,87 @@
+"""A Dask distributed cluster as the batch's workers (``--scheduler tcp://HOST:PORT``).
+
+Each job is one task (``run_job``, not retried on its own errors: those are the job's result).
+A worker that dies mid-job: the scheduler moves the task to another worker (its
+``allowed-failures``); if the task still ends as lost (``KilledWorker``), the job is reported
+back like a local worker's death, for one retry. Inputs and OUTDIR must be on storage every
+worker sees at the same paths.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from headadapt_cli.batch.jobs import JobSpec
+from headadapt_cli.batch.local import Event
+from headadapt_cli.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+INSTALL_HINT = "pip install 'headadapt[dask]'"
+#: seconds to wait for the scheduler
+CONNECT_TIMEOUT_S = 20
+
+
+def _distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        raise UsageError(f"--scheduler needs Dask distributed, which is not installed: "
+                         f"{INSTALL_HINT}") from None
+    return distributed
+
+
+class DaskPool:
+    """The same interface as :class:`~headadapt_cli.batch.local.LocalPool` over a Dask client."""
+
+    def __init__(self, address: str) -> None:
+        distributed = _distributed()
+        try:
+            self._client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
+                                              set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as err:
+            raise UsageError(f"--scheduler {address}: cannot connect to the Dask scheduler "
+                             f"({err})") from None
+        self._as_completed = distributed.as_completed([], with_results=False)
+        self._pending: dict[str, tuple[JobSpec, Any]] = {}
+        workers = self._client.scheduler_info().get("workers", {})
+        self.size = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
+        log.info("Dask scheduler %s: %d worker(s), %d thread(s)", address, len(workers),
+                 self.size)
+
+    @property
+    def free(self) -> int:
+        return 1 << 30  # the scheduler queues what it cannot place yet
+
+    def submit(self, spec: JobSpec) -> None:
+        from headadapt_cli.batch.worker import run_job
+
+        key = f"headadapt-{spec.id}-{spec.key[:16]}-{spec.attempt}"
+        future = self._client.submit(run_job, spec, key=key, pure=False, retries=0)
+        self._pending[future.key] = (spec, future)
+        self._as_completed.add(future)
+
+    def wait(self) -> list[Event]:
+        if not self._pending:
+            return []
+        events = []
+        futures = [next(self._as_completed)]
+        futures += [f for f in self._as_completed.next_batch(block=False)] if (
+            self._as_completed.has_ready()) else []
+        for future in futures:
+            spec, _ = self._pending.pop(future.key)
+            if future.status == "finished":
+                events.append(Event(spec, future.result()))
+                continue
+            err = future.exception()
+            why = f"{type(err).__name__}: {err}".splitlines()[0]
+            log.warning("job %s: lost on the cluster (%s)", spec.id, why)
+            events.append(Event(spec, None, f"lost on the cluster ({why})"))
+        return events
+
+    def close(self) -> None:
+        for _, future in self._pending.values():
+            future.cancel()
+        self._pending.clear()
+        self._client.close()
