@@ -38,12 +38,12 @@ class DaskPool:
     def __init__(self, address: str) -> None:
         distributed = _distributed()
         try:
-            self._client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
-                                              set_as_default=False)
+            self._client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError) as err:
             raise UsageError(f"--scheduler {address}: cannot connect to the Dask scheduler "
                              f"({err})") from None
-        self._as_completed = distributed.as_completed([], with_results=False)
+        self._distributed = distributed
+        self._as_completed: Any = None  # made with the first future (it finds the client there)
         self._pending: dict[str, tuple[JobSpec, Any]] = {}
         workers = self._client.scheduler_info().get("workers", {})
         self.size = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
@@ -60,7 +60,10 @@ class DaskPool:
         key = f"headadapt-{spec.id}-{spec.key[:16]}-{spec.attempt}"
         future = self._client.submit(run_job, spec, key=key, pure=False, retries=0)
         self._pending[future.key] = (spec, future)
-        self._as_completed.add(future)
+        if self._as_completed is None:
+            self._as_completed = self._distributed.as_completed([future])
+        else:
+            self._as_completed.add(future)
 
     def wait(self) -> list[Event]:
         if not self._pending:

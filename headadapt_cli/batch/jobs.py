@@ -276,7 +276,12 @@ def lock_outdir(outdir: Path) -> Any:
                              "wait for it", path=outdir) from None
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
-        yield
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                if os.path.samestat(os.fstat(fd), os.stat(lock)):
+                    os.unlink(lock)
     finally:
         os.close(fd)
 

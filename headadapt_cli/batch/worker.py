@@ -8,6 +8,7 @@ import contextlib
 import io
 import logging
 import os
+import shlex
 import socket
 import threading
 import time
@@ -37,7 +38,7 @@ def run_job(spec: JobSpec) -> JobResult:
             out.write(f"== headadapt batch: job {spec.id}, attempt {spec.attempt}, pid "
                       f"{os.getpid()} on {socket.gethostname()}, "
                       f"{datetime.now(UTC).isoformat(timespec='seconds')}\n"
-                      f"== headadapt {spec.command} {' '.join(spec.argv)}\n")
+                      f"== headadapt {spec.command} {shlex.join(spec.argv)}\n")
             out.flush()
             t0 = time.perf_counter()
             code, error = _run_logged(spec, out)
