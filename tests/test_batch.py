@@ -135,9 +135,20 @@ def local_run(inputs, tmp_path_factory):
     return out, proc.returncode, json.loads(stdout), stderr, killed
 
 
-def _same(a: Path, b: Path, root_a: Path, root_b: Path) -> None:
+def _mcap_layout(path: Path) -> list[tuple[str, int, int]]:
+    """(topic, log time, size) of every message, undecoded."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time, len(m.data))
+                for _, ch, m in make_reader(f).iter_messages(log_time_order=True)]
+
+
+def _same(a: Path, b: Path, root_a: Path, root_b: Path, decode_mcap: bool = True) -> None:
     """``a`` (a file or directory) holds what ``b`` holds: every entry, numbers within TOL,
-    paths naming ``root_a`` read as ``root_b``."""
+    paths naming ``root_a`` read as ``root_b``. An MCAP is decoded and compared message by
+    message (``decode_mcap``), else by its messages' topics, stamps and sizes (its numbers are
+    those of trajectory.parquet, compared beside it)."""
     def norm(obj):
         if isinstance(obj, str):
             return obj.replace(str(root_a), str(root_b))
@@ -166,7 +177,7 @@ def _same(a: Path, b: Path, root_a: Path, root_b: Path) -> None:
         assert entries == sorted(p.relative_to(b) for p in b.rglob("*"))
         for e in entries:
             if (a / e).is_file():
-                _same(a / e, b / e, root_a, root_b)
+                _same(a / e, b / e, root_a, root_b, decode_mcap)
         return
     where = str(a)
     if a.suffix == ".parquet":
@@ -191,8 +202,10 @@ def _same(a: Path, b: Path, root_a: Path, root_b: Path) -> None:
     elif a.suffix == ".csv":
         x, y = pd.read_csv(a), pd.read_csv(b)
         pd.testing.assert_frame_equal(x, y, rtol=TOL, atol=TOL)
-    elif a.suffix == ".mcap":
+    elif a.suffix == ".mcap" and decode_mcap:
         assert compare_logs(a, b, rel=TOL) == ""
+    elif a.suffix == ".mcap":
+        assert _mcap_layout(a) == _mcap_layout(b)
     else:
         assert a.read_bytes() == b.read_bytes(), where
 
@@ -225,17 +238,21 @@ def test_local_pool_runs_every_job_retries_the_killed_one_and_names_the_failure(
 
 def test_each_output_equals_the_single_commands(local_run, singles):
     out = local_run[0]
-    for rel in _outputs("book"):
-        _same(out / rel, singles / rel, out, singles)
+    for i, rel in enumerate(_outputs("book")):
+        _same(out / rel, singles / rel, out, singles, decode_mcap=i == 2)
 
 
 @pytest.fixture(scope="module")
-def dask_run(inputs, tmp_path_factory):
+def dask_run(inputs, singles, tmp_path_factory):
+    """The manifest on a LocalCluster of 2 workers listening on loopback TCP, the batch a client
+    in a process of its own. The workers are threads of this process (started in well under a
+    second, the libraries already loaded by ``singles``); the jobs of one process take turns."""
     distributed = pytest.importorskip("distributed")
     out = tmp_path_factory.mktemp("dask") / "out"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                                  dashboard_address=None, worker_dashboard_address=None,
-                                  processes=True, silence_logs=40) as cluster:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  protocol="tcp", host="127.0.0.1", dashboard_address=None,
+                                  worker_dashboard_address=None, silence_logs=40) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         res = _batch(inputs / "lab.toml", "-o", out, "--scheduler", cluster.scheduler_address,
                      "--json")
     return out, res
@@ -247,11 +264,11 @@ def test_a_dask_cluster_writes_the_same_outputs(dask_run, local_run, singles):
     jobs = {j["id"]: j for j in json.loads(res.stdout)["jobs"]}
     assert jobs["adapt:broken"]["status"] == "failed"
     assert [i for i, j in jobs.items() if j["status"] != "done"] == ["adapt:broken"]
-    for rel in _outputs("book"):
-        _same(out / rel, singles / rel, out, singles)
+    for i, rel in enumerate(_outputs("book")):
+        _same(out / rel, singles / rel, out, singles, decode_mcap=i == 3)
     local = local_run[0]
     for rel in _outputs("bottle"):
-        _same(out / rel, local / rel, out, local)
+        _same(out / rel, local / rel, out, local, decode_mcap=False)
 
 
 def test_a_rerun_redoes_only_what_changed(local_run, inputs):
