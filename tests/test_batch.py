@@ -88,6 +88,36 @@ def _batch(*args, **kwargs):
                           capture_output=True, text=True, **kwargs)
 
 
+def _batch_on_a_terminal(*args):
+    """``headadapt batch ARGS`` with its stderr on a pseudo-terminal: (exit code, stdout, what
+    the terminal showed)."""
+    import pty
+    import threading
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "headadapt_cli", "batch", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=slave, text=True)
+    os.close(slave)
+    shown = []
+
+    def read():
+        while True:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:  # the terminal's other side closed
+                return
+            if not chunk:
+                return
+            shown.append(chunk)
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    stdout, _ = proc.communicate(timeout=300)
+    reader.join(10)
+    os.close(master)
+    return proc.returncode, stdout, b"".join(shown).decode(errors="replace")
+
+
 def _record(outdir: Path) -> dict:
     return json.loads((outdir / "batch.json").read_text())["jobs"]
 
@@ -228,6 +258,7 @@ def test_local_pool_runs_every_job_retries_the_killed_one_and_names_the_failure(
     assert jobs[killed]["attempts"] == 2
     assert f"{killed}: its worker (PID" in stderr and "died (signal SIGKILL)" in stderr
     assert "headadapt: error: 1 of 11 job(s) failed: adapt:broken (exit 1)" in stderr
+    assert "11/11" not in stderr  # no progress bar without a terminal
     assert result["counts"] == {"done": 10, "skipped": 0, "failed": 1, "blocked": 0}
     assert all(j["time_s"] > 0 for j in jobs.values())
     log = (out / "logs" / f"{killed.replace(':', '-')}.log").read_text()
@@ -279,9 +310,10 @@ def test_a_rerun_redoes_only_what_changed(local_run, inputs):
     write_track_csv(inputs / "tracks" / "c.csv", make_recording(duration_s=1.6, head_offset_s=0.9))
     text = _manifest().replace('name = "bottle-b"', 'name = "bottle-b"\nadapt = { task = "book" }')
     (inputs / "lab2.toml").write_text(text + '\n[report]\nfail-on = ["no_such_metric>1"]\n')
-    res = _batch(inputs / "lab2.toml", "-o", out, "--json")
-    assert res.returncode == 5
-    jobs = {j["id"]: j for j in json.loads(res.stdout)["jobs"]}
+    code, stdout, terminal = _batch_on_a_terminal(inputs / "lab2.toml", "-o", out, "--json")
+    assert code == 5
+    assert "batch" in terminal and "12/12" in terminal  # the progress bar, on a terminal only
+    jobs = {j["id"]: j for j in json.loads(stdout)["jobs"]}
     redone = sorted(i for i, j in jobs.items() if j["status"] != "skipped")
     assert redone == ["adapt:book-c", "adapt:bottle-b", "adapt:broken", "report"]
     assert jobs["adapt:book-c"]["status"] == jobs["adapt:bottle-b"]["status"] == "done"

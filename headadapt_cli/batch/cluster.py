@@ -3,8 +3,9 @@
 Each job is one task (``run_job``, not retried on its own errors: those are the job's result).
 A worker that dies mid-job: the scheduler moves the task to another worker (its
 ``allowed-failures``); if the task still ends as lost (``KilledWorker``), the job is reported
-back like a local worker's death, for one retry. Inputs and OUTDIR must be on storage every
-worker sees at the same paths.
+back like a local worker's death, for one retry. A task the cluster cannot run at all (its
+workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
+be on storage every worker sees at the same paths.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from headadapt_cli.batch.jobs import JobSpec
+from headadapt_cli.batch.jobs import JobResult, JobSpec
 from headadapt_cli.batch.local import Event
+from headadapt_cli.batch.worker import EXIT_INTERNAL
 from headadapt_cli.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -78,9 +80,14 @@ class DaskPool:
                 events.append(Event(spec, future.result()))
                 continue
             err = future.exception()
-            why = f"{type(err).__name__}: {err}".splitlines()[0]
-            log.warning("job %s: lost on the cluster (%s)", spec.id, why)
-            events.append(Event(spec, None, f"lost on the cluster ({why})"))
+            why = " ".join(f"{type(err).__name__}: {err}".split())[:300]
+            if isinstance(err, self._distributed.KilledWorker):
+                log.warning("job %s: lost with its worker on the cluster (%s)", spec.id, why)
+                events.append(Event(spec, None, f"lost with its worker on the cluster ({why})"))
+            else:  # e.g. the workers cannot import headadapt: not the job's doing, not retried
+                events.append(Event(spec, JobResult(spec.id, EXIT_INTERNAL,
+                                                    f"the cluster could not run it ({why})",
+                                                    0.0)))
         return events
 
     def close(self) -> None:

@@ -38,15 +38,19 @@ class Event:
 
 def _serve(conn: Connection) -> None:
     from headadapt_cli.batch.worker import run_job
+    from headadapt_cli.errors import Interrupted
 
-    while True:
-        try:
-            spec = conn.recv()
-        except EOFError:
-            return
-        if spec is None:
-            return
-        conn.send(run_job(spec))
+    try:
+        while True:
+            try:
+                spec = conn.recv()
+            except EOFError:
+                return
+            if spec is None:
+                return
+            conn.send(run_job(spec))
+    except (Interrupted, KeyboardInterrupt, BrokenPipeError):
+        return  # the job removed its unfinished outputs on the way out; the parent stops too
 
 
 @dataclass

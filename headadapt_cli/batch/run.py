@@ -109,10 +109,11 @@ class Pool(Protocol):
 
 def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[str], *,
               jobs: int | None = None, scheduler: str | None = None, verbosity: int = 0,
-              on_job: Callable[[JobOutcome, int], None] | None = None) -> BatchResult:
+              on_start: Callable[[int], None] | None = None,
+              on_job: Callable[[JobOutcome], None] | None = None) -> BatchResult:
     """Run the manifest's jobs into ``outdir`` on ``jobs`` local processes (default one per
-    core) or on the Dask cluster at ``scheduler``. ``on_job(outcome, total)`` as each job ends.
-    The manifest is checked whole before any job starts."""
+    core) or on the Dask cluster at ``scheduler``. ``on_start(number of jobs)`` once the
+    manifest is checked (whole, before any job starts); ``on_job(outcome)`` as each job ends."""
     if jobs is not None and jobs < 1:
         raise UsageError(f"--jobs {jobs}: must be at least 1")
     if jobs is not None and scheduler is not None:
@@ -137,6 +138,8 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
     try:
         with lock_outdir(layout.outdir):
             record = Record.load(layout.record, manifest.path)
+            if on_start is not None:
+                on_start(len(nodes))
             try:
                 outcomes = _Driver(nodes, layout, record, pool, verbosity, on_job).run()
             finally:
@@ -149,7 +152,7 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
 
 class _Driver:
     def __init__(self, nodes: list[JobNode], layout: Layout, record: Record, pool: Pool,
-                 verbosity: int, on_job: Callable[[JobOutcome, int], None] | None) -> None:
+                 verbosity: int, on_job: Callable[[JobOutcome], None] | None) -> None:
         self.nodes, self.layout, self.record, self.pool = nodes, layout, record, pool
         self.verbosity, self.on_job = verbosity, on_job
         self.by_id = {n.id: n for n in nodes}
@@ -171,7 +174,7 @@ class _Driver:
         else:
             log.info("%s: %s", outcome.id, outcome.status)
         if self.on_job is not None:
-            self.on_job(outcome, len(self.nodes))
+            self.on_job(outcome)
 
     def _inputs(self, node: JobNode) -> tuple[str, ...] | str | None:
         """The job's inputs once it can run; ``None`` while it waits; why it cannot run."""

@@ -48,21 +48,25 @@ def command(ctx: click.Context, manifest: str, output: str, jobs: int | None,
     from headadapt_cli.batch.run import JobOutcome, run_batch
 
     verbosity = ctx.find_root().params.get("verbose", 0) or 0
-    bar = (click.progressbar(length=1, label="batch", file=sys.stderr, show_pos=True)
-           if progress_enabled(ctx) else None)
+    show = progress_enabled(ctx)
+    bars: list = []
 
-    def on_job(outcome: JobOutcome, total: int) -> None:
-        if bar is not None:
-            bar.length = total
-            bar.update(1)
+    def on_start(total: int) -> None:
+        if show:
+            bars.append(click.progressbar(length=total, label="batch", file=sys.stderr,
+                                          show_pos=True))
+            bars[0].__enter__()
 
-    if bar is not None:
-        with bar:
-            result = run_batch(manifest, output, jobs=jobs, scheduler=scheduler,
-                               verbosity=verbosity, on_job=on_job)
-    else:
+    def on_job(outcome: JobOutcome) -> None:
+        if bars:
+            bars[0].update(1)
+
+    try:
         result = run_batch(manifest, output, jobs=jobs, scheduler=scheduler,
-                           verbosity=verbosity)
+                           verbosity=verbosity, on_start=on_start, on_job=on_job)
+    finally:
+        if bars:
+            bars[0].__exit__(None, None, None)
     if as_json:
         from headadapt_cli.outputs import dumps_json
 
