@@ -13,6 +13,7 @@ start (fork, libraries imported once in the parent) is counted. Run:
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -47,9 +48,9 @@ def _inputs(d: Path) -> Path:
     return manifest
 
 
-def _batch(manifest: Path, out: Path, *args: str) -> float:
+def _batch(manifest: Path, out: Path, *args: str) -> tuple[float, float]:
     """Seconds of one batch that runs the 24 adapt jobs (earlier runs and their records
-    removed; ingest and index kept as done)."""
+    removed; ingest and index kept as done), and the mean CPU seconds of its adapt jobs."""
     shutil.rmtree(out / "runs", ignore_errors=True)
     record = out / "batch.json"
     if record.exists():
@@ -62,10 +63,11 @@ def _batch(manifest: Path, out: Path, *args: str) -> float:
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         sys.exit(f"batch failed ({res.returncode}): {res.stderr}")
-    counts = json.loads(res.stdout)["counts"]
-    if record.exists() and counts["done"] not in (N_TRACKS, N_TRACKS + 2):
-        sys.exit(f"unexpected job counts {counts}")
-    return wall
+    result = json.loads(res.stdout)
+    if result["counts"]["done"] not in (N_TRACKS, N_TRACKS + 2):
+        sys.exit(f"unexpected job counts {result['counts']}")
+    cpu = [j["cpu_s"] for j in result["jobs"] if j["command"] == "adapt"]
+    return wall, sum(cpu) / len(cpu)
 
 
 def main() -> None:
@@ -77,6 +79,7 @@ def main() -> None:
         out = tmp / "out"
         _batch(manifest, out, "--jobs", "1")  # ingest and index, once
         local = {n: _batch(manifest, out, "--jobs", str(n)) for n in (1, 2)}
+        load_before = os.getloadavg()[0]
         dask = {}
         for n in (1, 2):
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -84,13 +87,19 @@ def main() -> None:
                               worker_dashboard_address=None, silence_logs=40) as cluster:
                 _batch(manifest, out, "--scheduler", cluster.scheduler_address)  # warm-up
                 dask[n] = _batch(manifest, out, "--scheduler", cluster.scheduler_address)
-        for name, walls in (("local pool", local), ("Dask LocalCluster", dask)):
-            r1, r2 = N_TRACKS / walls[1], N_TRACKS / walls[2]
-            print(f"batch, {name}: {N_TRACKS} adapt jobs: 1 worker {walls[1]:.1f} s "
-                  f"({r1:.2f} jobs/s), 2 workers {walls[2]:.1f} s ({r2:.2f} jobs/s): speed-up "
-                  f"{r2 / r1:.2f}x (target >= 1.8x)")
+        for name, runs in (("local pool", local), ("Dask LocalCluster", dask)):
+            (w1, c1), (w2, c2) = runs[1], runs[2]
+            r1, r2 = N_TRACKS / w1, N_TRACKS / w2
+            print(f"batch, {name}: {N_TRACKS} adapt jobs: 1 worker {w1:.1f} s ({r1:.2f} jobs/s, "
+                  f"{c1:.2f} CPU s per job), 2 workers {w2:.1f} s ({r2:.2f} jobs/s, {c2:.2f} CPU "
+                  f"s per job): speed-up {r2 / r1:.2f}x (target >= 1.8x)")
+        load = max(load_before, os.getloadavg()[0])
+        cores = os.cpu_count() or 1
+        print(f"batch: load average {load:.1f} on {cores} core(s)" +
+              (": the machine is busy with other work, the wall-clock figures (speed-up, "
+               "overhead) are not representative" if load > cores else ""))
         for n in (1, 2):
-            over = (dask[n] - local[n]) / N_TRACKS
+            over = (dask[n][0] - local[n][0]) / N_TRACKS
             print(f"batch: Dask overhead against the local pool at {n} worker(s): "
                   f"{over * 1e3:+.0f} ms per job")
     finally:

@@ -62,6 +62,7 @@ class JobResult:
     error: str | None
     time_s: float
     worker: str = ""
+    cpu_s: float | None = None  # CPU time of the worker's process during the job
 
     @property
     def ok(self) -> bool:

@@ -56,6 +56,7 @@ class JobOutcome:
     error: str | None = None
     log: str | None = None
     worker: str | None = None
+    cpu_s: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -236,7 +237,8 @@ class _Driver:
         r = ev.result
         status = DONE if r.ok else FAILED
         outcome = JobOutcome(spec.id, spec.command, status, round(r.time_s, 3), spec.attempt,
-                             r.exit_code, r.error, spec.log_path, r.worker)
+                             r.exit_code, r.error, spec.log_path, r.worker,
+                             None if r.cpu_s is None else round(r.cpu_s, 3))
         self._settle(outcome)
         if r.ok:
             self.record.jobs[spec.id]["key"] = spec.key

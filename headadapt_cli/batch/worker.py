@@ -40,12 +40,12 @@ def run_job(spec: JobSpec) -> JobResult:
                       f"{datetime.now(UTC).isoformat(timespec='seconds')}\n"
                       f"== headadapt {spec.command} {shlex.join(spec.argv)}\n")
             out.flush()
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             code, error = _run_logged(spec, out)
-            elapsed = time.perf_counter() - t0
+            elapsed, cpu = time.perf_counter() - t0, time.process_time() - cpu0
             status = "done" if code == 0 else f"failed (exit {code}): {error}"
             out.write(f"== {status} in {elapsed:.2f} s\n")
-    return JobResult(spec.id, code, error, elapsed, worker_name())
+    return JobResult(spec.id, code, error, elapsed, worker_name(), cpu)
 
 
 def _run_logged(spec: JobSpec, out: io.TextIOBase) -> tuple[int, str | None]:
