@@ -1,0 +1,216 @@
+"""The person beside the robot as geometry: head, neck, shoulders and torso in ``base``, hung
+from the head pose that a run uses at each sample, and the limits the arm keeps from them.
+
+The body is placed from the head pose alone (nothing else of the person is tracked):
+
+- ``head``: an ellipsoid at the head centre in the ``head`` frame (x out of the face, z up),
+  large enough to hold the nose, the ears and the chin of an adult.
+- ``neck``: a capsule from under the head (in the ``head`` frame, so it tilts with it) down to
+  the base of the neck in the *upright* frame ``U`` — origin at the head centre, z the base's
+  z (up), x the head's forward direction made horizontal (the head's yaw only): the body hangs
+  below the head, upright, facing where the head faces.
+- ``shoulders``: a capsule across the shoulders in ``U``; ``torso``: a capsule down the chest
+  in ``U``.
+
+Dimensions come from :class:`BodyDimensions` (an average adult, rounded up), overridable by a
+TOML file (``[body]`` and ``[limits]`` tables, keys = field names, :func:`load_person`).
+Units: metres, seconds, degrees where named ``_deg``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from headadapt_cli.errors import UsageError
+from headadapt_cli.geometry import quat_to_matrix
+from headadapt_cli.ranges import NON_NEGATIVE, POSITIVE, Range, fmt_value
+
+log = logging.getLogger(__name__)
+
+#: the body parts, in the order of every per-part array
+PARTS = ("head", "neck", "shoulders", "torso")
+#: a body dimension: positive, within a metre
+BODY_LENGTH_M = Range(0.0, 1.0, lo_open=True, unit="m")
+#: a body offset (may be negative), within a metre
+BODY_OFFSET_M = Range(-1.0, 1.0, unit="m")
+
+
+@dataclass(frozen=True)
+class BodyDimensions:
+    """An average adult, each size rounded up [m]. ``head_semi_axes_m``: x (to the nose tip),
+    y (to the ears), z (to the chin and crown); the neck from ``neck_top_m`` (head frame) to
+    ``neck_base_m`` (upright frame ``U``); the shoulders at height ``shoulder_z_m`` and depth
+    ``shoulder_x_m`` in ``U``, ``shoulder_half_width_m`` to each side; the torso from
+    ``torso_top_z_m`` to ``torso_bottom_z_m`` at depth ``torso_x_m`` in ``U``."""
+
+    head_semi_axes_m: tuple[float, float, float] = (0.115, 0.085, 0.13)
+    neck_top_m: tuple[float, float, float] = (-0.025, 0.0, -0.10)
+    neck_base_m: tuple[float, float, float] = (-0.02, 0.0, -0.21)
+    neck_radius_m: float = 0.058
+    shoulder_x_m: float = -0.03
+    shoulder_z_m: float = -0.25
+    shoulder_half_width_m: float = 0.19
+    shoulder_radius_m: float = 0.065
+    torso_x_m: float = -0.04
+    torso_top_z_m: float = -0.32
+    torso_bottom_z_m: float = -0.75
+    torso_radius_m: float = 0.16
+
+
+@dataclass(frozen=True)
+class PersonLimits:
+    """What the arm keeps from the person. ``keep_out_margin_m``: the least distance of any
+    robot part (links, held object) from any body part; ``near_face_radius_m`` and
+    ``near_face_speed_mps``: within that distance of the head, the tool's speed and its closing
+    speed toward the head stay at or under the cap; ``contact_zone_radius_m`` and
+    ``contact_cone_deg``: where a task has a contact zone (the lips for ``bottle``), the held
+    object may come closer than the margin there, the tool's task point within the cone's
+    half-angle of the demonstrated approach direction. The zone's 6 cm take in the region
+    under the nose: a bottle at the lips passes within a few cm of the nose tip."""
+
+    keep_out_margin_m: float = 0.05
+    near_face_radius_m: float = 0.15
+    near_face_speed_mps: float = 0.15
+    contact_zone_radius_m: float = 0.06
+    contact_cone_deg: float = 30.0
+
+
+_BODY_RANGES: dict[str, Range] = {
+    "neck_radius_m": BODY_LENGTH_M, "shoulder_half_width_m": BODY_LENGTH_M,
+    "shoulder_radius_m": BODY_LENGTH_M, "torso_radius_m": BODY_LENGTH_M,
+    "shoulder_x_m": BODY_OFFSET_M, "shoulder_z_m": BODY_OFFSET_M, "torso_x_m": BODY_OFFSET_M,
+    "torso_top_z_m": BODY_OFFSET_M, "torso_bottom_z_m": BODY_OFFSET_M}
+_POINT_FIELDS = {"head_semi_axes_m": BODY_LENGTH_M, "neck_top_m": BODY_OFFSET_M,
+                 "neck_base_m": BODY_OFFSET_M}
+_LIMIT_RANGES: dict[str, Range] = {
+    "keep_out_margin_m": NON_NEGATIVE, "near_face_radius_m": NON_NEGATIVE,
+    "near_face_speed_mps": POSITIVE, "contact_zone_radius_m": NON_NEGATIVE,
+    "contact_cone_deg": Range(0.0, 90.0, unit="°")}
+
+
+@dataclass(frozen=True)
+class Person:
+    """The person's body and the limits kept from it; ``source``: the TOML file, or
+    ``"adult default"``."""
+
+    body: BodyDimensions = BodyDimensions()
+    limits: PersonLimits = PersonLimits()
+    source: str = "adult default"
+
+
+@dataclass(frozen=True)
+class BodyPose:
+    """The body at M samples, in ``base``: the head ellipsoid ``head_R`` (M, 3, 3) and
+    ``head_p_m`` (M, 3) with ``head_semi_axes_m`` (3,); the capsules ``neck``, ``shoulders``,
+    ``torso`` as end points ``capsule_a_m``, ``capsule_b_m`` (M, 3, 3: sample, capsule, xyz)
+    and radii ``capsule_radius_m`` (3,), in :data:`PARTS` order after the head."""
+
+    head_R: np.ndarray
+    head_p_m: np.ndarray
+    head_semi_axes_m: np.ndarray
+    capsule_a_m: np.ndarray
+    capsule_b_m: np.ndarray
+    capsule_radius_m: np.ndarray
+
+
+def upright_rotation(R_base_head: np.ndarray) -> np.ndarray:
+    """``R_base_U`` (M, 3, 3): z up, x the head's forward direction made horizontal (its yaw);
+    a head looking straight up or down keeps the forward direction of its z axis instead."""
+    fwd = R_base_head[:, :, 0].copy()
+    fwd[:, 2] = 0.0
+    weak = np.linalg.norm(fwd, axis=1) < 0.2
+    if weak.any():
+        alt = -R_base_head[weak, :, 2] * np.sign(R_base_head[weak, 2, 0])[:, None]
+        alt[:, 2] = 0.0
+        fwd[weak] = alt
+    fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-12)
+    z = np.broadcast_to([0.0, 0.0, 1.0], fwd.shape)
+    return np.stack([fwd, np.cross(z, fwd), z], axis=2)
+
+
+def body_pose(body: BodyDimensions, T_base_head: np.ndarray) -> BodyPose:
+    """The body in ``base`` at every head pose ``T_base_head`` (M, 7)."""
+    T = np.atleast_2d(np.asarray(T_base_head, dtype=float))
+    R = quat_to_matrix(T[:, 3:])
+    p = T[:, :3]
+    U = upright_rotation(R)
+
+    def in_u(x: float, y: float, z: float) -> np.ndarray:
+        return p + U @ np.array([x, y, z])
+
+    neck_a = p + R @ np.asarray(body.neck_top_m)
+    neck_b = in_u(*body.neck_base_m)
+    sh_a = in_u(body.shoulder_x_m, -body.shoulder_half_width_m, body.shoulder_z_m)
+    sh_b = in_u(body.shoulder_x_m, body.shoulder_half_width_m, body.shoulder_z_m)
+    to_a = in_u(body.torso_x_m, 0.0, body.torso_top_z_m)
+    to_b = in_u(body.torso_x_m, 0.0, body.torso_bottom_z_m)
+    return BodyPose(head_R=R, head_p_m=p, head_semi_axes_m=np.asarray(body.head_semi_axes_m),
+                    capsule_a_m=np.stack([neck_a, sh_a, to_a], axis=1),
+                    capsule_b_m=np.stack([neck_b, sh_b, to_b], axis=1),
+                    capsule_radius_m=np.array([body.neck_radius_m, body.shoulder_radius_m,
+                                               body.torso_radius_m]))
+
+
+def load_person(path: str | Path | None) -> Person:
+    """The adult default, or the dimensions and limits of a TOML file: ``[body]`` keys are
+    :class:`BodyDimensions` fields, ``[limits]`` keys :class:`PersonLimits` fields. An unknown
+    table or key, or a value of the wrong kind or out of its range, is a UsageError naming the
+    file and the key."""
+    if path is None:
+        return Person()
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise UsageError(f"cannot read person file ({err})", path=path) from err
+    unknown = set(data) - {"body", "limits"}
+    if unknown:
+        raise UsageError(f"unknown table(s) {', '.join(sorted(unknown))}; expected [body] and "
+                         "[limits]", path=path)
+    body = _table(path, data, "body", BodyDimensions())
+    limits = _table(path, data, "limits", PersonLimits())
+    if body.torso_bottom_z_m >= body.torso_top_z_m:
+        raise UsageError("body.torso_bottom_z_m must lie below torso_top_z_m", path=path)
+    person = Person(body, limits, str(path))
+    log.info("person from %s: %s; %s", path, body, limits)
+    return person
+
+
+def _table(path: Path, data: dict[str, Any], name: str, default: Any) -> Any:
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise UsageError(f"{name} must be a table ([{name}])", path=path)
+    names = {f.name for f in dataclasses.fields(default)}
+    unknown = set(table) - names
+    if unknown:
+        raise UsageError(f"unknown {name} key(s) {', '.join(sorted(unknown))}; known: "
+                         f"{', '.join(sorted(names))}", path=path)
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        if key in _POINT_FIELDS:
+            ok = (isinstance(value, list) and len(value) == 3
+                  and all(_POINT_FIELDS[key].problem(v) is None for v in value))
+            if not ok:
+                raise UsageError(f"{name}.{key} = {fmt_value(value)}: must be three numbers "
+                                 f"{_POINT_FIELDS[key].describe()}", path=path)
+            values[key] = tuple(float(v) for v in value)
+            continue
+        accepted = _BODY_RANGES.get(key) or _LIMIT_RANGES[key]
+        problem = accepted.problem(value)
+        if problem is not None:
+            raise UsageError(f"{name}.{key} = {fmt_value(value)}: {problem}", path=path)
+        values[key] = float(value)
+    return dataclasses.replace(default, **values)
+
+
+def cone_cos(limits: PersonLimits) -> float:
+    """The cosine of the contact cone's half-angle."""
+    return math.cos(math.radians(limits.contact_cone_deg))
