@@ -37,6 +37,7 @@ from headadapt_cli.control import (
     StepState,
     choose_step,
     first_solution,
+    keep_clear,
     lag_step,
     next_state,
     try_step,
@@ -49,6 +50,7 @@ from headadapt_cli.model import HeadTrack, arm_slice, neutral_arm_rad
 from headadapt_cli.plan import (
     FLAG_DENSIFIED,
     FLAG_HEAD_STALE,
+    FLAG_KEEP_OUT,
     FLAG_LAGGING,
     FLAG_PHASE_HOLD,
     FLAG_UNREACHABLE,
@@ -62,6 +64,7 @@ from headadapt_cli.ranges import (
     Range,
     check_fields,
 )
+from headadapt_cli.safety import PersonCheck, PersonReport
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.timing import TimedTrajectory, accel_limits, time_parameterize
 from headadapt_cli.waypoint import Lookahead, waypoint_at
@@ -163,8 +166,11 @@ def step_context(index: DemoIndex, settings: AdaptSettings, kin) -> StepContext:
 
 
 def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettings, kin,
-                   progress: Callable[[float], None] | None = None, source: str = "") -> Plan:
+                   progress: Callable[[float], None] | None = None, source: str = "",
+                   person: PersonCheck | None = None) -> Plan:
     """Simulate the adapted execution (see the module docstring); ``kin`` is an ArmKinematics.
+    With ``person``, a step that would enter the person's keep-out holds the phase instead
+    where that keeps out of it, and is flagged ``keep_out`` where it does not.
 
     Raises UnreachableError (naming ``source``, the head track) when the target stays farther
     than :data:`~headadapt_cli.control.FAR_OUTSIDE_M` beyond the arm's reach for
@@ -191,7 +197,12 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         state = dataclasses.replace(state, T_base_head=heads[step])
         full = try_step(ctx, state, 1.0, *ahead.get(step, state.phase, state.current))
         chosen, held = choose_step(ctx, state, full)
-        flags = int(stale[step]) | (FLAG_PHASE_HOLD if held else 0)
+        if person is not None:
+            chosen, held, inside = keep_clear(ctx, state, chosen, held, person.step_clear)
+        else:
+            inside = False
+        flags = (int(stale[step]) | (FLAG_PHASE_HOLD if held else 0)
+                 | (FLAG_KEEP_OUT if inside else 0))
         lagging = ctx.limits.violation(chosen.v_rad_s, state.v_rad_s) > 1.0 + 1e-9
         if lagging:
             chosen = lag_step(chosen, state, ctx.limits)
@@ -230,7 +241,8 @@ def _log_plan(plan: Plan, dt: float) -> None:
     """What the control loop decided, at INFO: holds and lagging (one line per span, spans
     closer than :data:`SPAN_GAP_S` joined), unreachable waypoints, densified steps, completion."""
     for bit, what in ((FLAG_PHASE_HOLD, "phase held or slowed"),
-                      (FLAG_LAGGING, "lagging (the arm at its speed limits)")):
+                      (FLAG_LAGGING, "lagging (the arm at its speed limits)"),
+                      (FLAG_KEEP_OUT, "inside the person's keep-out (holding did not avoid it)")):
         flagged = (plan.flags & bit) != 0
         runs = spans(flagged, int(SPAN_GAP_S / dt))
         for first, last in runs[:LOGGED_SPANS]:
@@ -266,6 +278,7 @@ class AdaptResult:
     metrics: dict
     samples: RunSamples      # the plan at every output sample
     t_origin_ns: int = 0     # the head track's first time in its own clock: the run's start
+    person: PersonReport | None = None   # the person check at every output sample, if made
 
 
 def _log_settings(settings: AdaptSettings, arm: str) -> None:
@@ -282,18 +295,22 @@ def _log_settings(settings: AdaptSettings, arm: str) -> None:
 
 def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
           progress: Callable[[float], None] | None = None,
-          truth: HeadTrack | None = None) -> AdaptResult:
+          truth: HeadTrack | None = None, person: PersonCheck | None = None) -> AdaptResult:
     """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure (task metrics
-    against ``truth``, the true head track, when given)."""
+    against ``truth``, the true head track, when given). With ``person`` the plan keeps out
+    of the person's keep-out where holding the phase can, the timing keeps the near-face speed
+    cap, and every output sample is checked (:mod:`headadapt_cli.safety`)."""
     from headadapt_cli.metrics import run_metrics, run_samples
 
     _log_settings(settings, index.arm)
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
-    plan = plan_execution(index, sampler, settings, kin, progress, track.source)
+    plan = plan_execution(index, sampler, settings, kin, progress, track.source, person)
+    min_segment_s = (None if person is None or len(plan.t_s) < 2
+                     else person.segment_min_s(plan.q_arm_rad, plan.T_base_head))
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
                               accel_limits(kin.velocity_limit_rad_s,
                                            settings.params.accel_limit_rad_s2),
-                              settings.output_rate_hz)
+                              settings.output_rate_hz, min_segment_s=min_segment_s)
     # the idle arm holds the posture its demonstration recorded at the start
     first = int(plan.selected[0, 0])
     idle = "right" if index.arm == "left" else "left"
@@ -309,6 +326,17 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     achieved = kin.fk_batch(timed.q_rad)
     samples = run_samples(plan, timed, achieved, settings.params.task_point_ee)
     metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, samples, truth)
+    report = None
+    if person is not None:
+        report = person.check(timed.t_s, timed.q_rad, samples.T_base_head)
+        figures = report.metrics(person.limits, person.zone)
+        metrics["metrics"].update(figures["metrics"])
+        metrics["person"] = figures["person"]
+        if report.first is not None:
+            log.info("person check: first violation %s", report.first.describe())
+    else:
+        metrics["person"] = {"checked": False}
     return AdaptResult(plan=plan, timed=timed, q_all_rad=q_all, gripper_pct=grip,
                        T_base_ee_achieved=achieved, arm=index.arm, settings=settings,
-                       metrics=metrics, samples=samples, t_origin_ns=int(track.t_origin_ns))
+                       metrics=metrics, samples=samples, t_origin_ns=int(track.t_origin_ns),
+                       person=report)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -218,6 +219,22 @@ def choose_step(ctx: StepContext, state: StepState,
     if ctx.limits.violation(full.v_rad_s, state.v_rad_s) > 1.0 and state.phase < 1.0:
         return choose_slowed(slowed_candidates(ctx, state, full), state, ctx.limits)
     return full, False
+
+
+def keep_clear(ctx: StepContext, state: StepState, chosen: StepCandidate, held: bool,
+               clear: Callable[[np.ndarray, np.ndarray], bool]
+               ) -> tuple[StepCandidate, bool, bool]:
+    """Fig. 1 for the person: when ``chosen`` would put the arm inside the person's keep-out
+    (``clear(q_rad, T_base_head)`` false), hold the phase instead if that keeps out of it.
+    Returns the step, whether the phase was held, and whether the step stays inside the
+    keep-out (to be flagged)."""
+    if clear(chosen.q_end_rad, state.T_base_head):
+        return chosen, held, False
+    if chosen.phase > state.phase:
+        hold = try_step(ctx, state, 0.0)
+        if clear(hold.q_end_rad, state.T_base_head):
+            return hold, True, False
+    return chosen, held, True
 
 
 def lag_step(chosen: StepCandidate, state: StepState, limits: StepLimits) -> StepCandidate:

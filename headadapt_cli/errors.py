@@ -3,7 +3,8 @@
 Every error a user can cause is a :class:`HeadadaptError`; the command line prints its message on
 one line and exits with ``exit_code``. Anything else is a bug and gets a traceback.
 
-Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed; 130 and 143
+Exit codes: 1 bad input, 2 usage, 3 unreachable waypoints, 4 a report check failed, 5 the
+trajectory would come too close to the person or too fast near the face; 130 and 143
 when SIGINT or SIGTERM stopped the run (:class:`Interrupted`, 128 + the signal's number).
 """
 
@@ -15,6 +16,7 @@ EXIT_BAD_INPUT = 1
 EXIT_USAGE = 2
 EXIT_UNREACHABLE = 3
 EXIT_CHECK_FAILED = 4
+EXIT_PERSON = 5
 
 
 class HeadadaptError(Exception):
@@ -62,6 +64,13 @@ class UnreachableError(HeadadaptError):
     """Waypoints that inverse kinematics could not reach within tolerance (exit 3)."""
 
     exit_code = EXIT_UNREACHABLE
+
+
+class PersonContactError(HeadadaptError):
+    """The adapted trajectory enters the person's keep-out margin or exceeds the near-face speed
+    cap (exit 5); nothing is written unless the user allows it."""
+
+    exit_code = EXIT_PERSON
 
 
 class Interrupted(BaseException):

@@ -62,6 +62,9 @@ def trajectory_table(result, index):
     cols["ik_rot_err_deg"] = np.degrees(plan.ik_rot_err_rad[k])
     cols["in_hold"] = smp.in_hold
     cols["flags"] = plan.flags[k]
+    if result.person is not None:
+        cols.update(result.person.columns())
+        cols["flags"] = plan.flags[k] | result.person.sample_flags()
     return pd.DataFrame(cols)
 
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from headadapt_cli import __version__
 from headadapt_cli.atomic import ADAPT_RUN, claim_output, holds_outputs
 from headadapt_cli.clock import DEFAULT_ALIGN, align
-from headadapt_cli.errors import UnreachableError, UsageError
+from headadapt_cli.errors import PersonContactError, UnreachableError, UsageError
 from headadapt_cli.summary import RunClock, RunInputs, RunSummary
 
 if TYPE_CHECKING:
@@ -46,8 +46,9 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
                  head_source: str | None = None, truth_topic: str | None = None,
-                 truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0
-                 ) -> RunSummary:
+                 truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0,
+                 person_check: bool = True, person_file: str | Path | None = None,
+                 allow_contact: bool = False) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -56,17 +57,24 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
     ``overrides``: what the user chose; β and k default to the index's, the rest to the task
     preset and :class:`~headadapt_cli.adapt.AdaptSettings`.
+    The person check (``person_check``; body and limits from ``person_file``, a TOML, else the
+    adult default) raises PersonContactError (exit 5, after writing nothing) on the first
+    keep-out or near-face speed violation, unless ``allow_contact``: then the outputs are
+    written with the violating samples flagged.
     """
     from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.index import read_index
     from headadapt_cli.ingest.track import read_head_track_any
     from headadapt_cli.kinematics import ArmKinematics
     from headadapt_cli.outputs import write_run
+    from headadapt_cli.person import load_person
+    from headadapt_cli.safety import PersonCheck
     from headadapt_cli.tasks import PRESETS, task_params
 
     outdir = Path(outdir)
     claim_output(outdir, kind=ADAPT_RUN, force=force,
-                 inputs=(index_path, head_track_path, truth_path, urdf))
+                 inputs=(index_path, head_track_path, truth_path, urdf, person_file))
+    person = load_person(person_file) if person_check else None
     index = read_index(index_path)
     if task is None:
         known = [t for t in dict.fromkeys(index.tasks) if t in PRESETS]
@@ -87,7 +95,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                                 offset_option="--truth-time-offset", align_option="--align start")
         truth = raw.in_clock(truth_alignment.shift_ns, track.t_origin_ns)
     kin = ArmKinematics(index.arm, urdf)
-    result = adapt(index, track, settings, kin, progress, truth)
+    check = None if person is None else PersonCheck(kin, settings.params, index, person)
+    result = adapt(index, track, settings, kin, progress, truth, check)
     summary = RunSummary(
         **{k: v for k, v in result.metrics.items() if k != "schema"},
         version=__version__,
@@ -109,5 +118,10 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
             f"{settings.rot_tol_rad:g} rad (first at t={ik['times_s'][0]:.2f} s, worst residual "
             f"{ik['max_pos_err_mm']:.1f} mm); nothing written (use --allow-unreachable to write "
             "the best effort)", path=head_track_path)
+    first = result.person.first if result.person is not None else None
+    if first is not None and not allow_contact:
+        raise PersonContactError(
+            f"{first.kind} violation: {first.describe()}; nothing written (use --allow-contact "
+            "to write it with the violating samples flagged)", path=head_track_path)
     write_run(outdir, result, index, kin, summary, force=force, plots=plots)
     return summary

@@ -16,9 +16,11 @@ FLAG_PHASE_HOLD = 2    # the phase advanced less than a full step (held or slowe
 FLAG_LAGGING = 4       # even holding the phase was too fast: the arm moved at its limits
 FLAG_HEAD_STALE = 8    # the head sample used is older than ``max_gap_s``
 FLAG_DENSIFIED = 16    # poses were inserted between the previous target and this one
+FLAG_KEEP_OUT = 32     # inside the person's keep-out margin (holding the phase did not avoid it)
+FLAG_TOO_FAST = 64     # output samples only: faster than the near-face speed cap
 FLAG_NAMES = {FLAG_UNREACHABLE: "unreachable", FLAG_PHASE_HOLD: "phase_hold",
               FLAG_LAGGING: "lagging", FLAG_HEAD_STALE: "head_stale",
-              FLAG_DENSIFIED: "densified"}
+              FLAG_DENSIFIED: "densified", FLAG_KEEP_OUT: "keep_out"}
 
 
 @dataclass(frozen=True)

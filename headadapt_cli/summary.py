@@ -54,6 +54,7 @@ class RunSummary:
     joint_speed_max_fraction: dict[str, Any] = field(default_factory=dict)
     waypoints: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
+    person: dict[str, Any] = field(default_factory=dict)   # the person check ({} : older file)
     version: str = ""
     inputs: RunInputs = field(default_factory=RunInputs)
     arm: str = "left"
@@ -87,7 +88,8 @@ class RunSummary:
             "schema": SUMMARY_SCHEMA, "metrics": self.metrics, "task_metrics": self.task_metrics,
             "head_track": self.head_track, "ik": self.ik,
             "joint_speed_max_fraction": self.joint_speed_max_fraction,
-            "waypoints": self.waypoints, "timing": self.timing, "version": self.version,
+            "waypoints": self.waypoints, "timing": self.timing, "person": self.person,
+            "version": self.version,
             "inputs": {**dataclasses.asdict(self.inputs),
                        "demonstrations": list(self.inputs.demonstrations)},
             "arm": self.arm,
@@ -118,7 +120,8 @@ class RunSummary:
                 head_track=dict(obj.get("head_track") or {}), ik=dict(obj.get("ik") or {}),
                 joint_speed_max_fraction=dict(obj.get("joint_speed_max_fraction") or {}),
                 waypoints=dict(obj.get("waypoints") or {}),
-                timing=dict(obj.get("timing") or {}), version=str(obj.get("version", "")),
+                timing=dict(obj.get("timing") or {}), person=dict(obj.get("person") or {}),
+                version=str(obj.get("version", "")),
                 inputs=_inputs(obj.get("inputs") or {}), arm=str(obj.get("arm", "left")),
                 task=task, settings=_settings(raw_settings, task),
                 clock=RunClock(**(obj.get("clock") or {})),

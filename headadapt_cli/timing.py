@@ -53,8 +53,11 @@ def _blends(dt: np.ndarray, dq: np.ndarray, a_max: np.ndarray):
 
 def time_parameterize(t_s: np.ndarray, q_rad: np.ndarray, v_max_rad_s: np.ndarray,
                       a_max_rad_s2: np.ndarray | float, rate_hz: float = 100.0,
-                      max_iterations: int = 200) -> TimedTrajectory:
-    """Time waypoints ``q_rad`` (K, n) at nominal times ``t_s`` (K,) within the limits."""
+                      max_iterations: int = 200,
+                      min_segment_s: np.ndarray | None = None) -> TimedTrajectory:
+    """Time waypoints ``q_rad`` (K, n) at nominal times ``t_s`` (K,) within the limits;
+    ``min_segment_s`` (K − 1,): the least duration of each segment (e.g. a tool speed cap near
+    the person's face), stretched like a velocity limit."""
     t_s = np.asarray(t_s, dtype=float)
     q = np.asarray(q_rad, dtype=float)
     K, n = q.shape
@@ -66,6 +69,8 @@ def time_parameterize(t_s: np.ndarray, q_rad: np.ndarray, v_max_rad_s: np.ndarra
     dq = np.diff(q, axis=0)
     dt = np.maximum(np.diff(t_s), 1e-6)
     dt = np.maximum(dt, np.max(np.abs(dq) / v_max, axis=1) * (1 + 1e-9))
+    if min_segment_s is not None:
+        dt = np.maximum(dt, np.asarray(min_segment_s, dtype=float))
     for _ in range(max_iterations):
         v_ext, dv, tau = _blends(dt, dq, a_max)
         need = 0.5 * (tau[:-1] + tau[1:])

@@ -58,6 +58,15 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
                    "line up the truth's first time with the track's on purpose.")
 @click.option("--allow-unreachable", is_flag=True,
               help="Write outputs even when IK fails (exit 0).")
+@click.option("--allow-contact", is_flag=True,
+              help="Write outputs even when the person check fails (exit 0; the violating "
+                   "samples flagged).")
+@click.option("--no-person-check", is_flag=True,
+              help="Do not check the trajectory against the person (stated in summary.json).")
+@click.option("--person", "person_file", type=click.Path(dir_okay=False), default=None,
+              help="TOML of the person's body ([body]) and the limits kept from it ([limits]); "
+                   "default: an average adult, 5 cm keep-out, 0.15 m/s within 0.15 m of the "
+                   "face.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @urdf_option
 @force_option
@@ -66,7 +75,8 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
             control_rate, head_topic, head_source, truth_path, truth_topic, truth_time_offset_s,
-            truth_align, allow_unreachable, no_plots, urdf, force, as_json):
+            truth_align, allow_unreachable, allow_contact, no_person_check, person_file,
+            no_plots, urdf, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
@@ -74,7 +84,10 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
     trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT. Times are used as
     recorded: the outputs are stamped in HEAD_TRACK's clock, and --truth must share it (or be
     put in it with --truth-time-offset or --align start).
-    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints.
+    Every output sample is checked against the person (body volumes hung from the head pose):
+    a keep-out or near-face speed violation names the first one and writes nothing.
+    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints, 5 too close to the
+    person or too fast near the face.
 
     \b
     Example:
@@ -98,7 +111,9 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,
                                truth_topic=truth_topic, truth_align=truth_align or DEFAULT_ALIGN,
-                               truth_time_offset_s=truth_time_offset_s or 0.0)
+                               truth_time_offset_s=truth_time_offset_s or 0.0,
+                               person_check=not no_person_check, person_file=person_file,
+                               allow_contact=allow_contact)
     m = summary.metrics
     if as_json:
         from headadapt_cli.outputs import dumps_json
@@ -109,7 +124,18 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                f"(demo {m['duration_demo_s']:.2f} s), task-point error "
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
-               f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
+               f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit; {_person(summary)}")
+
+
+def _person(summary) -> str:
+    """What the person check found, in a few words."""
+    m = summary.metrics
+    if not summary.person.get("checked"):
+        return "person check off"
+    return (f"person {_fmt(m['min_person_distance_m'] * 100)} cm away at least, "
+            f"{m['keep_out_violations']} keep-out and {m['near_face_speed_violations']} "
+            f"speed violation(s), near the face at most {_fmt(m['near_face_max_speed_mps'])} "
+            "m/s")
 
 
 def _fmt(x) -> str:

@@ -24,7 +24,7 @@ def _resolution(ctx, param, value: str):
               help="Output directory (demos/, tracks/, manifest.json).")
 @click.option("--demos", default=3, show_default=True, help="Demonstrations to record.")
 @click.option("--tracks", default=4, show_default=True,
-              help="Test head tracks (static, turn, moving, leave; first N).")
+              help="Test head tracks (static, turn, moving, leave, lean, turn-away; first N).")
 @click.option("--seed", default=0, show_default=True, help="Seed: same seed, same files.")
 @click.option("--subject", default=0, show_default=True,
               help="Which of the seed's person shapes sits for every recording.")

@@ -32,7 +32,9 @@ SAMPLES = {
 _WHAT = {"static": "a head offset 5 cm and turned 12° from every demonstration, still",
          "turn": "a slow turn of 25° in yaw and 8° in pitch",
          "moving": "a person who moves 6 cm and turns 12° during the execution",
-         "leave": "a head drifting 15 cm and 30° out of the demonstrated range"}
+         "leave": "a head drifting 15 cm and 30° out of the demonstrated range",
+         "lean": "a person leaning 12 cm toward the arm during the approach",
+         "turn-away": "a person turning 40° away from the arm during the hold"}
 
 
 def readme(manifests: dict[str, dict]) -> str:

@@ -37,7 +37,7 @@ JOINT_NAMES_REAL = ("head_nod", "head_pan", "left_e0", "left_e1", "left_s0", "le
                     "right_w0", "right_w1", "right_w2", "torso_t0")
 FINGERS = {"left": ("l_gripper_l_finger_joint", "l_gripper_r_finger_joint"),
            "right": ("r_gripper_l_finger_joint", "r_gripper_r_finger_joint")}
-TRACKS = ("static", "turn", "moving", "leave")
+TRACKS = ("static", "turn", "moving", "leave", "lean", "turn-away")
 TRACKER_TOPIC = "/head_tracker/pose"
 TRUTH_TOPIC = "/sim/head_pose_truth"
 DEPTH_TOPIC = "/camera/depth/image_raw"
@@ -142,7 +142,10 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
 
     ``static``: offset 5 cm and turned 12° from every demonstration; ``turn``: a slow turn of 25°
     in yaw and 8° in pitch; ``moving``: moves 6 cm and turns 12° between 2 s and 5 s;
-    ``leave``: drifts 15 cm and 30° out of the demonstrated range.
+    ``leave``: drifts 15 cm and 30° out of the demonstrated range; ``lean``: leans 12 cm
+    toward the arm (forward along the gaze and 4 cm down, looking 10° down) during the approach,
+    between 0.5 s and 2 s, and stays so; ``turn-away``: turns 40° away from the arm (yaw, to
+    the person's left for the left arm) between 3 s and 4.5 s, during the hold.
     """
     if kind not in TRACKS:
         raise ValueError(f"track kind must be one of {TRACKS}, not {kind!r}")
@@ -163,9 +166,17 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
     elif kind == "moving":
         u = ramp(2.0, 5.0)
         moves = (0.04, -0.04, 0.02, 12.0, 0.0)
-    else:
+    elif kind == "leave":
         u = ramp(1.0, duration_s * 0.7)
         moves = (0.12, -0.08, 0.05, 30.0, 0.0)
+    elif kind == "lean":
+        u = ramp(0.5, 2.0)
+        gaze = quat_rotate(H0[3:], np.array([1.0, 0.0, 0.0]))
+        gaze = 0.12 * gaze[:2] / np.linalg.norm(gaze[:2])
+        moves = (float(gaze[0]), float(gaze[1]), -0.04, 0.0, 10.0)
+    else:
+        u = ramp(3.0, 4.5)
+        moves = (0.0, 0.0, 0.0, 40.0 if kin.arm == "left" else -40.0, 0.0)
     T = np.array([turned(H0, moves[0] * uk, moves[1] * uk, moves[2] * uk, yaw_deg=moves[3] * uk,
                          pitch_deg=moves[4] * uk) for uk in u])
     sway = _sway(t, rng, 0.003, 0.8, np.array([0, 0, 0, 0, 0, 0, 1.0]))
