@@ -1,7 +1,8 @@
 """Adapt throughput: a 60 s head track at 20 Hz, 10 demonstrations, IK and timing included.
 
-Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×) and
-where the time goes. Run: ``.venv/bin/python bench/bench_adapt.py``.
+Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×),
+where the time goes, and the person check's share of adapt's time (target ≤ 20 %). Run:
+``.venv/bin/python bench/bench_adapt.py``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from headadapt_cli.adapt import AdaptSettings, adapt  # noqa: E402
 from headadapt_cli.headtrack import clean_head_track  # noqa: E402
 from headadapt_cli.index import build_index  # noqa: E402
 from headadapt_cli.kinematics import ArmKinematics  # noqa: E402
+from headadapt_cli.person import Person  # noqa: E402
+from headadapt_cli.safety import PersonCheck  # noqa: E402
 from headadapt_cli.tasks import task_params  # noqa: E402
 
 
@@ -43,6 +46,18 @@ def main() -> None:
     print(f"adapt: {len(res.plan.t_s)} control steps, {wall / len(res.plan.t_s) * 1e6:.0f} us per "
           f"step; task error {res.metrics['metrics']['task_error_mm']:.3f} mm, "
           f"IK failures {res.metrics['metrics']['ik_failures']}")
+    shares = []
+    for _ in range(3):
+        person = PersonCheck(kin, settings.params, index, Person())
+        t0 = time.perf_counter()
+        checked = adapt(index, track, settings, kin, person=person)
+        shares.append((person.elapsed_s, time.perf_counter() - t0))
+    spent, total = min(shares, key=lambda s: s[1])
+    m = checked.metrics["metrics"]
+    print(f"adapt: person check {spent * 1e3:.0f} ms of {total * 1e3:.0f} ms "
+          f"({len(checked.timed.t_s)} output samples) -> {100 * spent / total:.1f} % of adapt's "
+          f"time (target <= 20 %); min distance {m['min_person_distance_m']:.3f} m, "
+          f"{m['keep_out_violations']} keep-out violation(s)")
     if "--profile" in sys.argv:
         pr = cProfile.Profile()
         pr.enable()

@@ -184,8 +184,52 @@ class ArmGeometry:
         self._A = np.array([p.a_m for p in self.parts])
         self._B = np.array([p.b_m for p in self.parts])
         self.radius_m = np.array([p.radius_m for p in self.parts])
+        self.lever_m = self._levers(kin.joint_names)
+        self._ends: list[tuple[int, np.ndarray, np.ndarray]] | None = None
+        # one bounding sphere per joint for the parts moving with it (the coarsest bound)
+        joints = sorted({p.joint for p in self.parts})
+        self.part_group = np.array([joints.index(p.joint) for p in self.parts])
+        self._group_joints = joints
+        centres = np.array([(p.M_joint_part @ np.append(0.5 * (p.a_m + p.b_m), 1.0))[:3]
+                            for p in self.parts])
+        r_part = self.radius_m + 0.5 * np.linalg.norm(self._B - self._A, axis=1)
+        self._group_centre = np.zeros((len(joints), 3))
+        self.group_radius_m = np.zeros(len(joints))
+        for k in range(len(joints)):
+            mine = self.part_group == k
+            c = 0.5 * (centres[mine].min(axis=0) + centres[mine].max(axis=0))
+            self._group_centre[k] = c
+            self.group_radius_m[k] = float(np.max(np.linalg.norm(centres[mine] - c, axis=1)
+                                                  + r_part[mine]))
         log.info("person check: %d robot part(s) of the %s arm (%s)", len(self.parts), kin.arm,
                  ", ".join(dict.fromkeys(self.names)))
+
+    def _levers(self, joint_names: tuple[str, ...]) -> np.ndarray:
+        """Per arm joint (``kin.joint_names`` order), a bound [m] on how far any point of a part
+        moving with it lies from its axis: turning the joint by Δq moves no point farther than
+        ``lever · |Δq|``. The sum of the joint offsets down the chain plus the parts' extents."""
+        model = self.model
+        extent = {}
+        for part in self.parts:
+            reach = (float(np.linalg.norm(part.M_joint_part[:3, 3])) + part.radius_m
+                     + 0.5 * float(np.linalg.norm(part.b_m - part.a_m))
+                     + float(max(np.linalg.norm(part.a_m), np.linalg.norm(part.b_m))))
+            extent[part.joint] = max(extent.get(part.joint, 0.0), reach)
+        levers = []
+        for name in joint_names:
+            j = model.getJointId(name)
+            lever = 0.0
+            for k in range(j, model.njoints):
+                chain = [k]
+                while chain[-1] > j:
+                    chain.append(int(model.parents[chain[-1]]))
+                if chain[-1] != j:
+                    continue      # not downstream of j
+                offsets = sum(float(np.linalg.norm(model.jointPlacements[i].translation))
+                              for i in chain[:-1])
+                lever = max(lever, offsets + extent.get(k, 0.0))
+            levers.append(lever)
+        return np.array(levers)
 
     def _revolute_chain(self) -> list[tuple[int, np.ndarray, np.ndarray, int]] | None:
         """Per joint: (parent, placement in the parent, axis, q index), when every joint is a
@@ -234,16 +278,50 @@ class ArmGeometry:
             frames.append(out)
         return frames
 
-    def placements(self, Q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every part's placement in ``base`` at joints ``Q_rad`` (M, 7): rotations
-        (M, G, 3, 3) and positions (M, G, 3), in :attr:`parts` order."""
-        frames = self.joint_frames(Q_rad)
+    def placements(self, Q_rad: np.ndarray,
+                   frames: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every part's placement in ``base`` at joints ``Q_rad`` (M, 7) (or at the joint
+        ``frames`` of :meth:`joint_frames`): rotations (M, G, 3, 3) and positions (M, G, 3),
+        in :attr:`parts` order."""
+        frames = self.joint_frames(Q_rad) if frames is None else frames
         M = np.stack([_times(frames[p.joint], p.M_joint_part) for p in self.parts], axis=1)
         return M[:, :, :3, :3], M[:, :, :3, 3]
 
-    def tool_placement(self, Q_rad: np.ndarray) -> np.ndarray:
-        """``M_base_tool`` (M, 4, 4) at joints ``Q_rad`` (M, 7)."""
-        return _times(self.joint_frames(Q_rad)[self.tool_joint], self.M_joint_tool)
+    def bound_ends(self, frames: list[np.ndarray], rows: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding capsules' end points in ``base`` (S, G, 3) at the samples ``rows`` of
+        the joint ``frames``: one product per joint for all its parts."""
+        if self._ends is None:
+            self._ends = []
+            for j in sorted({p.joint for p in self.parts}):
+                mine = [g for g, p in enumerate(self.parts) if p.joint == j]
+                E = np.array([[*(self.parts[g].M_joint_part @ np.append(e, 1.0))[:3], 1.0]
+                              for g in mine for e in (self.parts[g].a_m, self.parts[g].b_m)])
+                self._ends.append((j, np.array(mine), E.T))
+        a = np.empty((len(rows), len(self.parts), 3))
+        b = np.empty_like(a)
+        for j, mine, E in self._ends:
+            X = (frames[j][rows] @ E)[:, :3]             # (S, 3, 2k)
+            a[:, mine] = X[:, :, 0::2].transpose(0, 2, 1)
+            b[:, mine] = X[:, :, 1::2].transpose(0, 2, 1)
+        return a, b
+
+    def part_placement(self, frames: list[np.ndarray], m: int, g: int) -> np.ndarray:
+        """``M_base_part`` (4, 4) of part ``g`` at sample ``m`` of the joint ``frames``."""
+        part = self.parts[g]
+        return frames[part.joint][m] @ part.M_joint_part
+
+    def group_centres(self, frames: list[np.ndarray]) -> np.ndarray:
+        """The per-joint bounding spheres' centres (M, J, 3) at the joint ``frames``; radii
+        :attr:`group_radius_m`, the part -> sphere map :attr:`part_group`."""
+        return np.stack([frames[j][:, :3, :3] @ c + frames[j][:, :3, 3]
+                         for j, c in zip(self._group_joints, self._group_centre)], axis=1)
+
+    def tool_placement(self, Q_rad: np.ndarray,
+                       frames: list[np.ndarray] | None = None) -> np.ndarray:
+        """``M_base_tool`` (M, 4, 4) at joints ``Q_rad`` (M, 7) (or at the joint ``frames``)."""
+        frames = self.joint_frames(Q_rad) if frames is None else frames
+        return _times(frames[self.tool_joint], self.M_joint_tool)
 
     def bound_segments(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The bounding capsules' end points in ``base`` (M, G, 3) for placements ``R``, ``p``."""

@@ -24,14 +24,22 @@ and its closing speed toward the head's task point must stay at or under the cap
 
 from __future__ import annotations
 
+import functools
 import logging
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from headadapt_cli.collision import HELD_OBJECTS, ArmGeometry
-from headadapt_cli.geometry import pose_inv, pose_mul, quat_to_matrix, transform_point
+from headadapt_cli.geometry import (
+    pose_inv,
+    pose_mul,
+    quat_to_matrix,
+    transform_point,
+)
 from headadapt_cli.person import PARTS, Person, body_pose, cone_cos
 
 log = logging.getLogger(__name__)
@@ -39,6 +47,9 @@ log = logging.getLogger(__name__)
 #: task -> the name of its contact zone (centred on the task's head task point); other tasks
 #: have none: nothing may come within the keep-out margin of the person
 CONTACT_ZONES: dict[str, str] = {"bottle": "lips"}
+#: the output samples' broad phase runs on every STRIDE-th sample, and on those between where
+#: the motion since leaves the bound within reach of a decision
+STRIDE = 5
 #: pairs whose bound is within this much beyond the keep-out margin are measured exactly [m]
 NARROW_REACH_M = 0.02
 #: the timing aims at this share of the near-face speed cap (the blends between segments, and
@@ -156,6 +167,15 @@ def _r(x: float) -> float:
     return round(float(x), 6)
 
 
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The distance of points ``p`` from segments ``ab`` (``(..., 3)`` broadcast)."""
+    ab = b - a
+    ap = p - a
+    den = np.maximum((ab * ab).sum(axis=-1), 1e-12)
+    t = np.clip((ap * ab).sum(axis=-1) / den, 0.0, 1.0)
+    return np.linalg.norm(ap - t[..., None] * ab, axis=-1)
+
+
 def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray,
                      b1: np.ndarray) -> np.ndarray:
     """The distance between segments ``a0a1`` and ``b0b1`` (``(..., 3)`` broadcast)."""
@@ -181,12 +201,43 @@ def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray,
     return np.linalg.norm(p - q, axis=-1)
 
 
+@dataclass(frozen=True)
+class _Broad:
+    """The broad phase at M samples: lower bounds ``d`` (M, G, P), the joint ``frames``, the
+    samples ``rows`` whose parts' capsules refined the bound, the body."""
+
+    d: np.ndarray
+    frames: list[np.ndarray]
+    rows: np.ndarray
+    body: Any
+
+
+def _timed(method: Callable) -> Callable:
+    """Add the method's wall time to its check's ``elapsed_s`` (outermost calls only)."""
+    @functools.wraps(method)
+    def wrapper(self: PersonCheck, *args: Any, **kwargs: Any) -> Any:
+        if self._busy:
+            return method(self, *args, **kwargs)
+        self._busy = True
+        t0 = time.perf_counter()
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self.elapsed_s += time.perf_counter() - t0
+            self._busy = False
+    return wrapper
+
+
 class PersonCheck:
     """The person check of one run: the robot's parts (``kin``, an ArmKinematics, with the
     task's held object), the ``person``, the task's contact zone (from ``index``, the
-    demonstrations, for the approach direction) and ``params`` (TaskParams)."""
+    demonstrations, for the approach direction) and ``params`` (TaskParams). ``elapsed_s``:
+    the wall time spent in the check so far (its share of a run's time)."""
 
     def __init__(self, kin: Any, params: Any, index: Any, person: Person) -> None:
+        self.elapsed_s = 0.0
+        self._busy = False
+        t0 = time.perf_counter()
         self.person = person
         self.limits = person.limits
         self.params = params
@@ -195,6 +246,18 @@ class PersonCheck:
         self.reach_m = self.limits.keep_out_margin_m + NARROW_REACH_M
         self._held = np.array([p.held for p in self.robot.parts])
         self._shapes = _body_shapes(person)
+        b = person.body
+        # how far any body point lies from the head centre: a head turn of θ moves none farther
+        # than this times θ
+        self._body_lever_m = max(
+            float(np.max(b.head_semi_axes_m)),
+            float(np.linalg.norm(b.neck_top_m)) + b.neck_radius_m,
+            float(np.linalg.norm(b.neck_base_m)) + b.neck_radius_m,
+            float(np.hypot(np.hypot(b.shoulder_x_m, b.shoulder_half_width_m), b.shoulder_z_m))
+            + b.shoulder_radius_m,
+            float(np.hypot(b.torso_x_m, b.torso_bottom_z_m)) + b.torso_radius_m)
+        self._clear_at: tuple[np.ndarray, np.ndarray, float] | None = None
+        self.elapsed_s = time.perf_counter() - t0
         log.info("person check: %s (%s), keep-out margin %g m, near the face (%g m) at most "
                  "%g m/s, contact zone %s", person.source, ", ".join(PARTS),
                  self.limits.keep_out_margin_m, self.limits.near_face_radius_m,
@@ -205,10 +268,13 @@ class PersonCheck:
 
     # -- distances --
 
-    def bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray):
-        """Broad phase at M samples: lower bounds (M, G, P) and what the narrow phase needs."""
-        R, p = self.robot.placements(Q_rad)
-        a, b = self.robot.bound_segments(R, p)
+    def bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
+               reach_m: float | None = None) -> _Broad:
+        """Broad phase at M samples: lower bounds (M, G, P) and what the narrow phase needs;
+        the parts' capsules refine the bound of the pairs whose coarse bound is under
+        ``reach_m`` (default: the larger of the near-face radius and the exact reach)."""
+        robot = self.robot
+        frames = robot.joint_frames(Q_rad)
         body = body_pose(self.person.body, T_base_head)
         # the head ellipsoid inside a capsule along its longest axis
         axes = body.head_semi_axes_m
@@ -218,9 +284,60 @@ class PersonCheck:
         A = np.concatenate([(body.head_p_m - half)[:, None], body.capsule_a_m], axis=1)
         B = np.concatenate([(body.head_p_m + half)[:, None], body.capsule_b_m], axis=1)
         radii = np.concatenate([[head_r], body.capsule_radius_m])
-        d = segment_distance(a[:, :, None], b[:, :, None], A[:, None], B[:, None])
-        d -= self.robot.radius_m[None, :, None] + radii[None, None, :]
-        return d, (R, p, body)
+        # the coarsest bound first: one sphere per joint for the parts moving with it
+        reach = (max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None
+                 else reach_m)
+        d_group = (point_segment_distance(robot.group_centres(frames)[:, :, None], A[:, None],
+                                          B[:, None])
+                   - robot.group_radius_m[None, :, None] - radii[None, None, :])
+        d = d_group[:, robot.part_group]
+        rows = np.flatnonzero((d_group < reach).any(axis=(1, 2)))
+        if rows.size:
+            # the parts' capsules at the samples where a sphere is within reach of a decision
+            a, b = robot.bound_ends(frames, rows)
+            sub = d[rows]
+            m, g, j = np.nonzero(sub < reach)
+            sub[m, g, j] = (segment_distance(a[m, g], b[m, g], A[rows[m], j], B[rows[m], j])
+                            - robot.radius_m[g] - radii[j])
+            d[rows] = sub
+        return _Broad(d, frames, rows, body)
+
+    def motion_m(self, Q_rad: np.ndarray, T_base_head: np.ndarray, q0_rad: np.ndarray,
+                 T0_base_head: np.ndarray) -> np.ndarray:
+        """How far (at most) any robot part or body point moved between ``q0_rad``,
+        ``T0_base_head`` and each of ``Q_rad`` (M, 7), ``T_base_head`` (M, 7) [m]: joint
+        changes times their levers, plus the head's travel and its turn times the body's
+        extent. Two configurations' pair distances differ by no more than this."""
+        dots = np.abs(np.sum(T_base_head[..., 3:] * T0_base_head[..., 3:], axis=-1))
+        turn = 2.0 * np.arccos(np.minimum(1.0, dots))
+        return (np.abs(Q_rad - q0_rad) @ self.robot.lever_m
+                + np.linalg.norm(T_base_head[..., :3] - T0_base_head[..., :3], axis=-1)
+                + self._body_lever_m * turn)
+
+    def strided_bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
+                       reach_m: float | None = None) -> _Broad:
+        """:meth:`bounds` at every :data:`STRIDE`-th sample; the samples between keep the
+        better of their neighbours' bounds less the motion since (:meth:`motion_m`), and are
+        computed themselves only where that falls within reach of a decision."""
+        M = len(Q_rad)
+        reach = max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None else reach_m
+        if M <= 2 * STRIDE:
+            return self.bounds(Q_rad, T_base_head, reach)
+        knots = np.unique(np.r_[np.arange(0, M, STRIDE), M - 1])
+        at = self.bounds(Q_rad[knots], T_base_head[knots], reach)
+        lo = np.searchsorted(knots, np.arange(M), side="right") - 1
+        hi = np.minimum(lo + 1, len(knots) - 1)
+        d = np.maximum(
+            at.d[lo] - self.motion_m(Q_rad, T_base_head, Q_rad[knots[lo]],
+                                     T_base_head[knots[lo]])[:, None, None],
+            at.d[hi] - self.motion_m(Q_rad, T_base_head, Q_rad[knots[hi]],
+                                     T_base_head[knots[hi]])[:, None, None])
+        d[knots] = at.d
+        redo = np.setdiff1d(np.flatnonzero(d.min(axis=(1, 2)) < reach), knots)
+        if redo.size:
+            d[redo] = self.bounds(Q_rad[redo], T_base_head[redo], reach).d
+        return _Broad(d, self.robot.joint_frames(Q_rad), np.arange(M),
+                      body_pose(self.person.body, T_base_head))
 
     def distances(self, Q_rad: np.ndarray, T_base_head: np.ndarray, exact_within_m: float):
         """Distances (M, G, P): exact (coal) where the bound is under ``exact_within_m``, the
@@ -228,33 +345,43 @@ class PersonCheck:
         elsewhere)."""
         import coal
 
-        d, (R, p, body) = self.bounds(Q_rad, T_base_head)
+        broad = self.strided_bounds(Q_rad, T_base_head)
+        d, body = broad.d, broad.body
         witness = np.full(d.shape[:2] + (3,), np.nan)
         near = np.argwhere(d < exact_within_m)
         if not len(near):
-            return d, witness
+            return broad, witness
         request, result = coal.DistanceRequest(), coal.DistanceResult()
         request.enable_signed_distance = True
         parts = self.robot.parts
         for m, g, j in near:
             result.clear()
-            tf_robot = coal.Transform3s(R[m, g], p[m, g])
+            M_part = self.robot.part_placement(broad.frames, int(m), int(g))
+            tf_robot = coal.Transform3s(M_part[:3, :3], M_part[:3, 3])
             R_body, p_body = _body_placement(body, int(m), int(j))
             dist = coal.distance(parts[g].shape, tf_robot, self._shapes[j],
                                  coal.Transform3s(R_body, p_body), request, result)
             d[m, g, j] = dist
             if j == 0:
                 witness[m, g] = np.array(result.getNearestPoint2())
-        return d, witness
+        return broad, witness
 
     # -- the control loop's question --
 
+    @_timed
     def step_clear(self, q_rad: np.ndarray, T_base_head: np.ndarray) -> bool:
         """Whether joints ``q_rad`` (7,) keep the keep-out margin from the person whose head is
         at ``T_base_head`` (7,) (the contact zone allowed, as on the output samples)."""
         margin = self.limits.keep_out_margin_m
-        d, _ = self.bounds(q_rad[None], T_base_head[None])
-        if d.min() >= margin:
+        if self._clear_at is not None:
+            # since the last full answer, neither the arm nor the body moved enough to close
+            # the clearance it found down to the margin
+            q0, T0, clear0 = self._clear_at
+            if clear0 - float(self.motion_m(q_rad, T_base_head, q0, T0)) >= margin:
+                return True
+        clearance = float(self.bounds(q_rad[None], T_base_head[None], margin).d.min())
+        if clearance >= margin:
+            self._clear_at = (np.array(q_rad), np.array(T_base_head), clearance)
             return True
         report = self.check(np.zeros(1), q_rad[None], T_base_head[None],
                             np.zeros(1), exact_within_m=margin, speeds=False)
@@ -262,6 +389,7 @@ class PersonCheck:
 
     # -- the output samples --
 
+    @_timed
     def check(self, t_s: np.ndarray, Q_rad: np.ndarray, T_base_head: np.ndarray,
               t_plan_s: np.ndarray | None = None, exact_within_m: float | None = None,
               speeds: bool = True) -> PersonReport:
@@ -269,9 +397,11 @@ class PersonCheck:
         ``T_base_head`` (M, 7)."""
         lim = self.limits
         reach = self.reach_m if exact_within_m is None else exact_within_m
-        d, witness = self.distances(Q_rad, T_base_head, reach)
+        broad, witness = self.distances(Q_rad, T_base_head, reach)
+        # (bounds refined up to the near-face radius: "near the face" is decided on them)
+        d = broad.d
         M = len(t_s)
-        M_tool = self.robot.tool_placement(Q_rad)
+        M_tool = self.robot.tool_placement(Q_rad, broad.frames)
         tp = self.params.task_point_ee
         p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], tp) + M_tool[:, :3, 3]
         T_head_base = pose_inv(T_base_head)
@@ -309,6 +439,7 @@ class PersonCheck:
 
     # -- the timing's cap --
 
+    @_timed
     def segment_min_s(self, q_knots_rad: np.ndarray, T_base_head: np.ndarray) -> np.ndarray:
         """The least duration [s] of each segment between the control-step configurations
         ``q_knots_rad`` (K, 7) so that, near the face (either end's bound within the near-face
@@ -316,9 +447,10 @@ class PersonCheck:
         :data:`SPEED_CAP_SHARE` of the cap
         (its origin, its task point, and the task point relative to the head's)."""
         lim = self.limits
-        d, _ = self.bounds(q_knots_rad, T_base_head)
-        near = d[:, :, 0].min(axis=1) <= lim.near_face_radius_m + NEAR_SLACK_M
-        M_tool = self.robot.tool_placement(q_knots_rad)
+        broad = self.strided_bounds(q_knots_rad, T_base_head,
+                                    lim.near_face_radius_m + NEAR_SLACK_M)
+        near = broad.d[:, :, 0].min(axis=1) <= lim.near_face_radius_m + NEAR_SLACK_M
+        M_tool = self.robot.tool_placement(q_knots_rad, broad.frames)
         p_tool = M_tool[:, :3, 3]
         p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], self.params.task_point_ee) + p_tool
         rel = p_task - transform_point(T_base_head, self.params.task_point_head)
