@@ -209,7 +209,7 @@ class ArmGeometry:
         moving with it lies from its axis: turning the joint by Δq moves no point farther than
         ``lever · |Δq|``. The sum of the joint offsets down the chain plus the parts' extents."""
         model = self.model
-        extent = {}
+        extent: dict[int, float] = {}
         for part in self.parts:
             reach = (float(np.linalg.norm(part.M_joint_part[:3, 3])) + part.radius_m
                      + 0.5 * float(np.linalg.norm(part.b_m - part.a_m))
@@ -297,7 +297,7 @@ class ArmGeometry:
                 mine = [g for g, p in enumerate(self.parts) if p.joint == j]
                 E = np.array([[*(self.parts[g].M_joint_part @ np.append(e, 1.0))[:3], 1.0]
                               for g in mine for e in (self.parts[g].a_m, self.parts[g].b_m)])
-                self._ends.append((j, np.array(mine), E.T))
+                self._ends.append((j, mine, E.T))
         a = np.empty((len(rows), len(self.parts), 3))
         b = np.empty_like(a)
         for j, mine, E in self._ends:
