@@ -294,10 +294,10 @@ class ArmGeometry:
         if self._ends is None:
             self._ends = []
             for j in sorted({p.joint for p in self.parts}):
-                mine = [g for g, p in enumerate(self.parts) if p.joint == j]
+                members = [g for g, p in enumerate(self.parts) if p.joint == j]
                 E = np.array([[*(self.parts[g].M_joint_part @ np.append(e, 1.0))[:3], 1.0]
-                              for g in mine for e in (self.parts[g].a_m, self.parts[g].b_m)])
-                self._ends.append((j, mine, E.T))
+                              for g in members for e in (self.parts[g].a_m, self.parts[g].b_m)])
+                self._ends.append((j, np.array(members), E.T))
         a = np.empty((len(rows), len(self.parts), 3))
         b = np.empty_like(a)
         for j, mine, E in self._ends:
