@@ -225,12 +225,13 @@ def keep_clear(ctx: StepContext, state: StepState, chosen: StepCandidate, held: 
                clear: Callable[[np.ndarray, np.ndarray], bool]
                ) -> tuple[StepCandidate, bool, bool]:
     """Fig. 1 for the person: when ``chosen`` would put the arm inside the person's keep-out
-    (``clear(q_rad, T_base_head)`` false), hold the phase instead if that keeps out of it.
-    Returns the step, whether the phase was held, and whether the step stays inside the
-    keep-out (to be flagged)."""
+    (``clear(q_rad, T_base_head)`` false), hold the phase instead if that keeps out of it —
+    for at most :data:`MAX_HOLD_STEPS` in a row, as every hold: a person who stays in the way
+    is not waited for. Returns the step, whether the phase was held, and whether the step
+    stays inside the keep-out (to be flagged)."""
     if clear(chosen.q_end_rad, state.T_base_head):
         return chosen, held, False
-    if chosen.phase > state.phase:
+    if chosen.phase > state.phase and state.held_steps < MAX_HOLD_STEPS:
         hold = try_step(ctx, state, 0.0)
         if clear(hold.q_end_rad, state.T_base_head):
             return hold, True, False

@@ -143,9 +143,10 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
     ``static``: offset 5 cm and turned 12° from every demonstration; ``turn``: a slow turn of 25°
     in yaw and 8° in pitch; ``moving``: moves 6 cm and turns 12° between 2 s and 5 s;
     ``leave``: drifts 15 cm and 30° out of the demonstrated range; ``lean``: leans 12 cm
-    toward the arm (forward along the gaze and 4 cm down, looking 10° down) during the approach,
-    between 0.5 s and 2 s, and stays so; ``turn-away``: turns 40° away from the arm (yaw, to
-    the person's left for the left arm) between 3 s and 4.5 s, during the hold.
+    toward the arm (toward its forearm at the task pose, and 3 cm down, looking 10° down)
+    during the approach, between 0.5 s and 2 s, and stays so; ``turn-away``: turns 40° away
+    from the arm (yaw, to the person's left for the left arm) between 3 s and 4.5 s, during the
+    hold.
     """
     if kind not in TRACKS:
         raise ValueError(f"track kind must be one of {TRACKS}, not {kind!r}")
@@ -171,9 +172,11 @@ def track_session(kin, task: str, kind: str, seed: int, duration_s: float = 10.0
         moves = (0.12, -0.08, 0.05, 30.0, 0.0)
     elif kind == "lean":
         u = ramp(0.5, 2.0)
-        gaze = quat_rotate(H0[3:], np.array([1.0, 0.0, 0.0]))
-        gaze = 0.12 * gaze[:2] / np.linalg.norm(gaze[:2])
-        moves = (float(gaze[0]), float(gaze[1]), -0.04, 0.0, 10.0)
+        # toward the forearm (the arm's fifth joint) as it holds the task pose
+        q_task = comfortable_solution(kin, pose_mul(H0, T_head_tool_task(task)))
+        toward = kin.fk(q_task, frame=kin.joint_names[4])[:2] - H0[:2]
+        toward = 0.12 * toward / np.linalg.norm(toward)
+        moves = (float(toward[0]), float(toward[1]), -0.03, 0.0, 10.0)
     else:
         u = ramp(3.0, 4.5)
         moves = (0.0, 0.0, 0.0, 40.0 if kin.arm == "left" else -40.0, 0.0)
