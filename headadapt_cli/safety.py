@@ -24,6 +24,7 @@ and its closing speed toward the head's task point must stay at or under the cap
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import time
@@ -114,6 +115,8 @@ class PersonReport:
     keep_out: np.ndarray
     too_fast: np.ndarray
     first: Violation | None
+    source: str = ""
+    body: dict[str, Any] | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
         """trajectory.parquet's person columns: ``person_<part>_m`` (the checked distance per
@@ -150,7 +153,8 @@ class PersonReport:
             parts[part] = {"min_distance_m": _r(self.checked_m[i, j]),
                            "link": str(self.nearest_link[i, j]), "t_s": _r(self.t_s[i])}
         section = {
-            "checked": True, "limits": {k: getattr(limits, k) for k in (
+            "checked": True, "source": self.source, "body": self.body,
+            "limits": {k: getattr(limits, k) for k in (
                 "keep_out_margin_m", "near_face_radius_m", "near_face_speed_mps",
                 "contact_zone_radius_m", "contact_cone_deg")},
             "parts": parts, "contact_zone": None if zone is None else zone.name,
@@ -435,7 +439,8 @@ class PersonCheck:
         too_fast = near_face & ((tool_speed > cap) | (closing > cap))
         first = _first(t_s, checked, keep_out, too_fast, tool_speed, closing, names, lim)
         return PersonReport(t_s, distance_m, checked_m, nearest, np.asarray(allowed.any(axis=1)),
-                            near_face, tool_speed, closing, keep_out, too_fast, first)
+                            near_face, tool_speed, closing, keep_out, too_fast, first,
+                            self.person.source, dataclasses.asdict(self.person.body))
 
     # -- the timing's cap --
 

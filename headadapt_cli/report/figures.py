@@ -107,12 +107,78 @@ def fig_paths(run, opt: FigureOptions):
         plots.plot_path_projection(ax, run.table, (a, b), run.demo_T_base_ee, keep,
                                    legend=n == 0, demo_T_base_head=run.demo_T_base_head)
         ax.set_title(title)
+    body = _body_at(run, i)
+    if body is not None:
+        plots.plot_body_3d(ax3, body)
     t = run.table["t_s"].iloc[i]
     d = float(np.linalg.norm(run.table[["ee_x", "ee_y", "ee_z"]].to_numpy()[i] - centre))
     fig.suptitle(f"End-effector paths and head — closest approach {d * 100:.1f} cm at "
                  f"t = {t:.2f} s (keep-out sphere drawn there)")
     if run.demo_T_base_ee is None:
         _note(fig, "demonstration paths not shown (index file not available)")
+    return fig
+
+
+def _person_section(run) -> dict:
+    person = run.summary.person or {}
+    return person if person.get("checked") else {}
+
+
+def _body_at(run, i: int):
+    """The person's body volumes at output sample ``i`` (a person.BodyPose), when checked."""
+    import dataclasses
+
+    from headadapt_cli.person import BodyDimensions, body_pose
+
+    section = _person_section(run)
+    if not section:
+        return None
+    known = {f.name for f in dataclasses.fields(BodyDimensions)}
+    given = {k: tuple(v) if isinstance(v, list) else v
+             for k, v in (section.get("body") or {}).items() if k in known}
+    head = run.table[[f"head_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
+    return body_pose(BodyDimensions(**given), head[i:i + 1])
+
+
+def fig_person(run, opt: FigureOptions):
+    """Distance to each body part over time against the keep-out margin (contact-zone samples
+    shaded), and the tool's speed near the face against its cap."""
+    from headadapt_cli.person import PARTS
+
+    fig = new_figure(12, 6)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    tb = run.table
+    section = _person_section(run)
+    if not section or "person_head_m" not in tb:
+        ax1.text(0.5, 0.5, "person check off for this run", ha="center", transform=ax1.transAxes)
+        return fig
+    lim = section["limits"]
+    t = tb["t_s"].to_numpy()
+    for part in PARTS:
+        ax1.plot(t, np.minimum(tb[f"person_{part}_m"].to_numpy(), 1.0), label=part)
+    ax1.axhline(lim["keep_out_margin_m"], color="red", ls="--", lw=1, label="keep-out margin")
+    ax1.axhline(lim["near_face_radius_m"], color="0.5", ls=":", lw=1, label="near-face radius")
+    contact = tb["person_contact"].to_numpy()
+    if contact.any():
+        ax1.fill_between(t, 0, 1, where=contact, color="green", alpha=0.1,
+                         transform=ax1.get_xaxis_transform(), label="contact zone in use")
+    ax1.set_ylabel("distance [m]")
+    ax1.set_ylim(min(0.0, float(np.nanmin(tb[[f"person_{p}_m" for p in PARTS]].to_numpy()))),
+                 0.6)
+    ax1.legend(fontsize=7, ncol=4, loc="upper right")
+    near = tb["near_face"].to_numpy()
+    speed = tb["tool_speed_mps"].to_numpy()
+    ax2.plot(t, np.where(near, speed, np.nan), label="tool speed near the face")
+    ax2.plot(t, np.where(near, tb["closing_speed_mps"].to_numpy(), np.nan), lw=0.8,
+             label="closing speed")
+    ax2.plot(t, np.where(near, np.nan, speed), color="0.7", lw=0.8, label="elsewhere")
+    ax2.axhline(lim["near_face_speed_mps"], color="red", ls="--", lw=1, label="cap")
+    ax2.set_ylabel("speed [m/s]")
+    ax2.set_xlabel("t [s]")
+    ax2.legend(fontsize=7, ncol=4, loc="upper right")
+    first = section.get("first_violation")
+    fig.suptitle("Person: distance per body part and speed near the face"
+                 + (f" — first violation: {first}" if first else " — no violation"))
     return fig
 
 
@@ -310,6 +376,10 @@ FIGURES: tuple[FigureKind, ...] = (
     FigureKind("ik", "IK residuals",
                "Position and rotation residual per control step; unreachable waypoints as red "
                "crosses.", fig_ik),
+    FigureKind("person", "Distance to the person and speed near the face",
+               "Least distance of the arm's links and the held object to each body part "
+               "(outside the contact zone) against the keep-out margin, and the tool's speed "
+               "near the face against its cap.", fig_person),
     FigureKind("task", "Task metric",
                "Distance and angle from the tool's task point to the head's through the run.",
                fig_task),

@@ -461,3 +461,18 @@ def plot_series(ax, t_s: np.ndarray, values: np.ndarray, label: str, unit: str,
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=7)
     return ax
+
+
+def plot_body_3d(ax, body) -> None:
+    """The person's body volumes (a person.BodyPose of one sample) on a 3-D axis: the head
+    ellipsoid as a wireframe, the neck, shoulders and torso as their capsules' axes."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+    unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+    pts = (unit * body.head_semi_axes_m) @ body.head_R[0].T + body.head_p_m[0]
+    ax.plot_wireframe(pts[..., 0], pts[..., 1], pts[..., 2], color="tab:red", lw=0.4,
+                      alpha=0.5)
+    for k in range(body.capsule_a_m.shape[1]):
+        a, b = body.capsule_a_m[0, k], body.capsule_b_m[0, k]
+        ax.plot(*np.column_stack([a, b]), color="tab:red", alpha=0.35,
+                lw=2 + 60 * body.capsule_radius_m[k], solid_capstyle="round",
+                label="body volumes" if k == 0 else None)
