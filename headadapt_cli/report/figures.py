@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -134,8 +135,8 @@ def _body_at(run, i: int):
     if not section:
         return None
     known = {f.name for f in dataclasses.fields(BodyDimensions)}
-    given = {k: tuple(v) if isinstance(v, list) else v
-             for k, v in (section.get("body") or {}).items() if k in known}
+    given: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                             for k, v in (section.get("body") or {}).items() if k in known}
     head = run.table[[f"head_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
     return body_pose(BodyDimensions(**given), head[i:i + 1])
 
