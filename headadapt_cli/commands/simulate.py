@@ -50,7 +50,8 @@ def command(ctx, task, output, demos, tracks, seed, subject, fmt, depth, depth_i
 
     Writes demos/*.bag|mcap (joint states at 100 Hz with the real robot's layout, endpoint and
     gripper state, /tf_static with the Kinect, the true head pose on /sim/head_pose_truth and a
-    tracker's noisy estimate on /head_tracker/pose) and tracks/*: static, turn, moving, leave.
+    tracker's noisy estimate on /head_tracker/pose) and tracks/*: static, turn, moving, leave
+    (--tracks 6 adds lean and turn-away).
 
     \b
     Example:
