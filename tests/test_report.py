@@ -271,7 +271,9 @@ def test_geometric_task_figures_agree_with_the_run(book):
     # follows the head exactly (TF = 1, error < 0.1 mm and 0.05°) the achieved distance between
     # them is the demo's d, which the table holds per control step (interpolated here)
     rows = knot_rows(tb)
-    d_demo = np.interp(tb["t_s"], tb["t_plan_s"].to_numpy()[rows], tb["d_m"].to_numpy()[rows])
+    # (on the control clock: the timing may stretch the output clock, e.g. near the face)
+    t_ctrl = (tb["t_track_s"] - tb["t_track_s"].iloc[0]).to_numpy()
+    d_demo = np.interp(t_ctrl, tb["t_plan_s"].to_numpy()[rows], tb["d_m"].to_numpy()[rows])
     ok = ((tb["tf"] > 0.999) & (tb["error_mm"] < 0.1) & (tb["error_deg"] < 0.05)).to_numpy()
     assert ok.sum() > 100
     np.testing.assert_allclose(dist.values[ok] / 100, d_demo[ok], atol=1e-3)
