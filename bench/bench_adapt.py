@@ -1,9 +1,10 @@
 """Adapt throughput: a 60 s head track at 20 Hz, 10 demonstrations, IK and timing included.
 
-Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×) and
-where the time goes. With TRAC-IK (``pytracik``) importable, it also tracks the adapted run's own
-targets (one per control step, each seeded with its previous solution) and compares the cost of
-a control step with its median solve (target: a step ≤ 2 TRAC-IK tracking solves).
+Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×),
+where the time goes, and the person check's share of adapt's time (target ≤ 20 %). With TRAC-IK
+(``pytracik``) importable, it also tracks the adapted run's own targets (one per control step,
+each seeded with its previous solution) and compares the cost of a control step with its median
+solve (target: a step ≤ 2 TRAC-IK tracking solves).
 Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
 """
 
@@ -26,6 +27,8 @@ from headadapt_cli.adapt import AdaptSettings, adapt  # noqa: E402
 from headadapt_cli.headtrack import clean_head_track  # noqa: E402
 from headadapt_cli.index import build_index  # noqa: E402
 from headadapt_cli.kinematics import ArmKinematics  # noqa: E402
+from headadapt_cli.person import Person  # noqa: E402
+from headadapt_cli.safety import PersonCheck  # noqa: E402
 from headadapt_cli.tasks import task_params  # noqa: E402
 
 
@@ -63,6 +66,18 @@ def main() -> None:
         tracik_us = float(np.median(times)) * 1e6
         print(f"adapt per control step: {step_us:.0f} us; TRAC-IK tracking solve: "
               f"{tracik_us:.0f} us; ratio {step_us / tracik_us:.2f}")
+    shares = []
+    for _ in range(3):
+        person = PersonCheck(kin, settings.params, index, Person())
+        t0 = time.perf_counter()
+        checked = adapt(index, track, settings, kin, person=person)
+        shares.append((person.elapsed_s, time.perf_counter() - t0))
+    spent, total = min(shares, key=lambda s: s[1])
+    m = checked.metrics["metrics"]
+    print(f"adapt: person check {spent * 1e3:.0f} ms of {total * 1e3:.0f} ms "
+          f"({len(checked.timed.t_s)} output samples) -> {100 * spent / total:.1f} % of adapt's "
+          f"time (target <= 20 %); min distance {m['min_person_distance_m']:.3f} m, "
+          f"{m['keep_out_violations']} keep-out violation(s)")
     if "--profile" in sys.argv:
         pr = cProfile.Profile()
         pr.enable()

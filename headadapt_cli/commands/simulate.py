@@ -29,7 +29,7 @@ def _resolution(ctx, param, value: str):
                    "the right side rail of the wheelchair the person sits in).")
 @click.option("--demos", default=3, show_default=True, help="Demonstrations to record.")
 @click.option("--tracks", default=4, show_default=True,
-              help="Test head tracks (static, turn, moving, leave; first N).")
+              help="Test head tracks (static, turn, moving, leave, lean, turn-away; first N).")
 @click.option("--seed", default=0, show_default=True, help="Seed: same seed, same files.")
 @click.option("--subject", default=0, show_default=True,
               help="Which of the seed's person shapes sits for every recording.")
@@ -57,7 +57,7 @@ def command(ctx, task, output, robot, demos, tracks, seed, subject, fmt, depth, 
     robot's layout, endpoint and gripper state; JACO's /joint_states with its finger joints and
     the kinova-ros tool pose; /tf_static with the Kinect, the true head pose on
     /sim/head_pose_truth and a tracker's noisy estimate on /head_tracker/pose) and tracks/*:
-    static, turn, moving, leave.
+    static, turn, moving, leave (--tracks 6 adds lean and turn-away).
 
     \b
     Examples:
