@@ -8,11 +8,12 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "headadapt_cli"
-#: modules outside sim/ that may import it: the simulator's commands and the estimator's training
+#: modules outside sim/ that may import it: the simulator's commands, the estimator's training
+#: and the held-out head family (its depth camera model only)
 SIM_USERS = {"headadapt_cli.commands.simulate", "headadapt_cli.commands.demo",
              "headadapt_cli.commands.sample_logs",
              "headadapt_cli.headpose.scenes", "headadapt_cli.headpose.simshape",
-             "headadapt_cli.headpose.trainset"}
+             "headadapt_cli.headpose.trainset", "headadapt_cli.headpose.heldout"}
 
 
 def _modules() -> dict[str, Path]:

@@ -30,17 +30,22 @@ from headadapt_cli.commands.options import PhaseProgress, force_option, json_opt
               help="Use every n-th depth frame.")
 @click.option("--no-refine", is_flag=True,
               help="Forest votes only, no fit to the head shape model.")
+@click.option("--single-pass", is_flag=True,
+              help="Every frame alone (default: session mode, every frame fitted again to the "
+                   "person's head surface fused from the session's confident frames).")
 @click.option("--salvage", is_flag=True, help="Read what a damaged log still holds.")
 @force_option
 @json_option
 @click.pass_context
 def command(ctx, log, output, model_path, depth_topic, info_topic, intrinsics, base_frame,
-            extrinsics, frame, step, no_refine, salvage, force, as_json):
+            extrinsics, frame, step, no_refine, single_pass, salvage, force, as_json):
     """Estimate the head pose in every depth frame of LOG (16UC1 mm or 32FC1 m).
 
     Frames without a head give empty rows (NaN); the track is in the robot base frame
     (T_base_head = T_base_cam · T_cam_head, T_base_cam from /tf_static or --extrinsics) and
-    in the camera's optical frame. Frames are streamed: any log length fits in memory.
+    in the camera's optical frame. Frames are streamed; in session mode (the default) each
+    keeps its head's points (about 10 kB) for the second pass, and a log with several people
+    is split where the fused head surface stops fitting.
 
     \b
     Example:
@@ -52,7 +57,8 @@ def command(ctx, log, output, model_path, depth_topic, info_topic, intrinsics, b
         info = estimate_head_file(log, output, model_path=model_path, depth_topic=depth_topic,
                                   info_topic=info_topic, intrinsics=intrinsics,
                                   base_frame=base_frame, extrinsics=extrinsics, frame=frame,
-                                  step=step, refine=not no_refine, salvage=salvage,
+                                  step=step, refine=not no_refine,
+                                  session=not single_pass, salvage=salvage,
                                   force=force, progress=bar)
     if as_json:
         from headadapt_cli.outputs import dumps_json
@@ -61,6 +67,9 @@ def command(ctx, log, output, model_path, depth_topic, info_topic, intrinsics, b
         return
     click.echo(f"wrote {', '.join(info['outputs'])}: head found in {info['found']} of "
                f"{info['frames']} depth frame(s) of {info['depth_topic']}")
+    if info["session"]:
+        click.echo(f"  session mode: {info['session_refitted']} frame(s) fitted to the person's "
+                   f"head surface, {info['session_segments']} segment(s)")
     for reason, n in sorted(info["no_pose"].items(), key=lambda kv: -kv[1]):
         click.echo(f"  no pose in {n} frame(s): {reason}")
     if not info["base_track"] and frame != "camera":

@@ -70,7 +70,9 @@ class HeadPoseEstimate:
     winning cluster, ``confidence`` in [0, 1] (votes over ``4·min_votes``, capped);
     ``T_cam_head_forest`` the voted pose before refinement; ``refined`` whether refinement was
     accepted, with its RMS residual ``fit_rms_m`` [m], ``fit_cost`` (:class:`.RefineResult`)
-    and head ``scale``."""
+    and head ``scale``; with ``keep_points``, the head's depth points ``points_cam_m`` (≤ 600, in
+    the camera frame) and a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
+    that the fit used (the session mode, :mod:`.session`, fits them again)."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int
@@ -81,6 +83,8 @@ class HeadPoseEstimate:
     fit_rms_m: float = float("nan")
     fit_cost: float = float("nan")
     scale: float = float("nan")
+    points_cam_m: NDArray[np.float32] | None = None
+    R_votes: NDArray[np.float32] | None = None
 
     @property
     def found(self) -> bool:
@@ -120,10 +124,12 @@ def _bulge_mm(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry) -> ND
                         v.astype(np.float32) + 0.5, unit, rects)
 
 
-def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera) -> HeadPoseEstimate:
+def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
+                   keep_points: bool = False) -> HeadPoseEstimate:
     """Head pose ``T_cam_head`` in the depth image's optical frame, or no pose with a reason.
 
     ``depth`` (H, W) float metres (NaN or 0 = no return) or uint16 millimetres (0 = none).
+    ``keep_points``: a refined estimate keeps the head's points and a sample of the votes.
     """
     forest, geom, params = model.forest, model.geometry, model.estimator
     ri = prepare(depth, intr)
@@ -183,11 +189,16 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera) ->
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     every = max(1, n // params.max_support_votes)
     R_votes = absolute_rotation(c, rotvec_to_matrix(forest.rotvec[lf[::every]].astype(float)))
-    return _refined(model, ri, fg, c, R, T_forest, n, conf, R_votes)
+    return _refined(model, ri, fg, c, R, T_forest, n, conf, R_votes, keep_points)
+
+
+#: at most this many head points and rotation votes kept per frame (``keep_points``)
+KEEP_POINTS, KEEP_VOTES = 600, 64
 
 
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
-             T_forest: NDArray, n: int, conf: float, R_votes: NDArray) -> HeadPoseEstimate:
+             T_forest: NDArray, n: int, conf: float, R_votes: NDArray,
+             keep_points: bool = False) -> HeadPoseEstimate:
     """The voted pose refined on the head shape model when the fit is good and near (step 4)."""
     from headadapt_cli.headpose.refine import refine_head
 
@@ -226,9 +237,18 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
         return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
                      f"of its cells > {100 * params.max_see_through:.0f} %)", n)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
+    kept: dict = {}
+    if keep_points and ok:
+        kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
+                "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32)}
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
-                            fit_cost=res.cost, scale=res.scale)
+                            fit_cost=res.cost, scale=res.scale, **kept)
+
+
+def _evenly(a: NDArray, n: int) -> NDArray:
+    """At most ``n`` rows of ``a`` spread evenly over it."""
+    return a[np.linspace(0, len(a) - 1, min(n, len(a))).astype(np.intp)]
 
 
 def _spread(points_m: NDArray, max_points: int) -> NDArray:

@@ -2,9 +2,10 @@
 
 The depth topic (sensor_msgs/Image, 16UC1 millimetres or 32FC1 metres) is streamed with its
 ``camera_info`` and ``/tf_static`` / ``/tf``, one frame at a time: memory stays bounded whatever
-the log's length. Each frame's head pose is in the optical frame its header names; the track in
-the robot base frame uses ``T_base_head = T_base_cam · T_cam_head`` with ``T_base_cam`` from the
-log's transforms at the frame's stamp, or from an extrinsics file
+the log's length (in session mode, the default, each frame keeps its head's points for the
+second pass: about 10 kB a frame). Each frame's head pose is in the optical frame its header
+names; the track in the robot base frame uses ``T_base_head = T_base_cam · T_cam_head`` with
+``T_base_cam`` from the log's transforms at the frame's stamp, or from an extrinsics file
 (:func:`headadapt_cli.logs.head.read_extrinsics`).
 """
 
@@ -21,7 +22,7 @@ from numpy.typing import NDArray
 
 from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.errors import InputError, UsageError
-from headadapt_cli.headpose.stream import HeadPoseSample, estimate_stream
+from headadapt_cli.headpose.stream import HeadPoseSample, estimate_frames, sample_of
 
 if TYPE_CHECKING:
     from headadapt_cli.logs.head import HeadSamples
@@ -139,7 +140,7 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
                  base_frame: str = "base", extrinsics: str | Path | None = None, model=None,
                  step: int = 1, salvage: bool = False,
                  progress: Callable[[float], None] | None = None,
-                 max_message_mb: float | None = None) -> DepthHeadTrack:
+                 max_message_mb: float | None = None, session: bool = True) -> DepthHeadTrack:
     """Head pose of every depth frame of the log at ``path`` (see the module docstring);
     ``max_message_mb``: the reader's message size limit (its default when ``None``)."""
     from headadapt_cli.logs import open_log
@@ -149,15 +150,17 @@ def estimate_log(path: str | Path, *, depth_topic: str | None = None,
         return estimate_open_log(log, depth_topic=depth_topic, info_topic=info_topic,
                                  intrinsics=intrinsics, base_frame=base_frame,
                                  extrinsics=extrinsics, model=model, step=step,
-                                 progress=progress)
+                                 progress=progress, session=session)
 
 
 def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | None = None,
                       intrinsics: PinholeCamera | None = None, base_frame: str = "base",
                       extrinsics: str | Path | None = None, model=None, step: int = 1,
-                      progress: Callable[[float], None] | None = None) -> DepthHeadTrack:
+                      progress: Callable[[float], None] | None = None,
+                      session: bool = True) -> DepthHeadTrack:
     """:func:`estimate_log` on an open :class:`~headadapt_cli.logs.LogReader` (the hook for
-    ``ingest --head-source depth``: ``depth_topic``/``info_topic`` as its topic plan chose)."""
+    ``ingest --head-source depth``: ``depth_topic``/``info_topic`` as its topic plan chose);
+    ``session``: the second pass of :mod:`.session` (else every frame alone)."""
     from headadapt_cli.logs.head import apply_extrinsics, read_extrinsics
     from headadapt_cli.logs.tf import TfTree
 
@@ -173,12 +176,25 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
     depth, info = choose_topics(found, depth_topic, info_topic, path)
     n_total = max(found[depth].count // step, 1)
     frames = depth_frames(log, depth, info, intrinsics, tf, counts, step)
-    for s in estimate_stream(_required(frames, tf), model):
-        samples.append(s)
-        if progress is not None and len(samples) % 16 == 0:
-            progress(len(samples) / n_total)
-    if not samples:
+    stamped: list[tuple[int, str]] = []
+    ests = []
+    for stamp, frame_id, est in estimate_frames(_required(frames, tf), model, keep_points=session):
+        stamped.append((stamp, frame_id))
+        if session:
+            ests.append(est)
+        else:
+            samples.append(sample_of(stamp, frame_id, est))
+        if progress is not None and len(stamped) % 16 == 0:
+            progress(len(stamped) / n_total)
+    if not stamped:
         raise InputError("depth topic has no frame", path=path, topic=depth)
+    extra: dict[str, int] = {}
+    if session:
+        from headadapt_cli.headpose.session import session_poses
+
+        ests, sc = session_poses(ests)
+        samples = [sample_of(t, f, e) for (t, f), e in zip(stamped, ests)]
+        extra = {"session_segments": sc["segments"], "session_refitted": sc["refitted"]}
     t_ns = np.array([s.t_ns for s in samples], np.int64)
     T = np.full((len(samples), 7), np.nan)
     for i, s in enumerate(samples):
@@ -194,18 +210,19 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
     return DepthHeadTrack(t_ns, T, np.array([s.confidence for s in samples]), cam, depth, info,
                           base_frame, T_base, base_error, dict(reasons),
                           {"frames": len(samples), "found": int(np.isfinite(T).all(1).sum()),
-                           "refined": sum(s.refined for s in samples)})
+                           "refined": sum(s.refined for s in samples), **extra})
 
 
 def estimate_head_from_depth(log, depth_topic: str | None, *, base_frame: str,
-                             extrinsics: str | Path | None) -> HeadSamples:
+                             extrinsics: str | Path | None, session: bool = True) -> HeadSamples:
     """Head poses in ``base_frame`` from the depth frames of an open ``log`` (the hook for
-    ``ingest --head-source depth``), streamed one frame at a time; frames without a pose are
-    NaN rows, counted by reason. Poses that cannot be put in ``base_frame`` are an error."""
+    ``ingest --head-source depth``), in session mode unless ``session`` is off; frames without
+    a pose are NaN rows, counted by reason. Poses that cannot be put in ``base_frame`` are an
+    error."""
     from headadapt_cli.logs.head import make_head_samples
 
     track = estimate_open_log(log, depth_topic=depth_topic, info_topic=None,
-                              base_frame=base_frame, extrinsics=extrinsics)
+                              base_frame=base_frame, extrinsics=extrinsics, session=session)
     if track.T_base_head is None:
         raise InputError(f"depth head poses cannot be put in {base_frame!r}: "
                          f"{track.base_error}", path=getattr(log, "path", None),

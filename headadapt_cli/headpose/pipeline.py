@@ -59,9 +59,11 @@ def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str |
                        depth_topic: str | None = None, info_topic: str | None = None,
                        intrinsics: str | None = None, base_frame: str = "base",
                        extrinsics: str | None = None, frame: str = "both", step: int = 1,
-                       refine: bool = True, salvage: bool = False, force: bool = False,
+                       refine: bool = True, session: bool = True, salvage: bool = False,
+                       force: bool = False,
                        progress: Callable[[float], None] | None = None) -> dict:
-    """Estimate the head in every depth frame of ``log`` and write the track(s)."""
+    """Estimate the head in every depth frame of ``log`` and write the track(s) (``session``:
+    the second pass of :mod:`.session`; it needs the fit, so not without ``refine``)."""
     from headadapt_cli.errors import UsageError
     from headadapt_cli.headpose.logtrack import estimate_log, write_tracks
     from headadapt_cli.headpose.modelio import load_model
@@ -80,7 +82,7 @@ def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str |
     track = estimate_log(log, depth_topic=depth_topic, info_topic=info_topic,
                          intrinsics=parse_intrinsics(intrinsics), base_frame=base_frame,
                          extrinsics=extrinsics, model=model, step=step, salvage=salvage,
-                         progress=progress)
+                         progress=progress, session=session and refine)
     written = write_tracks(out, track, frame)
     return {"log": str(log), "outputs": [str(p) for p in written],
             "depth_topic": track.depth_topic, "info_topic": track.info_topic,
@@ -88,5 +90,8 @@ def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str |
             "base_track": track.T_base_head is not None and frame != "camera",
             "base_error": track.base_error, "frames": track.n_frames, "found": track.n_found,
             "refined": track.counts.get("refined", 0), "no_pose": track.reasons,
+            "session": session and refine,
+            "session_segments": track.counts.get("session_segments", 0),
+            "session_refitted": track.counts.get("session_refitted", 0),
             "t0_ns": int(track.t_ns[0]),
             "model": str(model_path) if model_path else "shipped"}

@@ -54,16 +54,24 @@ def estimate_stream(frames: Iterable[DepthFrame], model=None) -> Iterator[HeadPo
 
     A frame of the wrong shape or type raises :class:`InputError` naming its time.
     """
+    for t_ns, frame_id, est in estimate_frames(frames, model):
+        yield sample_of(t_ns, frame_id, est)
+
+
+def estimate_frames(frames: Iterable[DepthFrame], model=None, keep_points: bool = False
+                    ) -> Iterator[tuple[int, str, HeadPoseEstimate]]:
+    """``(t_ns, frame_id, estimate)`` per frame (:func:`estimate_stream`; ``keep_points`` as in
+    :func:`~headadapt_cli.headpose.estimate.estimate_frame`)."""
     from headadapt_cli.headpose.modelio import load_model
 
     model = load_model() if model is None else model
     for t_ns, frame_id, depth, intrinsics in frames:
         try:
-            est = estimate_frame(model, depth, as_intrinsics(intrinsics))
+            est = estimate_frame(model, depth, as_intrinsics(intrinsics), keep_points=keep_points)
         except InputError as err:
             raise InputError(f"frame {frame_id or '(no frame id)'}: {err}",
                              time_s=int(t_ns) * 1e-9) from err
-        yield sample_of(int(t_ns), frame_id, est)
+        yield int(t_ns), frame_id, est
 
 
 def sample_of(t_ns: int, frame_id: str, est: HeadPoseEstimate) -> HeadPoseSample:

@@ -1,0 +1,248 @@
+"""Session mode: every frame fitted again to the person's own head surface, built from the session.
+
+Offline, all frames of a session are at hand. The first pass (:func:`.estimate.estimate_frame`
+with ``keep_points``) gives each frame a pose, its head points and a sample of its rotation
+votes. Then:
+
+1. **Confident frames**: refined, fit RMS at most ``confident_rms_m``.
+2. **Segments** (:func:`split_segments`): one person at a time. A surface is built from the
+   first ``probe_frames`` confident frames of a segment; the later confident frames are fitted to
+   it in time order, each scored by its fit's RMS over its own first-pass fit's RMS (the same
+   points, the same depth noise: about 1-1.6 for the same person, 2-3 for another); where the
+   median score of ``split_run`` successive frames exceeds ``split_ratio``, a new segment
+   (another person) starts at the first of them above it.
+3. **The person's surface** (:func:`build_surface`): the points of a segment's confident frames,
+   brought into the head frame by their first-pass poses, averaged per ``voxel_m`` voxel (voxels
+   seen by fewer than ``min_voxel_frames`` frames dropped), with normals from their
+   neighbours (:class:`scipy.spatial.cKDTree`).
+4. **Second pass** (:func:`fit_surface`): each frame with a first-pass pose is fitted to its
+   segment's surface, robust point-to-plane ICP (Cauchy weights of scale ``sigma_m``, pairs
+   farther than ``max_pair_m`` left out) from its own first-pass pose; no frame uses another
+   frame's pose, only the shared surface. The fit replaces the first-pass pose when it moved less
+   than ``max_turn_deg`` / ``max_shift_m``, fits with RMS ≤ ``max_rms_m`` over at least
+   ``min_inliers`` of the points, and at least the estimator's ``min_vote_support`` of the frame's
+   rotation votes agree with it (as in the first pass, this rejects a head fitted turned the other
+   way); otherwise the frame keeps its first-pass pose.
+
+With fewer than ``min_confident`` confident frames a segment keeps its first-pass poses.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
+from headadapt_cli.headpose.frames import rotvec_to_matrix
+from headadapt_cli.headpose.refine import vote_support
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
+    from headadapt_cli.headpose.estimate import HeadPoseEstimate
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SessionParams:
+    """Settings of the session mode (module docstring)."""
+
+    confident_rms_m: float = 0.0028
+    min_confident: int = 8
+    probe_frames: int = 12
+    split_ratio: float = 1.75
+    split_run: int = 5
+    voxel_m: float = 0.003
+    min_voxel_frames: int = 2
+    normal_neighbours: int = 12
+    icp_points: int = 300
+    icp_iterations: int = 10
+    sigma_m: float = 0.004
+    max_pair_m: float = 0.015
+    max_rms_m: float = 0.004
+    min_inliers: float = 0.6
+    max_turn_deg: float = 25.0
+    max_shift_m: float = 0.03
+    vote_angle_deg: float = 50.0
+    min_vote_support: float = 0.08
+
+
+@dataclass(frozen=True, eq=False)
+class HeadSurface:
+    """A person's head surface in the head frame: points (n, 3) [m], unit normals (n, 3), the
+    number of frames that saw each point, and the nearest-point index."""
+
+    points_m: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    n_seen: NDArray[np.int64]
+    tree: cKDTree
+
+
+@dataclass(frozen=True)
+class SurfaceFit:
+    """A frame fitted to a surface: ``T_cam_head`` (7,), inlier RMS [m], inlier fraction."""
+
+    T_cam_head: NDArray[np.float64]
+    rms_m: float
+    inliers: float
+
+
+def _R_t(T: NDArray) -> tuple[NDArray, NDArray]:
+    return quat_to_matrix(np.asarray(T[3:], float)), np.asarray(T[:3], float)
+
+
+def head_points(est: HeadPoseEstimate) -> NDArray:
+    """The frame's kept head points in its first-pass head frame (n, 3) [m]."""
+    assert est.T_cam_head is not None and est.points_cam_m is not None
+    R, t = _R_t(est.T_cam_head)
+    return (np.asarray(est.points_cam_m, float) - t) @ R
+
+
+def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> HeadSurface | None:
+    """The surface fused from ``estimates`` (module docstring, 3), or ``None`` with too few
+    points."""
+    from scipy.spatial import cKDTree
+
+    keys, pts, frame = [], [], []
+    for k, e in enumerate(estimates):
+        q = head_points(e)
+        pts.append(q)
+        keys.append(np.floor(q / params.voxel_m).astype(np.int64))
+        frame.append(np.full(len(q), k))
+    if not pts:
+        return None
+    P, key, fr = np.concatenate(pts), np.concatenate(keys), np.concatenate(frame)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    n_vox = int(inv.max()) + 1
+    count = np.bincount(inv, minlength=n_vox)
+    mean = np.stack([np.bincount(inv, P[:, j], n_vox) for j in range(3)], 1) / count[:, None]
+    seen = np.bincount(np.unique(inv * len(estimates) + fr) // len(estimates), minlength=n_vox)
+    keep = seen >= params.min_voxel_frames
+    mean, seen = mean[keep], seen[keep]
+    if len(mean) < 4 * params.normal_neighbours:
+        return None
+    tree = cKDTree(mean)
+    _, nb = tree.query(mean, params.normal_neighbours)
+    X = mean[nb] - mean[nb].mean(1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", X, X))
+    normals = vec[:, :, 0]
+    return HeadSurface(mean, normals, seen.astype(np.int64), tree)
+
+
+def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
+                params: SessionParams) -> SurfaceFit:
+    """Robust point-to-plane ICP of ``points_cam_m`` (n, 3) to ``surface`` from ``T0`` (7,)
+    (module docstring, 4)."""
+    p = np.asarray(points_cam_m, float)
+    if len(p) > params.icp_points:
+        p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
+    R, t = _R_t(T0)
+    s2 = params.sigma_m ** 2
+    rms, inl = np.inf, 0.0
+    for it in range(params.icp_iterations + 1):
+        q = (p - t) @ R
+        dist, j = surface.tree.query(q, distance_upper_bound=params.max_pair_m)
+        ok = np.isfinite(dist)
+        if ok.sum() < 6:
+            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), np.inf, 0.0)
+        qo, m, n = q[ok], surface.points_m[j[ok]], surface.normals[j[ok]]
+        r = ((qo - m) * n).sum(1)
+        w = 1.0 / (1.0 + r * r / s2)
+        rms = float(np.sqrt((w * r * r).sum() / w.sum()))
+        inl = float(np.mean(ok))
+        if it == params.icp_iterations:
+            break
+        J = np.concatenate([np.cross(qo, n), n], 1)           # d r / d (ω, δ) of q' = q + ω×q + δ
+        A = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
+        x = -np.linalg.solve(A, (J * w[:, None]).T @ r)
+        dR = rotvec_to_matrix(x[:3])
+        R, t = R @ dR.T, t - R @ dR.T @ x[3:]
+        if np.abs(x).max() < 1e-6:
+            continue
+    return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, inl)
+
+
+def _confident(e: HeadPoseEstimate, params: SessionParams) -> bool:
+    return (e.found and e.refined and e.points_cam_m is not None
+            and e.fit_rms_m <= params.confident_rms_m)
+
+
+def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> list[int]:
+    """Indices where segments start (the first is 0): module docstring, 2."""
+    conf = [k for k, e in enumerate(estimates) if _confident(e, params)]
+    starts = [0]
+    i = 0
+    while i < len(conf):
+        probe = conf[i:i + params.probe_frames]
+        surface = build_surface([estimates[k] for k in probe], params)
+        ratios: list[float] = []
+        j = i + len(probe)
+        split_at = None
+        while surface is not None and j < len(conf):
+            e = estimates[conf[j]]
+            assert e.T_cam_head is not None and e.points_cam_m is not None
+            f = fit_surface(surface, e.points_cam_m, e.T_cam_head, params)
+            ratios.append(f.rms_m / max(e.fit_rms_m, 1e-4) if f.inliers >= params.min_inliers
+                          else np.inf)
+            window = ratios[-params.split_run:]
+            if len(window) == params.split_run and np.median(window) > params.split_ratio:
+                first = next(k for k, r in enumerate(window) if r > params.split_ratio)
+                split_at = j - params.split_run + 1 + first
+                break
+            j += 1
+        if split_at is None:
+            break
+        log.info("session: the head surface stops fitting at frame %d (the median of %d "
+                 "frames fits more than %.2f times worse than their own first pass): a new "
+                 "segment", conf[split_at], params.split_run, params.split_ratio)
+        starts.append(conf[split_at])
+        i = split_at
+    return starts
+
+
+def session_poses(estimates: list[HeadPoseEstimate],
+                  params: SessionParams = SessionParams()) -> tuple[list[HeadPoseEstimate], dict]:
+    """The second pass over a session's first-pass ``estimates`` (time order): per frame the
+    estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
+    counts (segments, confident frames, frames refitted)."""
+    starts = split_segments(estimates, params) + [len(estimates)]
+    out = list(estimates)
+    counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0}
+    cos_turn = np.cos(np.radians(params.max_turn_deg))
+    for a, b in zip(starts[:-1], starts[1:]):
+        seg = estimates[a:b]
+        conf = [e for e in seg if _confident(e, params)]
+        counts["confident"] += len(conf)
+        surface = build_surface(conf, params) if len(conf) >= params.min_confident else None
+        if surface is None:
+            log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
+                     "at least %d needed)", a, b - 1, len(conf), params.min_confident)
+            continue
+        log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
+                 a, b - 1, len(surface.points_m), len(conf))
+        for k in range(a, b):
+            e = estimates[k]
+            if e.T_cam_head is None or e.points_cam_m is None:
+                continue
+            f = fit_surface(surface, e.points_cam_m, e.T_cam_head, params)
+            R0, _ = _R_t(e.T_cam_head)
+            R1, _ = _R_t(f.T_cam_head)
+            turn_ok = (np.trace(R0.T @ R1) - 1.0) / 2.0 >= cos_turn
+            shift_ok = np.linalg.norm(f.T_cam_head[:3] - e.T_cam_head[:3]) <= params.max_shift_m
+            votes = e.R_votes
+            support = (float(vote_support(R1[None], np.asarray(votes, float),
+                                          params.vote_angle_deg)[0])
+                       if votes is not None and len(votes) else 1.0)
+            if (turn_ok and shift_ok and f.rms_m <= params.max_rms_m
+                    and f.inliers >= params.min_inliers and support >= params.min_vote_support):
+                out[k] = replace(e, T_cam_head=f.T_cam_head, fit_rms_m=f.rms_m)
+                counts["refitted"] += 1
+            else:
+                counts["kept_first_pass"] += 1
+    return out, counts

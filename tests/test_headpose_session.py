@@ -1,0 +1,115 @@
+"""Session mode: the person's head surface fused from a session's frames, the second pass that
+fits every frame to it, and logs with two people (real bag files, the real command)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from entry import run
+from test_headpose_log import write_log
+
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix, rotation_distance
+from headadapt_cli.headpose.estimate import estimate_frame
+from headadapt_cli.headpose.frames import rotvec_to_matrix
+from headadapt_cli.headpose.modelio import load_model
+from headadapt_cli.headpose.session import (
+    SessionParams,
+    build_surface,
+    session_poses,
+)
+from headadapt_cli.headpose.simshape import head_distance
+from headadapt_cli.headpose.trainset import FrameSpec, render_frames
+from headadapt_cli.headtrack import read_head_track
+from headadapt_cli.sim.person import subject_shapes
+
+SEED, PER_PERSON = 77, 12
+
+
+@pytest.fixture(scope="module")
+def two_people():
+    """12 frames of one subject, then 12 of another; first-pass estimates with their points."""
+    model = load_model()
+    frames = list(render_frames(FrameSpec(2 * PER_PERSON, SEED, n_subjects=2)))
+    frames = frames[0::2] + frames[1::2]
+    ests = [estimate_frame(model, f.depth_m, f.intrinsics, keep_points=True) for f in frames]
+    return frames, ests
+
+
+def _rot_err_deg(est, fr):
+    return float(np.degrees(rotation_distance(est.T_cam_head[3:], fr.T_cam_head[3:])))
+
+
+def test_the_surface_of_one_person_lies_on_that_persons_head(two_people):
+    frames, ests = two_people
+    a = [(f, e) for f, e in zip(frames[:PER_PERSON], ests[:PER_PERSON]) if e.refined]
+    assert len(a) >= 10
+    surface = build_surface([e for _, e in a], SessionParams())
+    assert surface is not None and len(surface.points_m) > 500
+    # the surface's head frame is the mean of the first-pass frames: bring it into the true one
+    # with the mean of the frames' (true head ← estimated head) transforms
+    rel_R, rel_t = [], []
+    for f, e in a:
+        Rt, Re = quat_to_matrix(f.T_cam_head[3:]), quat_to_matrix(e.T_cam_head[3:])
+        rel_R.append(Rt.T @ Re)
+        rel_t.append(Rt.T @ (e.T_cam_head[:3] - f.T_cam_head[:3]))
+    q = matrix_to_quat(np.array(rel_R))
+    q = (q * np.sign(q @ q[0])[:, None]).mean(0)
+    R = quat_to_matrix(q / np.linalg.norm(q))
+    pts = surface.points_m @ R.T + np.mean(rel_t, axis=0)
+    subject = subject_shapes(2, SEED)[0]
+    d_mm = 1000 * np.abs(head_distance(subject, pts))
+    near = d_mm < 19.0                        # the head's own points (not the neck, clipped)
+    assert near.mean() > 0.75
+    assert np.median(d_mm[near]) < 2.0
+
+
+def test_the_second_pass_mends_a_perturbed_first_pass(two_people):
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    rng = np.random.default_rng(5)
+    bad = [1, 4, 7, 10]
+    before = []
+    for k in bad:
+        axis = rng.normal(size=3)
+        turn = rotvec_to_matrix(np.radians(8.0) * axis / np.linalg.norm(axis))
+        T = es[k].T_cam_head.copy()
+        T[3:] = matrix_to_quat(quat_to_matrix(T[3:]) @ turn)
+        T[:3] += rng.normal(0.0, 0.006, 3)
+        # not confident: the surface is built from the other frames alone
+        es[k] = replace(es[k], T_cam_head=T, fit_rms_m=1.0)
+        before.append(_rot_err_deg(es[k], fr[k]))
+    out, counts = session_poses(es)
+    after = [_rot_err_deg(out[k], fr[k]) for k in bad]
+    assert counts["segments"] == 1 and counts["refitted"] >= len(bad)
+    assert min(before) > 5.0
+    # (frame 10 looks down 59°: the crown's surface barely holds the rotation, it stays off)
+    assert np.median(after) < 2.0 and np.mean(after) < 0.5 * np.mean(before)
+    centre_mm = [1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) for k in bad]
+    assert np.median(centre_mm) < 5.0
+
+
+def test_two_people_give_two_surfaces(two_people):
+    frames, ests = two_people
+    out, counts = session_poses(ests)
+    assert counts["segments"] == 2
+    _, counts_one = session_poses(ests[:PER_PERSON])
+    assert counts_one["segments"] == 1
+    err = [_rot_err_deg(e, f) for e, f in zip(out, frames) if e.found]
+    assert len(err) >= 2 * PER_PERSON - 2 and np.median(err) < 3.0
+
+
+def test_estimate_head_splits_a_log_of_two_people_and_single_pass_keeps_each_frame_alone(
+        two_people, tmp_path, capsys):
+    frames, _ = two_people
+    bag = write_log(tmp_path / "two.bag", "ros1-bag", frames)
+    code, out, err = run(capsys, "estimate-head", bag, "-o", tmp_path / "head.csv")
+    assert code == 0, err
+    assert "session mode:" in out and "2 segment(s)" in out
+    track = read_head_track(tmp_path / "head_cam.csv")
+    found = np.isfinite(track.T_base_head).all(1)
+    assert len(track.t_s) == len(frames) and found.sum() >= len(frames) - 2
+    few = write_log(tmp_path / "few.bag", "ros1-bag", frames[:3])
+    code, out, err = run(capsys, "estimate-head", few, "-o", tmp_path / "single.csv",
+                         "--single-pass")
+    assert code == 0, err
+    assert "session mode" not in out and (tmp_path / "single_cam.csv").exists()
