@@ -1,17 +1,24 @@
-"""Head-pose accuracy and speed on rendered frames of subject shapes never used in training.
+"""Head-pose accuracy and speed on two families of heads never used in training.
 
-Frames: yaw ±75°, pitch ±60°, roll ±30° (uniform, relative to a head facing the camera),
-head centre 0.6–1.5 m away and anywhere in the central 70 % of the 640x480 image, Kinect v1
-noise; subjects from a seed no model was trained on. Prints, for the shipped model (or
-``--model``), the figures of the targets (MAE per angle ≤ 3°, median geodesic ≤ 2.5°, head centre
-≤ 8 mm median, detection ≥ 98 %, no pose without a person, ≥ 60 frames/s on one core) for the
-full estimator and, as the baseline in the same process, for the forest votes alone; then the
-same on frames with a hand or an object in front of the face. The time of a frame is the least
-of three runs of it (single runs on a shared machine vary by ±15 %; their mean is printed too).
+Training family: rendered by the simulator (its person model, the one the forest and the head
+shape model were trained on) with subjects from a seed no model was trained on. Held-out family:
+heads built another way (:mod:`headadapt_cli.headpose.heldout`: superellipsoid and implicit
+surfaces, other proportions, hair volumes, beards, glasses, caps), through the same Kinect v1
+depth model; nothing in training or tuning uses it. Both: yaw ±75°, pitch ±60°, roll ±30°, 640x480,
+Kinect v1 noise; the training family 0.6–1.5 m, the held-out one 0.7–1.3 m.
 
-Run: ``.venv/bin/python bench/bench_headpose.py [--frames 1000] [--empty 200] [--model FILE]``
-(about 4 minutes; the figures of a few hundred frames swing by a degree with a handful of
-profile views).
+Each family is cut into sessions, ``--session-frames`` frames of one person each, and measured
+first pass (each frame alone, :func:`estimate_frame`) and in session mode (:mod:`.session`:
+every frame fitted again to the person's surface fused from the confident frames). The two head
+models put the head centre in different places: the held-out family's constant head-frame offset
+(median over its frames of ``R_trueᵀ(c_est − c_true)``) is printed and removed before its centre
+figure; its constant rotation (the mean rotation error) is printed, not removed. Frame rates are
+printed as ratios to the camera's 30 frames/s, measured in the same run, one core (the time of a
+frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot).
+
+Run: ``.venv/bin/python bench/bench_headpose.py [--frames 600] [--heldout 300] [--empty 200]
+[--cache DIR] [--model FILE]``; ``--cache`` keeps the rendered held-out frames (slow to render:
+its surfaces are sphere traced) for the next run.
 """
 
 from __future__ import annotations
@@ -23,91 +30,189 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from headadapt_cli.camera import PinholeCamera  # noqa: E402
+from headadapt_cli.geometry import quat_to_matrix  # noqa: E402
 from headadapt_cli.headpose.estimate import estimate_frame  # noqa: E402
+from headadapt_cli.headpose.frames import matrix_to_rotvec  # noqa: E402
 from headadapt_cli.headpose.modelio import load_model  # noqa: E402
+from headadapt_cli.headpose.session import session_poses  # noqa: E402
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames  # noqa: E402
 from headadapt_cli.headpose.validate import pose_errors  # noqa: E402
 
 BENCH_SEED = 90210          # training uses seed 1, validation seed 1001
-REPEATS = 3                 # timed runs per frame (the least counts)
+HELDOUT_SEED = 31337
+CAMERA_FPS = 30.0
 TARGETS = {"mae": 3.0, "median_geodesic": 2.5, "median_centre_mm": 8.0, "detection": 0.98,
-           "fps": 60.0}
+           "single_ratio": 2.0, "session_ratio": 1.0}
 
 
-def run(model, frames, repeats=1):
-    """Estimates of every frame, and its time [s]: the least of ``repeats`` runs (the frames
-    are independent; the least is the estimator's own time, without the interference of a
-    shared machine), with the time of the first run."""
-    out, times, first = [], [], []
+@dataclass(frozen=True)
+class Frame:
+    """What the bench needs of a frame of either family."""
+
+    depth_m: np.ndarray
+    intrinsics: PinholeCamera
+    T_cam_head: np.ndarray | None
+    person: int
+
+
+def training_family(n: int, empty: int, per_session: int) -> list[Frame]:
+    subjects = max(1, n // per_session)
+    spec = FrameSpec(n + empty, BENCH_SEED, n_subjects=subjects,
+                     empty_fraction=empty / max(n + empty, 1))
+    return [Frame(f.depth_m, f.intrinsics, f.T_cam_head,
+                  f.index % subjects if f.T_cam_head is not None else -1)
+            for f in render_frames(spec)]
+
+
+def heldout_family(n: int, empty: int, per_session: int, cache: str | None) -> list[Frame]:
+    from headadapt_cli.headpose.heldout import heldout_frames
+    from headadapt_cli.sim.kinect import kinect_depth_camera
+
+    heads = max(1, n // per_session)
+    path = Path(cache) / f"heldout_{HELDOUT_SEED}_{n}_{heads}_{empty}.npz" if cache else None
+    if path is not None and path.exists():
+        z = np.load(path)
+        cam = kinect_depth_camera(640, 480)
+        out = []
+        for d, T, h in zip(z["depth_mm"], z["T"], z["head"]):
+            depth = d.astype(np.float32) * np.float32(0.001)
+            depth[d == 0] = np.nan
+            out.append(Frame(depth, cam, None if np.isnan(T).any() else T, int(h)))
+        print(f"  (held-out frames read from {path})")
+        return out
+    out = [Frame(f.depth_m, f.intrinsics, f.T_cam_head, f.head)
+           for f in heldout_frames(n, HELDOUT_SEED, heads, empty=empty)]
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            path, depth_mm=np.array([np.nan_to_num(f.depth_m * 1000.0).astype(np.uint16)
+                                     for f in out]),
+            T=np.array([f.T_cam_head if f.T_cam_head is not None else np.full(7, np.nan)
+                        for f in out]), head=np.array([f.person for f in out]))
+    return out
+
+
+def first_pass(model, frames: list[Frame], repeats: int):
+    """Estimates (with the points the session mode needs) and each frame's least time [s]."""
+    out, times = [], []
     for fr in frames:
         best = float("inf")
-        for k in range(repeats):
+        for _ in range(repeats):
             t0 = time.perf_counter()
-            est = estimate_frame(model, fr.depth_m, fr.intrinsics)
-            dt = time.perf_counter() - t0
-            best = min(best, dt)
-            if k == 0:
-                first.append(dt)
-        times.append(best)
+            est = estimate_frame(model, fr.depth_m, fr.intrinsics, keep_points=True)
+            best = min(best, time.perf_counter() - t0)
         out.append(est)
-    return out, (np.array(times), np.array(first))
+        times.append(best)
+    return out, np.array(times)
 
 
-def summary(label, frames, ests, times, forest_only=False):
+def session_pass(frames: list[Frame], ests, repeats: int):
+    """Session-mode estimates (one session per person, in frame order), the time [s] of the
+    second pass over all of them (the least of ``repeats``) and the segments found."""
+    groups: dict[int, list[int]] = {}
+    for i, f in enumerate(frames):
+        if f.person >= 0:
+            groups.setdefault(f.person, []).append(i)
+    out = list(ests)
+    best, segments = float("inf"), 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        segments = 0
+        for idx in groups.values():
+            res, counts = session_poses([ests[i] for i in idx])
+            segments += counts["segments"]
+            for i, r in zip(idx, res):
+                out[i] = r
+        best = min(best, time.perf_counter() - t0)
+    return out, best, segments
+
+
+def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) -> dict:
     person = [(f, e) for f, e in zip(frames, ests) if f.T_cam_head is not None]
-    empty = [(f, e) for f, e in zip(frames, ests) if f.T_cam_head is None]
     found = [(f, e) for f, e in person if e.found]
-    det = len(found) / max(len(person), 1)
-    false = sum(e.found for _, e in empty)
-    print(f"\n{label}: {len(person)} frames with a person, {len(empty)} without")
-    if found:
-        T_est = np.array([e.T_cam_head_forest if forest_only else e.T_cam_head for _, e in found])
-        err = pose_errors(T_est, np.array([f.T_cam_head for f, _ in found]))
-        mae = err.ypr_deg.mean(0)
-        ok = lambda good: "ok" if good else "MISSED"  # noqa: E731
-        print(f"  MAE yaw / pitch / roll     {mae[0]:6.2f} / {mae[1]:5.2f} / {mae[2]:5.2f} deg   "
-              f"target ≤ {TARGETS['mae']:g}  {ok(mae.max() <= TARGETS['mae'])}")
-        med = np.median(err.geodesic_deg)
-        print(f"  geodesic median / mean / p90 {med:5.2f} / {err.geodesic_deg.mean():5.2f} / "
-              f"{np.percentile(err.geodesic_deg, 90):5.2f} deg  target median ≤ "
-              f"{TARGETS['median_geodesic']:g}  {ok(med <= TARGETS['median_geodesic'])}")
-        cm = np.median(err.centre_mm)
-        print(f"  head centre median / mean  {cm:6.2f} / {err.centre_mm.mean():5.2f} mm      "
-              f"target ≤ {TARGETS['median_centre_mm']:g}  "
-              f"{ok(cm <= TARGETS['median_centre_mm'])}")
-        print(f"  frames within 5 deg / 10 deg {100 * np.mean(err.geodesic_deg < 5):5.1f} / "
-              f"{100 * np.mean(err.geodesic_deg < 10):5.1f} %")
-    print(f"  detection                  {100 * det:6.2f} %            target ≥ "
-          f"{100 * TARGETS['detection']:g}  {'ok' if det >= TARGETS['detection'] else 'MISSED'}")
-    if empty:
-        print(f"  poses on frames without a person  {false} of {len(empty)}        target 0  "
-              f"{'ok' if false == 0 else 'MISSED'}")
-    if times is not None:
-        least, first = times
-        fps = 1.0 / least.mean()
-        print(f"  time per 640x480 frame     {1000 * least.mean():6.2f} ms mean, "
-              f"{1000 * np.percentile(least, 95):.2f} ms p95 -> {fps:.1f} frames/s   "
-              f"target ≥ {TARGETS['fps']:g}  {'ok' if fps >= TARGETS['fps'] else 'MISSED'}")
-        print(f"    (least of {REPEATS} runs per frame; one run each: {1000 * first.mean():.2f} ms "
-              f"mean -> {1.0 / first.mean():.1f} frames/s)")
-    for what, items in (("missed head", person), ("no person", empty)):
-        reasons: dict[str, int] = {}
-        for _, e in items:
-            if not e.found:
-                key = e.reason.split(" (")[0]
-                reasons[key] = reasons.get(key, 0) + 1
-        for r, n in sorted(reasons.items(), key=lambda kv: -kv[1]):
-            print(f"  {what}, no pose ({n}): {r}")
+    out: dict = {"n": len(person), "detection": len(found) / max(len(person), 1),
+                 "false": sum(e.found for f, e in zip(frames, ests) if f.T_cam_head is None),
+                 "n_empty": sum(f.T_cam_head is None for f in frames)}
+    if not found:
+        return out
+    T_est = np.array([e.T_cam_head_forest if forest_only else e.T_cam_head for _, e in found])
+    T_true = np.array([f.T_cam_head for f, _ in found])
+    R_true = quat_to_matrix(T_true[:, 3:])
+    local = np.einsum("nji,nj->ni", R_true, T_est[:, :3] - T_true[:, :3])
+    if offset_head_m is not None:
+        T_true = T_true.copy()
+        T_true[:, :3] += np.einsum("nij,j->ni", R_true, offset_head_m)
+    err = pose_errors(T_est, T_true)
+    bias = matrix_to_rotvec(np.einsum("nji,njk->nik", R_true,
+                                      quat_to_matrix(T_est[:, 3:]))).mean(0)
+    out.update(mae=err.ypr_deg.mean(0), med=float(np.median(err.geodesic_deg)),
+               mean=float(err.geodesic_deg.mean()),
+               p90=float(np.percentile(err.geodesic_deg, 90)),
+               centre=float(np.median(err.centre_mm)),
+               measured_mm=1000.0 * np.median(local, axis=0),
+               offset_mm=None if offset_head_m is None else 1000.0 * np.asarray(offset_head_m),
+               bias_deg=np.degrees(bias), within5=float(np.mean(err.geodesic_deg < 5)),
+               within10=float(np.mean(err.geodesic_deg < 10)))
+    return out
+
+
+def _cell(fig: dict, key: str) -> str:
+    v = fig.get(key)
+    if v is None:
+        return "-"
+    if key == "mae":
+        return f"{v[0]:.2f}/{v[1]:.2f}/{v[2]:.2f}"
+    if key in ("offset_mm", "measured_mm", "bias_deg"):
+        return f"{v[0]:+.1f},{v[1]:+.1f},{v[2]:+.1f}"
+    if key in ("detection", "within5", "within10"):
+        return f"{100 * v:.1f} %"
+    if key == "false":
+        return f"{v} of {fig['n_empty']}"
+    return f"{v:.2f}"
+
+
+def table(columns: list[tuple[str, dict]], target_col: dict | None = None) -> None:
+    rows = [("MAE yaw/pitch/roll [deg]", "mae", f"≤ {TARGETS['mae']:g}"),
+            ("geodesic median [deg]", "med", f"≤ {TARGETS['median_geodesic']:g}"),
+            ("geodesic mean [deg]", "mean", ""), ("geodesic p90 [deg]", "p90", ""),
+            ("within 5 / 10 deg", "within5", ""), ("", "within10", ""),
+            ("head centre median [mm]", "centre", f"≤ {TARGETS['median_centre_mm']:g}"),
+            ("  head-frame offset measured [mm]", "measured_mm", ""),
+            ("  head-frame offset removed [mm]", "offset_mm", ""),
+            ("  mean rotation error [deg]", "bias_deg", ""),
+            ("detection", "detection", f"≥ {100 * TARGETS['detection']:g} %"),
+            ("poses without a person", "false", "0")]
+    w = 21
+    print(f"  {'':34s}" + "".join(f"{c[:w]:>{w}s}" for c, _ in columns) + "   target")
+    for label, key, target in rows:
+        print(f"  {label:34s}" + "".join(f"{_cell(f, key):>{w}s}" for _, f in columns)
+              + (f"   {target}" if target else ""))
+    if target_col is not None:
+        f = target_col
+        checks = {"MAE": "mae" in f and max(f["mae"]) <= TARGETS["mae"],
+                  "median": f.get("med", 99) <= TARGETS["median_geodesic"],
+                  "centre": f.get("centre", 99) <= TARGETS["median_centre_mm"],
+                  "detection": f["detection"] >= TARGETS["detection"],
+                  "no false poses": f["false"] == 0}
+        print("  targets on the held-out family, session mode: "
+              + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in checks.items()))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=1000)
-    ap.add_argument("--empty", type=int, default=200)
+    ap.add_argument("--frames", type=int, default=600, help="training-family frames")
+    ap.add_argument("--heldout", type=int, default=300, help="held-out-family frames")
+    ap.add_argument("--empty", type=int, default=200, help="frames without a person, each family")
+    ap.add_argument("--session-frames", type=int, default=30)
     ap.add_argument("--occluded", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--cache", default=None)
     ap.add_argument("--model", default=None)
     a = ap.parse_args()
     model = load_model(a.model)
@@ -115,29 +220,46 @@ def main() -> None:
     print(f"model: {a.model or 'shipped'}; {model.forest.n_trees} trees, {model.forest.n_nodes} "
           f"nodes; trained by: {t.get('command', '?')}")
     t0 = time.perf_counter()
-    n = a.frames + a.empty
-    frames = list(render_frames(FrameSpec(n, BENCH_SEED, n_subjects=n,
-                                          empty_fraction=a.empty / max(n, 1))))
-    print(f"rendered {len(frames)} frames in {time.perf_counter() - t0:.1f} s (not timed below)")
-    t0 = time.perf_counter()
-    for fr in frames[:3]:
+    fam = {"training": training_family(a.frames, a.empty, a.session_frames),
+           "held-out": heldout_family(a.heldout, a.empty, a.session_frames, a.cache)}
+    print(f"rendered in {time.perf_counter() - t0:.1f} s (not timed below); sessions of "
+          f"{a.session_frames} frames of one person")
+    for fr in fam["training"][:3]:
         estimate_frame(model, fr.depth_m, fr.intrinsics)
-    print(f"compiled loops loaded (or compiled, the first time) in {time.perf_counter() - t0:.1f} s"
-          f" (not timed below)")
-    ests, times = run(model, frames, REPEATS)
-    summary("full estimator (forest votes + head shape model fit)", frames, ests, times)
-    summary("baseline: forest votes alone, same run (same detections)", frames, ests, None,
-            forest_only=True)
-    bare = model.with_settings(refine=False)
-    ests_b, times_b = run(bare, frames, REPEATS)
-    summary("forest alone, no refinement step (detection and speed without it)", frames, ests_b,
-            times_b, forest_only=True)
-    print(f"\nspeed ratio full / forest alone: {times[0].mean() / times_b[0].mean():.2f}")
+    cols: list[tuple[str, dict]] = []
+    speed = []
+    final = None
+    for name, frames in fam.items():
+        ests, times = first_pass(model, frames, a.repeats)
+        sess, t_second, segments = session_pass(frames, ests, a.repeats)
+        off_m = None
+        if name == "held-out":
+            measured = figures(frames, ests).get("measured_mm")
+            off_m = None if measured is None else measured / 1000.0
+        first_fig = figures(frames, ests, off_m)
+        sess_fig = figures(frames, sess, off_m)
+        cols += [(f"{name} forest", figures(frames, ests, off_m, forest_only=True)),
+                 (f"{name} 1st pass", first_fig), (f"{name} session", sess_fig)]
+        n = len(frames)
+        single = n / times.sum() / CAMERA_FPS
+        overall = n / (times.sum() + t_second) / CAMERA_FPS
+        speed.append(f"  {name}: first pass {1000 * times.mean():.1f} ms/frame = "
+                     f"{single:.2f} x 30 fps (target ≥ {TARGETS['single_ratio']:g}); second pass "
+                     f"{1000 * t_second / n:.1f} ms/frame; session mode overall {overall:.2f} x "
+                     f"30 fps (target ≥ {TARGETS['session_ratio']:g}); {segments} segments "
+                     f"found in {len({f.person for f in frames if f.person >= 0})} sessions")
+        final = sess_fig
+    print("\nthe two families, first pass and session mode (offset: the held-out family's "
+          "constant head-frame offset, measured on its first pass and removed from both)")
+    table(cols, final)
+    print("\nframe rates, one core, same run:")
+    print("\n".join(speed))
     if a.occluded:
-        occ = list(render_frames(FrameSpec(a.occluded, BENCH_SEED + 1, n_subjects=a.occluded,
-                                           occlusion_prob=1.0)))
-        ests_o, times_o = run(model, occ, REPEATS)
-        summary("a hand or an object in front of the face", occ, ests_o, times_o)
+        occ = [Frame(f.depth_m, f.intrinsics, f.T_cam_head, 0) for f in render_frames(
+            FrameSpec(a.occluded, BENCH_SEED + 1, n_subjects=a.occluded, occlusion_prob=1.0))]
+        ests, _ = first_pass(model, occ, 1)
+        print("\na hand or an object in front of the face (training family, first pass):")
+        table([("occluded", figures(occ, ests))])
 
 
 if __name__ == "__main__":

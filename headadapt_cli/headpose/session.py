@@ -16,8 +16,9 @@ votes. Then:
    seen by fewer than ``min_voxel_frames`` frames dropped), with normals from their
    neighbours (:class:`scipy.spatial.cKDTree`).
 4. **Second pass** (:func:`fit_surface`): each frame with a first-pass pose is fitted to its
-   segment's surface, robust point-to-plane ICP (Cauchy weights of scale ``sigma_m``, pairs
-   farther than ``max_pair_m`` left out) from its own first-pass pose; no frame uses another
+   segment's surface, robust point-to-plane ICP (Cauchy weights of scale ``sigma_m``, each point
+   paired with the surface point nearest its ``lookup_cell_m`` cell, pairs farther than
+   ``max_pair_m`` left out) from its own first-pass pose; no frame uses another
    frame's pose, only the shared surface. The fit replaces the first-pass pose when it moved less
    than ``max_turn_deg`` / ``max_shift_m``, fits with RMS ≤ ``max_rms_m`` over at least
    ``min_inliers`` of the points, and at least the estimator's ``min_vote_support`` of the frame's
@@ -61,26 +62,44 @@ class SessionParams:
     min_voxel_frames: int = 2
     normal_neighbours: int = 12
     icp_points: int = 300
-    icp_iterations: int = 10
+    icp_iterations: int = 6
     sigma_m: float = 0.004
     max_pair_m: float = 0.015
+    lookup_cell_m: float = 0.006
     max_rms_m: float = 0.004
     min_inliers: float = 0.6
     max_turn_deg: float = 25.0
     max_shift_m: float = 0.03
     vote_angle_deg: float = 50.0
     min_vote_support: float = 0.08
+    start_turns_deg: tuple[tuple[float, float], ...] = ()
+    rounds: int = 1
 
 
 @dataclass(frozen=True, eq=False)
 class HeadSurface:
     """A person's head surface in the head frame: points (n, 3) [m], unit normals (n, 3), the
-    number of frames that saw each point, and the nearest-point index."""
+    number of frames that saw each point, the nearest-point index, and a lookup grid of cells
+    ``cell_m`` from ``origin_m``: the surface point nearest each cell's centre (-1: none within
+    ``max_pair_m`` plus a cell), cheaper than a tree query for each ICP step."""
 
     points_m: NDArray[np.float64]
     normals: NDArray[np.float64]
     n_seen: NDArray[np.int64]
     tree: cKDTree
+    origin_m: NDArray[np.float64]
+    cell_m: float
+    nearest: NDArray[np.int32]
+
+    def lookup(self, q: NDArray) -> NDArray[np.intp]:
+        """Index of a surface point near each head-frame point of ``q`` (n, 3) (-1: none)."""
+        i = np.floor((q - self.origin_m) * (1.0 / self.cell_m)).astype(np.intp)
+        shape = np.array(self.nearest.shape)
+        inside = np.all((i >= 0) & (i < shape), axis=1)
+        out = np.full(len(q), -1, np.intp)
+        ii = i[inside]
+        out[inside] = self.nearest[ii[:, 0], ii[:, 1], ii[:, 2]]
+        return out
 
 
 @dataclass(frozen=True)
@@ -132,7 +151,14 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> H
     X = mean[nb] - mean[nb].mean(1, keepdims=True)
     _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", X, X))
     normals = vec[:, :, 0]
-    return HeadSurface(mean, normals, seen.astype(np.int64), tree)
+    cell = params.lookup_cell_m
+    origin = mean.min(0) - params.max_pair_m
+    shape = np.ceil((mean.max(0) + params.max_pair_m - origin) / cell).astype(int)
+    centres = origin + (np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"),
+                                 -1).reshape(-1, 3) + 0.5) * cell
+    _, near = tree.query(centres, distance_upper_bound=params.max_pair_m + cell)
+    nearest = np.where(near < len(mean), near, -1).astype(np.int32).reshape(tuple(shape))
+    return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, nearest)
 
 
 def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
@@ -147,8 +173,10 @@ def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
     rms, inl = np.inf, 0.0
     for it in range(params.icp_iterations + 1):
         q = (p - t) @ R
-        dist, j = surface.tree.query(q, distance_upper_bound=params.max_pair_m)
-        ok = np.isfinite(dist)
+        j = surface.lookup(q)
+        ok = j >= 0
+        d2 = ((q[ok] - surface.points_m[j[ok]]) ** 2).sum(1)
+        ok[ok] = d2 < params.max_pair_m ** 2
         if ok.sum() < 6:
             return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), np.inf, 0.0)
         qo, m, n = q[ok], surface.points_m[j[ok]], surface.normals[j[ok]]
@@ -163,8 +191,6 @@ def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
         x = -np.linalg.solve(A, (J * w[:, None]).T @ r)
         dR = rotvec_to_matrix(x[:3])
         R, t = R @ dR.T, t - R @ dR.T @ x[3:]
-        if np.abs(x).max() < 1e-6:
-            continue
     return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, inl)
 
 
@@ -206,43 +232,68 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
     return starts
 
 
+def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams
+           ) -> HeadPoseEstimate | None:
+    """Frame ``e`` fitted to ``surface`` from its first-pass pose (and that pose turned by each
+    of ``start_turns_deg`` about the head's vertical and lateral axes; the fit with the least
+    RMS among the acceptable ones), or ``None`` when no fit is acceptable (module docstring, 4)."""
+    assert e.T_cam_head is not None and e.points_cam_m is not None
+    R0, t0 = _R_t(e.T_cam_head)
+    cos_turn = np.cos(np.radians(params.max_turn_deg))
+    votes = None if e.R_votes is None or not len(e.R_votes) else np.asarray(e.R_votes, float)
+    best: SurfaceFit | None = None
+    for turn in ((0.0, 0.0),) + params.start_turns_deg:
+        yaw, pitch = np.radians(turn)
+        R_start = R0 @ rotvec_to_matrix(np.array([0.0, 0.0, yaw])) @ rotvec_to_matrix(
+            np.array([0.0, pitch, 0.0]))
+        f = fit_surface(surface, e.points_cam_m, np.concatenate([t0, matrix_to_quat(R_start)]),
+                        params)
+        R1, _ = _R_t(f.T_cam_head)
+        if not ((np.trace(R0.T @ R1) - 1.0) / 2.0 >= cos_turn
+                and np.linalg.norm(f.T_cam_head[:3] - t0) <= params.max_shift_m
+                and f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
+            continue
+        if votes is not None and vote_support(R1[None], votes, params.vote_angle_deg)[0] \
+                < params.min_vote_support:
+            continue
+        if best is None or f.rms_m < best.rms_m:
+            best = f
+    return None if best is None else replace(e, T_cam_head=best.T_cam_head, fit_rms_m=best.rms_m)
+
+
 def session_poses(estimates: list[HeadPoseEstimate],
                   params: SessionParams = SessionParams()) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
-    counts (segments, confident frames, frames refitted)."""
+    counts (segments, confident frames, frames refitted). With ``rounds`` > 1 the surface is
+    fused again from the confident frames' session poses and every frame fitted again (still
+    from its own first-pass pose)."""
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
     counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0}
-    cos_turn = np.cos(np.radians(params.max_turn_deg))
     for a, b in zip(starts[:-1], starts[1:]):
         seg = estimates[a:b]
-        conf = [e for e in seg if _confident(e, params)]
+        conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
-        surface = build_surface(conf, params) if len(conf) >= params.min_confident else None
+        surface = (build_surface([estimates[k] for k in conf], params)
+                   if len(conf) >= params.min_confident else None)
         if surface is None:
             log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
                      "at least %d needed)", a, b - 1, len(conf), params.min_confident)
             continue
-        log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
-                 a, b - 1, len(surface.points_m), len(conf))
-        for k in range(a, b):
-            e = estimates[k]
-            if e.T_cam_head is None or e.points_cam_m is None:
+        for round_ in range(params.rounds):
+            log.info("session: frames %d-%d fitted to a head surface of %d points from %d "
+                     "frames (round %d)", a, b - 1, len(surface.points_m), len(conf), round_ + 1)
+            fits = [None if e.T_cam_head is None or e.points_cam_m is None
+                    else _refit(e, surface, params) for e in seg]
+            if round_ + 1 < params.rounds:
+                again = [fits[k - a] or estimates[k] for k in conf]
+                surface = build_surface(again, params) or surface
                 continue
-            f = fit_surface(surface, e.points_cam_m, e.T_cam_head, params)
-            R0, _ = _R_t(e.T_cam_head)
-            R1, _ = _R_t(f.T_cam_head)
-            turn_ok = (np.trace(R0.T @ R1) - 1.0) / 2.0 >= cos_turn
-            shift_ok = np.linalg.norm(f.T_cam_head[:3] - e.T_cam_head[:3]) <= params.max_shift_m
-            votes = e.R_votes
-            support = (float(vote_support(R1[None], np.asarray(votes, float),
-                                          params.vote_angle_deg)[0])
-                       if votes is not None and len(votes) else 1.0)
-            if (turn_ok and shift_ok and f.rms_m <= params.max_rms_m
-                    and f.inliers >= params.min_inliers and support >= params.min_vote_support):
-                out[k] = replace(e, T_cam_head=f.T_cam_head, fit_rms_m=f.rms_m)
-                counts["refitted"] += 1
-            else:
-                counts["kept_first_pass"] += 1
+            for k, f in zip(range(a, b), fits):
+                if f is not None:
+                    out[k] = f
+                    counts["refitted"] += 1
+                elif estimates[k].found:
+                    counts["kept_first_pass"] += 1
     return out, counts
