@@ -10,7 +10,8 @@ votes. Then:
    it in time order, each scored by its fit's RMS over its own first-pass fit's RMS (the same
    points, the same depth noise: about 1-1.6 for the same person, 2-3 for another); where the
    median score of ``split_run`` successive frames exceeds ``split_ratio``, a new segment
-   (another person) starts at the first of them above it.
+   (another person) starts at the first of them above it. Frames that overlap the probe's
+   surface too little (fewer than ``min_inliers`` paired: a side it has not seen) do not count.
 3. **The person's surface** (:func:`build_surface`): the points of a segment's confident frames,
    brought into the head frame by their first-pass poses, averaged per ``voxel_m`` voxel (voxels
    seen by fewer than ``min_voxel_frames`` frames dropped), with normals from their
@@ -56,7 +57,7 @@ class SessionParams:
     confident_rms_m: float = 0.0028
     min_confident: int = 8
     probe_frames: int = 12
-    split_ratio: float = 1.75
+    split_ratio: float = 2.0
     split_run: int = 5
     voxel_m: float = 0.003
     min_voxel_frames: int = 2
@@ -208,18 +209,22 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
         probe = conf[i:i + params.probe_frames]
         surface = build_surface([estimates[k] for k in probe], params)
         ratios: list[float] = []
+        scored: list[int] = []
         j = i + len(probe)
         split_at = None
         while surface is not None and j < len(conf):
             e = estimates[conf[j]]
             assert e.T_cam_head is not None and e.points_cam_m is not None
             f = fit_surface(surface, e.points_cam_m, e.T_cam_head, params)
-            ratios.append(f.rms_m / max(e.fit_rms_m, 1e-4) if f.inliers >= params.min_inliers
-                          else np.inf)
+            if f.inliers < params.min_inliers:       # a view the probe did not see: no evidence
+                j += 1
+                continue
+            ratios.append(f.rms_m / max(e.fit_rms_m, 1e-4))
+            scored.append(j)
             window = ratios[-params.split_run:]
             if len(window) == params.split_run and np.median(window) > params.split_ratio:
                 first = next(k for k, r in enumerate(window) if r > params.split_ratio)
-                split_at = j - params.split_run + 1 + first
+                split_at = scored[-params.split_run + first]
                 break
             j += 1
         if split_at is None:
