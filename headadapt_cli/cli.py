@@ -46,15 +46,18 @@ SUMMARIES = {
               "--split piece).",
     "index": "Align demonstrations by phase into an index that `adapt` reads.",
     "adapt": "Adapt the demonstrations in INDEX to the head track HEAD_TRACK.",
-    "simulate": "Simulate a person teaching TASK to Baxter, and head tracks to adapt to.",
+    "simulate": "Simulate a person teaching TASK to a robot, and head tracks to adapt to.",
     "estimate-head": "Estimate the head pose in every depth frame of LOG (16UC1 mm or 32FC1 m).",
     "train-head-model": "Train a head-pose model on frames rendered by the simulator (and Biwi, "
                         "if given).",
     "report": "Report on one or more `adapt` output directories RUN...",
     "demo": "Ingest, index and adapt every task folder of SAMPLES (default sample_logs), then "
             "write one report over every run; prints a table of the runs and where to look.",
-    "sample-logs": "Simulate the committed sample logs (book, bottle, video) into OUTPUT and "
-                   "write its README.",
+    "sample-logs": "Simulate the committed sample logs (Baxter's book, bottle, video; JACO's "
+                   "bottle) into OUTPUT and write its README.",
+    "batch": "Run the jobs of MANIFEST (TOML) into OUTDIR: each [demos.NAME] set's logs are "
+             "ingested and indexed, each [[tracks]] entry adapted against the index of its set, "
+             "and [report] (if given) reports on every run.",
 }
 
 

@@ -73,13 +73,13 @@ class PersonLimits:
     speed toward the head stay at or under the cap; ``contact_zone_radius_m`` and
     ``contact_cone_deg``: where a task has a contact zone (the lips for ``bottle``), the held
     object may come closer than the margin there, the tool's task point within the cone's
-    half-angle of the demonstrated approach direction. The zone's 6 cm take in the region
-    under the nose: a bottle at the lips passes within a few cm of the nose tip."""
+    half-angle of the demonstrated approach direction. The zone's 8 cm take in the nose tip and
+    the chin: a bottle tilted to the lips passes within a few cm of both."""
 
     keep_out_margin_m: float = 0.05
     near_face_radius_m: float = 0.15
     near_face_speed_mps: float = 0.15
-    contact_zone_radius_m: float = 0.06
+    contact_zone_radius_m: float = 0.08
     contact_cone_deg: float = 30.0
 
 
