@@ -285,11 +285,18 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
           truth: HeadTrack | None = None) -> AdaptResult:
     """Adapt ``index``'s demonstrations to ``track``: plan, time, and measure (task metrics
     against ``truth``, the true head track, when given)."""
-    from headadapt_cli.metrics import run_metrics, run_samples
-
     _log_settings(settings, index.arm)
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress, track.source)
+    return result_of_plan(index, track, plan, settings, kin, truth)
+
+
+def result_of_plan(index: DemoIndex, track: HeadTrack, plan: Plan, settings: AdaptSettings, kin,
+                   truth: HeadTrack | None = None) -> AdaptResult:
+    """A plan (the method's, or a baseline's) timed within the joint limits and measured: the
+    idle arm, grippers, FK, the run figures (task metrics against ``truth`` when given)."""
+    from headadapt_cli.metrics import run_metrics, run_samples
+
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,
                               accel_limits(kin.velocity_limit_rad_s,
                                            settings.params.accel_limit_rad_s2),

@@ -143,6 +143,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     samples = task_samples(metric, T_head_task, T_base_ee_achieved, T_base_cam, p)
     tm = task_metrics(p.name, samples, hold, truth is not None)
     metrics["hold_time_s"] = _f(np.sum(dt_out[hold]))
+    metrics["hold_error_mm"] = _f(np.mean(err_m[hold]) * 1e3) if np.any(hold) else None
     if tm is not None:
         metrics["task_pass"] = tm["pass"]
     return {

@@ -113,21 +113,37 @@ def write_json(path: Path, obj: dict) -> None:
     path.write_text(dumps_json(obj, indent=2, sort_keys=False) + "\n")
 
 
-def write_run(outdir: str | Path, result, index, kin, summary: RunSummary, force: bool = False,
-              plots: bool = True) -> Path:
-    """Write every output of an adapted run into ``outdir`` (complete or not at all)."""
+#: the folder of a run directory that holds one run directory per baseline
+BASELINES_DIR = "baselines"
+
+
+def _write_run_files(out: Path, result, index, kin, summary: RunSummary, plots: bool) -> None:
+    """The files of one run (the method's, or a baseline's) into the directory ``out``."""
     from headadapt_cli.trajectory_mcap import write_trajectory_mcap
 
+    sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct).to_csv(
+        out / "joints.csv", index=False, float_format="%.6f")
+    table = trajectory_table(result, index)
+    table.to_parquet(out / "trajectory.parquet", index=False)
+    write_trajectory_mcap(out / "trajectory.mcap", result, table)
+    if plots:
+        summary = summary.replace(plots=tuple(write_plots(out, table, kin)))
+    write_json(out / "summary.json", summary.to_json())
+
+
+def write_run(outdir: str | Path, result, index, kin, summary: RunSummary, force: bool = False,
+              plots: bool = True, baselines: tuple = ()) -> Path:
+    """Write every output of an adapted run into ``outdir`` (complete or not at all), each of
+    ``baselines`` (``(name, AdaptResult, RunSummary)``) into ``outdir/baselines/<name>/`` with
+    the same files but the PNGs (the report draws the baselines beside the method), inside the
+    same claim and rename."""
     outdir = Path(outdir)
     with atomic_dir(outdir, force=force, kind=ADAPT_RUN) as tmp:
-        sdk_joint_table(result.timed.t_s, result.q_all_rad, result.gripper_pct).to_csv(
-            tmp / "joints.csv", index=False, float_format="%.6f")
-        table = trajectory_table(result, index)
-        table.to_parquet(tmp / "trajectory.parquet", index=False)
-        write_trajectory_mcap(tmp / "trajectory.mcap", result, table)
-        if plots:
-            summary = summary.replace(plots=tuple(write_plots(tmp, table, kin)))
-        write_json(tmp / "summary.json", summary.to_json())
+        _write_run_files(tmp, result, index, kin, summary, plots)
+        for name, b_result, b_summary in baselines:
+            sub = tmp / BASELINES_DIR / name
+            sub.mkdir(parents=True)
+            _write_run_files(sub, b_result, index, kin, b_summary, plots=False)
         written = sorted(p.name for p in tmp.iterdir())
     log.info("wrote %s: %s", outdir, ", ".join(written))
     return outdir

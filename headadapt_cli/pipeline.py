@@ -46,8 +46,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  progress: Callable[[float], None] | None = None,
                  truth_path: str | Path | None = None, head_topic: str | None = None,
                  head_source: str | None = None, truth_topic: str | None = None,
-                 truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0
-                 ) -> RunSummary:
+                 truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0,
+                 baselines: Sequence[str] = ()) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -55,7 +55,9 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     The truth is put in the head track's clock (:func:`headadapt_cli.clock.align`: as recorded,
     or ``truth_align="start"``, plus ``truth_time_offset_s``); the outputs are stamped in it.
     ``overrides``: what the user chose; β and k default to the index's, the rest to the task
-    preset and :class:`~headadapt_cli.adapt.AdaptSettings`.
+    preset and :class:`~headadapt_cli.adapt.AdaptSettings`. ``baselines`` (names of
+    :data:`headadapt_cli.baselines.BASELINES`) are run on the same index and head track and
+    written into ``outdir/baselines/<name>/``; their unreachable waypoints never stop the run.
     """
     from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.index import read_index
@@ -109,5 +111,21 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
             f"{settings.rot_tol_rad:g} rad (first at t={ik['times_s'][0]:.2f} s, worst residual "
             f"{ik['max_pos_err_mm']:.1f} mm); nothing written (use --allow-unreachable to write "
             "the best effort)", path=head_track_path)
-    write_run(outdir, result, index, kin, summary, force=force, plots=plots)
+    written = _baseline_runs(baselines, index, track, settings, kin, truth, summary)
+    write_run(outdir, result, index, kin, summary, force=force, plots=plots, baselines=written)
     return summary
+
+
+def _baseline_runs(names: Sequence[str], index, track, settings, kin, truth,
+                   summary: RunSummary) -> tuple:
+    """``(name, AdaptResult, RunSummary)`` of each baseline, its summary the method's inputs and
+    settings with the baseline's own figures."""
+    if not names:
+        return ()
+    from headadapt_cli.baselines import run_baselines
+
+    out = []
+    for run, result in run_baselines(names, index, track, settings, kin, truth):
+        metrics = {k: v for k, v in result.metrics.items() if k != "schema"}
+        out.append((run.name, result, summary.replace(**metrics, baseline=run.settings)))
+    return tuple(out)

@@ -61,6 +61,8 @@ class RunSummary:
     settings: Any = None  # headadapt_cli.adapt.AdaptSettings (None: the file had none)
     clock: RunClock = field(default_factory=RunClock)
     plots: tuple[str, ...] = ()
+    #: a baseline's run: its name, demonstration and own settings (None: the method's run)
+    baseline: dict[str, Any] | None = None
 
     @property
     def spec(self):
@@ -97,6 +99,8 @@ class RunSummary:
         }
         if self.plots:
             out["plots"] = list(self.plots)
+        if self.baseline is not None:
+            out["baseline"] = self.baseline
         return out
 
     @classmethod
@@ -122,7 +126,8 @@ class RunSummary:
                 inputs=_inputs(obj.get("inputs") or {}), arm=str(obj.get("arm", "left")),
                 task=task, settings=_settings(raw_settings, task),
                 clock=RunClock(**(obj.get("clock") or {})),
-                plots=tuple(obj.get("plots") or ()))
+                plots=tuple(obj.get("plots") or ()),
+                baseline=dict(obj["baseline"]) if obj.get("baseline") is not None else None)
         except HeadadaptError as err:
             raise SchemaError(f"summary.json settings out of range ({err})", path=source) from err
         except (TypeError, ValueError, AttributeError) as err:

@@ -59,6 +59,10 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 @click.option("--allow-unreachable", is_flag=True,
               help="Write outputs even when IK fails (exit 0).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@click.option("--baseline", "baseline", default=None, metavar="NAMES",
+              help="Also run baselines on the same index and track, into OUTPUT/baselines/<name>/"
+                   ": replay (the demonstration nearest to the first head pose, unchanged), dmp "
+                   "(a head-frame Cartesian DMP of it; needs the dmp extra), e.g. replay,dmp.")
 @urdf_option
 @force_option
 @json_option
@@ -66,7 +70,7 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
 def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_midpoint, tf_slope,
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
             control_rate, head_topic, head_source, truth_path, truth_topic, truth_time_offset_s,
-            truth_align, allow_unreachable, no_plots, urdf, force, as_json):
+            truth_align, allow_unreachable, no_plots, baseline, urdf, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
@@ -74,14 +78,17 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
     trajectory.parquet, trajectory.mcap, summary.json and plots into OUTPUT. Times are used as
     recorded: the outputs are stamped in HEAD_TRACK's clock, and --truth must share it (or be
     put in it with --truth-time-offset or --align start).
-    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints.
+    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints (of the method's; a
+    baseline's are counted in its summary).
 
     \b
     Example:
       headadapt adapt book.index track.csv -o run/ --task book --json
     """
+    from headadapt_cli.baselines import parse_baselines
     from headadapt_cli.pipeline import adapt_to_dir
 
+    baselines = parse_baselines(baseline)
     overrides = AdaptOverrides(
         beta_m_per_rad=beta, knn_k=knn_k, hysteresis_m=hysteresis, tf_midpoint_m=tf_midpoint,
         tf_slope_per_m=tf_slope, task_point_ee_m=task_point_ee,
@@ -98,7 +105,8 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                progress=progress, truth_path=truth_path,
                                head_topic=head_topic, head_source=head_source,
                                truth_topic=truth_topic, truth_align=truth_align or DEFAULT_ALIGN,
-                               truth_time_offset_s=truth_time_offset_s or 0.0)
+                               truth_time_offset_s=truth_time_offset_s or 0.0,
+                               baselines=baselines)
     m = summary.metrics
     if as_json:
         from headadapt_cli.outputs import dumps_json
@@ -110,6 +118,21 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
                f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit")
+    if baselines:
+        _echo_baselines(output, summary)
+
+
+def _echo_baselines(output, summary) -> None:
+    """One line per baseline beside the method: task-point error and the task's verdict."""
+    from headadapt_cli.baselines import baseline_summaries
+
+    rows = [("method", summary), *baseline_summaries(output).items()]
+    for name, s in rows:
+        m, tm = s.metrics, s.task_metrics
+        verdict = ("no task metric" if not tm else
+                   "task metric " + ("pass" if tm.get("pass") else "FAIL"))
+        click.echo(f"  {name:7} task-point error {_fmt(m['task_error_mm'])} mm, "
+                   f"{m['duration_adapted_s']:.2f} s, IK failures {m['ik_failures']}, {verdict}")
 
 
 def _fmt(x) -> str:
