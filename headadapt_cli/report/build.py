@@ -8,6 +8,7 @@ names checked before anything is written; a failing check does not stop the repo
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import re
@@ -47,6 +48,8 @@ class ReportResult:
     missing: dict[str, tuple[str, ...]]
     figures: dict[str, tuple[str, ...]]
     checks: tuple[CheckResult, ...]
+    #: per run label, each baseline's metrics by baseline name
+    baselines: dict[str, dict[str, dict]] = dataclasses.field(default_factory=dict)
 
     @property
     def failure(self) -> str | None:
@@ -58,7 +61,8 @@ class ReportResult:
             "schema": REPORT_SCHEMA,
             "report": str(self.outdir / "index.html"),
             "runs": [{"label": lb, "path": p, "metrics": self.metrics[lb],
-                      "missing": list(self.missing[lb]), "figures": list(self.figures[lb])}
+                      "missing": list(self.missing[lb]), "figures": list(self.figures[lb]),
+                      **({"baselines": self.baselines[lb]} if self.baselines.get(lb) else {})}
                      for lb, p in zip(self.labels, self.paths, strict=True)],
             "checks": [r.to_json() for r in self.checks],
             "passed": self.failure is None,
@@ -78,7 +82,18 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``; the runs'
     figures are drawn by ``jobs`` processes (default: one per core; the same bytes as one)."""
     from headadapt_cli import __version__
-    from headadapt_cli.report.figures import FIGURES, FigureOptions, fig_compare, render
+    from headadapt_cli.report.baselines import (
+        BASELINES_CAPTION,
+        BASELINES_KEY,
+        BASELINES_TITLE,
+        VERDICT_CSS,
+        baseline_name,
+        check_values,
+        fig_baselines,
+        load_baselines,
+        verdicts_section,
+    )
+    from headadapt_cli.report.figures import FIGURES, FigureKind, FigureOptions, fig_compare, render
     from headadapt_cli.report.page import PageFigure, build_page
     from headadapt_cli.report.run import load_run, run_labels
 
@@ -92,24 +107,37 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     if jobs is not None and jobs < 1:
         raise UsageError(f"--jobs {jobs}: must be at least 1")
     claim_output(outdir, kind=REPORT, force=force, inputs=run_paths)
-    runs = [load_run(p, lb) for p, lb in zip(run_paths, run_labels(run_paths), strict=True)]
+    runs = [load_run(p) for p in run_paths]
+    runs = [dataclasses.replace(r, label=lb) for r, lb in
+            zip(runs, run_labels(run_paths, [r.task for r in runs]), strict=True)]
     metrics = {r.label: run_metrics(r, keep_out_radius_m) for r in runs}
+    baselines = {r.label: load_baselines(r) for r in runs}
+    b_metrics = {lb: {baseline_name(b): run_metrics(b, keep_out_radius_m) for b in bs}
+                 for lb, bs in baselines.items()}
     specs = {k: v for r in runs for k, v in task_metric_specs(r.summary).items()}
-    names = list(METRIC_NAMES) + [n for m in metrics.values() for n in m
-                                  if n not in METRIC_NAMES]
+    every = [*metrics.values(), *(m for bm in b_metrics.values() for m in bm.values())]
+    names = list(METRIC_NAMES) + [n for m in every for n in m if n not in METRIC_NAMES]
     names = list(dict.fromkeys(names))
-    check_names(checks, names)
-    results = tuple(evaluate(checks, metrics))
+    values = check_values(metrics, b_metrics)
+    check_names(checks, list(dict.fromkeys(n for v in values.values() for n in v)))
+    results = tuple(evaluate(checks, values))
+    # the metrics table: each run, then its baselines, one column each
+    columns = {r.label: metrics[r.label] for r in runs}
+    for r in runs:
+        for b in baselines[r.label]:
+            columns[b.label] = b_metrics[r.label][baseline_name(b)]
+    table_runs = [x for r in runs for x in (r, *baselines[r.label])]
+    lead_kind = FigureKind(BASELINES_KEY, BASELINES_TITLE, BASELINES_CAPTION, fig_baselines)
 
     opt = FigureOptions(keep_out_radius_m=keep_out_radius_m)
-    total = len(runs) * len(FIGURES) + (len(runs) > 1)
+    total = len(runs) * len(FIGURES) + sum(bool(b) for b in baselines.values()) + (len(runs) > 1)
     done = 0
     page_figures: list[PageFigure] = []
     figure_files: dict[str, tuple[str, ...]] = {}
     with atomic_dir(outdir, force=force, kind=REPORT) as tmp:
         (tmp / "figures").mkdir()
-        for n, (run, rendered) in enumerate(zip(runs, _rendered(runs, opt, jobs),
-                                                strict=True), start=1):
+        drawn = _rendered(runs, [baselines[r.label] for r in runs], opt, jobs)
+        for n, (run, rendered) in enumerate(zip(runs, drawn, strict=True), start=1):
             sub = Path("figures") / f"{n}_{_safe(run.label)}"
             (tmp / sub).mkdir()
             files = []
@@ -135,33 +163,41 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
         result = ReportResult(
             outdir=outdir, labels=tuple(r.label for r in runs),
             paths=tuple(str(r.path) for r in runs), metrics=metrics,
-            missing={r.label: r.missing for r in runs}, figures=figure_files, checks=results)
+            missing={r.label: r.missing for r in runs}, figures=figure_files, checks=results,
+            baselines=b_metrics)
         from headadapt_cli.outputs import write_json
 
         write_json(tmp / "metrics.json", result.to_json())
         (tmp / "index.html").write_text(
-            build_page(runs, metrics, names, results, page_figures, FIGURES, compare,
-                       __version__, specs), encoding="utf-8")
+            build_page(runs, columns, names, results, page_figures, FIGURES, compare,
+                       __version__, specs,
+                       first=verdicts_section(runs, metrics, baselines, b_metrics),
+                       lead=(lead_kind,) if any(baselines.values()) else (),
+                       table_runs=table_runs, css=VERDICT_CSS), encoding="utf-8")
     return result
 
 
-def _run_figures(run, opt) -> list[tuple[str, bytes, bytes]]:
-    """(key, PNG, SVG) of every figure of one run."""
+def _run_figures(run, opt, baselines=()) -> list[tuple[str, bytes, bytes]]:
+    """(key, PNG, SVG) of every figure of one run (and the one beside its ``baselines``)."""
+    from headadapt_cli.report.baselines import BASELINES_KEY, fig_baselines
     from headadapt_cli.report.figures import FIGURES, render
 
-    return [(kind.key, *render(kind.build(run, opt))) for kind in FIGURES]
+    out = [(kind.key, *render(kind.build(run, opt))) for kind in FIGURES]
+    if baselines:
+        out.append((BASELINES_KEY, *render(fig_baselines(run, baselines, opt))))
+    return out
 
 
-def _rendered(runs, opt, jobs: int | None) -> Iterator[list[tuple[str, bytes, bytes]]]:
+def _rendered(runs, baselines, opt, jobs: int | None) -> Iterator[list[tuple[str, bytes, bytes]]]:
     """The figures of each run, in order: in this process, or drawn by a pool of processes
     (they return bytes; only this process writes the report)."""
     jobs = min(jobs or os.cpu_count() or 1, len(runs))
     if jobs <= 1:
-        for run in runs:
-            yield _run_figures(run, opt)
+        for run, b in zip(runs, baselines, strict=True):
+            yield _run_figures(run, opt, b)
         return
     from concurrent.futures import ProcessPoolExecutor
 
     log.info("drawing the figures of %d runs in %d processes", len(runs), jobs)
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        yield from pool.map(_run_figures, runs, [opt] * len(runs))
+        yield from pool.map(_run_figures, runs, [opt] * len(runs), baselines)

@@ -6,6 +6,12 @@ An expression *fails* a run when it holds for that run's metric, or when the run
 to every run that has the metric; a run without it (a task figure of another task, e.g.
 ``task_face_offset_pct_width_max`` on a ``book`` run) is skipped, and a metric that no run has
 is a usage error.
+
+With baselines (``adapt --baseline``), a metric may name whose it is: ``method.task_error_mm``
+(the run itself, as a bare name), ``replay.task_error_mm``, ``dmp.task_pass``; and VALUE may be
+such a name, comparing the method with a baseline on the same run:
+``method.hold_error_mm > dmp.hold_error_mm`` fails a run where the method is worse than its DMP
+baseline. A run without that baseline is skipped.
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ OPERATORS: dict[str, Callable[[float, float], bool]] = {
     ">=": operator.ge, "<=": operator.le, "==": operator.eq, "!=": operator.ne,
     ">": operator.gt, "<": operator.lt,
 }
-_EXPR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(>=|<=|==|!=|>|<)\s*(\S+)\s*$")
+_NAME = r"[A-Za-z_][A-Za-z0-9_]*"
+_EXPR = re.compile(rf"^\s*({_NAME}(?:\.{_NAME})?)\s*(>=|<=|==|!=|>|<)\s*(\S+)\s*$")
+#: a qualified metric on the right-hand side: ``dmp.task_error_mm``
+_QUALIFIED = re.compile(rf"^{_NAME}\.{_NAME}$")
 _BOOLS = {"true": True, "false": False}
 
 
@@ -36,15 +45,18 @@ class CheckFailedError(HeadadaptError):
 
 @dataclass(frozen=True)
 class Check:
-    """One parsed expression: fail when ``metric op threshold``."""
+    """One parsed expression: fail when ``metric op threshold`` (``threshold`` the value of the
+    metric ``other`` of the same run when that is set)."""
 
     text: str
     metric: str
     op: str
     threshold: float | bool
+    other: str | None = None
 
-    def holds(self, value: float | int | bool) -> bool:
-        return bool(OPERATORS[self.op](float(value), float(self.threshold)))
+    def holds(self, value: float | int | bool, other: float | int | bool | None = None) -> bool:
+        threshold = self.threshold if other is None else other
+        return bool(OPERATORS[self.op](float(value), float(threshold)))
 
 
 @dataclass(frozen=True)
@@ -57,6 +69,7 @@ class CheckResult:
     value: float | int | bool | None
     failed: bool
     applies: bool = True
+    other_value: float | int | bool | None = None
 
     @property
     def status(self) -> str:
@@ -64,11 +77,17 @@ class CheckResult:
 
     def line(self) -> str:
         shown = "n/a" if self.value is None else _show(self.value)
+        if self.check.other is not None:
+            other = "n/a" if self.other_value is None else _show(self.other_value)
+            shown += f", {self.check.other} = {other}"
         return f"{self.run}: {self.check.metric} = {shown} (--fail-on '{self.check.text}')"
 
     def to_json(self) -> dict:
-        return {"expr": self.check.text, "run": self.run, "metric": self.check.metric,
-                "value": self.value, "failed": self.failed, "status": self.status}
+        out = {"expr": self.check.text, "run": self.run, "metric": self.check.metric,
+               "value": self.value, "failed": self.failed, "status": self.status}
+        if self.check.other is not None:
+            out.update(other=self.check.other, other_value=self.other_value)
+        return out
 
 
 def _show(x: float | int | bool) -> str:
@@ -87,11 +106,14 @@ def parse_check(text: str) -> Check:
     threshold: float | bool
     if raw.lower() in _BOOLS:
         threshold = _BOOLS[raw.lower()]
+    elif _QUALIFIED.match(raw):
+        return Check(text=text.strip(), metric=name, op=op, threshold=0.0, other=raw)
     else:
         try:
             threshold = float(raw)
         except ValueError:
-            raise UsageError(f"--fail-on {text!r}: {raw!r} is not a number or true/false"
+            raise UsageError(f"--fail-on {text!r}: {raw!r} is not a number, true/false or a "
+                             "metric of the method or a baseline (e.g. dmp.task_error_mm)"
                              ) from None
         if not math.isfinite(threshold):
             raise UsageError(f"--fail-on {text!r}: the value must be finite")
@@ -100,7 +122,8 @@ def parse_check(text: str) -> Check:
 
 def check_names(checks: Collection[Check], known: Collection[str]) -> None:
     """Refuse (UsageError) a check on a metric no run has, listing the metric names."""
-    unknown = sorted({c.metric for c in checks} - set(known))
+    named = {c.metric for c in checks} | {c.other for c in checks if c.other is not None}
+    unknown = sorted(named - set(known))
     if unknown:
         raise UsageError(f"--fail-on: unknown metric(s) {', '.join(unknown)}; metrics: "
                          f"{', '.join(known)}")
@@ -113,12 +136,16 @@ def evaluate(checks: Collection[Check],
     out = []
     for check in checks:
         for run, metrics in metrics_by_run.items():
-            if check.metric not in metrics:
+            if check.metric not in metrics or (check.other is not None
+                                               and check.other not in metrics):
                 out.append(CheckResult(check, run, None, failed=False, applies=False))
                 continue
             value = metrics[check.metric]
+            other = metrics[check.other] if check.other is not None else None
+            na = value is None or (check.other is not None and other is None)
             out.append(CheckResult(check, run, value,
-                                   failed=value is None or check.holds(value)))
+                                   failed=na or check.holds(value, other),  # type: ignore[arg-type]
+                                   other_value=other))
     return out
 
 

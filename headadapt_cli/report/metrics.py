@@ -44,6 +44,7 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("task_error_deg", "deg", "maximum rotation error near the head (TF >= 0.99)"),
     MetricSpec("task_time_s", "s", "time spent near the head (TF >= 0.99)"),
     MetricSpec("hold_time_s", "s", "time in the hold, where the task metrics are taken"),
+    MetricSpec("hold_error_mm", "mm", "mean task-point error over the hold"),
     MetricSpec("run_error_median_mm", "mm", "median task-point error over the whole run"),
     MetricSpec("run_error_max_mm", "mm", "maximum task-point error over the whole run"),
     MetricSpec("run_error_max_deg", "deg", "maximum rotation error over the whole run"),

@@ -124,30 +124,45 @@ def settings_section(runs) -> str:
     return "".join(parts)
 
 
+#: figures side by side in a row at most (wider rows make them too small to read)
+GRID_COLUMNS = 2
+
+
 def build_page(runs, metrics: dict[str, dict], metric_names: list[str], results,
                figures: list[PageFigure], kinds, compare: PageFigure | None,
-               version: str, specs: dict[str, MetricSpec] | None = None) -> str:
-    """The whole page as a string."""
+               version: str, specs: dict[str, MetricSpec] | None = None, *, first: str = "",
+               lead=(), table_runs=None, css: str = "") -> str:
+    """The whole page as a string: ``first`` (HTML, e.g. one verdict line per run) right under
+    the title, then the checks, the figures of the ``lead`` kinds, the runs, the metrics table
+    (a column per run of ``table_runs``, default ``runs``) and the other figures."""
     labels = [r.label for r in runs]
     n = len(labels)
+    cols = min(n, GRID_COLUMNS)
     failed = {(r.run, r.check.metric) for r in results if r.failed}
     checked = {r.check.metric for r in results}
     by_key = {(f.key, f.run): f for f in figures}
     body = [f"<h1>headadapt report</h1><p>{n} run(s): {_e(', '.join(labels))} · "
-            f"headadapt {_e(version)}</p>",
-            "<h2 id='checks'>Checks</h2>", checks_section(results),
-            "<h2 id='runs'>Runs</h2>", runs_section(runs),
-            "<h2 id='metrics-title'>Metrics</h2>",
-            metrics_table(labels, metrics, metric_names, failed, checked, specs)]
+            f"headadapt {_e(version)}</p>", first,
+            "<h2 id='checks'>Checks</h2>", checks_section(results)]
+    for kind in lead:
+        cells = [_img(by_key[(kind.key, lb)], f"{kind.title}: {lb}") for lb in labels
+                 if (kind.key, lb) in by_key]
+        body += [f"<h2 id='fig-{_e(kind.key)}'>{_e(kind.title)}</h2>",
+                 f"<p>{_e(kind.caption)}</p>", _grid(cells, cols)]
+    columns = [r.label for r in (table_runs if table_runs is not None else runs)]
+    body += ["<h2 id='runs'>Runs</h2>", runs_section(runs),
+             "<h2 id='metrics-title'>Metrics</h2>",
+             metrics_table(columns, metrics, metric_names, failed, checked, specs)]
     if compare is not None:
         body += ["<h2>Runs compared</h2>", _img(compare, "runs compared")]
     for kind in kinds:
         cells = [_img(by_key[(kind.key, lb)], f"{kind.title}: {lb}") for lb in labels
                  if (kind.key, lb) in by_key]
         body += [f"<h2 id='fig-{_e(kind.key)}'>{_e(kind.title)}</h2>",
-                 f"<p>{_e(kind.caption)}</p>", _grid(cells, n)]
+                 f"<p>{_e(kind.caption)}</p>", _grid(cells, cols)]
     body += ["<h2>Settings</h2>", settings_section(runs)]
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             "<meta name='viewport' content='width=device-width, initial-scale=1'>"
-            f"<title>headadapt report: {_e(', '.join(labels))}</title><style>{_CSS}</style>"
+            f"<title>headadapt report: {_e(', '.join(labels))}</title>"
+            f"<style>{_CSS}{css}</style>"
             "</head><body>" + "\n".join(body) + "</body></html>\n")

@@ -263,9 +263,13 @@ def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
                    missing=tuple(missing))
 
 
-def run_labels(paths: list[Path]) -> list[str]:
-    """Short, distinct labels for the runs: directory names, numbered where they repeat."""
+def run_labels(paths: list[Path], tasks: list[str] | None = None) -> list[str]:
+    """Short, distinct labels for the runs: directory names; where a name repeats and the runs'
+    ``tasks`` are given, every label is ``<task>/<name>`` (``book/moving``); numbered where
+    they still repeat."""
     names = [Path(p).resolve().name or str(p) for p in paths]
+    if tasks is not None and len(set(names)) < len(names):
+        names = [f"{t}/{n}" for t, n in zip(tasks, names, strict=True)]
     seen: dict[str, int] = {}
     out = []
     for n in names:
