@@ -30,15 +30,28 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
         raise click.BadParameter(f"{jobs}: must be at least 1", param_hint="--jobs")
     result = run_demo(samples, output, jobs=jobs,
                       say=(lambda msg: None) if quiet else (lambda msg: click.echo(msg, err=True)))
+    names = list(dict.fromkeys(b[0] for r in result.runs for b in r.baselines))
     click.echo(f"\n{'task':8} {'track':8} {'adapted s':>9} {'demo s':>7} {'task err mm':>11} "
-               f"{'IK fail':>7}  task metric")
+               f"{'IK fail':>7}  {'task metric':11} {'hold err mm':>11}"
+               + "".join(f"  {n + ' hold mm / task':>22}" for n in names))
     for r in result.runs:
         err = "n/a" if r.task_error_mm is None else f"{r.task_error_mm:.1f}"
-        verdict = {True: "pass", False: "FAIL", None: "-"}[r.task_pass]
+        theirs = {b[0]: b for b in r.baselines}
+        cells = "".join(f"  {_hold(theirs[n][1]) + ' / ' + _verdict(theirs[n][2]):>22}"
+                        if n in theirs else f"  {'-':>22}" for n in names)
         click.echo(f"{r.task:8} {r.track:8} {r.duration_s:9.2f} {r.demo_s:7.2f} "
-                   f"{err:>11} {r.ik_failures:7d}  {verdict}")
+                   f"{err:>11} {r.ik_failures:7d}  {_verdict(r.task_pass):11} "
+                   f"{_hold(r.hold_error_mm):>11}{cells}")
     click.echo(f"\nDone in {result.elapsed_s:.0f} s. Look at:")
     click.echo(f"  {output}/<task>/runs/<track>/joints.csv          Baxter joint trajectories")
     click.echo(f"  {output}/<task>/runs/<track>/trajectory.mcap     open in Foxglove")
     click.echo(f"  {output}/<task>/runs/<track>/summary.json, *.png  figures and metrics")
     click.echo(f"  {result.report}                  the report of every run")
+
+
+def _verdict(task_pass: bool | None) -> str:
+    return {True: "pass", False: "FAIL", None: "-"}[task_pass]
+
+
+def _hold(mm: float | None) -> str:
+    return "n/a" if mm is None else f"{mm:.1f}"

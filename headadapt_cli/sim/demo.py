@@ -25,7 +25,9 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class DemoRun:
     """One adapted run of the demo: its task and track, durations [s], task-point error [mm],
-    IK failures and the task metric's verdict (``None``: the task has none)."""
+    IK failures and the task metric's verdict (``None``: the task has none); the mean
+    task-point error over the hold [mm], and each baseline's ``(name, hold error [mm], task
+    verdict)`` on the same track."""
 
     task: str
     track: str
@@ -35,6 +37,8 @@ class DemoRun:
     task_error_mm: float | None
     ik_failures: int
     task_pass: bool | None
+    hold_error_mm: float | None = None
+    baselines: tuple[tuple[str, float | None, bool | None], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,7 @@ def head_options(manifest: dict) -> dict:
 
 def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[DemoRun]:
     """Ingest, index and adapt one task folder; returns one row per run."""
+    from headadapt_cli.baselines import available_baselines, baseline_summaries
     from headadapt_cli.ingest.driver import ingest
     from headadapt_cli.ingest.options import load_options
     from headadapt_cli.pipeline import adapt_to_dir, build_index_file
@@ -69,6 +74,7 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
     ingest(demos, out / "demos.parquet", load_options(task=task, **head), force=True)
     build_index_file([out / "demos.parquet"], out / "demos.index", 0.1, 1, force=True)
     rows = []
+    baselines = available_baselines()
     for track in tracks:
         name = track.stem.split("-track-")[-1]
         run_dir = out / "runs" / name
@@ -76,12 +82,14 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
         # unreachable waypoints (a head leaving the demonstrated range) are written and counted
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
-                               allow_unreachable=True, **head)
+                               allow_unreachable=True, baselines=baselines, **head)
         m = summary.metrics
         tm = summary.task_metrics or {}
+        others = tuple((b, s.metrics.get("hold_error_mm"), (s.task_metrics or {}).get("pass"))
+                       for b, s in baseline_summaries(run_dir).items())
         rows.append(DemoRun(task, name, str(run_dir), m["duration_adapted_s"],
                             m["duration_demo_s"], m["task_error_mm"], m["ik_failures"],
-                            tm.get("pass")))
+                            tm.get("pass"), m.get("hold_error_mm"), others))
     say(f"[{task}] done in {time.perf_counter() - t0:.1f} s")
     return rows
 
