@@ -25,7 +25,9 @@ says what is missing otherwise.
 
 --fail-on 'METRIC OP VALUE' (OP: > >= < <= == !=; VALUE a number or true/false) fails when the
 expression holds for any run, or when a run's value is n/a (not measured). Runs without METRIC
-(a figure of another task) are skipped. Repeatable.
+(a figure of another task) are skipped. Repeatable. Runs written with `adapt --baseline`: a
+metric may be a baseline's (replay.METRIC, dmp.METRIC; the run's own also method.METRIC) and
+VALUE may be one, e.g. 'method.hold_error_mm > dmp.hold_error_mm' (the method holds worse).
 
 \b
 Metrics:

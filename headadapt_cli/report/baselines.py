@@ -169,22 +169,20 @@ def verdict_line(run, metrics: Mapping[str, Value], baselines,
     """One run's line: label, task verdict, key figure, the method's hold error against each
     baseline's (with the baseline's own task verdict)."""
     cls, word = _verdict(run.summary)
-    parts = [f"<b class='run'>{_e(run.label)}</b>",
-             f"<span class='tag {cls}'>{word}</span>",
-             f"<span class='key'>{_e(key_figure(run.summary))}</span>",
-             f"<span class='err'>hold error {_e(_mm(metrics.get('hold_error_mm')))}</span>"]
     mine = metrics.get("hold_error_mm")
+    errors = [f"{METHOD} {_e(_mm(mine))}"]
     for b in baselines:
         name = baseline_name(b)
-        bm = baseline_metrics.get(name, {})
-        theirs = bm.get("hold_error_mm")
+        theirs = baseline_metrics.get(name, {}).get("hold_error_mm")
         b_cls, b_word = _verdict(b.summary)
-        better = (isinstance(mine, int | float) and isinstance(theirs, int | float)
-                  and mine < theirs)
-        parts.append(f"<span class='vs {'better' if better else 'worse'}'>{_e(name)} "
-                     f"{_e(_mm(theirs))} <span class='tag {b_cls}'>{b_word}</span></span>")
+        worse = (isinstance(mine, int | float) and isinstance(theirs, int | float)
+                 and mine > theirs)
+        errors.append(f"<span class='vs{' worse' if worse else ''}'>{_e(name)} "
+                      f"{_e(_mm(theirs))} <span class='tag {b_cls}'>{b_word}</span></span>")
     return (f"<li class='verdict' data-run='{_e(run.label)}' data-verdict='{cls}'>"
-            + " · ".join(parts) + "</li>")
+            f"<b class='run'>{_e(run.label)}</b> <span class='tag {cls}'>{word}</span> "
+            f"<span class='key'>{_e(key_figure(run.summary))}</span> · hold error "
+            + ", ".join(errors) + "</li>")
 
 
 def verdicts_section(runs, metrics, baselines, baseline_metrics) -> str:
@@ -195,9 +193,9 @@ def verdicts_section(runs, metrics, baselines, baseline_metrics) -> str:
 
 
 VERDICT_CSS = """
-#verdicts { list-style: none; padding: 0; margin: .6em 0 1em; font-size: 17px; }
+#verdicts { list-style: none; padding: 0; margin: .6em 0 1em; font-size: 16px; }
 #verdicts li { padding: .35em .6em; border-bottom: 1px solid #e4e4e4; }
-#verdicts .run { display: inline-block; min-width: 9em; }
+#verdicts .run { display: inline-block; min-width: 8.5em; }
 .tag { padding: 1px 6px; border-radius: 3px; font-weight: bold; font-size: 14px; }
 .tag.pass { background: #c9efc9; } .tag.fail { background: #f7c0c0; }
 .tag.none { background: #eee; }
