@@ -301,11 +301,21 @@ def adapt(index: DemoIndex, track: HeadTrack, settings: AdaptSettings, kin,
     against ``truth``, the true head track, when given). With ``person`` the plan keeps out
     of the person's keep-out where holding the phase can, the timing keeps the near-face speed
     cap, and every output sample is checked (:mod:`headadapt_cli.safety`)."""
-    from headadapt_cli.metrics import run_metrics, run_samples
-
     _log_settings(settings, index.arm)
     sampler = HeadSampler.from_track(track, settings.alpha, settings.max_gap_s)
     plan = plan_execution(index, sampler, settings, kin, progress, track.source, person)
+    return result_of_plan(index, track, plan, settings, kin, truth, person)
+
+
+def result_of_plan(index: DemoIndex, track: HeadTrack, plan: Plan, settings: AdaptSettings, kin,
+                   truth: HeadTrack | None = None,
+                   person: PersonCheck | None = None) -> AdaptResult:
+    """A plan (the method's, or a baseline's) timed within the joint limits (and, with
+    ``person``, the near-face speed cap) and measured: the idle arm, grippers, FK, the run
+    figures (task metrics against ``truth`` when given), the person check of every output
+    sample."""
+    from headadapt_cli.metrics import run_metrics, run_samples
+
     min_segment_s = (None if person is None or len(plan.t_s) < 2
                      else person.segment_min_s(plan.q_arm_rad, plan.T_base_head))
     timed = time_parameterize(plan.t_s, plan.q_arm_rad, kin.velocity_limit_rad_s,

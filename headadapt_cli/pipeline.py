@@ -56,7 +56,7 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  head_source: str | None = None, truth_topic: str | None = None,
                  truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0,
                  person_check: bool = True, person_file: str | Path | None = None,
-                 allow_contact: bool = False) -> RunSummary:
+                 allow_contact: bool = False, baselines: Sequence[str] = ()) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -70,7 +70,11 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     The person check (``person_check``; body and limits from ``person_file``, a TOML, else the
     adult default) raises PersonContactError (exit 5, after writing nothing) on the first
     keep-out or near-face speed violation, unless ``allow_contact``: then the outputs are
-    written with the violating samples flagged.
+    written with the violating samples flagged. ``baselines`` (names of
+    :data:`headadapt_cli.baselines.BASELINES`) are run on the same index and head track, through
+    the same person check (a baseline's violations are counted in its summary, never refused),
+    and written into ``outdir/baselines/<name>/``; their unreachable waypoints never stop the
+    run.
     """
     from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.index import read_index
@@ -141,5 +145,21 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
         raise PersonContactError(
             f"{first.kind} violation: {first.describe()}; nothing written (use --allow-contact "
             "to write it with the violating samples flagged)", path=head_track_path)
-    write_run(outdir, result, index, kin, summary, force=force, plots=plots)
+    written = _baseline_runs(baselines, index, track, settings, kin, truth, summary, check)
+    write_run(outdir, result, index, kin, summary, force=force, plots=plots, baselines=written)
     return summary
+
+
+def _baseline_runs(names: Sequence[str], index, track, settings, kin, truth,
+                   summary: RunSummary, person=None) -> tuple:
+    """``(name, AdaptResult, RunSummary)`` of each baseline, its summary the method's inputs and
+    settings with the baseline's own figures."""
+    if not names:
+        return ()
+    from headadapt_cli.baselines import run_baselines
+
+    out = []
+    for run, result in run_baselines(names, index, track, settings, kin, truth, person):
+        metrics = {k: v for k, v in result.metrics.items() if k != "schema"}
+        out.append((run.name, result, summary.replace(**metrics, baseline=run.settings)))
+    return tuple(out)

@@ -68,6 +68,10 @@ from headadapt_cli.tasks import PRESETS, TaskParams, task_params
                    "default: an average adult, 5 cm keep-out, 0.15 m/s within 0.15 m of the "
                    "face.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@click.option("--baseline", "baseline", default=None, metavar="NAMES",
+              help="Also run baselines on the same index and track, into OUTPUT/baselines/<name>/"
+                   ": replay (the demonstration nearest to the first head pose, unchanged), dmp "
+                   "(a head-frame Cartesian DMP of it; needs the dmp extra), e.g. replay,dmp.")
 @robot_options()
 @force_option
 @json_option
@@ -76,7 +80,7 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
             task_point_ee, task_point_head, accel_limit, speed_fraction, alpha, max_gap, rate,
             control_rate, head_topic, head_source, truth_path, truth_topic, truth_time_offset_s,
             truth_align, allow_unreachable, allow_contact, no_person_check, person_file,
-            no_plots, robot, force, as_json):
+            no_plots, baseline, robot, force, as_json):
     """Adapt the demonstrations in INDEX to the head track HEAD_TRACK.
 
     HEAD_TRACK is a CSV (time,x,y,z,qx,qy,qz,qw: s, m, T_base_head), a Parquet file with the
@@ -88,15 +92,18 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
     put in it with --truth-time-offset or --align start).
     Every output sample is checked against the person (body volumes hung from the head pose):
     a keep-out or near-face speed violation names the first one and writes nothing.
-    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints, 5 too close to the
-    person or too fast near the face.
+    Exit codes: 0 done, 1 bad input, 2 usage, 3 unreachable waypoints (of the method's; a
+    baseline's are counted in its summary), 5 too close to the person or too fast near the
+    face.
 
     \b
     Example:
       headadapt adapt book.index track.csv -o run/ --task book --json
     """
+    from headadapt_cli.baselines import parse_baselines
     from headadapt_cli.pipeline import adapt_to_dir
 
+    baselines = parse_baselines(baseline)
     overrides = AdaptOverrides(
         beta_m_per_rad=beta, knn_k=knn_k, hysteresis_m=hysteresis, tf_midpoint_m=tf_midpoint,
         tf_slope_per_m=tf_slope, task_point_ee_m=task_point_ee,
@@ -115,7 +122,7 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                                truth_topic=truth_topic, truth_align=truth_align or DEFAULT_ALIGN,
                                truth_time_offset_s=truth_time_offset_s or 0.0,
                                person_check=not no_person_check, person_file=person_file,
-                               allow_contact=allow_contact)
+                               allow_contact=allow_contact, baselines=baselines)
     m = summary.metrics
     if as_json:
         from headadapt_cli.outputs import dumps_json
@@ -127,6 +134,8 @@ def command(ctx, index, head_track, output, task, beta, knn_k, hysteresis, tf_mi
                f"{_fmt(m['task_error_mm'])} mm / {_fmt(m['task_error_deg'])}°, "
                f"IK failures {m['ik_failures']}, max joint speed "
                f"{m['max_joint_speed_fraction'] * 100:.0f} % of limit; {_person(summary)}")
+    if baselines:
+        _echo_baselines(output, summary)
 
 
 def _person(summary) -> str:
@@ -138,6 +147,19 @@ def _person(summary) -> str:
             f"{m['keep_out_violations']} keep-out and {m['near_face_speed_violations']} "
             f"speed violation(s), near the face at most {_fmt(m['near_face_max_speed_mps'])} "
             "m/s")
+
+
+def _echo_baselines(output, summary) -> None:
+    """One line per baseline beside the method: task-point error and the task's verdict."""
+    from headadapt_cli.baselines import baseline_summaries
+
+    rows = [("method", summary), *baseline_summaries(output).items()]
+    for name, s in rows:
+        m, tm = s.metrics, s.task_metrics
+        verdict = ("no task metric" if not tm else
+                   "task metric " + ("pass" if tm.get("pass") else "FAIL"))
+        click.echo(f"  {name:7} task-point error {_fmt(m['task_error_mm'])} mm, "
+                   f"{m['duration_adapted_s']:.2f} s, IK failures {m['ik_failures']}, {verdict}")
 
 
 def _fmt(x) -> str:
