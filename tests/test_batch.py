@@ -28,7 +28,9 @@ SETS = {"book": 3.0, "bottle": 2.6}  # demonstration set -> duration of its logs
 TRACKS = {"a": 0.3, "b": 0.7, "c": 1.1, "d": 0.5}  # head-track file -> head offset [s]
 #: the tracks adapted against each set (``c`` only against book, ``d`` only against bottle)
 USES = {"book": ("a", "b", "c"), "bottle": ("a", "b", "d")}
-ADAPT_OPTIONS = ("--no-plots", "--rate", "20", "--control-rate", "10", "--allow-unreachable")
+# (the tiny synthetic scene has no body below its head in mind: the person check is off)
+ADAPT_OPTIONS = ("--no-plots", "--rate", "20", "--control-rate", "10", "--allow-unreachable",
+                 "--no-person-check")
 
 MANIFEST = """\
 # two demonstration sets, three head tracks each, and one track that cannot be read
@@ -37,6 +39,7 @@ head-topic = "/head_pose"
 
 [adapt]
 no-plots = true
+no-person-check = true
 rate = 20
 control_rate = 10
 allow-unreachable = true

@@ -131,7 +131,9 @@ def test_tasks_end_to_end_on_other_arms(tmp_path, kins, robot, task):
     assert run_cli("index", tmp_path / "demos.parquet", "-o", tmp_path / "d.index")[0] == 0
     code, out = run_cli("adapt", tmp_path / "d.index", tmp_path / "track.csv", "-o",
                         tmp_path / "run", "--task", task, "--truth", tmp_path / "track.csv",
-                        "--no-plots")
+                        "--no-plots", "--no-person-check")
+    # (these scenes place a head where each arm reaches it, with no body below it in mind; the
+    # person check is tested on the simulator's scenes, JACO's included)
     assert code == 0, out
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["robot"]["name"] == robot and s["metrics"]["ik_failures"] == 0
