@@ -38,8 +38,8 @@ from headadapt_cli.control import (
     choose_step,
     first_solution,
     keep_clear,
-    lag_step,
     next_state,
+    record_step,
     try_step,
 )
 from headadapt_cli.errors import UsageError
@@ -204,15 +204,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
             inside = False
         flags = (int(stale[step]) | (FLAG_PHASE_HOLD if held else 0)
                  | (FLAG_KEEP_OUT if inside else 0))
-        lagging = ctx.limits.violation(chosen.v_rad_s, state.v_rad_s) > 1.0 + 1e-9
-        if lagging:
-            chosen = lag_step(chosen, state, ctx.limits)
-            flags |= FLAG_LAGGING
-        if len(chosen.chain) > 1:
-            flags |= FLAG_DENSIFIED
-        worst = chosen.worst_ik()
-        rows.add(t, chosen.phase, chosen.q_end_rad, chosen.waypoint, heads[step], worst, flags,
-                 len(chosen.chain) - 1)
+        chosen, worst, lagging = record_step(ctx, state, chosen, flags, rows, t, heads[step])
         far = far.after(worst, t, source)
         state = next_state(state, chosen, far=far.since_s is not None)
         if progress is not None:

@@ -35,8 +35,8 @@ from headadapt_cli.control import (
     PlanRows,
     StepState,
     first_solution,
-    lag_step,
     next_state,
+    record_step,
     try_step,
 )
 from headadapt_cli.errors import UsageError
@@ -45,7 +45,6 @@ from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.model import HeadTrack, arm_slice
 from headadapt_cli.plan import (
-    FLAG_DENSIFIED,
     FLAG_HEAD_STALE,
     FLAG_LAGGING,
     FLAG_UNREACHABLE,
@@ -197,16 +196,8 @@ def plan_baseline(name: str, index: DemoIndex, sampler: HeadSampler, settings, k
     for step in range(1, last_step + 1):
         state = dataclasses.replace(state, T_base_head=heads[step])
         chosen = try_step(ctx, state, 0.0, waypoints[step], float(phases[step]))
-        flags = int(stale[step])
-        lagging = ctx.limits.violation(chosen.v_rad_s, state.v_rad_s) > 1.0 + 1e-9
-        if lagging:
-            chosen = lag_step(chosen, state, ctx.limits)
-            flags |= FLAG_LAGGING
-        if len(chosen.chain) > 1:
-            flags |= FLAG_DENSIFIED
-        worst = chosen.worst_ik()
-        rows.add(float(t[step]), chosen.phase, chosen.q_end_rad, chosen.waypoint, heads[step],
-                 worst, flags, len(chosen.chain) - 1)
+        chosen, worst, lagging = record_step(ctx, state, chosen, int(stale[step]), rows,
+                                             float(t[step]), heads[step])
         far = not worst.ok and not worst.pos_err_m <= FAR_OUTSIDE_M
         state = next_state(state, chosen, far=far)
         if chosen.phase >= 1.0 and not lagging:

@@ -30,6 +30,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.cholesky import cholesky_solve
+
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
@@ -261,33 +263,6 @@ def log3(R: Array, out: Array) -> None:
 
 
 @numba.njit(cache=True)
-def _cholesky_solve(A: Array, b: Array, L: Array, x: Array) -> None:
-    """``x`` ← ``A⁻¹ b`` for a symmetric positive definite ``A`` (m, m); ``L`` scratch."""
-    m = A.shape[0]
-    for j in range(m):
-        d = A[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        d = math.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            v = A[i, j]
-            for k in range(j):
-                v -= L[i, k] * L[j, k]
-            L[i, j] = v / d
-    for i in range(m):
-        v = b[i]
-        for k in range(i):
-            v -= L[i, k] * x[k]
-        x[i] = v / L[i, i]
-    for i in range(m - 1, -1, -1):
-        v = x[i]
-        for k in range(i + 1, m):
-            v -= L[k, i] * x[k]
-        x[i] = v / L[i, i]
-
-
-@numba.njit(cache=True)
 def _jjt(J: Array, free: NDArray[np.bool_], lam: float, A: Array) -> None:
     """``A`` ← ``J_f J_fᵀ + λ I`` over the columns where ``free``."""
     for i in range(6):
@@ -337,7 +312,7 @@ def _clamp_step(q: Array, qn: Array, J: Array, e: Array, z: Array, has_z: bool, 
                     v -= J[i, j] * dq[j]
             r[i] = v
         _jjt(J, free, lam, A)
-        _cholesky_solve(A, r, L, x)
+        cholesky_solve(A, r, L, x)
         for j in range(n):
             if free[j]:
                 v = z[j] if has_z else 0.0
@@ -461,7 +436,7 @@ def newton(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
                         if outer > 0.0:
                             z[j] += -limit_gain * math.copysign(1.0, u) * outer / margin[j]
         # the pose correction Jᵀ (J Jᵀ + λ I)⁻¹ e
-        _cholesky_solve(A, e, L, x)
+        cholesky_solve(A, e, L, x)
         for j in range(n):
             v = 0.0
             for i in range(6):
@@ -480,7 +455,7 @@ def newton(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
                 for j in range(n):
                     v += J[i, j] * z[j]
                 Jz[i] = v
-            _cholesky_solve(A, Jz, L, x)
+            cholesky_solve(A, Jz, L, x)
             zmax = 0.0
             for j in range(n):
                 v = z[j]

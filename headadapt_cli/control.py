@@ -15,13 +15,13 @@ import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from headadapt_cli.errors import UnreachableError
 from headadapt_cli.index import DemoIndex
-from headadapt_cli.plan import FLAG_UNREACHABLE, Plan
+from headadapt_cli.plan import FLAG_DENSIFIED, FLAG_LAGGING, FLAG_UNREACHABLE, Plan
 from headadapt_cli.tasks import TaskParams
 from headadapt_cli.waypoint import Waypoint, densify, waypoint_at
 
@@ -332,6 +332,24 @@ class PlanRows:
                     ik_pos_err_m=np.array(R["pos_err"]), ik_rot_err_rad=np.array(R["rot_err"]),
                     gripper_pct=np.array(R["grip"]), inserted=np.array(R["inserted"]),
                     completed=completed)
+
+
+def record_step(ctx: StepContext, state: StepState, chosen: StepCandidate, flags: int,
+                rows: PlanRows, t_s: float, T_base_head: np.ndarray
+                ) -> tuple[StepCandidate, Any, bool]:
+    """The step as taken at ``t_s``: caught up (:func:`lag_step`, flagged lagging) when its
+    joint speeds exceed the limits, flagged densified when it took several IK solves, added to
+    ``rows`` with ``flags``. Returns it, its worst IK answer and whether it lagged."""
+    lagging = ctx.limits.violation(chosen.v_rad_s, state.v_rad_s) > 1.0 + 1e-9
+    if lagging:
+        chosen = lag_step(chosen, state, ctx.limits)
+        flags |= FLAG_LAGGING
+    if len(chosen.chain) > 1:
+        flags |= FLAG_DENSIFIED
+    worst = chosen.worst_ik()
+    rows.add(t_s, chosen.phase, chosen.q_end_rad, chosen.waypoint, T_base_head, worst, flags,
+             len(chosen.chain) - 1)
+    return chosen, worst, lagging
 
 
 def first_solution(kin, waypoint: Waypoint, **ik_options: float):

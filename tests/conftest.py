@@ -11,3 +11,5 @@ sys.path.insert(0, str(Path(__file__).parent))
 # are drawn the same way every run (a failure there is reproducible); locally they vary.
 settings.register_profile("headadapt", deadline=None, derandomize=bool(os.environ.get("CI")))
 settings.load_profile("headadapt")
+
+from browser import chromium  # noqa: E402, F401 (the page tests' fixture)

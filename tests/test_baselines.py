@@ -4,13 +4,12 @@ outputs, their figures in the report, and the report's first screen in headless 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import run_chromium
 from entry import run_cli
 from scenario import write_demo_index
 
@@ -27,7 +26,6 @@ from headadapt_cli.tasks import task_params
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 TRACKER = "/head_tracker/pose"
 TRUTH = "/sim/head_pose_truth"
-CHROMIUM = Path("/usr/bin/chromium")
 RUN_FILES = {"joints.csv", "trajectory.parquet", "trajectory.mcap", "summary.json"}
 
 
@@ -170,24 +168,6 @@ def test_the_method_holds_closer_than_both_baselines_on_the_moving_samples(sampl
 
 # --- the report: baselines beside the method, verdicts on the first screen ----------------------
 
-@pytest.fixture(scope="module")
-def chromium():
-    """Debian's chromium; installed here when missing (root in this environment and in CI)."""
-    if not CHROMIUM.exists():
-        subprocess.run(["apt-get", "update"], check=True, capture_output=True)
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=True, capture_output=True,
-                       env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
-    assert CHROMIUM.exists()
-    return CHROMIUM
-
-
-def _chromium(binary, tmp_path, *args):
-    cmd = [str(binary), "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp_path / 'profile'}", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-
-
 _PROBE = """<script>
 window.addEventListener('load', function () {
   var lines = Array.from(document.querySelectorAll('#verdicts li'));
@@ -236,7 +216,7 @@ def test_report_shows_baselines_beside_the_method_and_verdicts_first(sample_runs
     probe = out / "probe.html"
     probe.write_text(page.replace("</body>", _PROBE + "</body>"))
     try:
-        r = _chromium(chromium, tmp_path, "--window-size=1280,800", "--virtual-time-budget=5000",
+        r = run_chromium(chromium, tmp_path, "--window-size=1280,800", "--virtual-time-budget=5000",
                       "--dump-dom", probe.as_uri())
     finally:
         probe.unlink()
@@ -248,7 +228,7 @@ def test_report_shows_baselines_beside_the_method_and_verdicts_first(sample_runs
     assert all(0 < x["top"] and x["bottom"] < layout["height"] for x in layout["lines"])
     assert layout["table"] > layout["lines"][-1]["bottom"]
     shot = tmp_path / "first.png"
-    r = _chromium(chromium, tmp_path, "--window-size=1280,800", f"--screenshot={shot}",
+    r = run_chromium(chromium, tmp_path, "--window-size=1280,800", f"--screenshot={shot}",
                   (out / "index.html").as_uri())
     assert r.returncode == 0 and shot.exists(), r.stderr[-2000:]
     import matplotlib.image as mpimg

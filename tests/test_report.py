@@ -11,10 +11,10 @@ import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import run_chromium
 from hypothesis import given
 from hypothesis import strategies as st
 from scenario import make_demos, moving_head_track
@@ -503,7 +503,6 @@ def test_help_documents_metrics_and_exit_codes():
 
 # --- the page in a browser --------------------------------------------------------------------
 
-CHROMIUM = Path("/usr/bin/chromium")
 _PROBE = """<script>
 window.addEventListener('load', function () {
   var imgs = Array.from(document.images);
@@ -516,31 +515,13 @@ window.addEventListener('load', function () {
 </script>"""
 
 
-@pytest.fixture(scope="module")
-def chromium():
-    """Debian's chromium; installed here when missing (root in this environment and in CI)."""
-    if not CHROMIUM.exists():
-        subprocess.run(["apt-get", "update"], check=True, capture_output=True)
-        subprocess.run(["apt-get", "install", "-y", "chromium"], check=True, capture_output=True,
-                       env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
-    assert CHROMIUM.exists()
-    return CHROMIUM
-
-
-def _chromium(binary, tmp_path, *args):
-    cmd = [str(binary), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-           "--no-first-run", "--disable-background-networking", "--disable-component-update",
-           "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-
-
 def test_page_renders_in_headless_chromium(chromium, cli_report, tmp_path):
     _, out = cli_report
     page = (out / "index.html").read_text()
     probe = out / "probe.html"          # beside the page: same relative links
     probe.write_text(page.replace("</body>", _PROBE + "</body>"))
     try:
-        r = _chromium(chromium, tmp_path, "--virtual-time-budget=10000", "--dump-dom",
+        r = run_chromium(chromium, tmp_path, "--virtual-time-budget=10000", "--dump-dom",
                       probe.as_uri())
     finally:
         probe.unlink()
@@ -556,7 +537,7 @@ def test_page_renders_in_headless_chromium(chromium, cli_report, tmp_path):
     assert f">{book['ik_failures']}</td>" in dom
     assert "check(s) failed" in dom
     shot = tmp_path / "shot.png"
-    r = _chromium(chromium, tmp_path, "--window-size=1400,2000", f"--screenshot={shot}",
+    r = run_chromium(chromium, tmp_path, "--window-size=1400,2000", f"--screenshot={shot}",
                   (out / "index.html").as_uri())
     assert r.returncode == 0 and shot.exists(), r.stderr[-2000:]
     import matplotlib.image as mpimg

@@ -20,6 +20,8 @@ import math
 import numba
 import numpy as np
 
+from headadapt_cli.cholesky import cholesky_solve
+
 #: float16 bit pattern → float32 value (numba has no float16 arrays on the CPU)
 HALF_TO_FLOAT = np.arange(65536, dtype=np.uint16).view(np.float16).astype(np.float32)
 
@@ -43,33 +45,6 @@ def _rotate_by(R: np.ndarray, wx: float, wy: float, wz: float) -> None:
         R[i, 0] = r0 * e00 + r1 * e10 + r2 * e20
         R[i, 1] = r0 * e01 + r1 * e11 + r2 * e21
         R[i, 2] = r0 * e02 + r1 * e12 + r2 * e22
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _cholesky_solve(A: np.ndarray, b: np.ndarray, L: np.ndarray, x: np.ndarray) -> None:
-    """``x ← A⁻¹·b`` for a symmetric positive definite ``A`` (n, n); ``L`` (n, n) scratch."""
-    n = A.shape[0]
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        d = math.sqrt(max(d, 1e-300))
-        L[j, j] = d
-        for i in range(j + 1, n):
-            v = A[i, j]
-            for k in range(j):
-                v -= L[i, k] * L[j, k]
-            L[i, j] = v / d
-    for i in range(n):
-        v = b[i]
-        for k in range(i):
-            v -= L[i, k] * x[k]
-        x[i] = v / L[i, i]
-    for i in range(n - 1, -1, -1):
-        v = x[i]
-        for k in range(i + 1, n):
-            v -= L[k, i] * x[k]
-        x[i] = v / L[i, i]
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -166,7 +141,7 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
             for i in range(K):
                 A[7 + i, 7 + i] += prior
                 b[7 + i] += prior * bk[i]
-            _cholesky_solve(A, b, L, delta)
+            cholesky_solve(A, b, L, delta)
             _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
             for i in range(3):
                 tk[i] -= delta[3 + i]
