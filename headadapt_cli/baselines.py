@@ -43,7 +43,7 @@ from headadapt_cli.errors import UsageError
 from headadapt_cli.geometry import pose_inv, pose_mul
 from headadapt_cli.headtrack import HeadSampler
 from headadapt_cli.index import DemoIndex, select
-from headadapt_cli.model import HeadTrack, arm_slice
+from headadapt_cli.model import HeadTrack
 from headadapt_cli.plan import (
     FLAG_HEAD_STALE,
     FLAG_LAGGING,
@@ -153,7 +153,7 @@ def _waypoints(index: DemoIndex, demo: int, phases: np.ndarray, targets: np.ndar
     d_m = task_distance(ees, heads, params.task_point_ee, params.task_point_head)
     tf = translation_factor(d_m, params.tf_slope_per_m, params.tf_midpoint_m)
     rel = pose_mul(pose_inv(heads), ees)
-    q_posture = qs[:, 0, arm_slice(index.arm)]
+    q_posture = qs[:, 0, index.robot.arm_slice(index.arm)]
     one = np.ones(1)
     return [Waypoint(targets[m], rel[m], q_posture[m], grippers[m, 0], float(tf[m]),
                      float(d_m[m]), ids[m], one) for m in range(len(phases))]

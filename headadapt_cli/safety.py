@@ -60,7 +60,7 @@ SPEED_CAP_SHARE = 0.8
 #: may come nearer between two control steps than at either)
 NEAR_SLACK_M = 0.05
 #: the approach cone's apex lies this far behind the zone centre, against the approach [m]: a
-#: task point held within ~1.7 cm of the centre (30° cone) is inside it whatever its direction
+#: task point held within ~1.5 cm of the centre (30° cone) is inside it whatever its direction
 CONE_APEX_BACK_M = 0.03
 #: a speed within this of the cap [m/s] is at the cap (finite differences of the samples)
 SPEED_TOL_MPS = 1e-3

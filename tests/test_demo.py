@@ -24,6 +24,9 @@ def test_demo_pipeline_writes_runs_and_report(tmp_path, capsys):
     assert [row[:3] for row in table] == [["bottle", "moving", "baxter"],
                                           ["book", "static", "jaco"]]
     assert [row[-1] for row in table] == ["pass", "pass"]
+    # the person check's column: the JACO run keeps clear; seed 4's bottle approach leaves the
+    # 30° contact cone near the lips, and the demo writes it flagged where adapt would refuse it
+    assert table[1][7] == "ok" and table[0][7] != "ok"
     run_dir = out_dir / "bottle" / "runs" / "moving"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["task_metrics"]["head"] == "truth"

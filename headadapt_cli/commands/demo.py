@@ -32,7 +32,8 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
                       say=(lambda msg: None) if quiet else (lambda msg: click.echo(msg, err=True)))
     names = list(dict.fromkeys(b[0] for r in result.runs for b in r.baselines))
     click.echo(f"\n{'task':8} {'track':8} {'robot':7} {'adapted s':>9} {'demo s':>7} "
-               f"{'task err mm':>11} {'IK fail':>7}  {'task metric':11} {'hold err mm':>11}"
+               f"{'task err mm':>11} {'IK fail':>7} {'person':>6}  {'task metric':11} "
+               f"{'hold err mm':>11}"
                + "".join(f"  {n + ' hold mm / task':>22}" for n in names))
     for r in result.runs:
         err = "n/a" if r.task_error_mm is None else f"{r.task_error_mm:.1f}"
@@ -40,7 +41,8 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
         cells = "".join(f"  {_hold(theirs[n][1]) + ' / ' + _verdict(theirs[n][2]):>22}"
                         if n in theirs else f"  {'-':>22}" for n in names)
         click.echo(f"{r.task:8} {r.track:8} {r.robot:7} {r.duration_s:9.2f} {r.demo_s:7.2f} "
-                   f"{err:>11} {r.ik_failures:7d}  {_verdict(r.task_pass):11} "
+                   f"{err:>11} {r.ik_failures:7d} {_person(r.person_violations):>6}  "
+                   f"{_verdict(r.task_pass):11} "
                    f"{_hold(r.hold_error_mm):>11}{cells}")
     click.echo(f"\nDone in {result.elapsed_s:.0f} s. Look at:")
     click.echo(f"  {output}/<task>/runs/<track>/joints.csv          joint trajectories")
@@ -51,6 +53,11 @@ def command(ctx: click.Context, samples: str, output: str, jobs: int | None) -> 
 
 def _verdict(task_pass: bool | None) -> str:
     return {True: "pass", False: "FAIL", None: "-"}[task_pass]
+
+
+def _person(violations: int) -> str:
+    """The person check's verdict on a run: ``ok``, or its flagged samples."""
+    return "ok" if violations == 0 else str(violations)
 
 
 def _hold(mm: float | None) -> str:

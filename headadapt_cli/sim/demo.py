@@ -29,7 +29,7 @@ class DemoRun:
     """One adapted run of the demo: its task, track and robot, durations [s], task-point error
     [mm], IK failures and the task metric's verdict (``None``: the task has none); the mean
     task-point error over the hold [mm], and each baseline's ``(name, hold error [mm], task
-    verdict)`` on the same track."""
+    verdict)`` on the same track; the person check's flagged samples."""
 
     task: str
     track: str
@@ -42,6 +42,8 @@ class DemoRun:
     task_pass: bool | None
     hold_error_mm: float | None = None
     baselines: tuple[tuple[str, float | None, bool | None], ...] = ()
+    #: output samples the person check flagged (keep-out or near-face speed)
+    person_violations: int = 0
 
 
 @dataclass(frozen=True)
@@ -90,18 +92,22 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
         name = track.stem.split("-track-")[-1]
         run_dir = out / "runs" / name
         say(f"[{label}] adapt to track '{name}'")
-        # unreachable waypoints (a head leaving the demonstrated range) are written and counted;
-        # the run's figures are the report's (drawn once, there)
+        # unreachable waypoints (a head leaving the demonstrated range) and the person check's
+        # violations are written, flagged and counted; the run's figures are the report's
+        # (drawn once, there)
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
-                               allow_unreachable=True, plots=False, baselines=baselines, **head)
+                               allow_unreachable=True, allow_contact=True, plots=False,
+                               baselines=baselines, **head)
         m = summary.metrics
         tm = summary.task_metrics or {}
         others = tuple((b, s.metrics.get("hold_error_mm"), (s.task_metrics or {}).get("pass"))
                        for b, s in baseline_summaries(run_dir).items())
         rows.append(DemoRun(task, name, manifest.get("robot", DEFAULT_ROBOT), str(run_dir),
                             m["duration_adapted_s"], m["duration_demo_s"], m["task_error_mm"],
-                            m["ik_failures"], tm.get("pass"), m.get("hold_error_mm"), others))
+                            m["ik_failures"], tm.get("pass"), m.get("hold_error_mm"), others,
+                            int(m.get("keep_out_violations", 0))
+                            + int(m.get("near_face_speed_violations", 0))))
     say(f"[{label}] done in {time.perf_counter() - t0:.1f} s")
     return rows
 
