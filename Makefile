@@ -17,24 +17,32 @@ $(STAMP): pyproject.toml
 	@echo "install: upgrading pip (log: $(LOG))"
 	@$(BIN)/pip install --upgrade pip >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@echo "install: headadapt and its dependencies (log: $(LOG))"
-	@$(BIN)/pip install -e '.[test]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(BIN)/pip install -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(STAMP)
 	@echo "install: done"
 
 install: $(STAMP)
 
+TEST_STAMP := $(VENV)/.test-installed
+
+# the tests' extras (pytest, hypothesis, Dask distributed for the batch tests' LocalCluster)
+$(TEST_STAMP): $(STAMP)
+	@echo "install: the test extras (log: $(LOG))"
+	@$(BIN)/pip install -e '.[test]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@touch $(TEST_STAMP)
+
 demo: $(STAMP)
 	$(BIN)/headadapt demo sample_logs -o out
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(TEST_STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 LINT_STAMP := $(VENV)/.lint-installed
 
-$(LINT_STAMP): $(STAMP)
+$(LINT_STAMP): $(TEST_STAMP)
 	@echo "install: ruff and mypy (log: $(LOG))"
 	@$(BIN)/pip install -e '.[test,lint]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(LINT_STAMP)
