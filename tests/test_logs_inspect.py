@@ -56,6 +56,17 @@ def test_inspect_json(bag, tmp_path):
     assert "--head-track" in c["warnings"][0]
 
 
+def test_inspect_names_the_robot_of_a_generic_joint_csv(tmp_path):
+    """A joint CSV of another arm (``time,<joint names>…,gripper``) is that preset robot's."""
+    csv_path = tmp_path / "jaco.csv"
+    joints = ",".join(f"j2s6s200_joint_{i}" for i in range(1, 7))
+    csv_path.write_text(f"time,{joints},gripper\n0.0,1,2,3,4,5,6,0\n0.02,1,2,3,4,5,6,0\n")
+    result = CliRunner().invoke(group, ["inspect", "--json", str(csv_path)])
+    assert result.exit_code == 0, result.output
+    (topic,) = json.loads(result.output)[0]["topics"]
+    assert topic["msgtype"] == "jaco joint CSV" and topic["count"] == 2
+
+
 def test_inspect_exit_code_on_bad_input(tmp_path):
     empty = tmp_path / "empty.bag"
     empty.write_bytes(b"")

@@ -139,14 +139,30 @@ def inspect_log(path: str | Path, *, salvage: bool = False,
             sum(1 for t in topics if t.decodable))
 
 
+def _csv_robot(path: Path):
+    """The preset robot whose joints a joint CSV's header names most of (Baxter's when none)."""
+    import csv
+
+    from headadapt_cli.robot import PRESETS, preset_robot
+
+    try:
+        with path.open(newline="") as f:
+            header = set(next(csv.reader(f), []))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        header = set()    # read_joint_csv says what is wrong with the file
+    robots = [preset_robot(name) for name in PRESETS]
+    return max(robots, key=lambda r: len(header & set(r.all_joint_names)))
+
+
 def _inspect_csv(path: Path) -> LogSummary:
     from headadapt_cli.logs.baxter_csv import read_joint_csv
 
-    data = read_joint_csv(path)
+    robot = _csv_robot(path)
+    data = read_joint_csv(path, robot)
     n = len(data.t_s)
     span = float(data.t_s.max() - data.t_s.min()) if n else 0.0
     rate = (n - 1) / span if n > 1 and span > 0 else None
-    columns = TopicSummary("(joint CSV)", "baxter joint CSV", n, float(data.t_s.min()),
+    columns = TopicSummary("(joint CSV)", f"{robot.name} joint CSV", n, float(data.t_s.min()),
                            float(data.t_s.max()), rate, None, f"{len(data.columns)} columns")
     roles: dict[str, str | None] = {name: None for name in ROLES}
     roles["joints"] = "(joint CSV)"
