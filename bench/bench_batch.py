@@ -27,7 +27,9 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's headadapt, al
 from test_logs_samples import make_recording, write_recording, write_track_csv  # noqa: E402
 
 N_TRACKS = 24
-ADAPT = 'rate = 50\ncontrol-rate = 10\nno-plots = true\nallow-unreachable = true\n'
+# (the synthetic scene of tests/scenario.py has no body below its head in mind: no person check)
+ADAPT = ('rate = 50\ncontrol-rate = 10\nno-plots = true\nallow-unreachable = true\n'
+         'no-person-check = true\n')
 
 
 def _inputs(d: Path) -> Path:
