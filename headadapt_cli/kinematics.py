@@ -1,4 +1,5 @@
-"""Arm kinematics on a URDF with pinocchio: model loading, FK, IK (the only pinocchio user).
+"""Arm kinematics on a URDF with pinocchio: model loading, FK, IK (collision.py loads the same
+URDF's collision geometry for the person check).
 
 One :class:`ArmKinematics` serves one arm of a :class:`~headadapt_cli.robot.RobotSpec` (Baxter's
 ``left``/``right``, a single-arm robot's ``arm``): the URDF is loaded once per ``(file, arm, tool
