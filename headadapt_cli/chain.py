@@ -19,6 +19,7 @@ compared with the tolerances are then the weighted ones.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Iterator
@@ -618,6 +619,13 @@ class ChainSolver:
                           q_seed, self._no_posture if posture is None else posture,
                           posture is not None, int(max_iter), float(pos_tol), float(rot_tol),
                           float(posture_step), bool(avoid_limits))
+
+    def pose_kernel(self) -> Any:
+        """:func:`solve_pose` with this chain's geometry, limits, weights and constants bound,
+        to be called with the arguments from ``T_base_target`` on: for a loop of many solves,
+        without :meth:`solve_pose`'s conversions on every call."""
+        return functools.partial(solve_pose, *self._geometry, self._lo, self._hi,
+                                 self._weights, self._constants)
 
     def newton(self, q: Array, p_des: Array, R_des: Array, posture: Array | None,
                max_iter: int, pos_tol: float, rot_tol: float, posture_step: float,

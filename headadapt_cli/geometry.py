@@ -102,12 +102,15 @@ def quat_to_matrix(q: ArrayLike) -> Array:
     ], -2)
 
 
-def matrix_to_quat(R: ArrayLike) -> Array:
-    """Unit quaternions ``(..., 4)`` (``w ≥ 0``) from rotation matrices ``(..., 3, 3)``."""
+def matrix_to_quat(R: ArrayLike, orthonormal: bool = False) -> Array:
+    """Unit quaternions ``(..., 4)`` (``w ≥ 0``) from rotation matrices ``(..., 3, 3)``;
+    ``orthonormal``: the matrices are rotations to rounding (e.g. forward kinematics'), so the
+    determinant check and the orthogonalisation of others are skipped (20× faster)."""
     from scipy.spatial.transform import Rotation
 
     R = np.asarray(R, dtype=float)
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(R.shape[:-2] + (4,))
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3), assume_valid=orthonormal).as_quat()
+    q = q.reshape(R.shape[:-2] + (4,))
     return np.where(q[..., 3:4] < 0, -q, q)
 
 

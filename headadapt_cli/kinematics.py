@@ -129,6 +129,19 @@ class IKResult:
     iterations: int
 
 
+@dataclass(frozen=True)
+class ChainedIK:
+    """The answers of :meth:`ArmKinematics.solve_chained`, one row per target: ``q_rad``
+    (B, n), ``ok``, ``pos_err_m`` [m], ``rot_err_rad`` [rad], ``iterations`` (B,), each as
+    :class:`IKResult`'s."""
+
+    q_rad: Array
+    ok: NDArray[np.bool_]
+    pos_err_m: Array
+    rot_err_rad: Array
+    iterations: NDArray[np.int64]
+
+
 # --- model loading ------------------------------------------------------------------------------
 
 @contextmanager
@@ -437,22 +450,30 @@ class ArmKinematics:
         return self.fk_batch(np.asarray(q_rad, dtype=float)[None, :], frame)[0]
 
     def fk_batch(self, Q_rad: ArrayLike, frame: str | None = None) -> Array:
-        """``T_base_<frame>`` (N, 7) at joints ``Q_rad`` (N, n) [rad]."""
-        pin = self._pin
+        """``T_base_<frame>`` (N, 7) at joints ``Q_rad`` (N, n) [rad].
+
+        The tool frame's is the compiled chain's (one call for all N) once the solver is
+        built (adapt), else pinocchio's, one configuration at a time (ingest, which solves no
+        IK, so loads no compiled code); the two agree to ~1e-15 (tests/test_chain.py)."""
         Q = self._to_model(np.atleast_2d(np.asarray(Q_rad, dtype=float)))
         fid = self._frame_id(frame)
-        model, data = self._model, self._data
-        n = Q.shape[0]
-        p = np.empty((n, 3))
-        R = np.empty((n, 3, 3))
-        for i in range(n):
-            pin.forwardKinematics(model, data, Q[i])
-            M = pin.updateFramePlacement(model, data, fid)
-            p[i] = M.translation
-            R[i] = M.rotation
+        if fid == self._am.tool_id and "_solver" in self.__dict__:
+            R, p = self._solver.fk(Q)
+        else:
+            pin = self._pin
+            model, data = self._model, self._data
+            n = Q.shape[0]
+            p = np.empty((n, 3))
+            R = np.empty((n, 3, 3))
+            for i in range(n):
+                pin.forwardKinematics(model, data, Q[i])
+                M = pin.updateFramePlacement(model, data, fid)
+                p[i] = M.translation
+                R[i] = M.rotation
         R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
         p_base = (p - p_wb) @ R_wb          # R_wbᵀ (p − p_wb), row-wise
-        return np.concatenate([p_base, matrix_to_quat(R_wb.T @ R)], axis=-1)
+        return np.concatenate([p_base, matrix_to_quat(R_wb.T @ R, orthonormal=True)],
+                              axis=-1)
 
     # -- inverse kinematics --
 
@@ -561,6 +582,42 @@ class ArmKinematics:
         self._seed(q_seed)
         self._posture_or_none(q_posture)
         raise ValueError(f"cannot solve for the target {T!r} from {q_seed!r}")
+
+    def solve_chained(self, targets: ArrayLike, q_seed: ArrayLike, q_posture: ArrayLike, *,
+                      pos_tol_m: float = 1e-3, rot_tol_rad: float = 1e-2, max_iter: int = 100,
+                      posture_step_rad: float = math.inf) -> ChainedIK:
+        """:meth:`solve` of each of ``targets`` (B, 7) in turn, each warm-started at the
+        previous one's solution (the first at ``q_seed`` (n,)) and pulled toward its row of
+        ``q_posture`` (B, n): the answers of B calls of :meth:`solve`, without their per-call
+        checks and result objects (the control loop's batched steps)."""
+        T = np.ascontiguousarray(targets, dtype=float)
+        P = self._to_model(q_posture)
+        q = self._to_model(q_seed)
+        B = T.shape[0]
+        if T.shape != (B, 7) or P.shape != (B, self._n) or q.shape != (self._n,):
+            raise ValueError(f"expected targets (B, 7), postures (B, {self._n}) and a seed "
+                             f"({self._n},), got {T.shape}, {P.shape}, {q.shape}")
+        Q = np.empty((B, self._n))
+        pe = np.empty(B)
+        re = np.empty(B)
+        it = np.empty(B, dtype=np.int64)
+        solve = self._solver.pose_kernel()
+        # C-ordered arrays, as solve_pose passes them (another layout compiles another variant)
+        R_wb = np.ascontiguousarray(self._am.R_world_base)
+        p_wb = np.ascontiguousarray(self._am.p_world_base)
+        P = np.ascontiguousarray(P)
+        args = (int(max_iter), float(pos_tol_m), float(self._rot_tol(rot_tol_rad)),
+                float(posture_step_rad), False)
+        for i in range(B):
+            q, pe[i], re[i], it[i], valid = solve(T[i], R_wb, p_wb, q, P[i], True, *args)
+            if not valid:   # raise what is wrong with this target or seed
+                self.solve(T[i], self._from_model(Q[i - 1]) if i else q_seed,
+                           self._from_model(P[i]), pos_tol_m=pos_tol_m,
+                           rot_tol_rad=rot_tol_rad)
+            Q[i] = q
+        re /= self._rot_w
+        ok = (pe <= pos_tol_m) & (self.underactuated | (re <= rot_tol_rad))
+        return ChainedIK(self._from_model(Q), ok, pe, re, it)
 
     def neutral_rad(self) -> Array:
         """The middle of every joint's range (n,) [rad]."""
