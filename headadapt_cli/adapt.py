@@ -37,8 +37,10 @@ from headadapt_cli.control import (
     StepState,
     choose_step,
     first_solution,
+    full_steps,
     keep_clear,
     next_state,
+    record_full_steps,
     record_step,
     try_step,
 )
@@ -75,6 +77,10 @@ log = logging.getLogger(__name__)
 #: less than ``SPAN_GAP_S`` apart are logged as one
 LOGGED_SPANS = 10
 SPAN_GAP_S = 0.5
+#: steps solved ahead in one batch at first, and at most (the batch doubles while its steps
+#: all take the full advance, and shrinks to a quarter after one that does not)
+FULL_RUN_FIRST = 8
+FULL_RUN_MAX = 64
 
 
 @dataclass(frozen=True)
@@ -193,7 +199,29 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                       v_rad_s=np.zeros(kin.n_joints))
     ahead = Lookahead(index, heads, ctx.params, ctx.phase_step, last_step)
     far, completed = FarWatch(), False
-    for step in range(1, last_step + 1):
+    run = FULL_RUN_FIRST
+    step = 1
+    while step <= last_step:
+        if person is None:
+            # the steps that take the full advance as they are, in one batch
+            batch, phases, k = ahead.ahead(step, state.phase, state.current)
+            taken = full_steps(ctx, state, batch, phases, k, run)
+            if taken.count:
+                steps = np.arange(step, step + taken.count)
+                state = record_full_steps(state, taken, batch, phases, rows, steps * dt,
+                                          heads[steps], stale[steps])
+                if progress is not None:
+                    for phase in phases[k:k + taken.count]:
+                        progress(float(phase))
+                step += taken.count
+                if state.phase >= 1.0:
+                    completed = True
+                    break
+            # longer batches while they hold, shorter after a deviation (its IK is redone)
+            run = (min(FULL_RUN_MAX, 2 * run) if taken.count == taken.solved
+                   else max(1, run // 4))
+            if taken.count:
+                continue
         t = step * dt
         state = dataclasses.replace(state, T_base_head=heads[step])
         full = try_step(ctx, state, 1.0, *ahead.get(step, state.phase, state.current))
@@ -209,6 +237,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         state = next_state(state, chosen, far=far.since_s is not None)
         if progress is not None:
             progress(state.phase)
+        step += 1
         if state.phase >= 1.0 and not lagging:
             completed = True
             break

@@ -6,7 +6,9 @@ advance when it keeps within the joint limits; else the slowed or held phase
 (:func:`choose_step`: the phase-advance fraction search, then the hold, METHOD.md step 8); then,
 when no candidate keeps within the limits, the catch-up toward the chosen solution
 (:func:`lag_step`). :class:`FarWatch` stops a run whose target stays far out of reach.
-The loop over the steps is :func:`headadapt_cli.adapt.plan_execution`. Units: s, rad, rad/s, m.
+The loop over the steps is :func:`headadapt_cli.adapt.plan_execution`; the steps that take the
+full advance as they are (most of a run) it takes in batches (:func:`full_steps`,
+:func:`record_full_steps`), with the same answers as step by step. Units: s, rad, rad/s, m.
 """
 
 from __future__ import annotations
@@ -23,10 +25,10 @@ from headadapt_cli.errors import UnreachableError
 from headadapt_cli.index import DemoIndex
 from headadapt_cli.plan import FLAG_DENSIFIED, FLAG_LAGGING, FLAG_UNREACHABLE, Plan
 from headadapt_cli.tasks import TaskParams
-from headadapt_cli.waypoint import Waypoint, densify, waypoint_at
+from headadapt_cli.waypoint import Waypoint, WaypointBatch, densify, waypoint_at
 
 if TYPE_CHECKING:
-    from headadapt_cli.kinematics import ArmKinematics
+    from headadapt_cli.kinematics import ArmKinematics, ChainedIK
 
 log = logging.getLogger(__name__)
 
@@ -322,6 +324,22 @@ class PlanRows:
         for name, value in values.items():
             self.rows[name].append(value)
 
+    def extend(self, t_s: np.ndarray, phase: np.ndarray, q_rad: np.ndarray,
+               batch: WaypointBatch, rows: slice, T_base_head: np.ndarray, flags: np.ndarray,
+               pos_err_m: np.ndarray, rot_err_rad: np.ndarray) -> None:
+        """:meth:`add` of several steps without densified poses: their waypoints are rows
+        ``rows`` of ``batch``, the rest one entry per step."""
+        R = self.rows
+        for name, values in (("t_s", t_s), ("phase", phase), ("q", q_rad),
+                             ("target", batch.T_base_ee_target[rows]), ("head", T_base_head),
+                             ("rel", batch.T_head_ee_demo[rows]), ("tf", batch.tf[rows]),
+                             ("d", batch.d_m[rows]), ("ids", batch.ids[rows]),
+                             ("w", batch.weights[rows]), ("flags", flags),
+                             ("pos_err", pos_err_m), ("rot_err", rot_err_rad),
+                             ("grip", batch.gripper_pct[rows])):
+            R[name].extend(values)
+        R["inserted"].extend([0] * len(t_s))
+
     def plan(self, completed: bool) -> Plan:
         R = self.rows
         return Plan(t_s=np.array(R["t_s"]), phase=np.array(R["phase"]),
@@ -332,6 +350,85 @@ class PlanRows:
                     ik_pos_err_m=np.array(R["pos_err"]), ik_rot_err_rad=np.array(R["rot_err"]),
                     gripper_pct=np.array(R["grip"]), inserted=np.array(R["inserted"]),
                     completed=completed)
+
+
+@dataclass(frozen=True)
+class FullSteps:
+    """Consecutive control steps that take the full phase advance as they are: rows ``first``
+    to ``first + count − 1`` of a look-ahead batch, with their joints ``q_rad`` and joint
+    velocities ``v_rad_s`` (count, n) and IK answers ``ik``."""
+
+    first: int
+    count: int
+    q_rad: np.ndarray
+    v_rad_s: np.ndarray
+    ik: ChainedIK | None
+    #: the IK was solved for this many steps (more than ``count``: the step after them deviates)
+    solved: int = 0
+
+
+def full_steps(ctx: StepContext, state: StepState, batch: WaypointBatch, phases: np.ndarray,
+               first: int, size: int) -> FullSteps:
+    """Of the at most ``size`` steps from row ``first`` of the look-ahead ``batch`` (full
+    advance, phases ``phases``), those that the step-by-step loop would take as they are: one
+    IK pose each (no densifying), within the joint limits (so :func:`choose_step` takes the
+    full advance and :func:`record_step` does not lag it), not far out of reach, and none
+    after the first that reaches phase 1. Their IK is one call chained from the state's joints
+    (:meth:`~headadapt_cli.kinematics.ArmKinematics.solve_chained`): the answers of
+    :func:`try_step`, step after step. None when the previous target was far out of reach."""
+    n = len(state.q_rad)
+    none = FullSteps(first, 0, np.zeros((0, n)), np.zeros((0, n)), None)
+    end = min(len(batch), first + size)
+    if state.far or end <= first:
+        return none
+    params, limits = ctx.params, ctx.limits
+    targets = batch.T_base_ee_target[first:end]
+    prev = np.concatenate([state.prev_target[None], targets[:-1]])
+    # densify's pose count, vectorised; a step near one pose is left to densify itself
+    dist_m = np.linalg.norm(targets[:, :3] - prev[:, :3], axis=1)
+    dot = np.minimum(1.0, np.abs(np.sum(targets[:, 3:] * prev[:, 3:], axis=1)))
+    steps = np.maximum(dist_m / params.densify_step_m,
+                       2.0 * np.arccos(dot) / params.densify_step_rad)
+    m = _leading(steps < 1.0 - 1e-9)
+    done = np.flatnonzero(phases[first:first + m] >= 1.0)
+    if done.size:
+        m = int(done[0]) + 1
+    if m == 0:
+        return none
+    ik = ctx.kin.solve_chained(targets[:m], state.q_rad, batch.q_posture_rad[first:first + m],
+                               **ctx.ik_options)
+    Q = ik.q_rad
+    V = (Q - np.concatenate([state.q_rad[None], Q[:-1]])) / limits.dt_s
+    V_before = np.concatenate([state.v_rad_s[None], V[:-1]])
+    violation = np.maximum(np.abs(V) / limits.v_max_rad_s,
+                           np.abs(V - V_before) / limits.dv_max_rad_s).max(axis=1)
+    far = ~ik.ok & ~(ik.pos_err_m <= FAR_OUTSIDE_M)     # NaN counts as far
+    count = _leading((violation <= 1.0) & ~far)
+    return FullSteps(first, count, Q[:count], V[:count], ik, m)
+
+
+def _leading(mask: np.ndarray) -> int:
+    """The number of leading True entries of ``mask``."""
+    off = np.flatnonzero(~mask)
+    return int(off[0]) if off.size else len(mask)
+
+
+def record_full_steps(state: StepState, taken: FullSteps, batch: WaypointBatch,
+                      phases: np.ndarray, rows: PlanRows, t_s: np.ndarray,
+                      T_base_head: np.ndarray, flags: np.ndarray) -> StepState:
+    """Add the steps ``taken`` to ``rows`` at times ``t_s`` with head poses ``T_base_head`` and
+    flags ``flags`` (count,) (unreachable added where IK says so), as :func:`record_step` does
+    one at a time; returns the state after the last (as :func:`next_state`)."""
+    assert taken.ik is not None and taken.count > 0
+    i, c = taken.first, taken.count
+    ik = taken.ik
+    rows.extend(t_s, phases[i:i + c], taken.q_rad, batch, slice(i, i + c), T_base_head,
+                flags | np.where(ik.ok[:c], 0, FLAG_UNREACHABLE), ik.pos_err_m[:c],
+                ik.rot_err_rad[:c])
+    last = i + c - 1
+    return StepState(phase=float(phases[last]), T_base_head=T_base_head[-1],
+                     current=int(batch.ids[last, 0]), prev_target=batch.T_base_ee_target[last],
+                     q_rad=taken.q_rad[-1], v_rad_s=taken.v_rad_s[-1], held_steps=0, far=False)
 
 
 def record_step(ctx: StepContext, state: StepState, chosen: StepCandidate, flags: int,

@@ -34,8 +34,32 @@ class Waypoint:
     weights: np.ndarray
 
 
-def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarray,
-                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
+@dataclass(frozen=True)
+class WaypointBatch:
+    """The waypoints of M successive steps as arrays, row m being :class:`Waypoint` m's fields:
+    ``T_base_ee_target``, ``T_head_ee_demo`` (M, 7), ``q_posture_rad`` (M, n), ``gripper_pct``
+    (M, A), ``tf``, ``d_m`` (M,), ``ids``, ``weights`` (M, k)."""
+
+    T_base_ee_target: np.ndarray
+    T_head_ee_demo: np.ndarray
+    q_posture_rad: np.ndarray
+    gripper_pct: np.ndarray
+    tf: np.ndarray
+    d_m: np.ndarray
+    ids: np.ndarray
+    weights: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.tf)
+
+    def __getitem__(self, m: int) -> Waypoint:
+        return Waypoint(self.T_base_ee_target[m], self.T_head_ee_demo[m], self.q_posture_rad[m],
+                        self.gripper_pct[m], float(self.tf[m]), float(self.d_m[m]),
+                        self.ids[m], self.weights[m])
+
+
+def waypoint_batch(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarray,
+                   params: TaskParams, current: int | None = None) -> WaypointBatch:
     """Select (eq. 2) and transfer (eqs. 3–10) demonstration waypoints for M successive steps
     at phases ``phases`` (M,) with head poses ``T_base_head_now`` (M, 7), vectorised over the
     steps; ``current`` is the demonstration chosen before (for the hysteresis)."""
@@ -59,14 +83,20 @@ def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarr
     q_posture = np.einsum("mk,mki->mi", weights, qs[..., index.robot.arm_slice(index.arm)])
     gripper = np.einsum("mk,mki->mi", weights, grippers)
     tf_mean, d_mean = np.sum(weights * tf, axis=1), np.sum(weights * d_m, axis=1)
-    return [Waypoint(target[m], rel[m], q_posture[m], gripper[m], float(tf_mean[m]),
-                     float(d_mean[m]), ids[m], weights[m]) for m in range(len(phases))]
+    return WaypointBatch(target, rel, q_posture, gripper, tf_mean, d_mean, ids, weights)
+
+
+def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarray,
+                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
+    """:func:`waypoint_batch` as one :class:`Waypoint` per step."""
+    batch = waypoint_batch(index, phases, T_base_head_now, params, current)
+    return [batch[m] for m in range(len(batch))]
 
 
 def waypoint_at(index: DemoIndex, phase: float, T_base_head_now: np.ndarray, params: TaskParams,
                 current: int | None = None) -> Waypoint:
     """:func:`waypoints_at` for one step."""
-    return waypoints_at(index, np.array([phase]), T_base_head_now[None], params, current)[0]
+    return waypoint_batch(index, np.array([phase]), T_base_head_now[None], params, current)[0]
 
 
 class Lookahead:
@@ -81,30 +111,40 @@ class Lookahead:
         self.phase_step, self.last_step = phase_step, last_step
         self.start, self.phase0 = 0, -1.0
         self.current: int | None = None
-        self.batch: list[Waypoint] = []
+        self.batch: WaypointBatch | None = None
         self.phases = np.zeros(0)
         self.size, self.largest = 16, largest
 
     def get(self, step: int, phase: float, current: int | None) -> tuple[Waypoint, float]:
         """The waypoint of step ``step`` with full advance from ``phase``, and its phase."""
+        batch, phases, k = self.ahead(step, phase, current)
+        return batch[k], float(phases[k])
+
+    def ahead(self, step: int, phase: float, current: int | None
+              ) -> tuple[WaypointBatch, np.ndarray, int]:
+        """The batch holding step ``step`` (full advance from ``phase``, demonstration
+        ``current`` before it), its phases, and the row of step ``step``: the rows after it
+        are the next steps', as long as each takes the full advance."""
         k = step - self.start
-        if not (0 <= k < len(self.batch) and self._phase_before(k) == phase
-                and self._current(k) == current):
-            if 0 <= k < len(self.batch):  # the plan deviated from the batch: smaller next time
-                self.size = max(4, self.size // 4)
+        batch = self.batch
+        if batch is None or not (0 <= k < len(batch) and self._phase_before(k) == phase
+                                 and self._current(k) == current):
+            if batch is not None and 0 <= k < len(batch):
+                self.size = max(4, self.size // 4)   # the plan deviated: smaller next time
             steps = np.arange(step, min(step + self.size, self.last_step + 1))
             self.phases = np.minimum(1.0, phase + (steps - step + 1) * self.phase_step)
-            self.batch = waypoints_at(self.index, self.phases, self.heads[steps], self.params,
-                                      current)
+            batch = self.batch = waypoint_batch(self.index, self.phases, self.heads[steps],
+                                                self.params, current)
             self.start, self.phase0, self.current, k = step, phase, current, 0
             self.size = min(self.largest, self.size * 2)
-        return self.batch[k], float(self.phases[k])
+        return batch, self.phases, k
 
     def _phase_before(self, k: int) -> float:
         return self.phase0 if k == 0 else float(self.phases[k - 1])
 
     def _current(self, k: int) -> int | None:
-        return self.current if k == 0 else int(self.batch[k - 1].ids[0])
+        assert self.batch is not None
+        return self.current if k == 0 else int(self.batch.ids[k - 1, 0])
 
 
 def densify(T0: np.ndarray, T1: np.ndarray, step_m: float, step_rad: float) -> np.ndarray:
