@@ -307,12 +307,21 @@ def _feasible_fraction(v0: np.ndarray, v1: np.ndarray, v: np.ndarray, v_lim: np.
 
 
 class PlanRows:
-    """The plan's columns, appended one control step at a time."""
+    """The plan's columns, appended one control step at a time (:meth:`add`) or several at once
+    (:meth:`extend`): a column is a list of blocks, each a list of per-step values or an
+    array of several steps' rows, joined in order by :meth:`plan`."""
+
+    NAMES = ("t_s", "phase", "q", "target", "head", "rel", "tf", "d", "ids", "w", "flags",
+             "pos_err", "rot_err", "grip", "inserted")
 
     def __init__(self) -> None:
-        self.rows: dict[str, list] = {name: [] for name in (
-            "t_s", "phase", "q", "target", "head", "rel", "tf", "d", "ids", "w", "flags",
-            "pos_err", "rot_err", "grip", "inserted")}
+        self.blocks: list[dict[str, Any]] = []
+        self.rows: dict[str, list] = self._new_rows()
+
+    def _new_rows(self) -> dict[str, list]:
+        rows: dict[str, list] = {name: [] for name in self.NAMES}
+        self.blocks.append(rows)
+        return rows
 
     def add(self, t_s: float, phase: float, q_rad: np.ndarray, waypoint: Waypoint,
             T_base_head: np.ndarray, ik, flags: int, inserted: int) -> None:
@@ -329,27 +338,25 @@ class PlanRows:
                pos_err_m: np.ndarray, rot_err_rad: np.ndarray) -> None:
         """:meth:`add` of several steps without densified poses: their waypoints are rows
         ``rows`` of ``batch``, the rest one entry per step."""
-        R = self.rows
-        for name, values in (("t_s", t_s), ("phase", phase), ("q", q_rad),
-                             ("target", batch.T_base_ee_target[rows]), ("head", T_base_head),
-                             ("rel", batch.T_head_ee_demo[rows]), ("tf", batch.tf[rows]),
-                             ("d", batch.d_m[rows]), ("ids", batch.ids[rows]),
-                             ("w", batch.weights[rows]), ("flags", flags),
-                             ("pos_err", pos_err_m), ("rot_err", rot_err_rad),
-                             ("grip", batch.gripper_pct[rows])):
-            R[name].extend(values)
-        R["inserted"].extend([0] * len(t_s))
+        self.blocks.append({
+            "t_s": t_s, "phase": phase, "q": q_rad, "target": batch.T_base_ee_target[rows],
+            "head": T_base_head, "rel": batch.T_head_ee_demo[rows], "tf": batch.tf[rows],
+            "d": batch.d_m[rows], "ids": batch.ids[rows], "w": batch.weights[rows],
+            "flags": flags, "pos_err": pos_err_m, "rot_err": rot_err_rad,
+            "grip": batch.gripper_pct[rows], "inserted": np.zeros(len(t_s), dtype=np.int64)})
+        self.rows = self._new_rows()
+
+    def _column(self, name: str, dtype: Any = None) -> np.ndarray:
+        parts = [np.asarray(b[name], dtype=dtype) for b in self.blocks if len(b[name])]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def plan(self, completed: bool) -> Plan:
-        R = self.rows
-        return Plan(t_s=np.array(R["t_s"]), phase=np.array(R["phase"]),
-                    q_arm_rad=np.array(R["q"]), T_base_ee_target=np.array(R["target"]),
-                    T_base_head=np.array(R["head"]), T_head_ee_demo=np.array(R["rel"]),
-                    tf=np.array(R["tf"]), d_m=np.array(R["d"]), selected=np.array(R["ids"]),
-                    weights=np.array(R["w"]), flags=np.array(R["flags"], dtype=np.int64),
-                    ik_pos_err_m=np.array(R["pos_err"]), ik_rot_err_rad=np.array(R["rot_err"]),
-                    gripper_pct=np.array(R["grip"]), inserted=np.array(R["inserted"]),
-                    completed=completed)
+        c = self._column
+        return Plan(t_s=c("t_s"), phase=c("phase"), q_arm_rad=c("q"), T_base_ee_target=c("target"),
+                    T_base_head=c("head"), T_head_ee_demo=c("rel"), tf=c("tf"), d_m=c("d"),
+                    selected=c("ids"), weights=c("w"), flags=c("flags", np.int64),
+                    ik_pos_err_m=c("pos_err"), ik_rot_err_rad=c("rot_err"), gripper_pct=c("grip"),
+                    inserted=c("inserted"), completed=completed)
 
 
 @dataclass(frozen=True)

@@ -597,25 +597,24 @@ class ArmKinematics:
         if T.shape != (B, 7) or P.shape != (B, self._n) or q.shape != (self._n,):
             raise ValueError(f"expected targets (B, 7), postures (B, {self._n}) and a seed "
                              f"({self._n},), got {T.shape}, {P.shape}, {q.shape}")
-        Q = np.empty((B, self._n))
-        pe = np.empty(B)
-        re = np.empty(B)
-        it = np.empty(B, dtype=np.int64)
         solve = self._solver.pose_kernel()
         # C-ordered arrays, as solve_pose passes them (another layout compiles another variant)
         R_wb = np.ascontiguousarray(self._am.R_world_base)
         p_wb = np.ascontiguousarray(self._am.p_world_base)
-        P = np.ascontiguousarray(P)
         args = (int(max_iter), float(pos_tol_m), float(self._rot_tol(rot_tol_rad)),
                 float(posture_step_rad), False)
-        for i in range(B):
-            q, pe[i], re[i], it[i], valid = solve(T[i], R_wb, p_wb, q, P[i], True, *args)
-            if not valid:   # raise what is wrong with this target or seed
-                self.solve(T[i], self._from_model(Q[i - 1]) if i else q_seed,
-                           self._from_model(P[i]), pos_tol_m=pos_tol_m,
-                           rot_tol_rad=rot_tol_rad)
-            Q[i] = q
-        re /= self._rot_w
+        answers = []
+        for T_i, P_i in zip(T, np.ascontiguousarray(P)):
+            answer = solve(T_i, R_wb, p_wb, q, P_i, True, *args)
+            if not answer[4]:   # raise what is wrong with this target or seed
+                self.solve(T_i, self._from_model(q), self._from_model(P_i),
+                           pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad)
+            q = answer[0]
+            answers.append(answer)
+        Q = np.array([a[0] for a in answers]).reshape(B, self._n)
+        pe = np.array([a[1] for a in answers], dtype=float)
+        re = np.array([a[2] for a in answers], dtype=float) / self._rot_w
+        it = np.array([a[3] for a in answers], dtype=np.int64)
         ok = (pe <= pos_tol_m) & (self.underactuated | (re <= rot_tol_rad))
         return ChainedIK(self._from_model(Q), ok, pe, re, it)
 
