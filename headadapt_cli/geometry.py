@@ -231,30 +231,36 @@ def ema_filter(t_s: ArrayLike, T: ArrayLike, alpha: float, max_gap_s: float) -> 
     valid = np.flatnonzero(np.isfinite(T).all(axis=1))
     rows = T[valid].tolist()
     times = t_s[valid].tolist()
+    filtered = []
     state: list[float] | None = None
     t_last = -math.inf
-    for i, x, t in zip(valid.tolist(), rows, times):
+    beta = 1.0 - alpha
+    for x, t in zip(rows, times):
         if state is None or t - t_last > max_gap_s:
-            state = list(x)
+            state = x
         else:
-            state = [alpha * a + (1.0 - alpha) * b for a, b in zip(x[:3], state[:3])] + \
-                _slerp4(state[3:], x[3:], alpha)
+            state = [alpha * x[0] + beta * state[0], alpha * x[1] + beta * state[1],
+                     alpha * x[2] + beta * state[2], *_slerp4(state[3:], x[3:], alpha)]
         t_last = t
-        out[i] = state
+        filtered.append(state)
+    if filtered:
+        out[valid] = filtered
     return out
 
 
 def _slerp4(q0: list[float], q1: list[float], t: float) -> list[float]:
     """Slerp of two unit quaternions given as 4-lists (scalar code for sequential filters)."""
-    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    a0, a1, a2, a3 = q0
+    b0, b1, b2, b3 = q1
+    dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
     if dot < 0.0:
-        q1, dot = [-c for c in q1], -dot
+        b0, b1, b2, b3, dot = -b0, -b1, -b2, -b3, -dot
     if dot > 1.0 - 1e-12:
         w0, w1 = 1.0 - t, t
     else:
         theta = math.acos(dot)
         s = math.sin(theta)
         w0, w1 = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
-    q = [w0 * a + w1 * b for a, b in zip(q0, q1)]
-    n = math.sqrt(sum(c * c for c in q))
-    return [c / n for c in q]
+    c0, c1, c2, c3 = w0 * a0 + w1 * b0, w0 * a1 + w1 * b1, w0 * a2 + w1 * b2, w0 * a3 + w1 * b3
+    n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2 + c3 * c3)
+    return [c0 / n, c1 / n, c2 / n, c3 / n]

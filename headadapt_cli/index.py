@@ -350,10 +350,13 @@ def select(T_base_head_demos: np.ndarray, T_base_head_now: np.ndarray, beta_m_pe
     if knn_k == 1:
         best = np.argmin(d, axis=0)
         if current is not None or hysteresis_m > 0:
+            # sequential (each step's choice is the next one's current): on Python floats
+            rows, chosen = d.T.tolist(), best.tolist()
             for m in range(M):
-                if current is not None and d[current, m] <= d[best[m], m] + hysteresis_m:
-                    best[m] = current
-                current = int(best[m])
+                if current is not None and rows[m][current] <= rows[m][chosen[m]] + hysteresis_m:
+                    chosen[m] = current
+                current = chosen[m]
+            best = np.array(chosen, dtype=best.dtype)
         return Selection(best[:, None], np.ones((M, 1)), d)
     ids = np.argsort(d, axis=0, kind="stable")[:knn_k].T                        # (M, k)
     w = 1.0 / (np.take_along_axis(d.T, ids, axis=1) + 1e-3)
