@@ -5,12 +5,14 @@ where the time goes, and the person check's share of adapt's time (target ≤ 20
 (``pytracik``) importable, it also tracks the adapted run's own targets (one per control step,
 each seeded with its previous solution) and compares the cost of a control step with its median
 solve (target: a step ≤ 2 TRAC-IK tracking solves).
-Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
+Best of 5 runs, wall and CPU time, with the load average (a shared machine's wall time varies
+with it). Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
 """
 
 from __future__ import annotations
 
 import cProfile
+import os
 import pstats
 import sys
 import time
@@ -18,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's headadapt
 
 from bench_ik import make_tracik  # noqa: E402
 from scenario import long_hold_demos, swaying_head_track  # noqa: E402
@@ -39,16 +42,19 @@ def main() -> None:
     track = clean_head_track(t, T, "bench")
     settings = AdaptSettings(params=task_params("generic"))
     adapt(index, track, settings, kin)                   # warm-up
-    runs = []
-    for _ in range(3):
-        t0 = time.perf_counter()
+    runs, cpu = [], []
+    for _ in range(5):
+        t0, c0 = time.perf_counter(), time.process_time()
         res = adapt(index, track, settings, kin)
         runs.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     wall = min(runs)
     adapted = res.metrics["metrics"]["duration_adapted_s"]
     print(f"adapt: {adapted:.1f} s adapted (demo {res.metrics['metrics']['duration_demo_s']:.1f} s,"
           f" 10 demonstrations, head track 60 s at 20 Hz) in {wall * 1e3:.0f} ms "
-          f"-> {adapted / wall:.0f}x real time (target >= 500x)")
+          f"-> {adapted / wall:.0f}x real time (target >= 500x); best of 5, CPU "
+          f"{min(cpu) * 1e3:.0f} ms -> {adapted / min(cpu):.0f}x; load average "
+          f"{os.getloadavg()[0]:.2f}")
     print(f"adapt: {len(res.plan.t_s)} control steps, {wall / len(res.plan.t_s) * 1e6:.0f} us per "
           f"step; task error {res.metrics['metrics']['task_error_mm']:.3f} mm, "
           f"IK failures {res.metrics['metrics']['ik_failures']}")

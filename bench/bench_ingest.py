@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's headadapt
+
 W, H = 640, 480
 FRAME_BYTES = W * H * 2
 T0 = 1_700_000_000_000_000_000
