@@ -14,7 +14,10 @@ quicker than the arm can follow — the arm moves toward the target as fast as i
 and the step is flagged ``lagging``.
 
 The steps themselves are pure functions over values in :mod:`headadapt_cli.control`;
-:func:`plan_execution` is the loop over them.
+:func:`plan_execution` is the loop over them. Without the person check, the steps that take the
+full advance as they are (most of a run) are solved and recorded in batches of up to
+:data:`FULL_RUN_MAX` (:func:`~headadapt_cli.control.full_steps`), the others one at a time: the
+plan is the step-by-step one.
 """
 
 from __future__ import annotations

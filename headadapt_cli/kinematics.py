@@ -590,21 +590,22 @@ class ArmKinematics:
         previous one's solution (the first at ``q_seed`` (n,)) and pulled toward its row of
         ``q_posture`` (B, n): the answers of B calls of :meth:`solve`, without their per-call
         checks and result objects (the control loop's batched steps)."""
-        T = np.ascontiguousarray(targets, dtype=float)
-        P = self._to_model(q_posture)
+        # writable C-ordered copies, as solve passes them (a read-only or other-layout array
+        # would compile another variant of the kernel)
+        T = np.array(targets, dtype=float, order="C")
+        P = np.array(self._to_model(q_posture), order="C")
         q = self._to_model(q_seed)
         B = T.shape[0]
         if T.shape != (B, 7) or P.shape != (B, self._n) or q.shape != (self._n,):
             raise ValueError(f"expected targets (B, 7), postures (B, {self._n}) and a seed "
                              f"({self._n},), got {T.shape}, {P.shape}, {q.shape}")
         solve = self._solver.pose_kernel()
-        # C-ordered arrays, as solve_pose passes them (another layout compiles another variant)
         R_wb = np.ascontiguousarray(self._am.R_world_base)
         p_wb = np.ascontiguousarray(self._am.p_world_base)
         args = (int(max_iter), float(pos_tol_m), float(self._rot_tol(rot_tol_rad)),
                 float(posture_step_rad), False)
         answers = []
-        for T_i, P_i in zip(T, np.ascontiguousarray(P)):
+        for T_i, P_i in zip(T, P):
             answer = solve(T_i, R_wb, p_wb, q, P_i, True, *args)
             if not answer[4]:   # raise what is wrong with this target or seed
                 self.solve(T_i, self._from_model(q), self._from_model(P_i),
