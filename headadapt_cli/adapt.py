@@ -203,6 +203,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     ahead = Lookahead(index, heads, ctx.params, ctx.phase_step, last_step)
     far, completed = FarWatch(), False
     run = FULL_RUN_FIRST
+    batched = batches = 0
     step = 1
     while step <= last_step:
         if person is None:
@@ -217,6 +218,7 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
                     for phase in phases[k:k + taken.count]:
                         progress(float(phase))
                 step += taken.count
+                batched, batches = batched + taken.count, batches + 1
                 if state.phase >= 1.0:
                     completed = True
                     break
@@ -245,6 +247,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
             completed = True
             break
     plan = rows.plan(completed)
+    log.debug("%d of %d control step(s) taken in %d batch(es) at the full advance, the others "
+              "one at a time", batched, len(plan.t_s) - 1, batches)
     _log_plan(plan, dt)
     return plan
 
