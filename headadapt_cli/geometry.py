@@ -80,15 +80,16 @@ def quat_slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> Array:
     q1 = np.asarray(q1, dtype=float)
     t = np.asarray(t, dtype=float)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    # q1 on q0's hemisphere: its sign folded into its weight (the same products, exactly)
+    sign = np.where(dot < 0.0, -1.0, 1.0)
+    theta = np.arccos(np.minimum(np.abs(dot), 1.0))
     sin_theta = np.sin(theta)
     small = sin_theta < 1e-9
+    divisor = np.where(small, 1.0, sin_theta)
     with np.errstate(invalid="ignore", divide="ignore"):
-        w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / np.where(small, 1.0, sin_theta))
-        w1 = np.where(small, t, np.sin(t * theta) / np.where(small, 1.0, sin_theta))
-    return quat_normalize(w0 * q0 + w1 * q1)
+        w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / divisor)
+        w1 = np.where(small, t, np.sin(t * theta) / divisor)
+    return quat_normalize(w0 * q0 + (w1 * sign) * q1)
 
 
 def quat_to_matrix(q: ArrayLike) -> Array:
