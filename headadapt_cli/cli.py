@@ -101,7 +101,7 @@ class LazyGroup(click.Group):
 @click.option("--traceback", is_flag=True, help="Show the full traceback of an error.")
 @click.pass_context
 def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> None:
-    """Adapt demonstrated Baxter arm trajectories to a new head track.
+    """Adapt demonstrated robot-arm trajectories to a new head track.
 
     \b
     Typical use:
@@ -111,7 +111,10 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
     """
     levels = (logging.WARNING, logging.INFO, logging.DEBUG)
     level = logging.ERROR if quiet else levels[min(verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
+    # force: a second call in the same process (the tests run the entry point in-process) logs
+    # at its own level to the stderr of the moment
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr,
+                        force=True)
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet
     _state["traceback"] = traceback

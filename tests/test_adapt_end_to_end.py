@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from entry import run_cli
+from entry import run_cli, run_main
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli.adapt import AdaptSettings, adapt
@@ -127,20 +127,20 @@ def test_cli_bad_inputs_fail_cleanly(files, tmp_path):
         "time,x,y,z,qx,qy,qz,qw\n0,1,0,0,0,0,0,1\n-1,1,0,0,0,0,0,1\n")
     index = files / "demos.index"
     if not index.exists():
-        assert run_cli("index", files / "demos.parquet", "-o", index).returncode == 0
-    r = run_cli("adapt", index, tmp_path / "back.csv", "-o", tmp_path / "o1")
+        assert run_main("index", files / "demos.parquet", "-o", index).returncode == 0
+    r = run_main("adapt", index, tmp_path / "back.csv", "-o", tmp_path / "o1")
     assert r.returncode == 1 and "backwards" in r.stderr and "Traceback" not in r.stderr
     (tmp_path / "bad.index").write_bytes(b"garbage")
-    r = run_cli("adapt", tmp_path / "bad.index", tmp_path / "back.csv", "-o", tmp_path / "o2")
+    r = run_main("adapt", tmp_path / "bad.index", tmp_path / "back.csv", "-o", tmp_path / "o2")
     assert r.returncode == 1 and "bad.index" in r.stderr
     far = tmp_path / "far.csv"
     t, T = moving_head_track(shift=(0.8, 0.6, 0.5))
     write_head_track(far, clean_head_track(t, T))
-    r = run_cli("adapt", index, far, "-o", tmp_path / "o3")
+    r = run_main("adapt", index, far, "-o", tmp_path / "o3")
     assert r.returncode == 3 and "unreachable" in r.stderr
     assert not (tmp_path / "o1").exists() and not (tmp_path / "o3").exists()
     assert not list(tmp_path.glob(".o*"))            # no partial output left behind
-    r = run_cli("adapt", index, far, "-o", tmp_path / "o4", "--allow-unreachable", "--no-plots")
+    r = run_main("adapt", index, far, "-o", tmp_path / "o4", "--allow-unreachable", "--no-plots")
     assert r.returncode == 0 and (tmp_path / "o4" / "joints.csv").exists()
 
 

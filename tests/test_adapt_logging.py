@@ -5,7 +5,7 @@ import json
 import re
 
 import pytest
-from entry import run_cli
+from entry import run
 from scenario import moving_head_track, write_demo_index
 
 from headadapt_cli.headtrack import clean_head_track, write_head_track
@@ -23,12 +23,11 @@ def files(tmp_path_factory):
     return d
 
 
-def test_verbose_adapt_logs_its_decisions(files):
+def test_verbose_adapt_logs_its_decisions(files, capsys):
     out = files / "verbose"
-    r = run_cli("-v", "adapt", files / "demos.index", files / "reach.csv", "-o", out,
-                "--allow-unreachable", "--no-plots")
-    assert r.returncode == 0, r.stderr
-    err = r.stderr
+    code, _, err = run(capsys, "-v", "adapt", files / "demos.index", files / "reach.csv",
+                       "-o", out, "--allow-unreachable", "--no-plots")
+    assert code == 0, err
     assert "INFO: task book, left arm: beta 0.1 m/rad, k 1," in err
     assert "INFO: head filter alpha 0.2, restarted after gaps > 0.5 s; control 20 Hz" in err
     holds = re.findall(r"INFO: phase held or slowed from t=([\d.]+) s to t=([\d.]+) s", err)
@@ -44,10 +43,11 @@ def test_verbose_adapt_logs_its_decisions(files):
     assert "INFO: plan: " in err and "phase 1.000 reached" in err
 
 
-def test_far_head_stop_is_logged_before_the_error(files, tmp_path):
-    r = run_cli("-v", "adapt", files / "demos.index", files / "gone.csv", "-o", tmp_path / "o")
-    assert r.returncode == 3
-    lines = r.stderr.splitlines()
+def test_far_head_stop_is_logged_before_the_error(files, tmp_path, capsys):
+    code, _, err = run(capsys, "-v", "adapt", files / "demos.index", files / "gone.csv",
+                       "-o", tmp_path / "o")
+    assert code == 3
+    lines = err.splitlines()
     start = [i for i, s in enumerate(lines) if "out of the arm's reach; the run stops" in s]
     error = [i for i, s in enumerate(lines) if s.startswith("headadapt: error:")]
     assert len(start) == 1 and len(error) == 1 and start[0] < error[0]
@@ -55,15 +55,17 @@ def test_far_head_stop_is_logged_before_the_error(files, tmp_path):
 
 
 @pytest.mark.parametrize("flag", [None, "-q"])
-def test_without_verbose_no_decisions_are_logged(files, tmp_path, flag):
+def test_without_verbose_no_decisions_are_logged(files, tmp_path, flag, capsys):
     out = tmp_path / "run"
-    r = run_cli(*([flag] if flag else []), "adapt", files / "demos.index", files / "reach.csv",
-                "-o", out, "--allow-unreachable", "--no-plots")
-    assert r.returncode == 0, r.stderr
-    assert "INFO" not in r.stderr and "phase held" not in r.stderr
+    run(capsys, "-v", "adapt", files / "demos.index", files / "gone.csv", "-o", tmp_path / "v")
+    flags = [flag] if flag else []        # after a verbose run in the same process
+    code, _, err = run(capsys, *flags, "adapt", files / "demos.index", files / "reach.csv",
+                       "-o", out, "--allow-unreachable", "--no-plots")
+    assert code == 0, err
+    assert "INFO" not in err and "phase held" not in err
     assert (out / "summary.json").exists()
-    r = run_cli(*([flag] if flag else []), "adapt", files / "demos.index", files / "gone.csv",
-                "-o", tmp_path / "gone")
-    assert r.returncode == 3
-    assert [s for s in r.stderr.splitlines() if s] == [
-        s for s in r.stderr.splitlines() if s.startswith("headadapt: error:")]
+    code, _, err = run(capsys, *flags, "adapt", files / "demos.index", files / "gone.csv",
+                       "-o", tmp_path / "gone")
+    assert code == 3
+    assert [s for s in err.splitlines() if s] == [
+        s for s in err.splitlines() if s.startswith("headadapt: error:")]

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from entry import run_main
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli import atomic
@@ -30,9 +31,10 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
 BAG = ROOT / "sample_logs" / "book" / "demos" / "book-demo0.bag"
 
 
-def run_cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, env=ENV)
+def run_cli(*args):
+    """The command through the real entry point in this process: a process start-up costs
+    more than most of these runs (signals and concurrent runs use :func:`start_cli`)."""
+    return run_main(*args)
 
 
 def start_cli(*args, cwd=ROOT):
@@ -68,9 +70,9 @@ def inputs(tmp_path_factory):
     return d
 
 
-def adapt(inputs, out, *extra, cwd=ROOT):
+def adapt(inputs, out, *extra):
     return run_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out,
-                   "--no-plots", *extra, cwd=cwd)
+                   "--no-plots", *extra)
 
 
 def stamp(out: Path) -> dict:
@@ -200,7 +202,7 @@ def test_report_force_replaces_its_own_report_only(report_dir, tmp_path):
 # --- odd output paths, before any work -----------------------------------------------------------
 
 
-def test_odd_output_paths_are_refused_before_any_work(inputs, tmp_path):
+def test_odd_output_paths_are_refused_before_any_work(inputs, tmp_path, monkeypatch):
     missing = tmp_path / "missing.index"        # never read: the output is refused first
     cases = {
         ".": "current directory",
@@ -214,8 +216,9 @@ def test_odd_output_paths_are_refused_before_any_work(inputs, tmp_path):
     (tmp_path / "real").mkdir()
     (tmp_path / "link").symlink_to(tmp_path / "real")
     (tmp_path / "file.txt").write_text("x")
+    monkeypatch.chdir(tmp_path)
     for out, message in cases.items():
-        r = run_cli("adapt", missing, inputs / "track.csv", "-o", out, "--force", cwd=tmp_path)
+        r = run_cli("adapt", missing, inputs / "track.csv", "-o", out, "--force")
         assert r.returncode == 2 and message in r.stderr, (out, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "file.txt", "link",

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from entry import run_cli
+from entry import run_main
 from scenario import moving_head_track, write_demo_index
 
 from headadapt_cli.headtrack import clean_head_track, read_head_track, write_head_track
@@ -46,7 +46,7 @@ def _mcap(path):
 @pytest.mark.parametrize("track, origin_ns", [("relative.csv", 0), ("epoch.csv", EPOCH_NS)])
 def test_outputs_are_stamped_in_the_head_tracks_clock(files, track, origin_ns):
     out = files / f"run_{track}"
-    r = run_cli("adapt", files / "demos.index", files / track, "-o", out, "--no-plots")
+    r = run_main("adapt", files / "demos.index", files / track, "-o", out, "--no-plots")
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["clock"]["stamps"] == "head track"
@@ -70,14 +70,14 @@ def test_outputs_are_stamped_in_the_head_tracks_clock(files, track, origin_ns):
 
 def test_truth_in_another_clock_is_an_error_naming_both(files):
     out = files / "truth_run"
-    r = run_cli("adapt", files / "demos.index", files / "relative.csv", "-o", out,
+    r = run_main("adapt", files / "demos.index", files / "relative.csv", "-o", out,
                 "--truth", files / "epoch.csv", "--no-plots")
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     for part in ("relative.csv", "epoch.csv", "0.000–", "1700000000.123–", "do not overlap",
                  "--truth-time-offset", "--align start"):
         assert part in r.stderr, part
     assert not out.exists()
-    r = run_cli("adapt", files / "demos.index", files / "relative.csv", "-o", out,
+    r = run_main("adapt", files / "demos.index", files / "relative.csv", "-o", out,
                 "--truth", files / "epoch.csv", "--align", "start", "--no-plots")
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -90,7 +90,7 @@ def test_truth_in_another_clock_is_an_error_naming_both(files):
                                ("same", "relative.csv", ()),
                                ("late", "relative.csv", ("--truth-time-offset", "2"))):
         d = files / f"book_{name}"
-        r = run_cli("adapt", files / "demos.index", files / "relative.csv", "-o", d, "--task",
+        r = run_main("adapt", files / "demos.index", files / "relative.csv", "-o", d, "--task",
                     "book", "--truth", files / truth, *extra, "--no-plots")
         assert r.returncode == 0, r.stderr
         runs[name] = json.loads((d / "summary.json").read_text())["task_metrics"]
@@ -109,7 +109,7 @@ def test_summary_reads_back_as_one_typed_value(files):
     from headadapt_cli.tasks import TaskParams
 
     out = files / "typed"
-    r = run_cli("adapt", files / "demos.index", files / "epoch.csv", "-o", out, "--task", "book")
+    r = run_main("adapt", files / "demos.index", files / "epoch.csv", "-o", out, "--task", "book")
     assert r.returncode == 0, r.stderr
     raw = json.loads((out / "summary.json").read_text())
     s = RunSummary.from_json(raw, out / "summary.json")
