@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser import run_chromium
-from entry import run_cli
+from entry import run_main
 from scenario import write_demo_index
 
 from headadapt_cli.adapt import AdaptSettings
@@ -120,7 +120,7 @@ def sample_runs(tmp_path_factory):
         track = next((SAMPLES / task / "tracks").glob(f"{task}-track-moving.*"))
         out[task] = d / task / "moving"
         if task == "book":
-            r = run_cli("adapt", d / "book.index", track, "-o", out[task], "--task", task,
+            r = run_main("adapt", d / "book.index", track, "-o", out[task], "--task", task,
                         "--head-topic", TRACKER, "--truth", track, "--truth-topic", TRUTH,
                         "--baseline", "replay,dmp", "--no-plots", "--allow-unreachable")
             assert r.returncode == 0, r.stderr
@@ -198,7 +198,7 @@ def test_report_shows_baselines_beside_the_method_and_verdicts_first(sample_runs
     """One run (the report's figures cost about 20 s of CPU per run): its verdict line, its
     baselines' columns and figure, --fail-on naming them, the first screen in Chromium."""
     out = tmp_path / "report"
-    r = run_cli("report", sample_runs["book"], "-o", out, "--json",
+    r = run_main("report", sample_runs["book"], "-o", out, "--json",
                 "--fail-on", "method.hold_error_mm > dmp.hold_error_mm",
                 "--fail-on", "replay.task_error_mm < 20")
     assert r.returncode == 0, r.stderr   # the method beats the DMP; the replay is far off

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from entry import run
+from entry import run, run_main
 from test_logs_samples import CAM_FRAME, T_base_cam, endpoint_poses, make_recording, write_recording
 
 from headadapt_cli.errors import InputError
@@ -346,14 +346,6 @@ def _merge_bags(tmp_path, *paths):
 
 # --- what ingest decided, on -v ------------------------------------------------------------------
 
-def _headadapt(*args):
-    import subprocess
-    import sys
-
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True)
-
-
 def test_verbose_logs_the_decisions_on_stderr_and_quiet_hides_them(tmp_path, rec):
     from test_logs_samples import _pose, _stamp
 
@@ -366,7 +358,7 @@ def test_verbose_logs_the_decisions_on_stderr_and_quiet_hides_them(tmp_path, rec
     path = write_recording(tmp_path / "gappy.bag", "ros1-bag", rec, head_topic=None,
                            extra=(("/head_pose", "geometry_msgs/msg/PoseStamped", msgs),))
     out = tmp_path / "v.parquet"
-    verbose = _headadapt("-v", "ingest", path, "-o", out, "--max-gap", "0.3", "--head-topic",
+    verbose = run_main("-v", "ingest", path, "-o", out, "--max-gap", "0.3", "--head-topic",
                          "/head_pose")
     assert verbose.returncode == 0, verbose.stderr
     err = verbose.stderr
@@ -378,7 +370,7 @@ def test_verbose_logs_the_decisions_on_stderr_and_quiet_hides_them(tmp_path, rec
     assert f"INFO: {path}: gap of 0.533 s in /head_pose at 0.633 s" in err
     assert f"INFO: wrote {out}: 1 demonstration(s) from 1 log(s)" in err
     for flags in ((), ("-q",), ("-v", "-q")):
-        plain = _headadapt(*flags, "ingest", path, "-o", out, "--force", "--max-gap", "0.3",
+        plain = run_main(*flags, "ingest", path, "-o", out, "--force", "--max-gap", "0.3",
                            "--head-topic", "/head_pose")
         assert plain.returncode == 0, plain.stderr
         assert "INFO" not in plain.stderr and "arm (moves most" not in plain.stderr
@@ -386,7 +378,7 @@ def test_verbose_logs_the_decisions_on_stderr_and_quiet_hides_them(tmp_path, rec
     # a --head-track: its alignment to the log's clock
     track_csv = tmp_path / "head.csv"
     write_head_track(track_csv, head_track_from_log(path))
-    aligned = _headadapt("-v", "ingest", path, "--head-track", track_csv, "-o",
+    aligned = run_main("-v", "ingest", path, "--head-track", track_csv, "-o",
                          tmp_path / "t.parquet")
     assert aligned.returncode == 0, aligned.stderr
     assert (f"INFO: {path}: head track {track_csv} shifted by +0.000 s (--align clock, "

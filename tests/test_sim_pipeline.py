@@ -1,25 +1,17 @@
 """Simulated logs through inspect, ingest, index and adapt, as `make demo` runs them."""
 
 import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
+from entry import run_main
 
 from headadapt_cli.model import read_demoset
-
-
-def cli(*args):
-    r = subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                       capture_output=True, text=True)
-    return r
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     out = tmp_path_factory.mktemp("sim") / "book"
-    r = cli("simulate", "book", "-o", out, "--demos", "2", "--tracks", "3", "--format", "both",
+    r = run_main("simulate", "book", "-o", out, "--demos", "2", "--tracks", "3", "--format", "both",
             "--seed", "5")
     assert r.returncode == 0, r.stderr
     return out
@@ -28,7 +20,7 @@ def sim(tmp_path_factory):
 def test_every_simulated_log_reads_back(sim):
     manifest = json.loads((sim / "manifest.json").read_text())
     for f in manifest["files"]:
-        r = cli("inspect", sim / f["path"], "--json")
+        r = run_main("inspect", sim / f["path"], "--json")
         assert r.returncode == 0, r.stderr
         info = json.loads(r.stdout)
         text = json.dumps(info)
@@ -42,7 +34,7 @@ def test_bag_and_mcap_give_the_same_demonstrations(sim, tmp_path):
     for suffix in ("bag", "mcap"):
         logs = sorted((sim / "demos").glob(f"*.{suffix}"))
         out = tmp_path / f"{suffix}.parquet"
-        r = cli("ingest", *logs, "-o", out, "--task", "book", "--head-topic", "/head_tracker/pose")
+        r = run_main("ingest", *logs, "-o", out, "--task", "book", "--head-topic", "/head_tracker/pose")
         assert r.returncode == 0, r.stderr
         sets[suffix] = read_demoset(out)
     for a, b in zip(sets["bag"], sets["mcap"]):
@@ -53,11 +45,11 @@ def test_bag_and_mcap_give_the_same_demonstrations(sim, tmp_path):
 
 def test_adapt_to_simulated_tracks_with_ground_truth(sim, tmp_path):
     logs = sorted((sim / "demos").glob("*.bag"))
-    assert cli("ingest", *logs, "-o", tmp_path / "d.parquet", "--task", "book", "--head-topic",
+    assert run_main("ingest", *logs, "-o", tmp_path / "d.parquet", "--task", "book", "--head-topic",
                "/head_tracker/pose").returncode == 0
-    assert cli("index", tmp_path / "d.parquet", "-o", tmp_path / "d.index").returncode == 0
+    assert run_main("index", tmp_path / "d.parquet", "-o", tmp_path / "d.index").returncode == 0
     track = sim / "tracks" / "book-track-static.bag"
-    r = cli("adapt", tmp_path / "d.index", track, "--head-topic", "/head_tracker/pose",
+    r = run_main("adapt", tmp_path / "d.index", track, "--head-topic", "/head_tracker/pose",
             "--truth", track, "-o", tmp_path / "run", "--json", "--no-plots")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
