@@ -4,7 +4,8 @@
 frame of a pinocchio model: each joint's placement in its parent's frame, its motion axis, whether
 it slides (prismatic) or turns (revolute, continuous or not), its index in the model's velocity
 vector, and the frame's placement on the last joint. The kernels below (numba, compiled on first
-use and cached on disk) evaluate that chain: :func:`fk`, :func:`fk_jacobian` (the frame
+use and cached on disk) evaluate that chain: :func:`fk`, :func:`fk_frames` (every joint's
+frame, for the person check's link placements), :func:`fk_jacobian` (the frame
 Jacobian in ``LOCAL_WORLD_ALIGNED`` axes, rows ``v_x, v_y, v_z, ω_x, ω_y, ω_z``, pinocchio's
 convention) and :func:`newton`, the whole damped-least-squares solve of
 :mod:`headadapt_cli.kinematics` in one call.
@@ -229,6 +230,51 @@ def fk_jacobian(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
         _chain_fk(placement, axis, prismatic, column, tool, Q[i], R[i], p[i], w_axes, p_joints)
         _chain_jacobian(prismatic, column, p[i], w_axes, p_joints, J[i])
     return R, p, J
+
+
+@numba.njit(cache=True)
+def fk_frames(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
+              column: NDArray[np.int64], root: Array, Q: Array) -> Array:
+    """Every joint's frame after its motion, ``[R | p]`` (N, n, 3, 4), at joints ``Q``
+    (N, n_dof), in the frame where the chain's root is at ``root`` (3, 4) (the identity's first
+    three rows: the root frame itself). The same products as :func:`fk`, kept per joint."""
+    n = placement.shape[0]
+    out = np.empty((Q.shape[0], n, 3, 4))
+    Rc = np.empty((3, 3))
+    pc = np.empty(3)
+    Rt = np.empty((3, 3))
+    Rm = np.empty((3, 3))
+    for m in range(Q.shape[0]):
+        for i in range(3):
+            pc[i] = root[i, 3]
+            for j in range(3):
+                Rc[i, j] = root[i, j]
+        for k in range(n):
+            for i in range(3):
+                pi = pc[i]
+                for j in range(3):
+                    pi += Rc[i, j] * placement[k, j, 3]
+                out[m, k, i, 3] = pi
+                for j in range(3):
+                    Rt[i, j] = (Rc[i, 0] * placement[k, 0, j] + Rc[i, 1] * placement[k, 1, j]
+                                + Rc[i, 2] * placement[k, 2, j])
+            qk = Q[m, column[k]]
+            if prismatic[k]:
+                for i in range(3):
+                    out[m, k, i, 3] += (Rt[i, 0] * axis[k, 0] + Rt[i, 1] * axis[k, 1]
+                                        + Rt[i, 2] * axis[k, 2]) * qk
+                    for j in range(3):
+                        Rc[i, j] = Rt[i, j]
+            else:
+                _axis_rotation(axis[k], qk, Rm)
+                for i in range(3):
+                    for j in range(3):
+                        Rc[i, j] = Rt[i, 0] * Rm[0, j] + Rt[i, 1] * Rm[1, j] + Rt[i, 2] * Rm[2, j]
+            for i in range(3):
+                pc[i] = out[m, k, i, 3]
+                for j in range(3):
+                    out[m, k, i, j] = Rc[i, j]
+    return out
 
 
 @numba.njit(cache=True)

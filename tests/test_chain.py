@@ -97,6 +97,29 @@ def test_fk_and_jacobian_agree_with_pinocchio(arms, constants, name):
     np.testing.assert_allclose(p2, p, rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize("name", ARMS)
+def test_every_joint_frame_agrees_with_pinocchio(arms, name):
+    """fk_frames: each joint's frame (the person check's link placements) is pinocchio's oMi."""
+    model, fid, chain, lo, hi = arms[name]
+    data = model.createData()
+    Q = random_q(np.random.default_rng(1), lo - 1.0, hi + 1.0, 20)
+    root = np.eye(4)[:3]
+    F = ch.fk_frames(chain.placement, chain.axis, chain.prismatic, chain.column, root, Q)
+    assert F.shape == (len(Q), model.njoints - 1, 3, 4)
+    for i, q in enumerate(Q):
+        pin.forwardKinematics(model, data, pin_q(model, q))
+        for k in range(model.njoints - 1):
+            np.testing.assert_allclose(F[i, k], data.oMi[k + 1].homogeneous[:3], rtol=0,
+                                       atol=1e-12)
+    # the root placed elsewhere: every frame moves with it
+    T = np.eye(4)
+    T[:3, :3] = pin.rpy.rpyToMatrix(0.3, -0.2, 1.0)
+    T[:3, 3] = (0.1, -0.5, 0.9)
+    F2 = ch.fk_frames(chain.placement, chain.axis, chain.prismatic, chain.column, T[:3], Q)
+    H = np.concatenate([F, np.broadcast_to([0.0, 0, 0, 1], F.shape[:2] + (1, 4))], axis=2)
+    np.testing.assert_allclose(F2, (T @ H)[:, :, :3], rtol=0, atol=1e-12)
+
+
 def test_log3_agrees_with_pinocchio_up_to_a_half_turn():
     rng = np.random.default_rng(1)
     out = np.empty(3)
