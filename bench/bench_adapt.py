@@ -11,6 +11,7 @@ Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
 from __future__ import annotations
 
 import cProfile
+import os
 import pstats
 import sys
 import time
@@ -69,15 +70,19 @@ def main() -> None:
     shares = []
     for _ in range(3):
         person = PersonCheck(kin, settings.params, index, Person())
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         checked = adapt(index, track, settings, kin, person=person)
-        shares.append((person.elapsed_s, time.perf_counter() - t0))
-    spent, total = min(shares, key=lambda s: s[1])
+        shares.append((person.elapsed_s, time.perf_counter() - t0, person.cpu_s,
+                       time.process_time() - c0))
+    spent, total, spent_cpu, total_cpu = min(shares, key=lambda s: s[1])
     m = checked.metrics["metrics"]
     print(f"adapt: person check {spent * 1e3:.0f} ms of {total * 1e3:.0f} ms "
           f"({len(checked.timed.t_s)} output samples) -> {100 * spent / total:.1f} % of adapt's "
           f"time (target <= 20 %); min distance {m['min_person_distance_m']:.3f} m, "
           f"{m['keep_out_violations']} keep-out violation(s)")
+    print(f"adapt: person check CPU time {spent_cpu * 1e3:.0f} ms of {total_cpu * 1e3:.0f} ms "
+          f"-> {100 * spent_cpu / total_cpu:.1f} %; load average "
+          f"{', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} core(s)")
     if "--profile" in sys.argv:
         pr = cProfile.Profile()
         pr.enable()

@@ -199,7 +199,8 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
         full = try_step(ctx, state, 1.0, *ahead.get(step, state.phase, state.current))
         chosen, held = choose_step(ctx, state, full)
         if person is not None:
-            chosen, held, inside = keep_clear(ctx, state, chosen, held, person.step_clear)
+            chosen, held, inside = keep_clear(ctx, state, chosen, held,
+                                              person.step_clear_for(chosen.waypoint))
         else:
             inside = False
         flags = (int(stale[step]) | (FLAG_PHASE_HOLD if held else 0)
@@ -334,7 +335,9 @@ def result_of_plan(index: DemoIndex, track: HeadTrack, plan: Plan, settings: Ada
     metrics = run_metrics(index, track, plan, timed, achieved, kin, settings, samples, truth)
     report = None
     if person is not None:
-        report = person.check(timed.t_s, timed.q_rad, samples.T_base_head)
+        report = person.check(timed.t_s, timed.q_rad, samples.T_base_head, T_base_tool=achieved,
+                              selected=plan.selected[timed.knot],
+                              weights=plan.weights[timed.knot])
         figures = report.metrics(person.limits, person.zone)
         metrics["metrics"].update(figures["metrics"])
         metrics["person"] = figures["person"]

@@ -6,9 +6,9 @@ works: the model is reduced to the arm's joints (the others locked at their neut
 for IK) and the geometry objects that move with them are kept — the robot's fixed parts and the
 idle arm do not move during a run and are not checked. Each part has
 
-- its placement in ``base`` per sample (:meth:`ArmGeometry.placements`, vectorised forward
-  kinematics over the whole trajectory for revolute chains, pinocchio sample by sample
-  otherwise);
+- its placement in ``base`` per sample (:meth:`ArmGeometry.placements`, from every joint's
+  frame: the compiled forward kinematics of :func:`headadapt_cli.chain.fk_frames` over the whole
+  trajectory for a serial arm, pinocchio sample by sample otherwise);
 - a bounding capsule (segment + radius in the part's frame) for a cheap lower bound of its
   distance to the person;
 - its exact shape as a coal (hpp-fcl) geometry for the distances of the parts within reach.
@@ -26,6 +26,7 @@ import pathlib
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from headadapt_cli.errors import InputError
@@ -102,9 +103,21 @@ def held_shape(obj: HeldObject) -> Any:
     return coal.Cylinder(obj.size_m[0], 2.0 * obj.size_m[1])
 
 
-def _times(M: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """``M @ C`` for a stack ``M`` (n, 4, 4) and one ``C`` (4, 4), as one flat product."""
-    return (np.ascontiguousarray(M).reshape(-1, 4) @ C).reshape(M.shape)
+@numba.njit(cache=True)
+def _compose(frames: np.ndarray, joint: int, M_joint_x: np.ndarray,
+             out: np.ndarray) -> np.ndarray:
+    """``out`` (M, 4, 4) ← ``M_base_x`` from joint ``joint``'s frames (M, J, 3, 4) and the
+    placement ``M_joint_x`` (4, 4) on it."""
+    for m in range(frames.shape[0]):
+        f = frames[m, joint]
+        for i in range(3):
+            for j in range(4):
+                out[m, i, j] = (f[i, 0] * M_joint_x[0, j] + f[i, 1] * M_joint_x[1, j]
+                                + f[i, 2] * M_joint_x[2, j])
+            out[m, i, 3] += f[i, 3]
+        out[m, 3, :3] = 0.0
+        out[m, 3, 3] = 1.0
+    return out
 
 
 def _homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -178,29 +191,35 @@ class ArmGeometry:
                                         self.M_joint_tool @ M_tool_obj, a, b, r, shape,
                                         held=True))
         self.names = tuple(p.name for p in self.parts)
-        # model q index per arm joint, in kin.joint_names order
-        self._q_index = np.array([model.idx_qs[model.getJointId(n)] for n in kin.joint_names])
-        self._chain = self._revolute_chain()
+        # the serial chain to the tool (None: pinocchio); the model velocity index of each arm
+        # joint, in kin.joint_names order
+        self._names = tuple(kin.joint_names)
+        self.v_index = np.array([model.idx_vs[model.getJointId(n)] for n in kin.joint_names])
+        self.chain = self._serial_chain(model.getFrameId(kin.tool_frame))
         self._A = np.array([p.a_m for p in self.parts])
         self._B = np.array([p.b_m for p in self.parts])
         self.radius_m = np.array([p.radius_m for p in self.parts])
         self.lever_m = self._levers(kin.joint_names)
-        self._ends: list[tuple[int, np.ndarray, np.ndarray]] | None = None
         # one bounding sphere per joint for the parts moving with it (the coarsest bound)
         joints = sorted({p.joint for p in self.parts})
         self.part_group = np.array([joints.index(p.joint) for p in self.parts])
-        self._group_joints = joints
         centres = np.array([(p.M_joint_part @ np.append(0.5 * (p.a_m + p.b_m), 1.0))[:3]
                             for p in self.parts])
         r_part = self.radius_m + 0.5 * np.linalg.norm(self._B - self._A, axis=1)
-        self._group_centre = np.zeros((len(joints), 3))
+        self.group_centre_m = np.zeros((len(joints), 3))
         self.group_radius_m = np.zeros(len(joints))
         for k in range(len(joints)):
             mine = self.part_group == k
             c = 0.5 * (centres[mine].min(axis=0) + centres[mine].max(axis=0))
-            self._group_centre[k] = c
+            self.group_centre_m[k] = c
             self.group_radius_m[k] = float(np.max(np.linalg.norm(centres[mine] - c, axis=1)
                                                   + r_part[mine]))
+        # the same bounds as plain arrays in the joints' frames, for the compiled broad phase:
+        # per part its joint, its capsule's end points (G, 2, 3); per sphere its joint
+        self.part_joint = np.array([p.joint for p in self.parts], dtype=np.int64)
+        self.part_ends_m = np.array([[(p.M_joint_part @ np.append(e, 1.0))[:3]
+                                      for e in (p.a_m, p.b_m)] for p in self.parts])
+        self.group_joint = np.array(joints, dtype=np.int64)
         log.info("person check: %d robot part(s) of the %s arm (%s)", len(self.parts), kin.arm,
                  ", ".join(dict.fromkeys(self.names)))
 
@@ -231,97 +250,92 @@ class ArmGeometry:
             levers.append(lever)
         return np.array(levers)
 
-    def _revolute_chain(self) -> list[tuple[int, np.ndarray, np.ndarray, int]] | None:
-        """Per joint: (parent, placement in the parent, axis, q index), when every joint is a
-        revolute joint of one degree of freedom; otherwise None (pinocchio per sample)."""
-        chain = []
-        for j in range(1, self.model.njoints):
-            joint = self.model.joints[j]
-            kind = joint.shortname()
-            if kind in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-                axis = np.eye(3)["XYZ".index(kind[-1])]
-            elif kind == "JointModelRevoluteUnaligned":
-                axis = np.array(joint.extract().axis, dtype=float)
-            else:
-                return None
-            M = self.model.jointPlacements[j]
-            chain.append((int(self.model.parents[j]),
-                          _homogeneous(np.array(M.rotation), np.array(M.translation)), axis,
-                          int(self.model.idx_qs[j])))
-        return chain
+    def _serial_chain(self, tool_frame: int) -> Any:
+        """The compiled chain (:class:`headadapt_cli.chain.Chain`) from the model's root to the
+        tool, when its joints are the model's joints in order (a serial arm) and each one the
+        chain can move; else None (pinocchio sample by sample)."""
+        from headadapt_cli.chain import chain_from_model
 
-    def joint_frames(self, Q_rad: np.ndarray) -> list[np.ndarray]:
-        """``M_base_joint`` (M, 4, 4) of every model joint at joints ``Q_rad`` (M, 7)."""
+        path = []
+        j = int(self.model.frames[tool_frame].parentJoint)
+        while j > 0:
+            path.append(j)
+            j = int(self.model.parents[j])
+        if path[::-1] != list(range(1, self.model.njoints)):
+            return None
+        try:
+            return chain_from_model(self.model, tool_frame)
+        except ValueError:
+            return None
+
+    def _q_v(self, Q_rad: np.ndarray) -> np.ndarray:
+        """The model's joint vectors (M, nv) (angles) of the arm's joints ``Q_rad`` (M, n)."""
         Q = np.atleast_2d(np.asarray(Q_rad, dtype=float))
-        q_model = np.zeros((len(Q), self.model.nq))
-        q_model[:, self._q_index] = Q
+        Q_v = np.zeros((len(Q), self.model.nv))
+        Q_v[:, self.v_index] = Q
+        return Q_v
+
+    def joint_frames(self, Q_rad: np.ndarray) -> np.ndarray:
+        """``[R | p]`` (M, J, 3, 4) of every model joint ``j`` (``0``: the model's root) in
+        ``base``, at joints ``Q_rad`` (M, n)."""
+        Q = np.atleast_2d(np.asarray(Q_rad, dtype=float))
         n = len(Q)
-        frames = [np.broadcast_to(self.M_base_world, (n, 4, 4))]
-        if self._chain is None:
-            pin, data = self._pin, self._data
-            out = np.empty((self.model.njoints - 1, n, 4, 4))
-            for i in range(n):
-                pin.forwardKinematics(self.model, data, q_model[i])
-                for j in range(1, self.model.njoints):
-                    out[j - 1, i] = self.M_base_world @ data.oMi[j].homogeneous
-            return frames + list(out)
-        for parent, M_parent_joint, axis, iq in self._chain:
-            c, s = np.cos(q_model[:, iq]), np.sin(q_model[:, iq])
-            K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]],
-                          [-axis[1], axis[0], 0]])
-            # Rodrigues: R = I + s K + (1 − c) K², one row of 9 per sample
-            R = (np.eye(3).ravel() + s[:, None] * K.ravel()
-                 + (1 - c)[:, None] * (K @ K).ravel()).reshape(n, 3, 3)
-            M = _times(frames[parent], M_parent_joint)
-            out = M.copy()
-            out[:, :3, :3] = M[:, :3, :3] @ R
-            frames.append(out)
-        return frames
+        out = np.empty((n, self.model.njoints, 3, 4))
+        out[:, 0] = self.M_base_world[:3]
+        if self.chain is not None:
+            from headadapt_cli.chain import fk_frames
+
+            c = self.chain
+            out[:, 1:] = fk_frames(c.placement, c.axis, c.prismatic, c.column,
+                                   np.ascontiguousarray(self.M_base_world[:3]), self._q_v(Q))
+            return out
+        pin, data = self._pin, self._data
+        q_model = np.tile(pin.neutral(self.model), (n, 1))
+        for i in range(n):
+            for name, q in zip(self._names, Q[i]):
+                j = self.model.getJointId(name)
+                iq = self.model.idx_qs[j]
+                if self.model.nqs[j] == 2:
+                    q_model[i, iq:iq + 2] = np.cos(q), np.sin(q)
+                else:
+                    q_model[i, iq] = q
+            pin.forwardKinematics(self.model, data, q_model[i])
+            for j in range(1, self.model.njoints):
+                out[i, j] = (self.M_base_world @ data.oMi[j].homogeneous)[:3]
+        return out
 
     def placements(self, Q_rad: np.ndarray,
-                   frames: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Every part's placement in ``base`` at joints ``Q_rad`` (M, 7) (or at the joint
+                   frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every part's placement in ``base`` at joints ``Q_rad`` (M, n) (or at the joint
         ``frames`` of :meth:`joint_frames`): rotations (M, G, 3, 3) and positions (M, G, 3),
         in :attr:`parts` order."""
         frames = self.joint_frames(Q_rad) if frames is None else frames
-        M = np.stack([_times(frames[p.joint], p.M_joint_part) for p in self.parts], axis=1)
-        return M[:, :, :3, :3], M[:, :, :3, 3]
+        M_joint_part = np.array([p.M_joint_part for p in self.parts])
+        M = frames[:, self.part_joint] @ M_joint_part                 # (M, G, 3, 4)
+        return M[:, :, :, :3], M[:, :, :, 3]
 
-    def bound_ends(self, frames: list[np.ndarray], rows: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-        """The bounding capsules' end points in ``base`` (S, G, 3) at the samples ``rows`` of
-        the joint ``frames``: one product per joint for all its parts."""
-        if self._ends is None:
-            self._ends = []
-            for j in sorted({p.joint for p in self.parts}):
-                members = [g for g, p in enumerate(self.parts) if p.joint == j]
-                E = np.array([[*(self.parts[g].M_joint_part @ np.append(e, 1.0))[:3], 1.0]
-                              for g in members for e in (self.parts[g].a_m, self.parts[g].b_m)])
-                self._ends.append((j, np.array(members), E.T))
-        a = np.empty((len(rows), len(self.parts), 3))
-        b = np.empty_like(a)
-        for j, mine, E in self._ends:
-            X = (frames[j][rows] @ E)[:, :3]             # (S, 3, 2k)
-            a[:, mine] = X[:, :, 0::2].transpose(0, 2, 1)
-            b[:, mine] = X[:, :, 1::2].transpose(0, 2, 1)
-        return a, b
-
-    def part_placement(self, frames: list[np.ndarray], m: int, g: int) -> np.ndarray:
+    def part_placement(self, frames: np.ndarray, m: int, g: int) -> np.ndarray:
         """``M_base_part`` (4, 4) of part ``g`` at sample ``m`` of the joint ``frames``."""
         part = self.parts[g]
-        return frames[part.joint][m] @ part.M_joint_part
-
-    def group_centres(self, frames: list[np.ndarray]) -> np.ndarray:
-        """The per-joint bounding spheres' centres (M, J, 3) at the joint ``frames``; radii
-        :attr:`group_radius_m`, the part -> sphere map :attr:`part_group`."""
-        return np.stack([frames[j][:, :3, :3] @ c + frames[j][:, :3, 3]
-                         for j, c in zip(self._group_joints, self._group_centre)], axis=1)
+        return np.vstack([frames[m, part.joint], [0.0, 0.0, 0.0, 1.0]]) @ part.M_joint_part
 
     def tool_placement(self, Q_rad: np.ndarray,
-                       frames: list[np.ndarray] | None = None) -> np.ndarray:
-        """``M_base_tool`` (M, 4, 4) at joints ``Q_rad`` (M, 7) (or at the joint ``frames``)."""
+                       frames: np.ndarray | None = None) -> np.ndarray:
+        """``M_base_tool`` (M, 4, 4) at joints ``Q_rad`` (M, n) (or at the joint ``frames``)."""
+        if frames is None and self.chain is not None:
+            from headadapt_cli.chain import fk
+
+            c = self.chain
+            R, p = fk(c.placement, c.axis, c.prismatic, c.column, c.tool, self._q_v(Q_rad))
+            out = np.zeros((len(R), 4, 4))
+            out[:, :3, :3] = R
+            out[:, :3, 3] = p
+            out[:, 3, 3] = 1.0
+            frames = out[:, None, :3]
+            return _compose(frames, 0, self.M_base_world, np.empty_like(out))
         frames = self.joint_frames(Q_rad) if frames is None else frames
-        return _times(frames[self.tool_joint], self.M_joint_tool)
+        return _compose(frames, self.tool_joint, self.M_joint_tool,
+                        np.empty((len(frames), 4, 4)))
 
     def bound_segments(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The bounding capsules' end points in ``base`` (M, G, 3) for placements ``R``, ``p``."""

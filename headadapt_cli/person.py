@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from headadapt_cli.errors import UsageError
-from headadapt_cli.geometry import quat_to_matrix
 from headadapt_cli.ranges import NON_NEGATIVE, POSITIVE, Range, fmt_value
 
 log = logging.getLogger(__name__)
@@ -121,40 +121,76 @@ class BodyPose:
     capsule_radius_m: np.ndarray
 
 
-def upright_rotation(R_base_head: np.ndarray) -> np.ndarray:
-    """``R_base_U`` (M, 3, 3): z up, x the head's forward direction made horizontal (its yaw);
-    a head looking straight up or down keeps the forward direction of its z axis instead."""
-    fwd = R_base_head[:, :, 0].copy()
-    fwd[:, 2] = 0.0
-    weak = np.linalg.norm(fwd, axis=1) < 0.2
-    if weak.any():
-        alt = -R_base_head[weak, :, 2] * np.sign(R_base_head[weak, 2, 0])[:, None]
-        alt[:, 2] = 0.0
-        fwd[weak] = alt
-    fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-12)
-    z = np.broadcast_to([0.0, 0.0, 1.0], fwd.shape)
-    return np.stack([fwd, np.cross(z, fwd), z], axis=2)
+@numba.njit(cache=True)
+def place_body(T: np.ndarray, layout: np.ndarray, R: np.ndarray, A: np.ndarray,
+               B: np.ndarray) -> None:
+    """One sample of the body in ``base`` from the head pose ``T`` (7,): ``R`` (3, 3) ← the
+    head's rotation, ``A``, ``B`` (3, 3) ← the end points of the neck, shoulder and torso
+    capsules; ``layout`` (12,) the body's points (:func:`body_layout`).
+
+    The upright frame ``U``: z up, x the head's forward direction made horizontal (its yaw); a
+    head looking straight up or down keeps the forward direction of its z axis instead."""
+    x, y, z, w = T[3], T[4], T[5], T[6]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - z * w)
+    R[0, 2] = 2 * (x * z + y * w)
+    R[1, 0] = 2 * (x * y + z * w)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - x * w)
+    R[2, 0] = 2 * (x * z - y * w)
+    R[2, 1] = 2 * (y * z + x * w)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+    fx, fy = R[0, 0], R[1, 0]
+    if math.sqrt(fx * fx + fy * fy) < 0.2:
+        sign = 1.0 if R[2, 0] > 0 else (-1.0 if R[2, 0] < 0 else 0.0)
+        fx, fy = -R[0, 2] * sign, -R[1, 2] * sign
+    n = max(math.sqrt(fx * fx + fy * fy), 1e-12)
+    fx, fy = fx / n, fy / n
+    # U's columns: (fx, fy, 0), (−fy, fx, 0) (z × forward), (0, 0, 1)
+    for i in range(3):
+        A[0, i] = T[i] + R[i, 0] * layout[0] + R[i, 1] * layout[1] + R[i, 2] * layout[2]
+    for c, (u, v, h) in enumerate(((layout[3], layout[4], layout[5]),
+                                   (layout[6], -layout[7], layout[8]),
+                                   (layout[6], layout[7], layout[8]),
+                                   (layout[9], 0.0, layout[10]),
+                                   (layout[9], 0.0, layout[11]))):
+        px = T[0] + fx * u - fy * v
+        py = T[1] + fy * u + fx * v
+        pz = T[2] + h
+        if c == 0:
+            B[0, 0], B[0, 1], B[0, 2] = px, py, pz
+        elif c % 2 == 1:
+            A[(c + 1) // 2, 0], A[(c + 1) // 2, 1], A[(c + 1) // 2, 2] = px, py, pz
+        else:
+            B[c // 2, 0], B[c // 2, 1], B[c // 2, 2] = px, py, pz
+
+
+@numba.njit(cache=True)
+def _place_bodies(T: np.ndarray, layout: np.ndarray, R: np.ndarray, A: np.ndarray,
+                  B: np.ndarray) -> None:
+    for m in range(T.shape[0]):
+        place_body(T[m], layout, R[m], A[m], B[m])
+
+
+def body_layout(body: BodyDimensions) -> np.ndarray:
+    """The body's points as :func:`place_body` takes them (12,): the neck's top (head frame)
+    and base (``U``), the shoulders' depth, half width and height, the torso's depth, top and
+    bottom (``U``)."""
+    return np.array([*body.neck_top_m, *body.neck_base_m, body.shoulder_x_m,
+                     body.shoulder_half_width_m, body.shoulder_z_m, body.torso_x_m,
+                     body.torso_top_z_m, body.torso_bottom_z_m], dtype=float)
 
 
 def body_pose(body: BodyDimensions, T_base_head: np.ndarray) -> BodyPose:
     """The body in ``base`` at every head pose ``T_base_head`` (M, 7)."""
-    T = np.atleast_2d(np.asarray(T_base_head, dtype=float))
-    R = quat_to_matrix(T[:, 3:])
-    p = T[:, :3]
-    U = upright_rotation(R)
-
-    def in_u(x: float, y: float, z: float) -> np.ndarray:
-        return p + U @ np.array([x, y, z])
-
-    neck_a = p + R @ np.asarray(body.neck_top_m)
-    neck_b = in_u(*body.neck_base_m)
-    sh_a = in_u(body.shoulder_x_m, -body.shoulder_half_width_m, body.shoulder_z_m)
-    sh_b = in_u(body.shoulder_x_m, body.shoulder_half_width_m, body.shoulder_z_m)
-    to_a = in_u(body.torso_x_m, 0.0, body.torso_top_z_m)
-    to_b = in_u(body.torso_x_m, 0.0, body.torso_bottom_z_m)
-    return BodyPose(head_R=R, head_p_m=p, head_semi_axes_m=np.asarray(body.head_semi_axes_m),
-                    capsule_a_m=np.stack([neck_a, sh_a, to_a], axis=1),
-                    capsule_b_m=np.stack([neck_b, sh_b, to_b], axis=1),
+    T = np.ascontiguousarray(np.atleast_2d(np.asarray(T_base_head, dtype=float)))
+    M = len(T)
+    R = np.empty((M, 3, 3))
+    A = np.empty((M, 3, 3))
+    B = np.empty((M, 3, 3))
+    _place_bodies(T, body_layout(body), R, A, B)
+    return BodyPose(head_R=R, head_p_m=T[:, :3], head_semi_axes_m=np.asarray(body.head_semi_axes_m),
+                    capsule_a_m=A, capsule_b_m=B,
                     capsule_radius_m=np.array([body.neck_radius_m, body.shoulder_radius_m,
                                                body.torso_radius_m]))
 

@@ -27,13 +27,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
+from headadapt_cli.chain import fk_frames
 from headadapt_cli.collision import HELD_OBJECTS, ArmGeometry
 from headadapt_cli.geometry import (
     pose_inv,
@@ -41,7 +44,7 @@ from headadapt_cli.geometry import (
     quat_to_matrix,
     transform_point,
 )
-from headadapt_cli.person import PARTS, Person, body_pose, cone_cos
+from headadapt_cli.person import PARTS, Person, body_layout, body_pose, cone_cos, place_body
 
 log = logging.getLogger(__name__)
 
@@ -69,11 +72,26 @@ SPEED_TOL_MPS = 1e-3
 @dataclass(frozen=True)
 class ContactZone:
     """Where the held object may touch: ``name``, centre ``centre_head_m`` and the demonstrated
-    approach direction ``approach_head`` (unit), both in the ``head`` frame."""
+    approach directions (unit, ``head`` frame): ``approach_demo_head`` (N, 3) each
+    demonstration's, ``approach_head`` (3,) their mean (used where no selection is known)."""
 
     name: str
     centre_head_m: np.ndarray
     approach_head: np.ndarray
+    approach_demo_head: np.ndarray
+
+    def approach_at(self, selected: np.ndarray | None,
+                    weights: np.ndarray | None) -> np.ndarray:
+        """The approach direction (M, 3) at M samples whose demonstrations ``selected`` (M, k)
+        weigh ``weights`` (M, k) (the plan's, eq. 2): the weighted mean of their directions;
+        the mean of all demonstrations' without a selection (``None``)."""
+        if selected is None or weights is None:
+            return self.approach_head[None, :]
+        ids = np.clip(np.asarray(selected, dtype=np.int64), 0, len(self.approach_demo_head) - 1)
+        w = np.where(np.isfinite(weights), weights, 0.0)
+        u = np.einsum("mk,mki->mi", w, self.approach_demo_head[ids])
+        n = np.linalg.norm(u, axis=1, keepdims=True)
+        return np.where(n > 1e-9, u / np.maximum(n, 1e-12), self.approach_head[None, :])
 
 
 @dataclass(frozen=True)
@@ -171,63 +189,250 @@ def _r(x: float) -> float:
     return round(float(x), 6)
 
 
-def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The distance of points ``p`` from segments ``ab`` (``(..., 3)`` broadcast)."""
-    ab = b - a
-    ap = p - a
-    den = np.maximum((ab * ab).sum(axis=-1), 1e-12)
-    t = np.clip((ap * ab).sum(axis=-1) / den, 0.0, 1.0)
-    return np.linalg.norm(ap - t[..., None] * ab, axis=-1)
+@numba.njit(cache=True)
+def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """The distance of point ``p`` from segment ``ab`` (3,)."""
+    ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ap0, ap1, ap2 = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    t = (ap0 * ab0 + ap1 * ab1 + ap2 * ab2) / max(ab0 * ab0 + ab1 * ab1 + ab2 * ab2, 1e-12)
+    t = min(max(t, 0.0), 1.0)
+    return math.sqrt((ap0 - t * ab0) ** 2 + (ap1 - t * ab1) ** 2 + (ap2 - t * ab2) ** 2)
+
+
+@numba.njit(cache=True)
+def _segment_segment(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> float:
+    """The distance between segments ``a0a1`` and ``b0b1`` (3,) (the closest points' clamped
+    parameters, as in Ericson's *Real-Time Collision Detection* § 5.1.9)."""
+    tiny = 1e-12
+    d1 = a1 - a0
+    d2 = b1 - b0
+    r = a0 - b0
+    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
+    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
+    f = d2[0] * r[0] + d2[1] * r[1] + d2[2] * r[2]
+    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    denom = a * e - b * b
+    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > tiny else 0.0
+    t = (b * s + f) / e if e > tiny else 0.0
+    if t < 0.0:
+        s = min(max(-c / a, 0.0), 1.0) if a > tiny else 0.0
+    elif t > 1.0:
+        s = min(max((b - c) / a, 0.0), 1.0) if a > tiny else 0.0
+    t = min(max(t, 0.0), 1.0)
+    out = 0.0
+    for i in range(3):
+        out += (a0[i] + s * d1[i] - b0[i] - t * d2[i]) ** 2
+    return math.sqrt(out)
+
+
+@numba.njit(cache=True)
+def _segments_kernel(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray,
+                     out: np.ndarray) -> None:
+    for i in range(out.shape[0]):
+        out[i] = _segment_segment(a0[i], a1[i], b0[i], b1[i])
 
 
 def segment_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray,
                      b1: np.ndarray) -> np.ndarray:
     """The distance between segments ``a0a1`` and ``b0b1`` (``(..., 3)`` broadcast)."""
-    d1, d2, r = a1 - a0, b1 - b0, a0 - b0
-    a = np.einsum("...i,...i->...", d1, d1)
-    e = np.einsum("...i,...i->...", d2, d2)
-    f = np.einsum("...i,...i->...", d2, r)
-    c = np.einsum("...i,...i->...", d1, r)
-    b = np.einsum("...i,...i->...", d1, d2)
-    denom = a * e - b * b
-    tiny = 1e-12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(denom > tiny, np.clip((b * f - c * e) / np.where(denom > tiny, denom, 1),
-                                           0, 1), 0.0)
-        t = np.where(e > tiny, (b * s + f) / np.where(e > tiny, e, 1), 0.0)
-        s = np.where(t < 0, np.where(a > tiny, np.clip(-c / np.where(a > tiny, a, 1), 0, 1), 0),
-                     np.where(t > 1, np.where(a > tiny,
-                                              np.clip((b - c) / np.where(a > tiny, a, 1), 0, 1),
-                                              0), s))
-    t = np.clip(t, 0, 1)
-    p = a0 + s[..., None] * d1
-    q = b0 + t[..., None] * d2
-    return np.linalg.norm(p - q, axis=-1)
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (a0, a1, b0, b1)))
+    shape = arrays[0].shape[:-1]
+    flat = [np.ascontiguousarray(x.reshape(-1, 3)) for x in arrays]
+    out = np.empty(len(flat[0]))
+    _segments_kernel(flat[0], flat[1], flat[2], flat[3], out)
+    return out.reshape(shape)
+
+
+@numba.njit(cache=True)
+def _broad_kernel(frames: np.ndarray, part_joint: np.ndarray, part_ends: np.ndarray,
+                  part_r: np.ndarray, part_group: np.ndarray, group_joint: np.ndarray,
+                  group_c: np.ndarray, group_r: np.ndarray, A: np.ndarray, B: np.ndarray,
+                  body_r: np.ndarray, reach: float, d: np.ndarray, near: np.ndarray) -> None:
+    """The broad phase at M samples: ``d`` (M, G, P) ← a lower bound of each (robot part, body
+    part) pair's distance; ``near`` (M,) ← whether a joint's sphere came within ``reach``.
+
+    First the distance of each joint's bounding sphere (centre ``group_c`` (K, 3) in the frame
+    of joint ``group_joint``, radius ``group_r``) from each body capsule (``A``, ``B`` (M, P, 3),
+    ``body_r`` (P,)); where that is under ``reach``, the part's own capsule (``part_ends``
+    (G, 2, 3) in the frame of joint ``part_joint``, radius ``part_r``) instead. ``frames``
+    (M, J, 3, 4): every joint's ``[R | p]`` in ``base``."""
+    n_group = group_joint.shape[0]
+    n_body = A.shape[1]
+    dg = np.empty((n_group, n_body))
+    c = np.empty(3)
+    e0 = np.empty(3)
+    e1 = np.empty(3)
+    for m in range(frames.shape[0]):
+        any_near = False
+        for k in range(n_group):
+            f = frames[m, group_joint[k]]
+            for i in range(3):
+                c[i] = (f[i, 0] * group_c[k, 0] + f[i, 1] * group_c[k, 1]
+                        + f[i, 2] * group_c[k, 2] + f[i, 3])
+            for j in range(n_body):
+                dg[k, j] = _point_segment(c, A[m, j], B[m, j]) - group_r[k] - body_r[j]
+                if dg[k, j] < reach:
+                    any_near = True
+        near[m] = any_near
+        for g in range(part_joint.shape[0]):
+            k = part_group[g]
+            placed = False
+            for j in range(n_body):
+                if dg[k, j] >= reach:
+                    d[m, g, j] = dg[k, j]
+                    continue
+                if not placed:
+                    f = frames[m, part_joint[g]]
+                    for i in range(3):
+                        e0[i] = (f[i, 0] * part_ends[g, 0, 0] + f[i, 1] * part_ends[g, 0, 1]
+                                 + f[i, 2] * part_ends[g, 0, 2] + f[i, 3])
+                        e1[i] = (f[i, 0] * part_ends[g, 1, 0] + f[i, 1] * part_ends[g, 1, 1]
+                                 + f[i, 2] * part_ends[g, 1, 2] + f[i, 3])
+                    placed = True
+                d[m, g, j] = (_segment_segment(e0, e1, A[m, j], B[m, j]) - part_r[g]
+                              - body_r[j])
+
+
+@numba.njit(cache=True)
+def _head_capsule(R: np.ndarray, p: np.ndarray, axis: int, half_m: float, a: np.ndarray,
+                  b: np.ndarray) -> None:
+    """``a``, ``b`` (3,) ← the head capsule's end points: ``half_m`` either side of the head
+    centre ``p`` along its longest axis (column ``axis`` of ``R``)."""
+    for i in range(3):
+        a[i] = p[i] - R[i, axis] * half_m
+        b[i] = p[i] + R[i, axis] * half_m
+
+
+@numba.njit(cache=True)
+def _clearance_kernel(q: np.ndarray, T: np.ndarray, v_index: np.ndarray, n_v: int,
+                      placement: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
+                      column: np.ndarray, root: np.ndarray, layout: np.ndarray, head_axis: int,
+                      head_half_m: float, part_joint: np.ndarray, part_ends: np.ndarray,
+                      part_r: np.ndarray, part_group: np.ndarray, group_joint: np.ndarray,
+                      group_c: np.ndarray, group_r: np.ndarray, body_r: np.ndarray,
+                      reach: float) -> float:
+    """The least broad-phase bound over all pairs at one configuration: arm joints ``q`` (n,)
+    (model velocity indices ``v_index``), head ``T`` (7,); as :meth:`PersonCheck.bounds` of
+    that one sample, compiled end to end (the control loop asks this at every step)."""
+    q_v = np.zeros((1, n_v))
+    for i in range(q.shape[0]):
+        q_v[0, v_index[i]] = q[i]
+    frames = np.empty((1, placement.shape[0] + 1, 3, 4))
+    frames[0, 0] = root
+    frames[:, 1:] = fk_frames(placement, axis, prismatic, column, root, q_v)
+    R = np.empty((3, 3))
+    A = np.empty((1, 4, 3))
+    B = np.empty((1, 4, 3))
+    place_body(T, layout, R, A[0, 1:], B[0, 1:])
+    _head_capsule(R, T[:3], head_axis, head_half_m, A[0, 0], B[0, 0])
+    d = np.empty((1, part_joint.shape[0], 4))
+    near = np.empty(1, dtype=np.bool_)
+    _broad_kernel(frames, part_joint, part_ends, part_r, part_group, group_joint, group_c,
+                  group_r, A, B, body_r, reach, d, near)
+    return d.min()
+
+
+@numba.njit(cache=True)
+def _between_knots(d_knots: np.ndarray, lo: np.ndarray, hi: np.ndarray, moved_lo: np.ndarray,
+                   moved_hi: np.ndarray, is_knot: np.ndarray, part_min: np.ndarray,
+                   part_at: np.ndarray, row_min: np.ndarray) -> None:
+    """Per sample: at a knot its bounds, between knots the better of the neighbouring knots'
+    bounds (``lo``, ``hi`` (M,) into ``d_knots`` (K, G, P)) less the motion since
+    (``moved_lo``, ``moved_hi``); of these ``part_min`` (M, P) ← the least per body part,
+    ``part_at`` (M, P) ← the robot part behind it, ``row_min`` (M,) ← the least of all."""
+    for m in range(part_min.shape[0]):
+        least = np.inf
+        for j in range(d_knots.shape[2]):
+            best = np.inf
+            at = 0
+            for g in range(d_knots.shape[1]):
+                if is_knot[m]:
+                    x = d_knots[lo[m], g, j]
+                else:
+                    x = max(d_knots[lo[m], g, j] - moved_lo[m], d_knots[hi[m], g, j] - moved_hi[m])
+                if x < best:
+                    best = x
+                    at = g
+            part_min[m, j] = best
+            part_at[m, j] = at
+            least = min(least, best)
+        row_min[m] = least
+
+
+@numba.njit(cache=True)
+def _per_part(d: np.ndarray, allowed: np.ndarray, distance: np.ndarray, checked: np.ndarray,
+              nearest: np.ndarray) -> None:
+    """Per sample and body part (M, P): ``distance`` ← the least distance over the robot's
+    parts, ``checked`` ← the same without the head pairs ``allowed`` (M, G) (the contact zone),
+    ``nearest`` ← the robot part behind ``checked`` (the first of equals)."""
+    for m in range(d.shape[0]):
+        for j in range(d.shape[2]):
+            least = np.inf
+            kept = np.inf
+            at = 0
+            for g in range(d.shape[1]):
+                x = d[m, g, j]
+                least = min(least, x)
+                if j == 0 and allowed[m, g]:
+                    x = np.inf
+                if x < kept:
+                    kept = x
+                    at = g
+            distance[m, j] = least
+            checked[m, j] = kept
+            nearest[m, j] = at
+
+
+@numba.njit(cache=True)
+def _motion_one(q: np.ndarray, T: np.ndarray, q0: np.ndarray, T0: np.ndarray,
+                lever: np.ndarray, body_lever: float) -> float:
+    """:meth:`PersonCheck.motion_m` of one configuration (compiled: asked at every step)."""
+    moved = 0.0
+    for i in range(q.shape[0]):
+        moved += abs(q[i] - q0[i]) * lever[i]
+    dot = abs(T[3] * T0[3] + T[4] * T0[4] + T[5] * T0[5] + T[6] * T0[6])
+    travel = math.sqrt((T[0] - T0[0]) ** 2 + (T[1] - T0[1]) ** 2 + (T[2] - T0[2]) ** 2)
+    return moved + travel + body_lever * 2.0 * math.acos(min(1.0, dot))
+
+
+@numba.njit(cache=True)
+def _motion_kernel(Q: np.ndarray, T: np.ndarray, Q0: np.ndarray, T0: np.ndarray,
+                   lever: np.ndarray, body_lever: float, out: np.ndarray) -> None:
+    """``out`` (M,) ← :meth:`PersonCheck.motion_m` of rows ``Q``, ``T`` from ``Q0``, ``T0``."""
+    for m in range(Q.shape[0]):
+        out[m] = _motion_one(Q[m], T[m], Q0[m], T0[m], lever, body_lever)
 
 
 @dataclass(frozen=True)
 class _Broad:
-    """The broad phase at M samples: lower bounds ``d`` (M, G, P), the joint ``frames``, the
-    samples ``rows`` whose parts' capsules refined the bound, the body."""
+    """The broad phase at M samples. At the samples ``rows`` (R,) within reach of a decision
+    (all M for :meth:`PersonCheck.bounds`): the lower bounds ``d`` (R, G, P), the joint
+    ``frames`` (R, J, 3, 4) and the ``body``; at every sample the least bound per body part
+    ``part_min_m`` (M, P) and the robot part behind it ``part_at`` (M, P)."""
 
-    d: np.ndarray
-    frames: list[np.ndarray]
     rows: np.ndarray
+    d: np.ndarray
+    frames: np.ndarray
     body: Any
+    part_min_m: np.ndarray
+    part_at: np.ndarray
 
 
 def _timed(method: Callable) -> Callable:
-    """Add the method's wall time to its check's ``elapsed_s`` (outermost calls only)."""
+    """Add the method's wall and CPU time to its check's ``elapsed_s`` and ``cpu_s`` (outermost
+    calls only)."""
     @functools.wraps(method)
     def wrapper(self: PersonCheck, *args: Any, **kwargs: Any) -> Any:
         if self._busy:
             return method(self, *args, **kwargs)
         self._busy = True
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return method(self, *args, **kwargs)
         finally:
             self.elapsed_s += time.perf_counter() - t0
+            self.cpu_s += time.process_time() - c0
             self._busy = False
     return wrapper
 
@@ -235,13 +440,14 @@ def _timed(method: Callable) -> Callable:
 class PersonCheck:
     """The person check of one run: the robot's parts (``kin``, an ArmKinematics, with the
     task's held object), the ``person``, the task's contact zone (from ``index``, the
-    demonstrations, for the approach direction) and ``params`` (TaskParams). ``elapsed_s``:
-    the wall time spent in the check so far (its share of a run's time)."""
+    demonstrations, for the approach direction) and ``params`` (TaskParams). ``elapsed_s`` and
+    ``cpu_s``: the wall and CPU time spent in the check so far (its share of a run's time)."""
 
     def __init__(self, kin: Any, params: Any, index: Any, person: Person) -> None:
         self.elapsed_s = 0.0
+        self.cpu_s = 0.0
         self._busy = False
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self.person = person
         self.limits = person.limits
         self.params = params
@@ -261,7 +467,16 @@ class PersonCheck:
             + b.shoulder_radius_m,
             float(np.hypot(b.torso_x_m, b.torso_bottom_z_m)) + b.torso_radius_m)
         self._clear_at: tuple[np.ndarray, np.ndarray, float] | None = None
+        # the head ellipsoid inside a capsule along its longest axis; the body's radii
+        axes = np.asarray(b.head_semi_axes_m)
+        self._head_axis = int(np.argmax(axes))
+        head_r = float(np.max(np.delete(axes, self._head_axis)))
+        self._head_half_m = float(axes[self._head_axis]) - head_r
+        self._body_r_m = np.array([head_r, b.neck_radius_m, b.shoulder_radius_m,
+                                   b.torso_radius_m])
+        self._layout = body_layout(b)
         self.elapsed_s = time.perf_counter() - t0
+        self.cpu_s = time.process_time() - c0
         log.info("person check: %s (%s), keep-out margin %g m, near the face (%g m) at most "
                  "%g m/s, contact zone %s", person.source, ", ".join(PARTS),
                  self.limits.keep_out_margin_m, self.limits.near_face_radius_m,
@@ -275,36 +490,27 @@ class PersonCheck:
     def bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
                reach_m: float | None = None) -> _Broad:
         """Broad phase at M samples: lower bounds (M, G, P) and what the narrow phase needs;
-        the parts' capsules refine the bound of the pairs whose coarse bound is under
-        ``reach_m`` (default: the larger of the near-face radius and the exact reach)."""
+        the parts' capsules refine the bound of the pairs whose coarse bound (one sphere per
+        joint for the parts moving with it) is under ``reach_m`` (default: the larger of the
+        near-face radius and the exact reach). Compiled (:func:`_broad_kernel`)."""
         robot = self.robot
         frames = robot.joint_frames(Q_rad)
         body = body_pose(self.person.body, T_base_head)
-        # the head ellipsoid inside a capsule along its longest axis
-        axes = body.head_semi_axes_m
-        k = int(np.argmax(axes))
-        head_r = float(np.max(np.delete(axes, k)))
-        half = body.head_R[:, :, k] * (axes[k] - head_r)
+        half = body.head_R[:, :, self._head_axis] * self._head_half_m
         A = np.concatenate([(body.head_p_m - half)[:, None], body.capsule_a_m], axis=1)
         B = np.concatenate([(body.head_p_m + half)[:, None], body.capsule_b_m], axis=1)
-        radii = np.concatenate([[head_r], body.capsule_radius_m])
-        # the coarsest bound first: one sphere per joint for the parts moving with it
         reach = (max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None
                  else reach_m)
-        d_group = (point_segment_distance(robot.group_centres(frames)[:, :, None], A[:, None],
-                                          B[:, None])
-                   - robot.group_radius_m[None, :, None] - radii[None, None, :])
-        d = d_group[:, robot.part_group]
-        rows = np.flatnonzero((d_group < reach).any(axis=(1, 2)))
-        if rows.size:
-            # the parts' capsules at the samples where a sphere is within reach of a decision
-            a, b = robot.bound_ends(frames, rows)
-            sub = d[rows]
-            m, g, j = np.nonzero(sub < reach)
-            sub[m, g, j] = (segment_distance(a[m, g], b[m, g], A[rows[m], j], B[rows[m], j])
-                            - robot.radius_m[g] - radii[j])
-            d[rows] = sub
-        return _Broad(d, frames, rows, body)
+        M = len(frames)
+        d = np.empty((M, len(robot.parts), len(PARTS)))
+        near = np.empty(M, dtype=np.bool_)
+        _broad_kernel(frames, robot.part_joint, robot.part_ends_m, robot.radius_m,
+                      robot.part_group, robot.group_joint, robot.group_centre_m,
+                      robot.group_radius_m, A, B, self._body_r_m, float(reach), d, near)
+        part_min = np.empty((M, len(PARTS)))
+        part_at = np.empty(part_min.shape, dtype=np.int64)
+        _per_part(d, np.zeros(d.shape[:2], dtype=np.bool_), part_min, part_min.copy(), part_at)
+        return _Broad(np.arange(M), d, frames, body, part_min, part_at)
 
     def motion_m(self, Q_rad: np.ndarray, T_base_head: np.ndarray, q0_rad: np.ndarray,
                  T0_base_head: np.ndarray) -> np.ndarray:
@@ -312,11 +518,12 @@ class PersonCheck:
         ``T0_base_head`` and each of ``Q_rad`` (M, 7), ``T_base_head`` (M, 7) [m]: joint
         changes times their levers, plus the head's travel and its turn times the body's
         extent. Two configurations' pair distances differ by no more than this."""
-        dots = np.abs(np.sum(T_base_head[..., 3:] * T0_base_head[..., 3:], axis=-1))
-        turn = 2.0 * np.arccos(np.minimum(1.0, dots))
-        return (np.abs(Q_rad - q0_rad) @ self.robot.lever_m
-                + np.linalg.norm(T_base_head[..., :3] - T0_base_head[..., :3], axis=-1)
-                + self._body_lever_m * turn)
+        Q, T = np.atleast_2d(Q_rad), np.atleast_2d(T_base_head)
+        Q0 = np.broadcast_to(q0_rad, Q.shape)
+        T0 = np.broadcast_to(T0_base_head, T.shape)
+        out = np.empty(len(Q))
+        _motion_kernel(Q, T, Q0, T0, self.robot.lever_m, self._body_lever_m, out)
+        return out
 
     def strided_bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
                        reach_m: float | None = None) -> _Broad:
@@ -331,28 +538,44 @@ class PersonCheck:
         at = self.bounds(Q_rad[knots], T_base_head[knots], reach)
         lo = np.searchsorted(knots, np.arange(M), side="right") - 1
         hi = np.minimum(lo + 1, len(knots) - 1)
-        d = np.maximum(
-            at.d[lo] - self.motion_m(Q_rad, T_base_head, Q_rad[knots[lo]],
-                                     T_base_head[knots[lo]])[:, None, None],
-            at.d[hi] - self.motion_m(Q_rad, T_base_head, Q_rad[knots[hi]],
-                                     T_base_head[knots[hi]])[:, None, None])
-        d[knots] = at.d
-        redo = np.setdiff1d(np.flatnonzero(d.min(axis=(1, 2)) < reach), knots)
+        is_knot = np.zeros(M, dtype=np.bool_)
+        is_knot[knots] = True
+        part_min = np.empty((M, len(PARTS)))
+        part_at = np.empty(part_min.shape, dtype=np.int64)
+        row_min = np.empty(M)
+        _between_knots(at.d, lo, hi,
+                       self.motion_m(Q_rad, T_base_head, Q_rad[knots[lo]], T_base_head[knots[lo]]),
+                       self.motion_m(Q_rad, T_base_head, Q_rad[knots[hi]], T_base_head[knots[hi]]),
+                       is_knot, part_min, part_at, row_min)
+        # the samples within reach of a decision: their own bounds (a knot's are at hand)
+        rows = np.flatnonzero(row_min < reach)
+        if not rows.size:
+            return _Broad(rows, np.empty((0,) + at.d.shape[1:]),
+                          np.empty((0,) + at.frames.shape[1:]), None, part_min, part_at)
+        redo = rows[~is_knot[rows]]
+        d = np.empty((len(rows),) + at.d.shape[1:])
+        knot_rows = is_knot[rows]
+        d[knot_rows] = at.d[lo[rows[knot_rows]]]
         if redo.size:
-            d[redo] = self.bounds(Q_rad[redo], T_base_head[redo], reach).d
-        return _Broad(d, self.robot.joint_frames(Q_rad), np.arange(M),
-                      body_pose(self.person.body, T_base_head))
+            again = self.bounds(Q_rad[redo], T_base_head[redo], reach)
+            d[~knot_rows] = again.d
+            part_min[redo] = again.part_min_m
+            part_at[redo] = again.part_at
+        return _Broad(rows, d, self.robot.joint_frames(Q_rad[rows]),
+                      body_pose(self.person.body, T_base_head[rows]), part_min, part_at)
 
     def distances(self, Q_rad: np.ndarray, T_base_head: np.ndarray, exact_within_m: float):
-        """Distances (M, G, P): exact (coal) where the bound is under ``exact_within_m``, the
-        bound elsewhere; the head's nearest point (M, G, 3) in ``base`` where measured (NaN
-        elsewhere)."""
+        """The broad phase (:meth:`strided_bounds`) with its distances at its ``rows`` (R, G, P)
+        made exact (coal) where the bound is under ``exact_within_m`` (the bound elsewhere); the
+        head's nearest point (R, G, 3) in ``base`` where measured (NaN elsewhere)."""
         import coal
 
         broad = self.strided_bounds(Q_rad, T_base_head)
         d, body = broad.d, broad.body
         witness = np.full(d.shape[:2] + (3,), np.nan)
-        near = np.argwhere(d < exact_within_m)
+        sub = np.flatnonzero(broad.part_min_m[broad.rows].min(axis=1) < exact_within_m)
+        near = np.argwhere(d[sub] < exact_within_m)
+        near[:, 0] = sub[near[:, 0]]
         if not len(near):
             return broad, witness
         request, result = coal.DistanceRequest(), coal.DistanceResult()
@@ -372,73 +595,112 @@ class PersonCheck:
 
     # -- the control loop's question --
 
+    def step_clear_for(self, waypoint: Any) -> Callable[[np.ndarray, np.ndarray], bool]:
+        """:meth:`step_clear` with the contact cone of the demonstrations a control step's
+        ``waypoint`` selected (its ``ids`` and ``weights``)."""
+        selected = np.asarray(waypoint.ids)[None]
+        weights = np.asarray(waypoint.weights)[None]
+        return functools.partial(self.step_clear, selected=selected, weights=weights)
+
     @_timed
-    def step_clear(self, q_rad: np.ndarray, T_base_head: np.ndarray) -> bool:
-        """Whether joints ``q_rad`` (7,) keep the keep-out margin from the person whose head is
-        at ``T_base_head`` (7,) (the contact zone allowed, as on the output samples)."""
+    def step_clear(self, q_rad: np.ndarray, T_base_head: np.ndarray,
+                   selected: np.ndarray | None = None,
+                   weights: np.ndarray | None = None) -> bool:
+        """Whether joints ``q_rad`` (n,) keep the keep-out margin from the person whose head is
+        at ``T_base_head`` (7,) (the contact zone allowed, as on the output samples, with the
+        cone of the demonstrations ``selected`` (1, k) weighing ``weights`` (1, k))."""
         margin = self.limits.keep_out_margin_m
+        robot = self.robot
         if self._clear_at is not None:
             # since the last full answer, neither the arm nor the body moved enough to close
             # the clearance it found down to the margin
             q0, T0, clear0 = self._clear_at
-            if clear0 - float(self.motion_m(q_rad, T_base_head, q0, T0)) >= margin:
+            if clear0 - _motion_one(q_rad, T_base_head, q0, T0, robot.lever_m,
+                                    self._body_lever_m) >= margin:
                 return True
-        clearance = float(self.bounds(q_rad[None], T_base_head[None], margin).d.min())
+        if robot.chain is None:
+            clearance = float(self.bounds(q_rad[None], T_base_head[None], margin).d.min())
+        else:
+            c = robot.chain
+            clearance = _clearance_kernel(
+                np.ascontiguousarray(q_rad, dtype=float),
+                np.ascontiguousarray(T_base_head, dtype=float), robot.v_index,
+                robot.model.nv, c.placement, c.axis, c.prismatic, c.column,
+                robot.M_base_world[:3], self._layout, self._head_axis, self._head_half_m,
+                robot.part_joint, robot.part_ends_m, robot.radius_m, robot.part_group,
+                robot.group_joint, robot.group_centre_m, robot.group_radius_m,
+                self._body_r_m, margin)
         if clearance >= margin:
             self._clear_at = (np.array(q_rad), np.array(T_base_head), clearance)
             return True
         report = self.check(np.zeros(1), q_rad[None], T_base_head[None],
-                            np.zeros(1), exact_within_m=margin, speeds=False)
+                            exact_within_m=margin, speeds=False, selected=selected,
+                            weights=weights)
         return not bool(report.keep_out[0])
 
     # -- the output samples --
 
     @_timed
     def check(self, t_s: np.ndarray, Q_rad: np.ndarray, T_base_head: np.ndarray,
-              t_plan_s: np.ndarray | None = None, exact_within_m: float | None = None,
-              speeds: bool = True) -> PersonReport:
-        """The check at M output samples: times ``t_s`` (M,), joints ``Q_rad`` (M, 7), head used
-        ``T_base_head`` (M, 7)."""
+              exact_within_m: float | None = None, speeds: bool = True,
+              T_base_tool: np.ndarray | None = None, selected: np.ndarray | None = None,
+              weights: np.ndarray | None = None) -> PersonReport:
+        """The check at M output samples: times ``t_s`` (M,), joints ``Q_rad`` (M, n), head used
+        ``T_base_head`` (M, 7); ``T_base_tool`` (M, 7) the tool's poses at ``Q_rad`` where
+        already known (the kinematics' FK), ``selected`` and ``weights`` (M, k) the
+        demonstrations the plan selected at each sample's control step (the contact cone
+        follows their approach direction; without them, the mean of all)."""
         lim = self.limits
         reach = self.reach_m if exact_within_m is None else exact_within_m
         broad, witness = self.distances(Q_rad, T_base_head, reach)
         # (bounds refined up to the near-face radius: "near the face" is decided on them)
-        d = broad.d
+        d, rows = broad.d, broad.rows
         M = len(t_s)
-        M_tool = self.robot.tool_placement(Q_rad, broad.frames)
+        if T_base_tool is None:
+            M_tool = self.robot.tool_placement(Q_rad)
+            R_tool, p_tool = M_tool[:, :3, :3], M_tool[:, :3, 3]
+        else:
+            R_tool, p_tool = quat_to_matrix(T_base_tool[:, 3:]), T_base_tool[:, :3]
         tp = self.params.task_point_ee
-        p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], tp) + M_tool[:, :3, 3]
-        T_head_base = pose_inv(T_base_head)
+        p_task = np.einsum("mij,j->mi", R_tool, tp) + p_tool
         allowed = np.zeros(d.shape[:2], dtype=bool)
-        if self.zone is not None:
-            apex = self.zone.centre_head_m - CONE_APEX_BACK_M * self.zone.approach_head
-            v = transform_point(T_head_base, p_task) - apex
+        if self.zone is not None and rows.size:
+            T_head_base = pose_inv(T_base_head[rows])
+            approach = self.zone.approach_at(None if selected is None else selected[rows],
+                                             None if weights is None else weights[rows])
+            apex = self.zone.centre_head_m - CONE_APEX_BACK_M * approach
+            v = transform_point(T_head_base, p_task[rows]) - apex
             dist = np.linalg.norm(v, axis=1)
-            in_cone = (np.einsum("mi,i->m", v, self.zone.approach_head)
-                       >= cone_cos(lim) * dist)
+            in_cone = np.einsum("mi,mi->m", v, approach) >= cone_cos(lim) * dist
             w_head = transform_point(T_head_base[:, None], witness)
             at_zone = (np.linalg.norm(w_head - self.zone.centre_head_m, axis=2)
                        <= lim.contact_zone_radius_m)
             allowed = self._held[None, :] & at_zone & in_cone[:, None]
-        checked = d.copy()
-        checked[:, :, 0] = np.where(allowed, np.inf, d[:, :, 0])
         names = np.array(self.robot.names)
-        distance_m = d.min(axis=1)
-        checked_m = checked.min(axis=1)
-        nearest = names[np.argmin(checked, axis=1)]
+        # beyond reach the broad phase's minima; within it those of the measured distances
+        distance_m = broad.part_min_m.copy()
+        checked_m = broad.part_min_m.copy()
+        nearest_g = broad.part_at.copy()
+        at_rows = [np.empty((len(rows), len(PARTS))) for _ in range(2)]
+        near_g = np.empty(at_rows[0].shape, dtype=np.int64)
+        _per_part(d, allowed, at_rows[0], at_rows[1], near_g)
+        distance_m[rows], checked_m[rows], nearest_g[rows] = at_rows[0], at_rows[1], near_g
+        nearest = names[nearest_g]
+        in_contact = np.zeros(M, dtype=bool)
+        in_contact[rows] = allowed.any(axis=1)
         keep_out = checked_m.min(axis=1) < lim.keep_out_margin_m
-        near_face = d[:, :, 0].min(axis=1) <= lim.near_face_radius_m
+        near_face = distance_m[:, 0] <= lim.near_face_radius_m
         tool_speed = np.zeros(M)
         closing = np.zeros(M)
         if speeds and M > 1:
-            tool_speed = np.maximum(_speed(t_s, p_task), _speed(t_s, M_tool[:, :3, 3]))
+            tool_speed = np.maximum(_speed(t_s, p_task), _speed(t_s, p_tool))
             face = transform_point(T_base_head, self.params.task_point_head)
             gap = np.linalg.norm(p_task - face, axis=1)
             closing = np.maximum(0.0, -np.gradient(gap, t_s))
         cap = lim.near_face_speed_mps + SPEED_TOL_MPS
         too_fast = near_face & ((tool_speed > cap) | (closing > cap))
-        first = _first(t_s, checked, keep_out, too_fast, tool_speed, closing, names, lim)
-        return PersonReport(t_s, distance_m, checked_m, nearest, np.asarray(allowed.any(axis=1)),
+        first = _first(t_s, broad, allowed, keep_out, too_fast, tool_speed, closing, names, lim)
+        return PersonReport(t_s, distance_m, checked_m, nearest, in_contact,
                             near_face, tool_speed, closing, keep_out, too_fast, first,
                             self.person.source, dataclasses.asdict(self.person.body))
 
@@ -454,8 +716,8 @@ class PersonCheck:
         lim = self.limits
         broad = self.strided_bounds(q_knots_rad, T_base_head,
                                     lim.near_face_radius_m + NEAR_SLACK_M)
-        near = broad.d[:, :, 0].min(axis=1) <= lim.near_face_radius_m + NEAR_SLACK_M
-        M_tool = self.robot.tool_placement(q_knots_rad, broad.frames)
+        near = broad.part_min_m[:, 0] <= lim.near_face_radius_m + NEAR_SLACK_M
+        M_tool = self.robot.tool_placement(q_knots_rad)
         p_tool = M_tool[:, :3, 3]
         p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], self.params.task_point_ee) + p_tool
         rel = p_task - transform_point(T_base_head, self.params.task_point_head)
@@ -469,15 +731,20 @@ def _speed(t_s: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.gradient(p, t_s, axis=0), axis=1)
 
 
-def _first(t_s, checked, keep_out, too_fast, tool_speed, closing, names, lim) -> Violation | None:
+def _first(t_s, broad, allowed, keep_out, too_fast, tool_speed, closing, names,
+           lim) -> Violation | None:
     bad = np.flatnonzero(keep_out | too_fast)
     if not bad.size:
         return None
     i = int(bad[0])
     if keep_out[i]:
-        g, j = np.unravel_index(int(np.argmin(checked[i])), checked[i].shape)
+        # a sample under the margin is within reach: among the broad phase's rows
+        r = int(np.searchsorted(broad.rows, i))
+        checked = broad.d[r].copy()
+        checked[:, 0] = np.where(allowed[r], np.inf, checked[:, 0])
+        g, j = np.unravel_index(int(np.argmin(checked)), checked.shape)
         return Violation("keep-out", float(t_s[i]), str(names[g]), PARTS[j],
-                         float(checked[i, g, j]), lim.keep_out_margin_m)
+                         float(checked[g, j]), lim.keep_out_margin_m)
     fast = max(float(tool_speed[i]), float(closing[i]))
     return Violation("speed", float(t_s[i]), "tool" if tool_speed[i] >= closing[i] else
                      "tool (closing)", "head", fast, lim.near_face_speed_mps)
@@ -507,9 +774,10 @@ def _body_placement(body, m: int, j: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _contact_zone(params: Any, index: Any, person: Person) -> ContactZone | None:
-    """The task's contact zone with the approach direction of its demonstrations: the mean
-    direction, in the ``head`` frame, from the zone centre to the tool's task point over each
-    demonstration's samples within the near-face radius of it."""
+    """The task's contact zone with the approach directions of its demonstrations: per
+    demonstration the mean direction, in the ``head`` frame, from the zone centre to the tool's
+    task point over its samples within the near-face radius of it (a demonstration that never
+    came that near takes the mean of the others'); and the mean of all of them."""
     name = CONTACT_ZONES.get(params.name)
     if name is None:
         return None
@@ -520,9 +788,16 @@ def _contact_zone(params: Any, index: Any, person: Person) -> ContactZone | None
     use = (dist > 1e-3) & (dist <= max(person.limits.near_face_radius_m, 0.05))
     if not use.any():
         use = dist > 1e-3
-    u = (v[use] / dist[use][:, None]).mean(axis=0)
+    unit = np.where(use[..., None], v / np.maximum(dist, 1e-12)[..., None], 0.0)
+    u = unit.sum(axis=(0, 1))
     n = float(np.linalg.norm(u))
     approach = u / n if n > 1e-9 else quat_to_matrix(np.array([0, 0, 0, 1.0]))[:, 0]
-    log.info("contact zone %s at %s m (head frame), demonstrated approach direction %s",
-             name, np.round(centre, 3).tolist(), np.round(approach, 3).tolist())
-    return ContactZone(name, centre, approach)
+    per_demo = unit.sum(axis=1)
+    norms = np.linalg.norm(per_demo, axis=1, keepdims=True)
+    per_demo = np.where(norms > 1e-9, per_demo / np.maximum(norms, 1e-12), approach)
+    spread = np.degrees(np.arccos(np.clip(per_demo @ approach, -1.0, 1.0)))
+    log.info("contact zone %s at %s m (head frame), demonstrated approach direction %s (mean "
+             "of %d demonstration(s), each within %.1f° of it; the cone follows the ones "
+             "selected)", name, np.round(centre, 3).tolist(), np.round(approach, 3).tolist(),
+             len(per_demo), float(spread.max()))
+    return ContactZone(name, centre, approach, per_demo)

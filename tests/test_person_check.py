@@ -181,7 +181,12 @@ def test_allow_contact_writes_and_flags(lean_runs):
     table = pd.read_parquet(out / "trajectory.parquet")
     assert {f"person_{p}_m" for p in PARTS} <= set(table.columns)
     flagged = (table["flags"].to_numpy() & FLAG_KEEP_OUT) != 0
-    assert flagged.sum() == m["keep_out_violations"] > 0
+    # every output sample under the margin is flagged (and so is a control step the loop
+    # found inside; the samples on the way from it may already be clear)
+    margin = summary["person"]["limits"]["keep_out_margin_m"]
+    inside = table[[f"person_{p}_m" for p in PARTS]].to_numpy().min(axis=1) < margin
+    assert inside.sum() == m["keep_out_violations"] > 0
+    assert flagged[inside].all()
     assert "keep-out margin 5 cm" in summary["person"]["first_violation"]
     assert m["min_person_distance_m"] == pytest.approx(
         table[[f"person_{p}_m" for p in PARTS]].to_numpy().min(), abs=1e-6)
