@@ -337,7 +337,8 @@ def result_of_plan(index: DemoIndex, track: HeadTrack, plan: Plan, settings: Ada
     if person is not None:
         report = person.check(timed.t_s, timed.q_rad, samples.T_base_head, T_base_tool=achieved,
                               selected=plan.selected[timed.knot],
-                              weights=plan.weights[timed.knot])
+                              weights=plan.weights[timed.knot],
+                              T_head_ee_demo=samples.T_head_ee_demo)
         figures = report.metrics(person.limits, person.zone)
         metrics["metrics"].update(figures["metrics"])
         metrics["person"] = figures["person"]

@@ -65,6 +65,9 @@ NEAR_SLACK_M = 0.05
 #: the approach cone's apex lies this far behind the zone centre, against the approach [m]: a
 #: task point held within ~1.5 cm of the centre (30° cone) is inside it whatever its direction
 CONE_APEX_BACK_M = 0.03
+#: the demonstrated task point gives the cone's direction where it lies at least this far
+#: from the zone centre [m]; nearer, the selected demonstrations' mean direction
+DIRECTION_MIN_M = 0.015
 #: a speed within this of the cap [m/s] is at the cap (finite differences of the samples)
 SPEED_TOL_MPS = 1e-3
 
@@ -80,18 +83,26 @@ class ContactZone:
     approach_head: np.ndarray
     approach_demo_head: np.ndarray
 
-    def approach_at(self, selected: np.ndarray | None,
-                    weights: np.ndarray | None) -> np.ndarray:
+    def approach_at(self, selected: np.ndarray | None, weights: np.ndarray | None,
+                    p_demo_head_m: np.ndarray | None = None) -> np.ndarray:
         """The approach direction (M, 3) at M samples whose demonstrations ``selected`` (M, k)
-        weigh ``weights`` (M, k) (the plan's, eq. 2): the weighted mean of their directions;
-        the mean of all demonstrations' without a selection (``None``)."""
+        weigh ``weights`` (M, k) (the plan's, eq. 2): from the zone centre to the demonstrated
+        task point ``p_demo_head_m`` (M, 3) at that phase where it lies at least
+        :data:`DIRECTION_MIN_M` from the centre (the demonstrations' own way in and out), else
+        the weighted mean of the selected demonstrations' directions; the mean of all
+        demonstrations' without a selection (``None``)."""
         if selected is None or weights is None:
             return self.approach_head[None, :]
         ids = np.clip(np.asarray(selected, dtype=np.int64), 0, len(self.approach_demo_head) - 1)
         w = np.where(np.isfinite(weights), weights, 0.0)
         u = np.einsum("mk,mki->mi", w, self.approach_demo_head[ids])
         n = np.linalg.norm(u, axis=1, keepdims=True)
-        return np.where(n > 1e-9, u / np.maximum(n, 1e-12), self.approach_head[None, :])
+        u = np.where(n > 1e-9, u / np.maximum(n, 1e-12), self.approach_head[None, :])
+        if p_demo_head_m is None:
+            return u
+        v = p_demo_head_m - self.centre_head_m
+        dist = np.linalg.norm(v, axis=1, keepdims=True)
+        return np.where(dist >= DIRECTION_MIN_M, v / np.maximum(dist, 1e-12), u)
 
 
 @dataclass(frozen=True)
@@ -598,17 +609,18 @@ class PersonCheck:
     def step_clear_for(self, waypoint: Any) -> Callable[[np.ndarray, np.ndarray], bool]:
         """:meth:`step_clear` with the contact cone of the demonstrations a control step's
         ``waypoint`` selected (its ``ids`` and ``weights``)."""
-        selected = np.asarray(waypoint.ids)[None]
-        weights = np.asarray(waypoint.weights)[None]
-        return functools.partial(self.step_clear, selected=selected, weights=weights)
+        return functools.partial(self.step_clear, selected=np.asarray(waypoint.ids)[None],
+                                 weights=np.asarray(waypoint.weights)[None],
+                                 T_head_ee_demo=np.asarray(waypoint.T_head_ee_demo)[None])
 
     @_timed
     def step_clear(self, q_rad: np.ndarray, T_base_head: np.ndarray,
-                   selected: np.ndarray | None = None,
-                   weights: np.ndarray | None = None) -> bool:
+                   selected: np.ndarray | None = None, weights: np.ndarray | None = None,
+                   T_head_ee_demo: np.ndarray | None = None) -> bool:
         """Whether joints ``q_rad`` (n,) keep the keep-out margin from the person whose head is
         at ``T_base_head`` (7,) (the contact zone allowed, as on the output samples, with the
-        cone of the demonstrations ``selected`` (1, k) weighing ``weights`` (1, k))."""
+        cone of the demonstrations ``selected`` (1, k) weighing ``weights`` (1, k), at their
+        pose ``T_head_ee_demo`` (1, 7))."""
         margin = self.limits.keep_out_margin_m
         robot = self.robot
         if self._clear_at is not None:
@@ -635,7 +647,7 @@ class PersonCheck:
             return True
         report = self.check(np.zeros(1), q_rad[None], T_base_head[None],
                             exact_within_m=margin, speeds=False, selected=selected,
-                            weights=weights)
+                            weights=weights, T_head_ee_demo=T_head_ee_demo)
         return not bool(report.keep_out[0])
 
     # -- the output samples --
@@ -644,12 +656,14 @@ class PersonCheck:
     def check(self, t_s: np.ndarray, Q_rad: np.ndarray, T_base_head: np.ndarray,
               exact_within_m: float | None = None, speeds: bool = True,
               T_base_tool: np.ndarray | None = None, selected: np.ndarray | None = None,
-              weights: np.ndarray | None = None) -> PersonReport:
+              weights: np.ndarray | None = None,
+              T_head_ee_demo: np.ndarray | None = None) -> PersonReport:
         """The check at M output samples: times ``t_s`` (M,), joints ``Q_rad`` (M, n), head used
         ``T_base_head`` (M, 7); ``T_base_tool`` (M, 7) the tool's poses at ``Q_rad`` where
         already known (the kinematics' FK), ``selected`` and ``weights`` (M, k) the
-        demonstrations the plan selected at each sample's control step (the contact cone
-        follows their approach direction; without them, the mean of all)."""
+        demonstrations the plan selected at each sample's control step and ``T_head_ee_demo``
+        (M, 7) their pose at the sample's phase: the contact cone follows the demonstrated
+        direction there (:meth:`ContactZone.approach_at`; without them, the mean of all)."""
         lim = self.limits
         reach = self.reach_m if exact_within_m is None else exact_within_m
         broad, witness = self.distances(Q_rad, T_base_head, reach)
@@ -666,8 +680,11 @@ class PersonCheck:
         allowed = np.zeros(d.shape[:2], dtype=bool)
         if self.zone is not None and rows.size:
             T_head_base = pose_inv(T_base_head[rows])
-            approach = self.zone.approach_at(None if selected is None else selected[rows],
-                                             None if weights is None else weights[rows])
+            approach = self.zone.approach_at(
+                None if selected is None else selected[rows],
+                None if weights is None else weights[rows],
+                None if T_head_ee_demo is None else
+                transform_point(T_head_ee_demo[rows], self.params.task_point_ee))
             apex = self.zone.centre_head_m - CONE_APEX_BACK_M * approach
             v = transform_point(T_head_base, p_task[rows]) - apex
             dist = np.linalg.norm(v, axis=1)

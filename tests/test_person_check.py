@@ -218,3 +218,53 @@ def test_turn_away_passes_and_keeps_the_cap_near_the_face(bottle, tmp_path, caps
                         parse_check("near_face_max_speed_mps>0.15"),
                         parse_check("min_person_distance_m>0")], metrics)
     assert [r.failed for r in results] == [False, False, True]
+
+
+@pytest.fixture(scope="module")
+def seed4(tmp_path_factory):
+    """Simulated bottle demonstrations (seed 4: two approaches to the lips some degrees apart)
+    ingested and indexed, with its moving and lean head tracks."""
+    from headadapt_cli.ingest.driver import ingest
+    from headadapt_cli.ingest.options import load_options
+    from headadapt_cli.pipeline import build_index_file
+    from headadapt_cli.sim.simulate import SimulateOptions, simulate
+
+    d = tmp_path_factory.mktemp("seed4")
+    simulate(d / "sim", SimulateOptions(task="bottle", demos=2, tracks=("moving", "lean"),
+                                        formats=("mcap",), seed=4))
+    ingest(sorted((d / "sim" / "demos").glob("*.mcap")), d / "demos.parquet",
+           load_options(task="bottle", head_topic="/head_tracker/pose"), force=True)
+    build_index_file([d / "demos.parquet"], d / "bottle.index", 0.1, 1)
+    return d
+
+
+def test_the_contact_cone_follows_the_selected_demonstration(seed4, capsys, kin):
+    """Each demonstration has its own approach direction; a normal approach passes the cone
+    around the selected one (it left the cone around the mean of all: refused), and the head
+    leaning into the bottle is still refused."""
+    from headadapt_cli.index import read_index
+
+    zone = PersonCheck(kin, task_params("bottle"), read_index(seed4 / "bottle.index"),
+                       Person()).zone
+    assert zone is not None and zone.approach_demo_head.shape == (2, 3)
+    apart = np.degrees(np.arccos(zone.approach_demo_head[0] @ zone.approach_demo_head[1]))
+    assert apart > 1.0
+    # without a selection, the mean; a selection of one, that demonstration's direction
+    assert np.allclose(zone.approach_at(None, None)[0], zone.approach_head)
+    one = zone.approach_at(np.array([[1]]), np.array([[1.0]]))[0]
+    assert np.allclose(one, zone.approach_demo_head[1])
+    tracks = seed4 / "sim" / "tracks"
+    out = seed4 / "moving"
+    code, stdout, err = run(capsys, "adapt", seed4 / "bottle.index",
+                            tracks / "bottle-track-moving.mcap", "-o", out, "--no-plots",
+                            "--head-topic", "/head_tracker/pose")
+    assert code == 0, err
+    assert "0 keep-out and 0 speed violation(s)" in stdout
+    assert json.loads((out / "summary.json").read_text())["person"]["contact_s"] > 0
+    out = seed4 / "lean"
+    code, _, err = run(capsys, "-q", "adapt", seed4 / "bottle.index",
+                       tracks / "bottle-track-lean.mcap", "-o", out, "--no-plots",
+                       "--head-topic", "/head_tracker/pose")
+    assert code == EXIT_PERSON
+    assert "bottle-track-lean.mcap" in err and "keep-out violation" in err
+    assert not out.exists()
