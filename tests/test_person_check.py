@@ -128,49 +128,61 @@ def test_bad_person_file_is_a_usage_error(tmp_path, capsys, bottle):
 
 
 @pytest.fixture(scope="module")
-def lean_runs(tmp_path_factory, bottle):
-    """adapt on the lean track without the check, and allowed."""
+def lean_runs(tmp_path_factory, bottle, seed4):
+    """adapt on the lean track without the check, and seed 4's lean track allowed."""
     from headadapt_cli.cli import main
 
     d = tmp_path_factory.mktemp("lean")
     runs = {}
-    for name, extra in (("unchecked", ["--no-person-check"]), ("allowed", ["--allow-contact"])):
+    seed4_lean = seed4 / "sim" / "tracks" / "bottle-track-lean.mcap"
+    for name, index, track, extra in (
+            ("unchecked", bottle["index"], bottle["lean"], ["--no-person-check"]),
+            ("allowed", seed4 / "bottle.index", seed4_lean,
+             ["--allow-contact", "--head-topic", "/head_tracker/pose"])):
         out = d / name
         try:
-            main(["-q", "adapt", str(bottle["index"]), str(bottle["lean"]), "-o", str(out),
-                  "--no-plots", *extra])
+            main(["-q", "adapt", str(index), str(track), "-o", str(out), "--no-plots", *extra])
         except SystemExit as exit_:
             runs[name] = (exit_.code, out)
     return runs
 
 
 def test_lean_would_cross_the_face_without_the_check(lean_runs, bottle, kin):
-    """The transfer alone (no person check) brings the bottle into the face on the lean track:
-    the check, run afterwards on its output samples, finds keep-out violations."""
+    """The transfer alone (no person check) comes at the face on the lean track: the check,
+    run afterwards on its output samples (the cone of the demonstrations selected at each),
+    finds violations at the head."""
+    from headadapt_cli.adapt import AdaptSettings, adapt
+    from headadapt_cli.headtrack import clean_head_track
+
     code, out = lean_runs["unchecked"]
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["person"] == {"checked": False}
-    table = pd.read_parquet(out / "trajectory.parquet")
-    names = [f"q_{n}" for n in kin.joint_names]
-    heads = table[[f"head_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
-    check = PersonCheck(kin, task_params("bottle"), bottle["demo_index"], Person())
-    report = check.check(table["t_s"].to_numpy(), table[names].to_numpy(), heads)
-    assert report.keep_out.any()
+    table = pd.read_csv(bottle["lean"])
+    track = clean_head_track(table["time"].to_numpy(),
+                             table[["x", "y", "z", "qx", "qy", "qz", "qw"]].to_numpy(), "lean")
+    settings = AdaptSettings(params=task_params("bottle"))
+    res = adapt(bottle["demo_index"], track, settings, kin)
+    check = PersonCheck(kin, settings.params, bottle["demo_index"], Person())
+    k = res.timed.knot
+    report = check.check(res.timed.t_s, res.timed.q_rad, res.samples.T_base_head,
+                         selected=res.plan.selected[k], weights=res.plan.weights[k],
+                         T_head_ee_demo=res.samples.T_head_ee_demo)
+    assert (report.keep_out | report.too_fast).any()
     assert report.first is not None and report.first.part == "head"
 
 
-def test_lean_is_refused(bottle, capsys, tmp_path):
-    """With the check, adapt holds the phase while the head is in the way (at most 1 s), then
-    refuses with exit 5 naming the first violation, and writes nothing."""
+def test_lean_is_held(bottle, capsys, tmp_path):
+    """With the check, adapt holds the phase while the head is in the way and slows near the
+    face: this lean track then keeps the margin and the cap (seed 4's is refused, below)."""
     out = tmp_path / "checked"
     code, _, err = run(capsys, "-q", "adapt", bottle["index"], bottle["lean"], "-o", out,
                        "--no-plots")
-    assert code == EXIT_PERSON
-    line = [ln for ln in err.splitlines() if "violation" in ln][0]
-    assert "lean.csv" in line and "keep-out violation" in line and "t=" in line
-    assert "cm from the head" in line and "--allow-contact" in line
-    assert not out.exists()
+    assert code == 0, err
+    m = json.loads((out / "summary.json").read_text())["metrics"]
+    assert m["keep_out_violations"] == 0 and m["near_face_speed_violations"] == 0
+    assert m["phase_hold_s"] > 0
+    assert m["min_person_distance_m"] >= Person().limits.keep_out_margin_m
 
 
 def test_allow_contact_writes_and_flags(lean_runs):
@@ -240,8 +252,9 @@ def seed4(tmp_path_factory):
 
 def test_the_contact_cone_follows_the_selected_demonstration(seed4, capsys, kin):
     """Each demonstration has its own approach direction; a normal approach passes the cone
-    around the selected one (it left the cone around the mean of all: refused), and the head
-    leaning into the bottle is still refused."""
+    around the selected one at its phase (it left the cone around the mean of all: refused),
+    and the head leaning into the bottle is still refused: exit 5 naming the first violation,
+    nothing written."""
     from headadapt_cli.index import read_index
 
     zone = PersonCheck(kin, task_params("bottle"), read_index(seed4 / "bottle.index"),
@@ -266,5 +279,7 @@ def test_the_contact_cone_follows_the_selected_demonstration(seed4, capsys, kin)
                        tracks / "bottle-track-lean.mcap", "-o", out, "--no-plots",
                        "--head-topic", "/head_tracker/pose")
     assert code == EXIT_PERSON
-    assert "bottle-track-lean.mcap" in err and "keep-out violation" in err
+    line = [ln for ln in err.splitlines() if "violation" in ln][0]
+    assert "bottle-track-lean.mcap" in line and "keep-out violation" in line and "t=" in line
+    assert "cm from the head" in line and "--allow-contact" in line
     assert not out.exists()
