@@ -606,6 +606,7 @@ class PersonCheck:
 
     # -- the control loop's question --
 
+    @_timed
     def step_clear_for(self, waypoint: Any) -> Callable[[np.ndarray, np.ndarray], bool]:
         """:meth:`step_clear` with the contact cone of the demonstrations a control step's
         ``waypoint`` selected (its ``ids`` and ``weights``)."""
