@@ -128,49 +128,61 @@ def test_bad_person_file_is_a_usage_error(tmp_path, capsys, bottle):
 
 
 @pytest.fixture(scope="module")
-def lean_runs(tmp_path_factory, bottle):
-    """adapt on the lean track without the check, and allowed."""
+def lean_runs(tmp_path_factory, bottle, seed4):
+    """adapt on the lean track without the check, and seed 4's lean track allowed."""
     from headadapt_cli.cli import main
 
     d = tmp_path_factory.mktemp("lean")
     runs = {}
-    for name, extra in (("unchecked", ["--no-person-check"]), ("allowed", ["--allow-contact"])):
+    seed4_lean = seed4 / "sim" / "tracks" / "bottle-track-lean.mcap"
+    for name, index, track, extra in (
+            ("unchecked", bottle["index"], bottle["lean"], ["--no-person-check"]),
+            ("allowed", seed4 / "bottle.index", seed4_lean,
+             ["--allow-contact", "--head-topic", "/head_tracker/pose"])):
         out = d / name
         try:
-            main(["-q", "adapt", str(bottle["index"]), str(bottle["lean"]), "-o", str(out),
-                  "--no-plots", *extra])
+            main(["-q", "adapt", str(index), str(track), "-o", str(out), "--no-plots", *extra])
         except SystemExit as exit_:
             runs[name] = (exit_.code, out)
     return runs
 
 
 def test_lean_would_cross_the_face_without_the_check(lean_runs, bottle, kin):
-    """The transfer alone (no person check) brings the bottle into the face on the lean track:
-    the check, run afterwards on its output samples, finds keep-out violations."""
+    """The transfer alone (no person check) comes at the face on the lean track: the check,
+    run afterwards on its output samples (the cone of the demonstrations selected at each),
+    finds violations at the head."""
+    from headadapt_cli.adapt import AdaptSettings, adapt
+    from headadapt_cli.headtrack import clean_head_track
+
     code, out = lean_runs["unchecked"]
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["person"] == {"checked": False}
-    table = pd.read_parquet(out / "trajectory.parquet")
-    names = [f"q_{n}" for n in kin.joint_names]
-    heads = table[[f"head_{f}" for f in ("x", "y", "z", "qx", "qy", "qz", "qw")]].to_numpy()
-    check = PersonCheck(kin, task_params("bottle"), bottle["demo_index"], Person())
-    report = check.check(table["t_s"].to_numpy(), table[names].to_numpy(), heads)
-    assert report.keep_out.any()
+    table = pd.read_csv(bottle["lean"])
+    track = clean_head_track(table["time"].to_numpy(),
+                             table[["x", "y", "z", "qx", "qy", "qz", "qw"]].to_numpy(), "lean")
+    settings = AdaptSettings(params=task_params("bottle"))
+    res = adapt(bottle["demo_index"], track, settings, kin)
+    check = PersonCheck(kin, settings.params, bottle["demo_index"], Person())
+    k = res.timed.knot
+    report = check.check(res.timed.t_s, res.timed.q_rad, res.samples.T_base_head,
+                         selected=res.plan.selected[k], weights=res.plan.weights[k],
+                         T_head_ee_demo=res.samples.T_head_ee_demo)
+    assert (report.keep_out | report.too_fast).any()
     assert report.first is not None and report.first.part == "head"
 
 
-def test_lean_is_refused(bottle, capsys, tmp_path):
-    """With the check, adapt holds the phase while the head is in the way (at most 1 s), then
-    refuses with exit 5 naming the first violation, and writes nothing."""
+def test_lean_is_held(bottle, capsys, tmp_path):
+    """With the check, adapt holds the phase while the head is in the way and slows near the
+    face: this lean track then keeps the margin and the cap (seed 4's is refused, below)."""
     out = tmp_path / "checked"
     code, _, err = run(capsys, "-q", "adapt", bottle["index"], bottle["lean"], "-o", out,
                        "--no-plots")
-    assert code == EXIT_PERSON
-    line = [ln for ln in err.splitlines() if "violation" in ln][0]
-    assert "lean.csv" in line and "keep-out violation" in line and "t=" in line
-    assert "cm from the head" in line and "--allow-contact" in line
-    assert not out.exists()
+    assert code == 0, err
+    m = json.loads((out / "summary.json").read_text())["metrics"]
+    assert m["keep_out_violations"] == 0 and m["near_face_speed_violations"] == 0
+    assert m["phase_hold_s"] > 0
+    assert m["min_person_distance_m"] >= Person().limits.keep_out_margin_m
 
 
 def test_allow_contact_writes_and_flags(lean_runs):
@@ -181,7 +193,12 @@ def test_allow_contact_writes_and_flags(lean_runs):
     table = pd.read_parquet(out / "trajectory.parquet")
     assert {f"person_{p}_m" for p in PARTS} <= set(table.columns)
     flagged = (table["flags"].to_numpy() & FLAG_KEEP_OUT) != 0
-    assert flagged.sum() == m["keep_out_violations"] > 0
+    # every output sample under the margin is flagged (and so is a control step the loop
+    # found inside; the samples on the way from it may already be clear)
+    margin = summary["person"]["limits"]["keep_out_margin_m"]
+    inside = table[[f"person_{p}_m" for p in PARTS]].to_numpy().min(axis=1) < margin
+    assert inside.sum() == m["keep_out_violations"] > 0
+    assert flagged[inside].all()
     assert "keep-out margin 5 cm" in summary["person"]["first_violation"]
     assert m["min_person_distance_m"] == pytest.approx(
         table[[f"person_{p}_m" for p in PARTS]].to_numpy().min(), abs=1e-6)
@@ -213,3 +230,56 @@ def test_turn_away_passes_and_keeps_the_cap_near_the_face(bottle, tmp_path, caps
                         parse_check("near_face_max_speed_mps>0.15"),
                         parse_check("min_person_distance_m>0")], metrics)
     assert [r.failed for r in results] == [False, False, True]
+
+
+@pytest.fixture(scope="module")
+def seed4(tmp_path_factory):
+    """Simulated bottle demonstrations (seed 4: two approaches to the lips some degrees apart)
+    ingested and indexed, with its moving and lean head tracks."""
+    from headadapt_cli.ingest.driver import ingest
+    from headadapt_cli.ingest.options import load_options
+    from headadapt_cli.pipeline import build_index_file
+    from headadapt_cli.sim.simulate import SimulateOptions, simulate
+
+    d = tmp_path_factory.mktemp("seed4")
+    simulate(d / "sim", SimulateOptions(task="bottle", demos=2, tracks=("moving", "lean"),
+                                        formats=("mcap",), seed=4))
+    ingest(sorted((d / "sim" / "demos").glob("*.mcap")), d / "demos.parquet",
+           load_options(task="bottle", head_topic="/head_tracker/pose"), force=True)
+    build_index_file([d / "demos.parquet"], d / "bottle.index", 0.1, 1)
+    return d
+
+
+def test_the_contact_cone_follows_the_selected_demonstration(seed4, capsys, kin):
+    """Each demonstration has its own approach direction; a normal approach passes the cone
+    around the selected one at its phase (it left the cone around the mean of all: refused),
+    and the head leaning into the bottle is still refused: exit 5 naming the first violation,
+    nothing written."""
+    from headadapt_cli.index import read_index
+
+    zone = PersonCheck(kin, task_params("bottle"), read_index(seed4 / "bottle.index"),
+                       Person()).zone
+    assert zone is not None and zone.approach_demo_head.shape == (2, 3)
+    apart = np.degrees(np.arccos(zone.approach_demo_head[0] @ zone.approach_demo_head[1]))
+    assert apart > 1.0
+    # without a selection, the mean; a selection of one, that demonstration's direction
+    assert np.allclose(zone.approach_at(None, None)[0], zone.approach_head)
+    one = zone.approach_at(np.array([[1]]), np.array([[1.0]]))[0]
+    assert np.allclose(one, zone.approach_demo_head[1])
+    tracks = seed4 / "sim" / "tracks"
+    out = seed4 / "moving"
+    code, stdout, err = run(capsys, "adapt", seed4 / "bottle.index",
+                            tracks / "bottle-track-moving.mcap", "-o", out, "--no-plots",
+                            "--head-topic", "/head_tracker/pose")
+    assert code == 0, err
+    assert "0 keep-out and 0 speed violation(s)" in stdout
+    assert json.loads((out / "summary.json").read_text())["person"]["contact_s"] > 0
+    out = seed4 / "lean"
+    code, _, err = run(capsys, "-q", "adapt", seed4 / "bottle.index",
+                       tracks / "bottle-track-lean.mcap", "-o", out, "--no-plots",
+                       "--head-topic", "/head_tracker/pose")
+    assert code == EXIT_PERSON
+    line = [ln for ln in err.splitlines() if "violation" in ln][0]
+    assert "bottle-track-lean.mcap" in line and "keep-out violation" in line and "t=" in line
+    assert "cm from the head" in line and "--allow-contact" in line
+    assert not out.exists()
