@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -145,27 +146,36 @@ def _cli(*args) -> bool:
     return exit_.value.code == 0
 
 
+def _kill_a_running_job(out: Path, proc: subprocess.Popen) -> str | None:
+    """SIGKILL the worker process of the first adapt job seen running (its log names its PID);
+    the job's id, or ``None`` if the batch ended first."""
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        for log in sorted((out / "logs").glob("adapt-*.log")):
+            text = log.read_text()
+            found = re.search(r"attempt 1, run \w+, pid (\d+) ", text)
+            if found and "\n== done" not in text and "failed" not in text:
+                os.kill(int(found[1]), signal.SIGKILL)
+                return log.stem.replace("adapt-", "adapt:", 1)
+        time.sleep(0.02)
+    return None
+
+
+def _batch_killing_a_worker(inputs: Path, out: Path, *args: str):
+    proc = subprocess.Popen([sys.executable, "-m", "headadapt_cli", "batch",
+                             str(inputs / "lab.toml"), "-o", str(out), "--json", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    killed = _kill_a_running_job(out, proc)
+    stdout, stderr = proc.communicate(timeout=300)
+    return out, proc.returncode, json.loads(stdout), stderr, killed
+
+
 @pytest.fixture(scope="module")
 def local_run(inputs, tmp_path_factory):
     """The manifest on 2 local processes; the worker of the first adapt job seen running is
     killed (SIGKILL) mid-job."""
-    out = tmp_path_factory.mktemp("local") / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "headadapt_cli", "batch",
-                             str(inputs / "lab.toml"), "-o", str(out), "--jobs", "2", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    killed = None
-    deadline = time.monotonic() + 120
-    while killed is None and proc.poll() is None and time.monotonic() < deadline:
-        for log in sorted((out / "logs").glob("adapt-*.log")):
-            text = log.read_text()
-            if "attempt 1, pid " in text and "\n== done" not in text and "failed" not in text:
-                pid = int(text.split("attempt 1, pid ")[1].split()[0])
-                os.kill(pid, signal.SIGKILL)
-                killed = log.stem.replace("adapt-", "adapt:", 1)
-                break
-        time.sleep(0.02)
-    stdout, stderr = proc.communicate(timeout=300)
-    return out, proc.returncode, json.loads(stdout), stderr, killed
+    return _batch_killing_a_worker(inputs, tmp_path_factory.mktemp("local") / "out",
+                                   "--jobs", "2")
 
 
 def _mcap_layout(path: Path) -> list[tuple[str, int, int]]:
@@ -260,12 +270,14 @@ def test_local_pool_runs_every_job_retries_the_killed_one_and_names_the_failure(
     assert {j["status"] for i, j in jobs.items() if i != "adapt:broken"} == {"done"}
     assert jobs[killed]["attempts"] == 2
     assert f"{killed}: its worker (PID" in stderr and "died (signal SIGKILL)" in stderr
-    assert "headadapt: error: 1 of 11 job(s) failed: adapt:broken (exit 1)" in stderr
+    assert ("headadapt: error: 1 of 11 job(s) failed: adapt:broken (exit 1, "
+            f"{out / 'logs' / 'adapt-broken.log'})") in stderr
     assert "11/11" not in stderr  # no progress bar without a terminal
     assert result["counts"] == {"done": 10, "skipped": 0, "failed": 1, "blocked": 0}
     assert all(j["time_s"] > 0 for j in jobs.values())
     log = (out / "logs" / f"{killed.replace(':', '-')}.log").read_text()
-    assert "attempt 1, pid" in log and "attempt 2, pid" in log and log.endswith("s\n")
+    assert re.search(r"attempt 1, run (\w+), pid \d+ .*attempt 2, run \1, pid ", log, re.S)
+    assert log.endswith("s\n")
     assert not list(out.rglob("*.tmp-part")) and not list(out.rglob(".*.lock"))
     assert not (out / "runs" / "broken").exists()
 
@@ -277,32 +289,40 @@ def test_each_output_equals_the_single_commands(local_run, singles):
 
 
 @pytest.fixture(scope="module")
-def dask_run(inputs, singles, tmp_path_factory):
-    """The manifest on a LocalCluster of 2 workers listening on loopback TCP, the batch a client
-    in a process of its own. The workers are threads of this process (started in well under a
-    second, the libraries already loaded by ``singles``); the jobs of one process take turns."""
+def dask_run(inputs, tmp_path_factory):
+    """The manifest on a LocalCluster of 2 worker processes (1 thread each) listening on
+    loopback TCP, the batch a client in a process of its own; the worker process of the first
+    adapt job seen running is killed (SIGKILL) mid-job (its nanny starts another)."""
     distributed = pytest.importorskip("distributed")
     out = tmp_path_factory.mktemp("dask") / "out"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   protocol="tcp", host="127.0.0.1", dashboard_address=None,
                                   worker_dashboard_address=None, silence_logs=40) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        res = _batch(inputs / "lab.toml", "-o", out, "--scheduler", cluster.scheduler_address,
-                     "--json")
-    return out, res
+        return _batch_killing_a_worker(inputs, out, "--scheduler", cluster.scheduler_address)
 
 
-def test_a_dask_cluster_writes_the_same_outputs(dask_run, local_run, singles):
-    out, res = dask_run
-    assert res.returncode == 6, res.stderr
-    jobs = {j["id"]: j for j in json.loads(res.stdout)["jobs"]}
+def test_a_dask_worker_killed_mid_job_the_job_runs_again_elsewhere(dask_run, local_run,
+                                                                    singles):
+    out, code, result, stderr, killed = dask_run
+    assert killed is not None, "no adapt job was seen running"
+    assert code == 6, stderr
+    jobs = {j["id"]: j for j in result["jobs"]}
     assert jobs["adapt:broken"]["status"] == "failed"
     assert [i for i, j in jobs.items() if j["status"] != "done"] == ["adapt:broken"]
+    assert jobs[killed]["attempts"] == 2
+    assert f"job {killed}: its worker on the cluster died mid-job; run again (attempt 2)" \
+        in stderr
+    log = (out / "logs" / f"{killed.replace(':', '-')}.log").read_text()
+    first, second = re.findall(r"attempt (\d), run (\w+), pid (\d+) ", log)
+    assert first[:2] == ("1", second[1]) and second[0] == "2" and first[2] != second[2]
+    assert log.endswith("s\n") and log.count("\n== done") == 1
     for i, rel in enumerate(_outputs("book")):
         _same(out / rel, singles / rel, out, singles, decode_mcap=i == 3)
     local = local_run[0]
     for rel in _outputs("bottle"):
         _same(out / rel, local / rel, out, local, decode_mcap=False)
+    assert not list(out.rglob("*.tmp-part"))
 
 
 def test_a_rerun_redoes_only_what_changed(local_run, inputs):
@@ -329,6 +349,9 @@ def test_a_rerun_redoes_only_what_changed(local_run, inputs):
     assert (out / "runs/book-c/joints.csv").read_bytes() != joints_c
     assert json.loads((out / "runs/bottle-b/summary.json").read_text())["settings"]["task"] \
         == "book"
+    broken = Path(jobs["adapt:broken"]["log"]).read_text()  # this run's log, replacing the last
+    assert broken.count("== headadapt batch: job") == 1 and broken.count("== failed") == 1
+    assert f"adapt:broken (exit 1, {jobs['adapt:broken']['log']})" in terminal
     log = (out / "logs" / "report.log").read_text()  # the report over the runs done
     assert "runs/book-a" in log and "runs/bottle-d" in log and "runs/broken" not in log
 

@@ -1,10 +1,12 @@
 """A Dask distributed cluster as the batch's workers (``--scheduler tcp://HOST:PORT``).
 
-Each job is one task (``run_job``, not retried on its own errors: those are the job's result).
-A worker that dies mid-job: the scheduler moves the task to another worker (its
-``allowed-failures``); if the task still ends as lost (``KilledWorker``), the job is reported
-back like a local worker's death, for one retry. A task the cluster cannot run at all (its
-workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
+Each job is one task (``run_job``, not retried on its own errors: those are the job's result). The
+workers are prepared once on connecting (``prepare_process``: the libraries imported, the compiled
+kernels loaded), before the first job; a worker started later prepares on its first. A worker that
+dies mid-job: the scheduler moves the task to another worker (its ``allowed-failures``), where the
+job's log shows it as the next attempt; if the task still ends as lost (``KilledWorker``), the job
+is reported back like a local worker's death, for one retry. A task the cluster cannot run at all
+(its workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
 be on storage every worker sees at the same paths.
 """
 
@@ -51,6 +53,16 @@ class DaskPool:
         self.size = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
         log.info("Dask scheduler %s: %d worker(s), %d thread(s)", address, len(workers),
                  self.size)
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """Prepare every worker for jobs now, all at once (not each on its first job)."""
+        from headadapt_cli.batch.worker import prepare_process
+
+        try:
+            self._client.run(prepare_process)
+        except Exception as err:  # e.g. no headadapt on a worker: each job says it, once run
+            log.warning("Dask workers not prepared (%s)", " ".join(str(err).split())[:300])
 
     @property
     def free(self) -> int:

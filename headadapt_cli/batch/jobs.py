@@ -1,11 +1,12 @@
 """The batch's jobs: one single command each, their graph, content keys and the done-record.
 
 OUTDIR holds ``demos/<set>.parquet`` (ingest), ``index/<set>.index`` (index), ``runs/<track>/``
-(adapt), ``report/`` (report), ``logs/<job>.log`` (each job's output and log) and
-``batch.json``: every job's status, time and error line, and the content key of each finished
-job. A job's key is a SHA-256 of its command, its arguments, the headadapt version and the
-content of every file it reads (logs, index, head track, runs, files its options name); a rerun
-skips a job whose key is recorded as done and whose outputs are still there, and redoes the rest.
+(adapt), ``report/`` (report), ``logs/<job>.log`` (each job's output and log, of the last batch run
+that ran it) and ``batch.json``: every job's status, time and error line, and the content key of
+each finished job. A job's key is a SHA-256 of its command, its arguments, the headadapt version
+and the content of every file it reads (logs, index, head track, runs, files its options name); a
+rerun skips a job whose key is recorded as done and whose outputs are still there, and redoes the
+rest.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class JobSpec:
     key: str = ""
     attempt: int = 1
     verbosity: int = 0
+    run: str = ""  # the batch run (its log holds this run's attempts of the job)
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,8 @@ class JobResult:
     time_s: float
     worker: str = ""
     cpu_s: float | None = None  # CPU time of the worker's process during the job
+    attempt: int = 1  # attempts in this batch run, this one included (counted in its log)
+    started: float | None = None  # UNIX time [s] the job started on its worker
 
     @property
     def ok(self) -> bool:
@@ -135,7 +139,7 @@ def plan(manifest: Manifest, layout: Layout) -> list[JobNode]:
 
 
 def spec_of(node: JobNode, layout: Layout, inputs: tuple[str, ...], digests: DigestCache,
-            verbosity: int = 0) -> JobSpec:
+            verbosity: int = 0, run: str = "") -> JobSpec:
     """The job ``node`` with its ``inputs`` (for the report: the runs done), and its key."""
     argv = (*inputs, "-o", node.output, "--force", *node.options.argv)
     files = (*inputs, *node.options.files)
@@ -143,7 +147,7 @@ def spec_of(node: JobNode, layout: Layout, inputs: tuple[str, ...], digests: Dig
                "argv": list(argv), "files": {f: digests.digest(f) for f in files}}
     key = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
     return JobSpec(node.id, node.command, argv, files, (node.output,),
-                   str(layout.log(node.id)), key, verbosity=verbosity)
+                   str(layout.log(node.id)), key, verbosity=verbosity, run=run)
 
 
 # --- content digests -----------------------------------------------------------------------------

@@ -2,8 +2,10 @@
 
 Each worker is known by the job it runs, so a worker that dies (killed, out of memory) is named
 with its job, replaced, and only that job is reported back for a retry; the other workers go on.
-Workers are forked with the libraries the commands load already imported (once, not once per
-worker).
+Workers are forked from a parent prepared once (:func:`~headadapt_cli.batch.worker.prepare_process`:
+thread pools of one thread, the libraries imported, the compiled kernels loaded), so no worker
+pays that again on its first job. The parent waits while the jobs run (it uses the CPU only to
+schedule and record them).
 """
 
 from __future__ import annotations
@@ -19,12 +21,6 @@ from typing import Any
 from headadapt_cli.batch.jobs import JobResult, JobSpec
 
 log = logging.getLogger(__name__)
-
-#: modules the commands import when they run (numpy, pandas, pinocchio, rosbags, ... behind them)
-PRELOAD = ("headadapt_cli.pipeline", "headadapt_cli.adapt", "headadapt_cli.kinematics",
-           "headadapt_cli.index", "headadapt_cli.model", "headadapt_cli.outputs",
-           "headadapt_cli.ingest.driver", "headadapt_cli.ingest.track", "headadapt_cli.logs",
-           "headadapt_cli.report.build")
 
 
 @dataclass(frozen=True)
@@ -70,10 +66,9 @@ class LocalPool:
 
     def _start(self) -> _Worker:
         if not self._workers:
-            import importlib
+            from headadapt_cli.batch.worker import prepare_process
 
-            for name in PRELOAD:
-                importlib.import_module(name)
+            prepare_process()
         parent, child = self._ctx.Pipe()
         p = self._ctx.Process(target=_serve, args=(child,), name="headadapt-batch-worker")
         p.start()

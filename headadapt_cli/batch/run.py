@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import os
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
@@ -57,6 +58,7 @@ class JobOutcome:
     log: str | None = None
     worker: str | None = None
     cpu_s: float | None = None
+    started: str | None = None  # when it started on its worker (ISO 8601, UTC, milliseconds)
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -88,11 +90,15 @@ class BatchResult:
         if not bad:
             return None
         blocked = self.counts()[BLOCKED]
-        names = ", ".join(f"{o.id} (exit {o.exit_code})" if o.exit_code is not None
-                          else f"{o.id} (worker lost)" for o in bad)
+        names = ", ".join(_named(o) for o in bad)
         return JobsFailedError(f"{len(bad)} of {len(self.outcomes)} job(s) failed: {names}"
-                               + (f"; {blocked} not run" if blocked else "")
-                               + f"; logs in {Path(self.outdir) / 'logs'}")
+                               + (f"; {blocked} not run" if blocked else ""))
+
+
+def _named(o: JobOutcome) -> str:
+    """A failed job, why and its log: ``adapt:x (exit 1, OUTDIR/logs/adapt-x.log)``."""
+    why = "worker lost" if o.exit_code is None else f"exit {o.exit_code}"
+    return f"{o.id} ({why}, {o.log})" if o.log else f"{o.id} ({why})"
 
 
 class Pool(Protocol):
@@ -142,7 +148,9 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
             if on_start is not None:
                 on_start(len(nodes))
             try:
-                outcomes = _Driver(nodes, layout, record, pool, verbosity, on_job).run()
+                run = uuid.uuid4().hex[:12]
+                log.debug("batch run %s", run)
+                outcomes = _Driver(nodes, layout, record, pool, verbosity, on_job, run).run()
             finally:
                 record.save()
     finally:
@@ -153,9 +161,10 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
 
 class _Driver:
     def __init__(self, nodes: list[JobNode], layout: Layout, record: Record, pool: Pool,
-                 verbosity: int, on_job: Callable[[JobOutcome], None] | None) -> None:
+                 verbosity: int, on_job: Callable[[JobOutcome], None] | None,
+                 run: str = "") -> None:
         self.nodes, self.layout, self.record, self.pool = nodes, layout, record, pool
-        self.verbosity, self.on_job = verbosity, on_job
+        self.verbosity, self.on_job, self.run_id = verbosity, on_job, run
         self.by_id = {n.id: n for n in nodes}
         self.state = {n.id: _PENDING for n in nodes}
         self.outcomes: dict[str, JobOutcome] = {}
@@ -203,7 +212,8 @@ class _Driver:
             if isinstance(inputs, str):
                 self._settle(JobOutcome(node.id, node.command, BLOCKED, error=inputs))
                 continue
-            spec = spec_of(node, self.layout, inputs, self.record.digests, self.verbosity)
+            spec = spec_of(node, self.layout, inputs, self.record.digests, self.verbosity,
+                           self.run_id)
             if self.record.is_done(spec):
                 old = self.record.jobs[node.id]
                 self._settle(JobOutcome(node.id, node.command, SKIPPED, None, 0, 0, None,
@@ -235,10 +245,16 @@ class _Driver:
                                     spec.log_path))
             return
         r = ev.result
+        if r.attempt > spec.attempt:  # the cluster moved it after its worker died
+            log.warning("job %s: its worker on the cluster died mid-job; run again (attempt %d)",
+                        spec.id, r.attempt)
         status = DONE if r.ok else FAILED
-        outcome = JobOutcome(spec.id, spec.command, status, round(r.time_s, 3), spec.attempt,
-                             r.exit_code, r.error, spec.log_path, r.worker,
-                             None if r.cpu_s is None else round(r.cpu_s, 3))
+        started = None if r.started is None else datetime.fromtimestamp(r.started, UTC)
+        outcome = JobOutcome(spec.id, spec.command, status, round(r.time_s, 3),
+                             max(spec.attempt, r.attempt), r.exit_code, r.error, spec.log_path,
+                             r.worker, None if r.cpu_s is None else round(r.cpu_s, 3),
+                             None if started is None
+                             else started.isoformat(timespec="milliseconds"))
         self._settle(outcome)
         if r.ok:
             self.record.jobs[spec.id]["key"] = spec.key

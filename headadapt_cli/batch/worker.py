@@ -1,6 +1,17 @@
 """One job, run where it is sent (a pool process or a Dask worker): the single command itself,
 in-process, so its outputs are the ones ``headadapt COMMAND ARGV`` writes. Its standard output
-and log go to the job's log file; a user's error is the job's error line, never an exception."""
+and log go to the job's log file; a user's error is the job's error line, never an exception.
+
+A worker process is prepared once, before its first job (:func:`prepare_process`): one thread for
+each numeric library's pool (a worker is one of as many processes as cores), the libraries the
+commands import on first use imported and the compiled kernels loaded. Unprepared, a worker's
+first job took about 2.5 s more CPU than the next ones (a job is about 0.5 s), paid again by every
+worker; the local pool prepares its parent once, before it forks the workers.
+
+A job's log holds the attempts of one batch run (``run``): the first attempt replaces an earlier
+run's log, a later one (its worker died) is appended to it. The attempt is counted from the log
+too, so a job that the Dask scheduler moved to another worker after its first one died is shown
+as retried."""
 
 from __future__ import annotations
 
@@ -14,9 +25,12 @@ import threading
 import time
 import traceback
 from datetime import UTC, datetime
+from pathlib import Path
 
 from headadapt_cli.batch.jobs import JobResult, JobSpec, remove_stale_temporaries
 from headadapt_cli.errors import EXIT_USAGE, HeadadaptError
+
+log = logging.getLogger(__name__)
 
 #: the exit code of a job that raised something other than a user's error (as the CLI's)
 EXIT_INTERNAL = 70
@@ -25,19 +39,87 @@ EXIT_INTERNAL = 70
 _ONE_AT_A_TIME = threading.Lock()
 
 
+#: thread pools of the numeric libraries (read when each loads): one thread per worker process
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS")
+#: modules the commands import when they run, and the libraries these import on first use
+PRELOAD = ("headadapt_cli.pipeline", "headadapt_cli.adapt", "headadapt_cli.kinematics",
+           "headadapt_cli.index", "headadapt_cli.model", "headadapt_cli.outputs",
+           "headadapt_cli.ingest.driver", "headadapt_cli.ingest.track", "headadapt_cli.logs",
+           "headadapt_cli.report.build", "headadapt_cli.chain", "headadapt_cli.trajectory_mcap",
+           "headadapt_cli.commands.adapt", "headadapt_cli.baselines", "headadapt_cli.cli",
+           "numpy", "pandas", "pandas.io.formats.csvs", "pyarrow.parquet", "pyarrow.pandas_compat",
+           "scipy.spatial.transform", "numba", "pinocchio", "mcap.reader", "mcap_ros2.writer",
+           "rosbags.highlevel")
+#: the first line of each attempt in a job's log
+HEADER = "== headadapt batch: job "
+
+_prepared = False
+
+
 def worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
+def prepare_process() -> None:
+    """Prepare this process for jobs, once: thread pools of one thread (a variable the user set
+    is kept; a library loaded before keeps its pool), the :data:`PRELOAD` modules imported, the
+    compiled kinematics kernels loaded (a solve on Baxter's left arm), the message type stores
+    built. Forked processes inherit all of it."""
+    global _prepared
+    if _prepared:
+        return
+    import importlib
+    import sys
+
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    loaded = [m for m in ("numpy", "numba") if m in sys.modules]
+    for name in THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:  # a command that needs it says so when it runs
+            log.debug("batch worker: %s not imported (%s)", name, err)
+    from headadapt_cli.kinematics import ArmKinematics
+    from headadapt_cli.logs.types import CDR, ROS1, shipped_typestore
+
+    for serialization in (ROS1, CDR):
+        shipped_typestore(serialization)
+    kin = ArmKinematics("left")
+    q = kin.neutral_rad()
+    kin.solve(kin.fk(q), q)
+    _prepared = True
+    log.debug("batch worker %s prepared in %.2f s (%.2f s CPU): %s%s", worker_name(),
+              time.perf_counter() - t0, time.process_time() - cpu0,
+              ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARIABLES),
+              f" ({', '.join(loaded)} loaded before: their pools as they were)" if loaded else "")
+
+
+def _attempts_before(spec: JobSpec) -> int:
+    """Attempts of this job in this batch run already in its log (a worker died in each)."""
+    try:
+        text = Path(spec.log_path).read_text(errors="replace")
+    except OSError:
+        return 0
+    mark = f"run {spec.run},"
+    return sum(1 for line in text.splitlines() if line.startswith(HEADER) and mark in line)
+
+
 def run_job(spec: JobSpec) -> JobResult:
-    """Run ``headadapt spec.command spec.argv``; its output and log into ``spec.log_path``."""
+    """Run ``headadapt spec.command spec.argv``; its output and log into ``spec.log_path``
+    (this batch run's attempts only)."""
+    prepare_process()
     with _ONE_AT_A_TIME:
         os.makedirs(os.path.dirname(spec.log_path), exist_ok=True)
         remove_stale_temporaries(spec)
-        with open(spec.log_path, "a", buffering=1) as out:
-            out.write(f"== headadapt batch: job {spec.id}, attempt {spec.attempt}, pid "
-                      f"{os.getpid()} on {socket.gethostname()}, "
-                      f"{datetime.now(UTC).isoformat(timespec='seconds')}\n"
+        before = _attempts_before(spec)
+        attempt = max(spec.attempt, before + 1)
+        started = time.time()
+        with open(spec.log_path, "a" if before else "w", buffering=1) as out:
+            out.write(f"{HEADER}{spec.id}, attempt {attempt}, run {spec.run}, pid {os.getpid()} "
+                      f"on {socket.gethostname()}, "
+                      f"{datetime.fromtimestamp(started, UTC).isoformat(timespec='seconds')}\n"
                       f"== headadapt {spec.command} {shlex.join(spec.argv)}\n")
             out.flush()
             t0, cpu0 = time.perf_counter(), time.process_time()
@@ -45,7 +127,7 @@ def run_job(spec: JobSpec) -> JobResult:
             elapsed, cpu = time.perf_counter() - t0, time.process_time() - cpu0
             status = "done" if code == 0 else f"failed (exit {code}): {error}"
             out.write(f"== {status} in {elapsed:.2f} s\n")
-    return JobResult(spec.id, code, error, elapsed, worker_name(), cpu)
+    return JobResult(spec.id, code, error, elapsed, worker_name(), cpu, attempt, started)
 
 
 def _run_logged(spec: JobSpec, out: io.TextIOBase) -> tuple[int, str | None]:

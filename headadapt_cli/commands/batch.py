@@ -19,12 +19,13 @@ scheduler is --scheduler (pip install 'headadapt[dask]'; inputs and OUTDIR on st
 worker sees at the same paths). A finished job is recorded in OUTDIR/batch.json with a key of
 its command, arguments and the content of its inputs: a rerun skips it unless something changed.
 A failing job does not stop the others (only the jobs that need its output); a job whose worker
-dies is retried once. Each job's output and log: OUTDIR/logs/JOB.log.
+dies is retried once. Each job's output and log: OUTDIR/logs/JOB.log (the last run that ran it;
+a failed job's line names it).
 
 \b
 Exit codes: 0 every job done, 1 bad input (a file the manifest names is missing), 2 usage (an
 unknown key, a duplicate name, a bad value in the manifest: its line and key are named, before
-any job starts), 5 some jobs failed (named; the summary lists every job).
+any job starts), 6 some jobs failed (named with their logs; the summary lists every job).
 
 \b
 Example:
@@ -78,7 +79,7 @@ def command(ctx: click.Context, manifest: str, output: str, jobs: int | None,
             tries = f" ({o.attempts} attempts)" if o.attempts > 1 else ""
             line = f"{o.id:<{width}}  {o.status:<7}  {took:>9}{tries}"
             if o.error:
-                line += f"  {o.error}"
+                line += f"  {o.error}" + (f" (log: {o.log})" if o.log else "")
             click.echo(line.rstrip())
         c = result.counts()
         click.echo(f"{len(result.outcomes)} job(s): " + ", ".join(
