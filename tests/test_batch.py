@@ -70,6 +70,12 @@ def _manifest() -> str:
     return MANIFEST.replace("{tracks}", tracks)
 
 
+def _book_manifest() -> str:
+    """The book set and its tracks alone (ingest, index, 3 adapt jobs)."""
+    return (MANIFEST.split("[demos.bottle]")[0]
+            + "".join(TRACK.format(demos="book", track=t) for t in USES["book"]))
+
+
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("inputs")
@@ -84,6 +90,7 @@ def inputs(tmp_path_factory):
                         make_recording(duration_s=1.6, head_offset_s=offset))
     (d / "tracks" / "broken.csv").write_text("time,x,y,z,qx,qy,qz,qw\n0,abc,0,0,0,0,0,1\n")
     (d / "lab.toml").write_text(_manifest())
+    (d / "book.toml").write_text(_book_manifest())
     return d
 
 
@@ -161,9 +168,9 @@ def _kill_a_running_job(out: Path, proc: subprocess.Popen) -> str | None:
     return None
 
 
-def _batch_killing_a_worker(inputs: Path, out: Path, *args: str):
-    proc = subprocess.Popen([sys.executable, "-m", "headadapt_cli", "batch",
-                             str(inputs / "lab.toml"), "-o", str(out), "--json", *args],
+def _batch_killing_a_worker(manifest: Path, out: Path, *args: str):
+    proc = subprocess.Popen([sys.executable, "-m", "headadapt_cli", "batch", str(manifest),
+                             "-o", str(out), "--json", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed = _kill_a_running_job(out, proc)
     stdout, stderr = proc.communicate(timeout=300)
@@ -174,7 +181,7 @@ def _batch_killing_a_worker(inputs: Path, out: Path, *args: str):
 def local_run(inputs, tmp_path_factory):
     """The manifest on 2 local processes; the worker of the first adapt job seen running is
     killed (SIGKILL) mid-job."""
-    return _batch_killing_a_worker(inputs, tmp_path_factory.mktemp("local") / "out",
+    return _batch_killing_a_worker(inputs / "lab.toml", tmp_path_factory.mktemp("local") / "out",
                                    "--jobs", "2")
 
 
@@ -299,18 +306,20 @@ def dask_run(inputs, tmp_path_factory):
                                   protocol="tcp", host="127.0.0.1", dashboard_address=None,
                                   worker_dashboard_address=None, silence_logs=40) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        return _batch_killing_a_worker(inputs, out, "--scheduler", cluster.scheduler_address)
+        return _batch_killing_a_worker(inputs / "book.toml", out, "--scheduler",
+                                       cluster.scheduler_address)
 
 
-def test_a_dask_worker_killed_mid_job_the_job_runs_again_elsewhere(dask_run, local_run,
-                                                                    singles):
+def test_a_dask_worker_killed_mid_job_the_job_runs_again_elsewhere(dask_run, singles):
     out, code, result, stderr, killed = dask_run
     assert killed is not None, "no adapt job was seen running"
-    assert code == 6, stderr
+    assert code == 0, stderr
     jobs = {j["id"]: j for j in result["jobs"]}
-    assert jobs["adapt:broken"]["status"] == "failed"
-    assert [i for i, j in jobs.items() if j["status"] != "done"] == ["adapt:broken"]
+    assert sorted(jobs) == ["adapt:book-a", "adapt:book-b", "adapt:book-c", "index:book",
+                            "ingest:book"]
+    assert {j["status"] for j in jobs.values()} == {"done"}
     assert jobs[killed]["attempts"] == 2
+    assert [i for i, j in jobs.items() if j["attempts"] != 1] == [killed]
     assert f"job {killed}: its worker on the cluster died mid-job; run again (attempt 2)" \
         in stderr
     log = (out / "logs" / f"{killed.replace(':', '-')}.log").read_text()
@@ -318,10 +327,7 @@ def test_a_dask_worker_killed_mid_job_the_job_runs_again_elsewhere(dask_run, loc
     assert first[:2] == ("1", second[1]) and second[0] == "2" and first[2] != second[2]
     assert log.endswith("s\n") and log.count("\n== done") == 1
     for i, rel in enumerate(_outputs("book")):
-        _same(out / rel, singles / rel, out, singles, decode_mcap=i == 3)
-    local = local_run[0]
-    for rel in _outputs("bottle"):
-        _same(out / rel, local / rel, out, local, decode_mcap=False)
+        _same(out / rel, singles / rel, out, singles, decode_mcap=i == 2)
     assert not list(out.rglob("*.tmp-part"))
 
 

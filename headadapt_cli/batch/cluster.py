@@ -56,13 +56,19 @@ class DaskPool:
         self._prepare()
 
     def _prepare(self) -> None:
-        """Prepare every worker for jobs now, all at once (not each on its first job)."""
+        """Prepare every worker for jobs now, all at once (not each on its first job): one task
+        per worker, in its threads (its event loop answers the scheduler meanwhile)."""
         from headadapt_cli.batch.worker import prepare_process
 
-        try:
-            self._client.run(prepare_process)
-        except Exception as err:  # e.g. no headadapt on a worker: each job says it, once run
-            log.warning("Dask workers not prepared (%s)", " ".join(str(err).split())[:300])
+        futures = [self._client.submit(prepare_process, key=f"headadapt-prepare-{address}",
+                                       workers=[address], allow_other_workers=False, pure=False)
+                   for address in self._client.scheduler_info().get("workers", {})]
+        self._distributed.wait(futures)
+        for future in futures:
+            if future.status != "finished":  # e.g. no headadapt there: each job says it, once run
+                err = future.exception()
+                log.warning("Dask worker not prepared (%s)",
+                            " ".join(f"{type(err).__name__}: {err}".split())[:300])
 
     @property
     def free(self) -> int:
