@@ -90,7 +90,7 @@ def prepare_process() -> None:
     q = kin.neutral_rad()
     kin.solve(kin.fk(q), q)
     _prepared = True
-    log.debug("batch worker %s prepared in %.2f s (%.2f s CPU): %s%s", worker_name(),
+    log.info("batch worker %s prepared in %.2f s (%.2f s CPU): %s%s", worker_name(),
               time.perf_counter() - t0, time.process_time() - cpu0,
               ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARIABLES),
               f" ({', '.join(loaded)} loaded before: their pools as they were)" if loaded else "")
