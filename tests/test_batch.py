@@ -296,13 +296,18 @@ def test_each_output_equals_the_single_commands(local_run, singles):
 
 
 @pytest.fixture(scope="module")
-def dask_run(inputs, tmp_path_factory):
+def dask_run(inputs, singles, tmp_path_factory):
     """The manifest on a LocalCluster of 2 worker processes (1 thread each) listening on
     loopback TCP, the batch a client in a process of its own; the worker process of the first
-    adapt job seen running is killed (SIGKILL) mid-job (its nanny starts another)."""
+    adapt job seen running is killed (SIGKILL) mid-job (its nanny starts another). The workers
+    are forked from this process, where ``singles`` loaded the libraries and compiled kernels,
+    instead of spawned: their preparation is then a fraction of a second."""
     distributed = pytest.importorskip("distributed")
+    import dask
+
     out = tmp_path_factory.mktemp("dask") / "out"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   protocol="tcp", host="127.0.0.1", dashboard_address=None,
                                   worker_dashboard_address=None, silence_logs=40) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")

@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 INSTALL_HINT = "pip install 'headadapt[dask]'"
 #: seconds to wait for the scheduler
 CONNECT_TIMEOUT_S = 20
+#: seconds to wait for the workers' preparation (a worker lost meanwhile: its task never ends)
+PREPARE_TIMEOUT_S = 120
 
 
 def _distributed() -> Any:
@@ -63,12 +65,17 @@ class DaskPool:
         futures = [self._client.submit(prepare_process, key=f"headadapt-prepare-{address}",
                                        workers=[address], allow_other_workers=False, pure=False)
                    for address in self._client.scheduler_info().get("workers", {})]
-        self._distributed.wait(futures)
+        try:
+            self._distributed.wait(futures, timeout=PREPARE_TIMEOUT_S)
+        except TimeoutError:
+            log.warning("Dask workers not all prepared in %d s; the others prepare on their "
+                        "first job", PREPARE_TIMEOUT_S)
         for future in futures:
-            if future.status != "finished":  # e.g. no headadapt there: each job says it, once run
+            if future.status == "error":  # e.g. no headadapt there: each job says it, once run
                 err = future.exception()
                 log.warning("Dask worker not prepared (%s)",
                             " ".join(f"{type(err).__name__}: {err}".split())[:300])
+            future.cancel()
 
     @property
     def free(self) -> int:

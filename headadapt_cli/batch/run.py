@@ -126,6 +126,10 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
     if jobs is not None and scheduler is not None:
         raise UsageError("--jobs is for the local pool; with --scheduler the cluster's workers "
                          "run the jobs")
+    if scheduler is None:  # before numpy loads: the pool's workers are forked from here
+        from headadapt_cli.batch.worker import one_thread_pools
+
+        one_thread_pools()
     manifest = read_manifest(manifest_path)
     layout = Layout(Path(outdir))
     nodes = plan(manifest, layout)

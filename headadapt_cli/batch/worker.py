@@ -55,6 +55,7 @@ PRELOAD = ("headadapt_cli.pipeline", "headadapt_cli.adapt", "headadapt_cli.kinem
 HEADER = "== headadapt batch: job "
 
 _prepared = False
+_loaded_first: list[str] | None = None
 
 
 def worker_name() -> str:
@@ -70,12 +71,9 @@ def prepare_process() -> None:
     if _prepared:
         return
     import importlib
-    import sys
 
     t0, cpu0 = time.perf_counter(), time.process_time()
-    loaded = [m for m in ("numpy", "numba") if m in sys.modules]
-    for name in THREAD_VARIABLES:
-        os.environ.setdefault(name, "1")
+    loaded = one_thread_pools()
     for name in PRELOAD:
         try:
             importlib.import_module(name)
@@ -94,6 +92,20 @@ def prepare_process() -> None:
               time.perf_counter() - t0, time.process_time() - cpu0,
               ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARIABLES),
               f" ({', '.join(loaded)} loaded before: their pools as they were)" if loaded else "")
+
+
+def one_thread_pools() -> list[str]:
+    """Set :data:`THREAD_VARIABLES` to 1 where unset, for the libraries loaded from now on (in
+    this process and the processes it starts); the libraries already loaded when it was first
+    called (their pools as they were)."""
+    import sys
+
+    global _loaded_first
+    if _loaded_first is None:
+        _loaded_first = [m for m in ("numpy", "numba") if m in sys.modules]
+        for name in THREAD_VARIABLES:
+            os.environ.setdefault(name, "1")
+    return _loaded_first
 
 
 def _attempts_before(spec: JobSpec) -> int:
