@@ -79,14 +79,18 @@ def prepare_process() -> None:
             importlib.import_module(name)
         except ImportError as err:  # a command that needs it says so when it runs
             log.debug("batch worker: %s not imported (%s)", name, err)
-    from headadapt_cli.kinematics import ArmKinematics
-    from headadapt_cli.logs.types import CDR, ROS1, shipped_typestore
+    try:
+        from headadapt_cli.kinematics import ArmKinematics
+        from headadapt_cli.logs.types import CDR, ROS1, shipped_typestore
 
-    for serialization in (ROS1, CDR):
-        shipped_typestore(serialization)
-    kin = ArmKinematics("left")
-    q = kin.neutral_rad()
-    kin.solve(kin.fk(q), q)
+        for serialization in (ROS1, CDR):
+            shipped_typestore(serialization)
+        kin = ArmKinematics("left")
+        q = kin.neutral_rad()
+        kin.solve(kin.fk(q), q)
+    except Exception as err:  # only a head start: a job that meets this says it itself
+        log.warning("batch worker %s: not prepared (%s: %s)", worker_name(),
+                    type(err).__name__, err)
     _prepared = True
     log.info("batch worker %s prepared in %.2f s (%.2f s CPU): %s%s", worker_name(),
               time.perf_counter() - t0, time.process_time() - cpu0,
@@ -110,6 +114,8 @@ def one_thread_pools() -> list[str]:
 
 def _attempts_before(spec: JobSpec) -> int:
     """Attempts of this job in this batch run already in its log (a worker died in each)."""
+    if not spec.run:
+        return 0
     try:
         text = Path(spec.log_path).read_text(errors="replace")
     except OSError:
