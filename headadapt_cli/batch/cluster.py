@@ -1,10 +1,12 @@
 """A Dask distributed cluster as the batch's workers (``--scheduler tcp://HOST:PORT``).
 
-Each job is one task (``run_job``, not retried on its own errors: those are the job's result).
-A worker that dies mid-job: the scheduler moves the task to another worker (its
-``allowed-failures``); if the task still ends as lost (``KilledWorker``), the job is reported
-back like a local worker's death, for one retry. A task the cluster cannot run at all (its
-workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
+Each job is one task (``run_job``, not retried on its own errors: those are the job's result). The
+workers are prepared once on connecting (``prepare_process``: the libraries imported, the compiled
+kernels loaded), before the first job; a worker started later prepares on its first. A worker that
+dies mid-job: the scheduler moves the task to another worker (its ``allowed-failures``), where the
+job's log shows it as the next attempt; if the task still ends as lost (``KilledWorker``), the job
+is reported back like a local worker's death, for one retry. A task the cluster cannot run at all
+(its workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
 be on storage every worker sees at the same paths.
 """
 
@@ -23,6 +25,8 @@ log = logging.getLogger(__name__)
 INSTALL_HINT = "pip install 'headadapt[dask]'"
 #: seconds to wait for the scheduler
 CONNECT_TIMEOUT_S = 20
+#: seconds to wait for the workers' preparation (a worker lost meanwhile: its task never ends)
+PREPARE_TIMEOUT_S = 120
 
 
 def _distributed() -> Any:
@@ -51,6 +55,27 @@ class DaskPool:
         self.size = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
         log.info("Dask scheduler %s: %d worker(s), %d thread(s)", address, len(workers),
                  self.size)
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """Prepare every worker for jobs now, all at once (not each on its first job): one task
+        per worker, in its threads (its event loop answers the scheduler meanwhile)."""
+        from headadapt_cli.batch.worker import prepare_process
+
+        futures = [self._client.submit(prepare_process, key=f"headadapt-prepare-{address}",
+                                       workers=[address], allow_other_workers=False, pure=False)
+                   for address in self._client.scheduler_info().get("workers", {})]
+        try:
+            self._distributed.wait(futures, timeout=PREPARE_TIMEOUT_S)
+        except TimeoutError:
+            log.warning("Dask workers not all prepared in %d s; the others prepare on their "
+                        "first job", PREPARE_TIMEOUT_S)
+        for future in futures:
+            if future.status == "error":  # e.g. no headadapt there: each job says it, once run
+                err = future.exception()
+                log.warning("Dask worker not prepared (%s)",
+                            " ".join(f"{type(err).__name__}: {err}".split())[:300])
+            future.cancel()
 
     @property
     def free(self) -> int:
