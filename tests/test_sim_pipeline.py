@@ -1,6 +1,7 @@
 """Simulated logs through inspect, ingest, index and adapt, as `make demo` runs them."""
 
 import json
+
 import numpy as np
 import pytest
 from entry import run_main
@@ -34,7 +35,8 @@ def test_bag_and_mcap_give_the_same_demonstrations(sim, tmp_path):
     for suffix in ("bag", "mcap"):
         logs = sorted((sim / "demos").glob(f"*.{suffix}"))
         out = tmp_path / f"{suffix}.parquet"
-        r = run_main("ingest", *logs, "-o", out, "--task", "book", "--head-topic", "/head_tracker/pose")
+        r = run_main("ingest", *logs, "-o", out, "--task", "book", "--head-topic",
+                     "/head_tracker/pose")
         assert r.returncode == 0, r.stderr
         sets[suffix] = read_demoset(out)
     for a, b in zip(sets["bag"], sets["mcap"]):
