@@ -13,7 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "headadapt_cli"
 SIM_USERS = {"headadapt_cli.commands.simulate", "headadapt_cli.commands.demo",
              "headadapt_cli.commands.sample_logs",
              "headadapt_cli.headpose.scenes", "headadapt_cli.headpose.simshape",
-             "headadapt_cli.headpose.trainset", "headadapt_cli.headpose.heldout"}
+             "headadapt_cli.headpose.trainset", "headadapt_cli.headpose.heldout",
+             "headadapt_cli.headpose.widen"}
 
 
 def _modules() -> dict[str, Path]:

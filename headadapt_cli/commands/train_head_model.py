@@ -28,13 +28,22 @@ from headadapt_cli.commands.options import force_option, json_option, progress_e
               help="Also train on a Biwi Kinect Head Pose Database folder.")
 @click.option("--biwi-step", type=click.IntRange(1), default=10, show_default=True,
               help="Use every n-th Biwi frame.")
+@click.option("--widen", type=click.FloatRange(0.0, 1.0), default=None,
+              help="Fraction of the frames widened beyond the simulator's heads and camera "
+                   "(other shapes, hair, beards, glasses, time-of-flight and stereo noise, cups, "
+                   "head-sized objects); 0: the simulator's own only.  [default: 0.75]")
+@click.option("--patches", type=click.IntRange(3), default=None,
+              help="Patches cut from each frame with a person (head, near and far in the "
+                   "proportions 12:5:5).  [default: 22]")
+@click.option("--shape-subjects", type=click.IntRange(2), default=None,
+              help="Subjects whose head distance fields make the shape model.  [default: 300]")
 @click.option("--jobs", type=click.IntRange(1, 64), default=1, show_default=True,
               help="Processes rendering the frames (the model does not depend on it).")
 @force_option
 @json_option
 @click.pass_context
 def command(ctx, output, n_frames, n_subjects, seed, trees, max_depth, n_features, val_frames,
-            no_refine, biwi, biwi_step, jobs, force, as_json):
+            no_refine, biwi, biwi_step, widen, patches, shape_subjects, jobs, force, as_json):
     """Train a head-pose model on frames rendered by the simulator (and Biwi, if given).
 
     The command line, seed, hyper-parameters and validation figures are recorded in the model;
@@ -50,6 +59,12 @@ def command(ctx, output, n_frames, n_subjects, seed, trees, max_depth, n_feature
     args = [f"-o {output}", f"--frames {n_frames}", f"--subjects {n_subjects}",
             f"--seed {seed}", f"--trees {trees}", f"--depth {max_depth}",
             f"--features {n_features}", f"--val-frames {val_frames}"]
+    if widen is not None:
+        args.append(f"--widen {widen:g}")
+    if patches is not None:
+        args.append(f"--patches {patches}")
+    if shape_subjects is not None:
+        args.append(f"--shape-subjects {shape_subjects}")
     if no_refine:
         args.append("--no-refine")
     if biwi:
@@ -60,7 +75,8 @@ def command(ctx, output, n_frames, n_subjects, seed, trees, max_depth, n_feature
                             trees=trees, max_depth=max_depth, n_features=n_features,
                             val_frames=val_frames, refine=not no_refine, biwi=biwi,
                             biwi_step=biwi_step, jobs=jobs, force=force,
-                            command=command_line, progress=bar)
+                            command=command_line, progress=bar, widen=widen, patches=patches,
+                            shape_subjects=shape_subjects)
     bar.close()
     if as_json:
         from headadapt_cli.outputs import dumps_json

@@ -16,9 +16,13 @@ from headadapt_cli.headtrack import HEAD_TRACK
 def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed: int,
                      trees: int, max_depth: int, n_features: int, val_frames: int,
                      refine: bool, biwi: str | None, biwi_step: int, jobs: int, force: bool,
-                     command: str,
+                     command: str, widen: float | None = None, patches: int | None = None,
+                     shape_subjects: int | None = None,
                      progress: Callable[[str, float], None] | None = None) -> dict:
-    """Train a model (:func:`training.train_model`) and write it; a summary for the command."""
+    """Train a model (:func:`training.train_model`) and write it; a summary for the command.
+    ``widen``: the fraction of widened frames (0: the simulator's own only; None: the default);
+    ``patches``: patches per person frame (None: the default), head / near / far in proportion;
+    ``shape_subjects``: subjects of the shape model (None: the default)."""
     from headadapt_cli.headpose.modelio import save_model
     from headadapt_cli.headpose.training import TrainingConfig, train_model
 
@@ -29,6 +33,13 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
                                     n_features=n_features),
                      n_val_frames=val_frames, refine=base.refine if refine else None,
                      biwi=str(biwi) if biwi else None, biwi_step=biwi_step)
+    if widen is not None and config.widening is not None:
+        config = replace(config, widening=(replace(config.widening, fraction=widen)
+                                           if widen > 0 else None))
+    if patches is not None:
+        config = replace(config, sampling=config.sampling.scaled(patches))
+    if shape_subjects is not None:
+        config = replace(config, shape_subjects=shape_subjects)
     model = train_model(config, command, jobs=jobs, progress=progress)
     save_model(output, model)
     t = model.training

@@ -2,7 +2,9 @@
 
 The distance field of each subject's head primitives on the grid of :mod:`.shape`, clipped to
 ± :data:`TRUNCATION_M`; the mean and the principal modes over ``subject_shapes(n, seed)`` make
-the :class:`~headadapt_cli.headpose.shape.HeadShapeModel` that the run-time fit samples.
+the :class:`~headadapt_cli.headpose.shape.HeadShapeModel` that the run-time fit samples. With a
+:class:`~headadapt_cli.headpose.widen.Widening`, a fraction of the subjects are widened first as
+the training frames are (proportions, hair volumes, beards, glasses, displacement fields).
 """
 
 from __future__ import annotations
@@ -13,6 +15,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from headadapt_cli.headpose.shape import HeadShapeModel, grid_points
+from headadapt_cli.headpose.widen import (
+    Widening,
+    ellipsoid_distance,
+    random_extras,
+    widen_subject,
+    widened_head_distance,
+)
 from headadapt_cli.sim.person import head_parts, subject_shapes
 
 #: Distances are clipped to ± this [m]: the fit only needs the band around the surface (a wider
@@ -20,33 +29,46 @@ from headadapt_cli.sim.person import head_parts, subject_shapes
 TRUNCATION_M = 0.02
 
 
-def head_distance(subject, points: NDArray) -> NDArray:
+def head_distance(subject, points: NDArray, clip: bool = True) -> NDArray:
     """Approximate signed distance [m] of head-frame ``points`` (..., 3) to the head of the
     simulator subject ``subject`` (its head primitives: the union of ellipsoids, some cut by a
-    plane), clipped to ± :data:`TRUNCATION_M`. Per ellipsoid ``k₀(k₀ − 1)/k₁`` with
-    ``k₀ = |p/a|``, ``k₁ = |p/a²|`` in its own axes (exact on the surface, close near it)."""
-    d = np.full(points.shape[:-1], np.inf)
+    plane, :func:`~headadapt_cli.headpose.widen.ellipsoid_distance`), clipped to
+    ± :data:`TRUNCATION_M` (``clip=False``: not clipped, and points farther than
+    ``3·TRUNCATION_M`` beyond every ellipsoid's largest semi-axis are inf: only the band matters).
+    """
+    flat = points.reshape(-1, 3)
+    d = np.full(flat.shape[0], np.inf)
     for e in head_parts(subject).values():
-        p = (points - e.centre_m) @ e.R
-        k0 = np.linalg.norm(p / e.axes_m, axis=-1)
-        k1 = np.maximum(np.linalg.norm(p / e.axes_m ** 2, axis=-1), 1e-9)
-        de = k0 * (k0 - 1.0) / k1
-        if e.keep is not None:
-            n, o = e.keep
-            de = np.maximum(de, points @ n - o)
-        np.minimum(d, de, out=d)
+        r = float(np.max(e.axes_m)) + 3.0 * TRUNCATION_M
+        near = np.flatnonzero(((flat - e.centre_m) ** 2).sum(-1) < r * r)
+        d[near] = np.minimum(d[near], ellipsoid_distance(e, flat[near]))
+    out = d.reshape(points.shape[:-1])
+    return np.clip(out, -TRUNCATION_M, TRUNCATION_M) if clip else out
+
+
+def _subject_field(s, P: NDArray, i: int, seed: int, widening: Widening | None) -> NDArray:
+    """The clipped distance field of subject number ``i`` at unit head scale (widened when the
+    draw of ``default_rng([seed, i, 11])`` falls within ``widening.fraction``)."""
+    s = replace(s, head_scale=1.0)
+    rng = np.random.default_rng([int(seed), i, 11])
+    if widening is None or rng.random() >= widening.fraction:
+        return head_distance(s, P)
+    s = replace(widen_subject(rng, s, widening), head_scale=1.0)
+    d = widened_head_distance(head_distance(s, P, clip=False), random_extras(rng, s, widening), P)
     return np.clip(d, -TRUNCATION_M, TRUNCATION_M)
 
 
 def simulator_shape_model(n_subjects: int = 300, seed: int = 1, n_modes: int = 12,
-                          voxel_m: float = 0.004) -> HeadShapeModel:
+                          voxel_m: float = 0.004,
+                          widening: Widening | None = None) -> HeadShapeModel:
     """Mean and the first ``n_modes`` principal modes (each times its standard deviation) of
-    the distance fields of ``subject_shapes(n_subjects, seed)`` at unit head scale."""
+    the distance fields of ``subject_shapes(n_subjects, seed)`` at unit head scale (a fraction
+    of them widened by ``widening``)."""
     P, lo = grid_points(voxel_m)
     shape = P.shape[:3]
     X = np.empty((n_subjects, int(np.prod(shape))), np.float32)
     for i, s in enumerate(subject_shapes(n_subjects, seed)):
-        X[i] = head_distance(replace(s, head_scale=1.0), P).ravel()
+        X[i] = _subject_field(s, P, i, seed, widening).ravel()
     mean = X.mean(axis=0)
     X -= mean
     k = min(n_modes, max(n_subjects - 1, 0))

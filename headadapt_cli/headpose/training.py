@@ -31,6 +31,7 @@ from headadapt_cli.headpose.trainset import (
     render_frames,
     rendered_parts,
 )
+from headadapt_cli.headpose.widen import Widening
 
 VALIDATION_SEED_OFFSET = 1000
 #: Training poses extend a little beyond the measured range, so that its edges are covered.
@@ -46,7 +47,7 @@ class TrainingConfig:
     seed: int = 1
     n_subjects: int = 2000
     occlusion_prob: float = 0.15
-    empty_fraction: float = 0.12
+    empty_fraction: float = 0.2
     ranges: PoseRanges = TRAINING_RANGES
     sampling: PatchSampling = PatchSampling()
     geometry: PatchGeometry = PatchGeometry()
@@ -59,11 +60,12 @@ class TrainingConfig:
     val_empty_fraction: float = 0.1
     biwi: str | None = None
     biwi_step: int = 10
+    widening: Widening | None = field(default_factory=Widening)
 
     def training_spec(self) -> FrameSpec:
         return FrameSpec(self.n_frames, self.seed, n_subjects=self.n_subjects,
                          ranges=self.ranges, occlusion_prob=self.occlusion_prob,
-                         empty_fraction=self.empty_fraction)
+                         empty_fraction=self.empty_fraction, widening=self.widening)
 
     def validation_spec(self) -> FrameSpec:
         """Validation frames: the measured ranges (:class:`PoseRanges` defaults), new subjects."""
@@ -100,7 +102,8 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
     shape = None
     if config.refine is not None:
         report("shape model", 0.0)
-        sm = simulator_shape_model(config.shape_subjects, config.seed, config.shape_modes)
+        sm = simulator_shape_model(config.shape_subjects, config.seed, config.shape_modes,
+                                   widening=config.widening)
         # validated as it is stored: float16 fields
         shape = HeadShapeModel(sm.fields.astype(np.float16).astype(np.float32), sm.origin_m,
                                sm.voxel_m)
@@ -123,7 +126,8 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
                     "total": round(time.perf_counter() - t0, 1)},
         "shape_model": (None if shape is None else
                         f"PCA of {config.shape_subjects} simulator subjects (seed "
-                        f"{config.seed}), {shape.n_modes} modes"),
+                        f"{config.seed}{'' if config.widening is None else ', widened'}), "
+                        f"{shape.n_modes} modes"),
     }
     return HeadPoseModel(forest, config.geometry, config.estimator, shape, config.refine,
                          training)

@@ -2,13 +2,16 @@
 
 Frame ``i`` of a set is rendered from ``default_rng([seed, i])`` with subject ``i mod n_subjects``
 of ``subject_shapes(n_subjects, seed)``, so a set is reproducible from its seed and any frame can
-be regenerated alone. A fraction ``empty_fraction`` of the frames has no person in view.
+be regenerated alone. A fraction ``empty_fraction`` of the frames has no person in view. With a
+``widening`` (:mod:`.widen`), a fraction of the frames (drawn from ``default_rng([seed, i, 7])``,
+so that the others stay the frames of the plain set) get wider head shapes, other depth cameras,
+cups and head-sized objects.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +27,7 @@ from headadapt_cli.headpose.features import (
 from headadapt_cli.headpose.frames import los_rotate, matrix_to_rotvec, relative_rotation
 from headadapt_cli.headpose.scenes import PoseRanges, empty_scene, sample_head_pose, scene_for_head
 from headadapt_cli.headpose.train import TrainingPatches, random_rects
+from headadapt_cli.headpose.widen import Widening
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,7 @@ class FrameSpec:
     ranges: PoseRanges = PoseRanges()
     occlusion_prob: float = 0.0
     empty_fraction: float = 0.0
+    widening: Widening | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +73,10 @@ def render_frames(spec: FrameSpec, indices: range | None = None) -> Iterator[Lab
         # the empty frames are spread evenly through the set
         empty = n_empty > 0 and ((i * n_empty) // spec.n_frames
                                  != ((i + 1) * n_empty) // spec.n_frames)
+        w = spec.widening
+        if w is not None and np.random.default_rng([int(spec.seed), i, 7]).random() < w.fraction:
+            yield _widened_frame(i, rng, subject, camera, spec.ranges, w, empty)
+            continue
         if empty:
             scene, T = empty_scene(rng, subject, camera)
         else:
@@ -76,6 +85,33 @@ def render_frames(spec: FrameSpec, indices: range | None = None) -> Iterator[Lab
         fr = render_depth(camera, scene, T, rng=rng)
         yield LabelledFrame(i, fr.depth_m, fr.label, camera, None if empty else T,
                             bool(scene.occluders) and not empty)
+
+
+def _widened_frame(i: int, rng: np.random.Generator, subject, camera: PinholeCamera,
+                   ranges: PoseRanges, w: Widening, empty: bool) -> LabelledFrame:
+    """Frame ``i`` widened (:mod:`.widen`): a frame without a person gets head-sized objects."""
+    from headadapt_cli.headpose.widen import (
+        random_blobs,
+        random_cup,
+        random_extras,
+        render_widened,
+        widen_subject,
+    )
+
+    if empty:
+        scene, T = empty_scene(rng, subject, camera)
+        blobs = random_blobs(rng, int(rng.integers(1, w.max_blobs + 1)))
+        depth, label = render_widened(camera, scene, T, rng, w, None, blobs)
+        return LabelledFrame(i, depth, label, camera, None, False)
+    s = widen_subject(rng, subject, w)
+    extras = random_extras(rng, s, w)
+    T = sample_head_pose(rng, camera, ranges)
+    scene = scene_for_head(rng, s, T, occlusion_prob=w.occlusion_prob)
+    more = []
+    if scene.occluders and rng.random() < 0.25:
+        scene, more = scene.with_occluders(()), [random_cup(rng, s, T)]
+    depth, label = render_widened(camera, scene, T, rng, w, extras, more)
+    return LabelledFrame(i, depth, label, camera, T, bool(scene.occluders or more))
 
 
 @dataclass(frozen=True)
@@ -96,6 +132,18 @@ class PatchSampling:
     n_pool: int = 2000
     rect_max_units: int = 12
     centre_fraction: float = 0.2
+
+    @property
+    def per_frame(self) -> int:
+        """Patches per frame with a person."""
+        return self.n_head + self.n_near + self.n_far
+
+    def scaled(self, per_frame: int) -> PatchSampling:
+        """The same proportions of head, near and far patches, ``per_frame`` in all."""
+        k = per_frame / self.per_frame
+        head = max(1, round(self.n_head * k))
+        near = max(1, round(self.n_near * k))
+        return replace(self, n_head=head, n_near=near, n_far=max(1, per_frame - head - near))
 
 
 def frame_patches(ri: RangeImage, label: NDArray[np.uint8], T_cam_head: NDArray | None,
