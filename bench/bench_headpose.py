@@ -17,8 +17,8 @@ printed as ratios to the camera's 30 frames/s, measured in the same run, one cor
 frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot).
 
 Run: ``.venv/bin/python bench/bench_headpose.py [--frames 600] [--heldout 300] [--empty 200]
-[--cache DIR] [--model FILE]``; ``--cache`` keeps the rendered held-out frames (slow to render:
-its surfaces are sphere traced) for the next run.
+[--own-empty N] [--cache DIR] [--model FILE]``; ``--cache`` keeps the rendered held-out frames
+(slow to render: its surfaces are sphere traced) for the next run.
 """
 
 from __future__ import annotations
@@ -209,6 +209,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=600, help="training-family frames")
     ap.add_argument("--heldout", type=int, default=300, help="held-out-family frames")
     ap.add_argument("--empty", type=int, default=200, help="frames without a person, each family")
+    ap.add_argument("--own-empty", type=int, default=None,
+                    help="frames without a person of the training family (default: --empty)")
     ap.add_argument("--session-frames", type=int, default=30)
     ap.add_argument("--occluded", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=1)
@@ -220,7 +222,8 @@ def main() -> None:
     print(f"model: {a.model or 'shipped'}; {model.forest.n_trees} trees, {model.forest.n_nodes} "
           f"nodes; trained by: {t.get('command', '?')}")
     t0 = time.perf_counter()
-    fam = {"training": training_family(a.frames, a.empty, a.session_frames),
+    own_empty = a.empty if a.own_empty is None else a.own_empty
+    fam = {"training": training_family(a.frames, own_empty, a.session_frames),
            "held-out": heldout_family(a.heldout, a.empty, a.session_frames, a.cache)}
     print(f"rendered in {time.perf_counter() - t0:.1f} s (not timed below); sessions of "
           f"{a.session_frames} frames of one person")

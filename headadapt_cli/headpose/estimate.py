@@ -28,7 +28,10 @@
    built from: 7.5 is far outside any head); when fewer than ``min_vote_support`` of the votes
    agree with the fitted orientation (votes scattered over all orientations: no head's
    surface); or when the fitted head would hide surfaces the camera sees behind it
-   (:func:`see_through_fraction` above ``max_see_through``, with ``see_through_m`` of margin).
+   (:func:`see_through_fraction` above ``max_see_through``, with ``see_through_m`` of margin);
+   or when nothing carries it: of the cells where the fitted head's neck must be seen (below the
+   head, :func:`neck_gap_fraction`), more than ``max_neck_gap`` show a surface more than
+   ``neck_gap_m`` behind the neck (a head-sized object in front of a wall floats in the air).
    The fitted pose replaces the voted one when its centre stays near the voted one
    (``refine_max_step_m``); its rotation may differ by any angle.
 """
@@ -236,6 +239,11 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if through > params.max_see_through:
         return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
                      f"of its cells > {100 * params.max_see_through:.0f} %)", n)
+    gap = neck_gap_fraction(res.T_cam_head, res.scale, ri, params.neck_gap_m)
+    if gap > params.max_neck_gap:
+        return _none(f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
+                     f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
+                     f"behind it > {100 * params.max_neck_gap:.0f} %)", n)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     kept: dict = {}
     if keep_points and ok:
@@ -295,6 +303,38 @@ def sphere_fraction(points_m: NDArray, tolerance_m: float, max_points: int = 400
     c = x[:3]
     r = np.sqrt(max(float(x[3] + c @ c), 0.0))
     return float(np.mean(np.abs(np.linalg.norm(p - c, axis=1) - r) < tolerance_m))
+
+
+#: Head-frame points [m] (at unit head scale) where a neck is: a disc of 2 cm radius below and
+#: a little behind the head centre, 10–14 cm down.
+_NECK_POINTS = np.array([[x, y, z] for z in (-0.10, -0.12, -0.14) for x in (-0.03, -0.01, 0.01)
+                         for y in (-0.02, 0.0, 0.02)])
+
+
+def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
+                      margin_m: float) -> float:
+    """Of the neck points (:data:`_NECK_POINTS`, times ``scale``) of a head at ``T_cam_head``
+    that project into the image onto a return, the fraction whose observed depth lies more than
+    ``margin_m`` behind the point: a neck should be there or something in front of it (a hand,
+    hair, a cup); only a head with nothing below it sees far behind. 0 when no point is seen
+    (the neck outside the image, or no returns there)."""
+    q = _NECK_POINTS * scale
+    p = q @ quat_to_matrix(T_cam_head[3:]).T + T_cam_head[:3]
+    z = p[:, 2]
+    front = z > 0.05
+    if not front.any():
+        return 0.0
+    p, z = p[front], z[front]
+    u = np.rint(p[:, 0] / z * ri.fx + ri.cx).astype(np.intp)
+    v = np.rint(p[:, 1] / z * ri.fy + ri.cy).astype(np.intp)
+    inside = (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+    if not inside.any():
+        return 0.0
+    z_obs = ri.z_m[v[inside], u[inside]]
+    seen = np.isfinite(z_obs)
+    if seen.sum() < 3:
+        return 0.0
+    return float(np.mean(z_obs[seen] > z[inside][seen] + margin_m))
 
 
 def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImage,
