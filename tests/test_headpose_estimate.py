@@ -149,7 +149,8 @@ def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
     fr = next(render_frames(spec, range(53, 54)))
     assert fr.T_cam_head is None
     loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0,
-                                max_planar_fraction=1.0, max_sphere_fraction=1.0)
+                                max_planar_fraction=1.0, max_sphere_fraction=1.0,
+                                max_neck_gap=1.0)
     assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
     est = estimate_frame(model.with_settings(refine_max_cost=1.0, max_planar_fraction=1.0,
                                              max_sphere_fraction=1.0), fr.depth_m, fr.intrinsics)
@@ -213,3 +214,22 @@ def test_a_fitted_shape_far_from_every_head_is_no_head(model, frames):
     est = estimate_frame(model.with_settings(max_shape_norm=0.05), frames[0].depth_m,
                          frames[0].intrinsics)
     assert not est.found and "unlike any head" in est.reason
+
+
+def test_a_head_with_nothing_below_it_is_refused(model, frames):
+    from headadapt_cli.headpose.estimate import neck_gap_fraction
+
+    f = frames[2]
+    T = f.T_cam_head
+    ri = prepare(f.depth_m, f.intrinsics)
+    assert neck_gap_fraction(T, 1.0, ri, model.estimator.neck_gap_m) < 0.2   # a neck is there
+    # the same head floating before a wall 1.5 m behind it: everything below the chin is gone
+    K = f.intrinsics
+    c = T[:3]
+    v_chin = int(round((c[1] + 0.08) / c[2] * K.fy + K.cy))
+    floating = f.depth_m.copy()
+    floating[v_chin:] = np.float32(c[2] + 1.5)
+    ri = prepare(floating, K)
+    assert neck_gap_fraction(T, 1.0, ri, model.estimator.neck_gap_m) > 0.6
+    est = estimate_frame(model, floating, K)
+    assert not est.found and "nothing carries" in est.reason, est.reason

@@ -40,7 +40,7 @@ class EstimatorParams:
     shape_tolerance_m: float = 0.003
     max_support_votes: int = 400
     refine_max_step_m: float = 0.05
-    max_neck_gap: float = 0.35
+    max_neck_gap: float = 0.5
     neck_gap_m: float = 0.15
 
     def to_dict(self) -> dict:
