@@ -31,7 +31,7 @@ from headadapt_cli.commands.options import force_option, json_option, progress_e
 @click.option("--widen", type=click.FloatRange(0.0, 1.0), default=None,
               help="Fraction of the frames widened beyond the simulator's heads and camera "
                    "(other shapes, hair, beards, glasses, time-of-flight and stereo noise, cups, "
-                   "head-sized objects); 0: the simulator's own only.  [default: 0.75]")
+                   "head-sized objects), e.g. 0.75.  [default: 0: the simulator's own only]")
 @click.option("--patches", type=click.IntRange(3), default=None,
               help="Patches cut from each frame with a person (head, near and far in the "
                    "proportions 12:5:5).  [default: 22]")
@@ -84,10 +84,14 @@ def command(ctx, output, n_frames, n_subjects, seed, trees, max_depth, n_feature
         click.echo(dumps_json(info))
     else:
         f = info["validation"]["figures"]
+
+        def num(key: str) -> str:     # None when no validation frame was detected
+            return "-" if f[key] is None else f"{f[key]:.1f}"
+
         click.echo(f"wrote {output} ({info['size_mb']:.1f} MB, {info['n_nodes']} nodes); "
                    f"validation on {f['n_person_frames']} + {f['n_empty_frames']} frames: "
-                   f"MAE yaw/pitch/roll {f['mae_yaw_deg']:.1f}/{f['mae_pitch_deg']:.1f}/"
-                   f"{f['mae_roll_deg']:.1f} deg, median centre {f['median_centre_mm']:.1f} mm, "
+                   f"MAE yaw/pitch/roll {num('mae_yaw_deg')}/{num('mae_pitch_deg')}/"
+                   f"{num('mae_roll_deg')} deg, median centre {num('median_centre_mm')} mm, "
                    f"detection {100 * f['detection_rate']:.1f} %")
 
 

@@ -20,11 +20,13 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
                      shape_subjects: int | None = None,
                      progress: Callable[[str, float], None] | None = None) -> dict:
     """Train a model (:func:`training.train_model`) and write it; a summary for the command.
-    ``widen``: the fraction of widened frames (0: the simulator's own only; None: the default);
+    ``widen``: the fraction of widened frames (:mod:`.widen`; 0 or None: the simulator's own
+    frames only, as the shipped model was trained);
     ``patches``: patches per person frame (None: the default), head / near / far in proportion;
     ``shape_subjects``: subjects of the shape model (None: the default)."""
     from headadapt_cli.headpose.modelio import save_model
     from headadapt_cli.headpose.training import TrainingConfig, train_model
+    from headadapt_cli.headpose.widen import Widening
 
     claim_output(output, kind=HEADPOSE_MODEL, force=force, inputs=[biwi])
     base = TrainingConfig()
@@ -33,9 +35,8 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
                                     n_features=n_features),
                      n_val_frames=val_frames, refine=base.refine if refine else None,
                      biwi=str(biwi) if biwi else None, biwi_step=biwi_step)
-    if widen is not None and config.widening is not None:
-        config = replace(config, widening=(replace(config.widening, fraction=widen)
-                                           if widen > 0 else None))
+    if widen:
+        config = replace(config, widening=Widening(fraction=widen))
     if patches is not None:
         config = replace(config, sampling=config.sampling.scaled(patches))
     if shape_subjects is not None:

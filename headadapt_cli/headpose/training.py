@@ -47,7 +47,7 @@ class TrainingConfig:
     seed: int = 1
     n_subjects: int = 2000
     occlusion_prob: float = 0.15
-    empty_fraction: float = 0.2
+    empty_fraction: float = 0.12
     ranges: PoseRanges = TRAINING_RANGES
     sampling: PatchSampling = PatchSampling()
     geometry: PatchGeometry = PatchGeometry()
@@ -60,7 +60,7 @@ class TrainingConfig:
     val_empty_fraction: float = 0.1
     biwi: str | None = None
     biwi_step: int = 10
-    widening: Widening | None = field(default_factory=Widening)
+    widening: Widening | None = None
 
     def training_spec(self) -> FrameSpec:
         return FrameSpec(self.n_frames, self.seed, n_subjects=self.n_subjects,
