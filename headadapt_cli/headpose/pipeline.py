@@ -16,11 +16,17 @@ from headadapt_cli.headtrack import HEAD_TRACK
 def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed: int,
                      trees: int, max_depth: int, n_features: int, val_frames: int,
                      refine: bool, biwi: str | None, biwi_step: int, jobs: int, force: bool,
-                     command: str,
+                     command: str, widen: float | None = None, patches: int | None = None,
+                     shape_subjects: int | None = None,
                      progress: Callable[[str, float], None] | None = None) -> dict:
-    """Train a model (:func:`training.train_model`) and write it; a summary for the command."""
+    """Train a model (:func:`training.train_model`) and write it; a summary for the command.
+    ``widen``: the fraction of widened frames (:mod:`.widen`; 0 or None: the simulator's own
+    frames only, as the shipped model was trained);
+    ``patches``: patches per person frame (None: the default), head / near / far in proportion;
+    ``shape_subjects``: subjects of the shape model (None: the default)."""
     from headadapt_cli.headpose.modelio import save_model
     from headadapt_cli.headpose.training import TrainingConfig, train_model
+    from headadapt_cli.headpose.widen import Widening
 
     claim_output(output, kind=HEADPOSE_MODEL, force=force, inputs=[biwi])
     base = TrainingConfig()
@@ -29,6 +35,12 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
                                     n_features=n_features),
                      n_val_frames=val_frames, refine=base.refine if refine else None,
                      biwi=str(biwi) if biwi else None, biwi_step=biwi_step)
+    if widen:
+        config = replace(config, widening=Widening(fraction=widen))
+    if patches is not None:
+        config = replace(config, sampling=config.sampling.scaled(patches))
+    if shape_subjects is not None:
+        config = replace(config, shape_subjects=shape_subjects)
     model = train_model(config, command, jobs=jobs, progress=progress)
     save_model(output, model)
     t = model.training
