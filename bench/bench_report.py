@@ -2,7 +2,8 @@
 
 Builds the run in the bench (10 demonstrations taught on the real URDF, a 60 s head track at
 20 Hz that keeps moving, ``adapt`` at 100 Hz output), then times ``write_report`` on it, and on
-two runs side by side. Prints where the time goes with ``--profile``.
+two runs side by side, and the CPU time of PNG only (``svg=False``, as the demo writes) against
+PNG and SVG. Prints where the time goes with ``--profile``.
 Run: ``.venv/bin/python bench/bench_report.py``.
 """
 
@@ -58,6 +59,14 @@ def main() -> None:
               f"{build_s:.1f} s): first {times[0]:.2f} s, again {times[1]:.2f} s "
               f"(target <= 10 s); index.html {html_mb:.1f} MB, "
               f"{len(res.figures[res.labels[0]]) // 2} figures as PNG + SVG")
+        t0 = time.process_time()
+        write_report([run], d / "report_png", jobs=1, svg=False)
+        png_cpu = time.process_time() - t0
+        t0 = time.process_time()
+        write_report([run], d / "report_both", jobs=1)
+        both_cpu = time.process_time() - t0
+        print(f"report: PNG only (as headadapt demo writes) {png_cpu:.2f} s CPU, PNG and SVG "
+              f"{both_cpu:.2f} s CPU (one process)")
         t0 = time.perf_counter()
         write_report([run, run], d / "report_pair")
         pair = time.perf_counter() - t0

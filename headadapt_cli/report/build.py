@@ -2,8 +2,9 @@
 
 REPORT_DIR receives ``index.html`` (self-contained), ``metrics.json`` (schema
 ``headadapt.report/1``; the object ``--json`` prints) and ``figures/<n>_<run>/<figure>.png|svg``
-(``figures/compare.png|svg`` for several runs). ``--fail-on`` checks are parsed and their metric
-names checked before anything is written; a failing check does not stop the report being written.
+(``figures/compare.png|svg`` for several runs; PNG only with ``svg=False``, as the demo writes).
+``--fail-on`` checks are parsed and their metric names checked before anything is written; a
+failing check does not stop the report being written.
 """
 
 from __future__ import annotations
@@ -78,9 +79,10 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
                  fail_on: Sequence[str] = (), force: bool = False,
                  keep_out_radius_m: float = KEEP_OUT_RADIUS_M,
                  progress: Callable[[float], None] | None = None,
-                 jobs: int | None = None) -> ReportResult:
+                 jobs: int | None = None, svg: bool = True) -> ReportResult:
     """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``; the runs'
-    figures are drawn by ``jobs`` processes (default: one per core; the same bytes as one)."""
+    figures are drawn by ``jobs`` processes (default: one per core; the same bytes as one),
+    as PNG and SVG (PNG only without ``svg``: a third of the drawing time less)."""
     from headadapt_cli import __version__
     from headadapt_cli.report.baselines import (
         BASELINES_CAPTION,
@@ -129,7 +131,7 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     table_runs = [x for r in runs for x in (r, *baselines[r.label])]
     lead_kind = FigureKind(BASELINES_KEY, BASELINES_TITLE, BASELINES_CAPTION, fig_baselines)
 
-    opt = FigureOptions(keep_out_radius_m=keep_out_radius_m)
+    opt = FigureOptions(keep_out_radius_m=keep_out_radius_m, svg=svg)
     total = len(runs) * len(FIGURES) + sum(bool(b) for b in baselines.values()) + (len(runs) > 1)
     done = 0
     page_figures: list[PageFigure] = []
@@ -141,23 +143,28 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
             sub = Path("figures") / f"{n}_{_safe(run.label)}"
             (tmp / sub).mkdir()
             files = []
-            for key, png, svg in rendered:
-                png_name, svg_name = (sub / f"{key}.png").as_posix(), \
-                    (sub / f"{key}.svg").as_posix()
+            for key, png, svg_bytes in rendered:
+                png_name = (sub / f"{key}.png").as_posix()
                 (tmp / png_name).write_bytes(png)
-                (tmp / svg_name).write_bytes(svg)
+                files.append(png_name)
+                svg_name = None
+                if svg_bytes is not None:
+                    svg_name = (sub / f"{key}.svg").as_posix()
+                    (tmp / svg_name).write_bytes(svg_bytes)
+                    files.append(svg_name)
                 page_figures.append(PageFigure(key, run.label, png, png_name, svg_name))
-                files += [png_name, svg_name]
                 done += 1
                 if progress is not None:
                     progress(done / total)
             figure_files[run.label] = tuple(files)
         compare = None
         if len(runs) > 1:
-            png, svg = render(fig_compare(runs, opt))
+            png, svg_bytes = render(fig_compare(runs, opt), svg=opt.svg)
             (tmp / "figures" / "compare.png").write_bytes(png)
-            (tmp / "figures" / "compare.svg").write_bytes(svg)
-            compare = PageFigure("compare", "", png, "figures/compare.png", "figures/compare.svg")
+            if svg_bytes is not None:
+                (tmp / "figures" / "compare.svg").write_bytes(svg_bytes)
+            compare = PageFigure("compare", "", png, "figures/compare.png",
+                                 "figures/compare.svg" if svg_bytes is not None else None)
             if progress is not None:
                 progress(1.0)
         result = ReportResult(
@@ -177,18 +184,22 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     return result
 
 
-def _run_figures(run, opt, baselines=()) -> list[tuple[str, bytes, bytes]]:
-    """(key, PNG, SVG) of every figure of one run (and the one beside its ``baselines``)."""
+Rendered = list[tuple[str, bytes, bytes | None]]
+
+
+def _run_figures(run, opt, baselines=()) -> Rendered:
+    """(key, PNG, SVG or ``None``) of every figure of one run (and the one beside its
+    ``baselines``)."""
     from headadapt_cli.report.baselines import BASELINES_KEY, fig_baselines
     from headadapt_cli.report.figures import FIGURES, render
 
-    out = [(kind.key, *render(kind.build(run, opt))) for kind in FIGURES]
+    out = [(kind.key, *render(kind.build(run, opt), svg=opt.svg)) for kind in FIGURES]
     if baselines:
-        out.append((BASELINES_KEY, *render(fig_baselines(run, baselines, opt))))
+        out.append((BASELINES_KEY, *render(fig_baselines(run, baselines, opt), svg=opt.svg)))
     return out
 
 
-def _rendered(runs, baselines, opt, jobs: int | None) -> Iterator[list[tuple[str, bytes, bytes]]]:
+def _rendered(runs, baselines, opt, jobs: int | None) -> Iterator[Rendered]:
     """The figures of each run, in order: in this process, or drawn by a pool of processes
     (they return bytes; only this process writes the report)."""
     jobs = min(jobs or os.cpu_count() or 1, len(runs))

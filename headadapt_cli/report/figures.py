@@ -22,9 +22,11 @@ DPI = 100
 
 @dataclass(frozen=True)
 class FigureOptions:
-    """``keep_out_radius_m``: radius [m] of the keep-out sphere drawn around the head."""
+    """``keep_out_radius_m``: radius [m] of the keep-out sphere drawn around the head;
+    ``svg``: each figure also as SVG (besides the PNG)."""
 
     keep_out_radius_m: float = KEEP_OUT_RADIUS_M
+    svg: bool = True
 
 
 @dataclass(frozen=True)
@@ -45,13 +47,17 @@ def new_figure(width_in: float, height_in: float):
     return fig
 
 
-def render(fig) -> tuple[bytes, bytes]:
-    """The figure as PNG and SVG bytes (the layout is computed once, for both)."""
-    png, svg = io.BytesIO(), io.BytesIO()
+def render(fig, svg: bool = True) -> tuple[bytes, bytes | None]:
+    """The figure as PNG and SVG bytes (the layout is computed once, for both); without
+    ``svg`` the PNG alone (``None`` for the SVG)."""
+    png = io.BytesIO()
     fig.savefig(png, format="png", dpi=DPI, metadata={"Software": None})
+    if not svg:
+        return png.getvalue(), None
+    out = io.BytesIO()
     fig.set_layout_engine("none")   # keep the layout the PNG was drawn with
-    fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
-    return png.getvalue(), svg.getvalue()
+    fig.savefig(out, format="svg", metadata={"Date": None, "Creator": None})
+    return png.getvalue(), out.getvalue()
 
 
 # --- helpers --------------------------------------------------------------------------------------

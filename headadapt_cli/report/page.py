@@ -37,7 +37,8 @@ class PageFigure:
     run: str
     png: bytes
     png_path: str
-    svg_path: str
+    #: ``None``: no SVG written (``headadapt demo``)
+    svg_path: str | None
 
 
 def _e(x: object) -> str:
@@ -48,8 +49,9 @@ def _img(f: PageFigure, alt: str) -> str:
     data = base64.b64encode(f.png).decode("ascii")
     return (f'<figure data-figure="{_e(f.key)}" data-run="{_e(f.run)}">'
             f'<img alt="{_e(alt)}" src="data:image/png;base64,{data}">'
-            f'<figcaption>{_e(f.run or "all runs")} — <a href="{_e(f.svg_path)}">SVG</a> · '
-            f'<a href="{_e(f.png_path)}">PNG</a></figcaption></figure>')
+            f'<figcaption>{_e(f.run or "all runs")} — '
+            + (f'<a href="{_e(f.svg_path)}">SVG</a> · ' if f.svg_path is not None else "")
+            + f'<a href="{_e(f.png_path)}">PNG</a></figcaption></figure>')
 
 
 def _grid(cells: list[str], n: int) -> str:
