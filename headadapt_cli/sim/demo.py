@@ -3,7 +3,8 @@
 For each task folder of the samples (``demos/`` and ``tracks/`` logs and a ``manifest.json``,
 see sample_logs/README.md): ingest the demonstrations (on the manifest's robot), build the index,
 adapt to every test track (task metrics against the track's ground truth; the run folders
-without their own PNG figures), then one report over every run, with every run's figures.
+without their own PNG figures; the baselines beside the method on one track per task, the
+``moving`` one), then one report over every run, with every run's figures (PNG only).
 Everything lands under the output folder; outputs are replaced only where headadapt wrote them.
 """
 
@@ -22,6 +23,10 @@ from headadapt_cli.robot import DEFAULT_ROBOT
 from headadapt_cli.sim.session import TRACKER_TOPIC, TRUTH_TOPIC
 
 log = logging.getLogger(__name__)
+
+#: the track of each task the baselines run on (a task without it: its first track); the
+#: baselines tell most where the person moves, and each costs about an adapt run
+BASELINE_TRACK = "moving"
 
 
 @dataclass(frozen=True)
@@ -88,8 +93,10 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
     build_index_file([out / "demos.parquet"], out / "demos.index", 0.1, 1, force=True)
     rows = []
     baselines = available_baselines()
-    for track in tracks:
-        name = track.stem.split("-track-")[-1]
+    names = [track.stem.split("-track-")[-1] for track in tracks]
+    beside = BASELINE_TRACK if BASELINE_TRACK in names else names[0]
+    log.info("[%s] baselines (%s) on track '%s' only", label, ", ".join(baselines), beside)
+    for track, name in zip(tracks, names, strict=True):
         run_dir = out / "runs" / name
         say(f"[{label}] adapt to track '{name}'")
         # unreachable waypoints (a head leaving the demonstrated range) and the person check's
@@ -98,7 +105,7 @@ def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[Demo
         summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
                                truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
                                allow_unreachable=True, allow_contact=True, plots=False,
-                               baselines=baselines, **head)
+                               baselines=baselines if name == beside else (), **head)
         m = summary.metrics
         tm = summary.task_metrics or {}
         others = tuple((b, s.metrics.get("hold_error_mm"), (s.task_metrics or {}).get("pass"))
@@ -158,5 +165,5 @@ def run_demo(src: str | Path, out: str | Path,
     for task_rows in _run_tasks(tasks, out, say, jobs):
         rows += task_rows
     say(f"report over {len(rows)} run(s)")
-    write_report([r.run_dir for r in rows], out / "report", force=True, jobs=jobs)
+    write_report([r.run_dir for r in rows], out / "report", force=True, jobs=jobs, svg=False)
     return DemoResult(rows, str(out / "report" / "index.html"), time.perf_counter() - t0)
