@@ -14,14 +14,13 @@ LOG    := $(VENV)/install.log
 # --no-build-isolation: sdists build with .venv's setuptools, so movement-primitives (an sdist
 # only) installs as pure Python, without its optional Cython extension (no Cython in .venv):
 # about 45 s of CPU less on a fresh machine, the DMP baseline's results unchanged.
-# --no-compile: no bytecode for every installed module up front (Python writes it on first import).
 $(STAMP): pyproject.toml
 	@echo "install: creating $(VENV) with $(PYTHON)"
 	@$(PYTHON) -m venv $(VENV) && : > $(LOG)
 	@echo "install: upgrading pip, setuptools and wheel (log: $(LOG))"
 	@$(BIN)/pip install --upgrade pip setuptools wheel >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@echo "install: headadapt and its dependencies (log: $(LOG))"
-	@$(BIN)/pip install --no-compile --no-build-isolation -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(BIN)/pip install --no-build-isolation -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(STAMP)
 	@echo "install: done"
 
