@@ -42,9 +42,9 @@ def test_demo_prints_one_row_per_run_in_task_order(demo):
                                           ["bottle", "static", "baxter"],
                                           ["book", "static", "jaco"]]
     assert [row[8] for row in table] == ["pass", "pass", "pass"]     # the method's task metric
-    # the person check's column: the JACO run keeps clear; seed 4's bottle approach leaves the
-    # 30° contact cone near the lips, and the demo writes it flagged where adapt would refuse it
-    assert table[2][7] == "ok" and table[0][7] != "ok"
+    # the person check's column: every run keeps clear, seed 4's bottle approach too (it reaches
+    # the lips inside the cone around the selected demonstration's own approach)
+    assert [row[7] for row in table] == ["ok", "ok", "ok"]
 
 
 def test_demo_runs_the_baselines_on_one_track_per_task(demo):
