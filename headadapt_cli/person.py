@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ import numpy as np
 
 from headadapt_cli.errors import UsageError
 from headadapt_cli.ranges import NON_NEGATIVE, POSITIVE, Range, fmt_value
+from headadapt_cli.tomlfile import read_toml
 
 log = logging.getLogger(__name__)
 
@@ -203,14 +203,7 @@ def load_person(path: str | Path | None) -> Person:
     if path is None:
         return Person()
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise UsageError(f"cannot read person file ({err})", path=path) from err
-    unknown = set(data) - {"body", "limits"}
-    if unknown:
-        raise UsageError(f"unknown table(s) {', '.join(sorted(unknown))}; expected [body] and "
-                         "[limits]", path=path)
+    data = read_toml(path, "person file", ("body", "limits"), error=UsageError)
     body = _table(path, data, "body", BodyDimensions())
     limits = _table(path, data, "limits", PersonLimits())
     if body.torso_bottom_z_m >= body.torso_top_z_m:

@@ -20,13 +20,13 @@ import functools
 import hashlib
 import logging
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from headadapt_cli.errors import InputError, UsageError
+from headadapt_cli.tomlfile import read_toml
 
 log = logging.getLogger(__name__)
 
@@ -354,16 +354,7 @@ def robot_from_toml(path: Path) -> RobotSpec:
     ``preset = "panda"`` starts from a preset; the keys given replace its values.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as err:
-        raise InputError(f"cannot read robot file: {err.strerror}", path=path) from err
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise InputError(f"not a TOML robot file ({err})", path=path) from err
-    unknown = sorted(set(data) - _ROBOT_KEYS)
-    if unknown:
-        raise InputError(f"unknown key {unknown[0]!r} (known: {', '.join(sorted(_ROBOT_KEYS))})",
-                         path=path)
+    data = read_toml(path, "robot file", _ROBOT_KEYS, error=InputError, names="key")
     try:
         return _robot_from_mapping(data, path)
     except (TypeError, ValueError) as err:

@@ -350,3 +350,33 @@ def test_five_joint_arm_adapts_and_says_which_axes_were_not_held(tmp_path, kins)
     assert s["ik"]["orientation_held"] is False and s["ik"]["axes_not_held"]
     assert set(s["ik"]["axes_not_held"]) <= {"x", "y", "z"}
     assert max(s["ik"]["max_rot_err_deg_about"].values()) > 0.6
+
+
+def test_robot_file_starts_from_a_preset_and_refuses_what_it_cannot_hold(tmp_path):
+    """A TOML robot file: ``preset`` and the keys that replace its values, the URDF relative to
+    the file; an unknown key, a missing arm key or a file that is not TOML named with the file."""
+    from headadapt_cli.robot import robot_from_toml
+
+    panda = preset_robot("panda")
+    f = tmp_path / "lab.toml"
+    f.write_text('preset = "panda"\nname = "lab_panda"\n[[arm]]\n'
+                 f'neutral_rad = {[0.0] * 7}\n')
+    spec = robot_from_toml(f)
+    assert spec.name == "lab_panda" and spec.urdf_path == panda.urdf_path
+    assert spec.arm().joint_names == panda.arm().joint_names
+    assert spec.arm().q_neutral_rad == (0.0,) * 7 and panda.arm().q_neutral_rad != (0.0,) * 7
+    (tmp_path / "arm.urdf").write_text(panda.urdf_path.read_text())
+    f.write_text('name = "x"\nurdf = "arm.urdf"\nbase_frame = "panda_link0"\n[[arm]]\n'
+                 f'joints = {list(panda.arm().joint_names)}\ntool_frame = "panda_hand"\n')
+    assert robot_from_toml(f).urdf_path == tmp_path / "arm.urdf"
+    cases = {'preset = "panda"\ncolour = "red"\n': "unknown robot file key(s) colour; expected",
+             'name = "x"\nurdf = "arm.urdf"\nbase_frame = "b"\n[[arm]]\njoints = ["a"]\n':
+                 "[[arm]] 1: key 'tool_frame' missing",
+             "preset = \n": "not a TOML robot file"}
+    for text, message in cases.items():
+        f.write_text(text)
+        with pytest.raises(InputError) as err:
+            robot_from_toml(f)
+        assert message in str(err.value) and "lab.toml" in str(err.value), str(err.value)
+    with pytest.raises(InputError, match="cannot read robot file"):
+        robot_from_toml(tmp_path / "missing.toml")

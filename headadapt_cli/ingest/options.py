@@ -5,7 +5,6 @@ lets the command line override it; ``--split`` ranges (:func:`parse_ranges`)."""
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from headadapt_cli.clock import ALIGN_MODES, DEFAULT_ALIGN
 from headadapt_cli.errors import UsageError
 from headadapt_cli.logs.base import DEFAULT_MAX_MESSAGE_MB
 from headadapt_cli.robot import RobotSpec, baxter_robot, preset_robot
+from headadapt_cli.tomlfile import read_toml
 
 CLOCKS = ("header", "log")
 HEAD_SOURCES = ("auto", "topic", "tf", "depth")
@@ -127,14 +127,7 @@ def load_options(config: str | Path | None = None, **given: Any) -> IngestOption
     path = None
     if config is not None:
         path = Path(config)
-        try:
-            data = tomllib.loads(path.read_text())
-        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise UsageError(f"cannot read config ({err})", path=path) from err
-        unknown = set(data) - {"ingest", "topics"}
-        if unknown:
-            raise UsageError(f"unknown config table(s) {', '.join(sorted(unknown))}; "
-                             "expected [ingest] and [topics]", path=path)
+        data = read_toml(path, "config", ("ingest", "topics"), error=UsageError)
         table = data.get("ingest", {})
         if not isinstance(table, dict):
             raise UsageError("ingest must be a table ([ingest])", path=path)
