@@ -415,6 +415,36 @@ def _motion_kernel(Q: np.ndarray, T: np.ndarray, Q0: np.ndarray, T0: np.ndarray,
         out[m] = _motion_one(Q[m], T[m], Q0[m], T0[m], lever, body_lever)
 
 
+@numba.njit(cache=True)
+def _clear_run_kernel(Q: np.ndarray, T: np.ndarray, known: bool, q0: np.ndarray, T0: np.ndarray,
+                      at: np.ndarray, lever: np.ndarray, body_lever: float, v_index: np.ndarray,
+                      n_v: int, placement: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
+                      column: np.ndarray, root: np.ndarray, layout: np.ndarray, head_axis: int,
+                      head_half_m: float, part_joint: np.ndarray, part_ends: np.ndarray,
+                      part_r: np.ndarray, part_group: np.ndarray, group_joint: np.ndarray,
+                      group_c: np.ndarray, group_r: np.ndarray, body_r: np.ndarray,
+                      margin: float) -> tuple[int, bool]:
+    """:meth:`PersonCheck._bound_clear` over the steps ``Q`` (M, n), ``T`` (M, 7): the number
+    of leading steps clear by the bound, and whether the remembered clearance changed. Where
+    ``known``, ``q0``, ``T0`` and ``at[0]`` hold the last clear bound's configuration and value;
+    each step clear by its own bound replaces them (in place)."""
+    changed = False
+    for m in range(Q.shape[0]):
+        if known and at[0] - _motion_one(Q[m], T[m], q0, T0, lever, body_lever) >= margin:
+            continue
+        clearance = _clearance_kernel(Q[m], T[m], v_index, n_v, placement, axis, prismatic,
+                                      column, root, layout, head_axis, head_half_m, part_joint,
+                                      part_ends, part_r, part_group, group_joint, group_c,
+                                      group_r, body_r, margin)
+        if clearance < margin:
+            return m, changed
+        known = changed = True
+        q0[:] = Q[m]
+        T0[:] = T[m]
+        at[0] = clearance
+    return Q.shape[0], changed
+
+
 @dataclass(frozen=True)
 class _Broad:
     """The broad phase at M samples. At the samples ``rows`` (R,) within reach of a decision
@@ -621,35 +651,77 @@ class PersonCheck:
         """Whether joints ``q_rad`` (n,) keep the keep-out margin from the person whose head is
         at ``T_base_head`` (7,) (the contact zone allowed, as on the output samples, with the
         cone of the demonstrations ``selected`` (1, k) weighing ``weights`` (1, k), at their
-        pose ``T_head_ee_demo`` (1, 7))."""
+        pose ``T_head_ee_demo`` (1, 7)): :meth:`steps_clear` of that one step."""
+        return self.steps_clear(q_rad[None], T_base_head[None], selected, weights,
+                                T_head_ee_demo) == 1
+
+    @_timed
+    def steps_clear(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
+                    selected: np.ndarray | None = None, weights: np.ndarray | None = None,
+                    T_head_ee_demo: np.ndarray | None = None) -> int:
+        """How many of M successive control steps, joints ``Q_rad`` (M, n) with the head at
+        ``T_base_head`` (M, 7), keep the keep-out margin from the person, counted up to the
+        first that does not: each asked in turn as :meth:`step_clear` asks one (``selected``,
+        ``weights`` (M, k) and ``T_head_ee_demo`` (M, 7) the rows of its contact cone), the
+        clearance remembered from one to the next, so the answers are the same whether the
+        steps are asked one at a time or together. The broad-phase bound decides a step
+        clear, compiled over the steps (:func:`_clear_run_kernel`); a step it leaves under the
+        margin gets the exact distances with the contact zone allowed."""
+        margin = self.limits.keep_out_margin_m
+        Q = np.ascontiguousarray(Q_rad, dtype=float)
+        T = np.ascontiguousarray(T_base_head, dtype=float)
+
+        def rows(x: np.ndarray | None, i: int) -> np.ndarray | None:
+            return None if x is None else x[i:i + 1]
+
+        done = 0
+        while done < len(Q):
+            done += self._bound_clear(Q[done:], T[done:])
+            if done == len(Q):
+                break
+            # under the margin by the bound: the exact distances decide
+            report = self.check(np.zeros(1), Q[done:done + 1], T[done:done + 1],
+                                exact_within_m=margin, speeds=False,
+                                selected=rows(selected, done), weights=rows(weights, done),
+                                T_head_ee_demo=rows(T_head_ee_demo, done))
+            if report.keep_out[0]:
+                break
+            done += 1
+        return done
+
+    def _bound_clear(self, Q: np.ndarray, T: np.ndarray) -> int:
+        """How many leading steps of ``Q`` (M, n), ``T`` (M, 7) the broad-phase bound finds at
+        least the keep-out margin from the person: a step is, when neither the arm nor the body
+        moved enough since the last bound that was (remembered in ``_clear_at``) to close it
+        down to the margin, or its own bound is (then remembered)."""
         margin = self.limits.keep_out_margin_m
         robot = self.robot
-        if self._clear_at is not None:
-            # since the last full answer, neither the arm nor the body moved enough to close
-            # the clearance it found down to the margin
-            q0, T0, clear0 = self._clear_at
-            if clear0 - _motion_one(q_rad, T_base_head, q0, T0, robot.lever_m,
-                                    self._body_lever_m) >= margin:
-                return True
         if robot.chain is None:
-            clearance = float(self.bounds(q_rad[None], T_base_head[None], margin).d.min())
-        else:
-            c = robot.chain
-            clearance = _clearance_kernel(
-                np.ascontiguousarray(q_rad, dtype=float),
-                np.ascontiguousarray(T_base_head, dtype=float), robot.v_index,
-                robot.model.nv, c.placement, c.axis, c.prismatic, c.column,
-                robot.M_base_world[:3], self._layout, self._head_axis, self._head_half_m,
-                robot.part_joint, robot.part_ends_m, robot.radius_m, robot.part_group,
-                robot.group_joint, robot.group_centre_m, robot.group_radius_m,
-                self._body_r_m, margin)
-        if clearance >= margin:
-            self._clear_at = (np.array(q_rad), np.array(T_base_head), clearance)
-            return True
-        report = self.check(np.zeros(1), q_rad[None], T_base_head[None],
-                            exact_within_m=margin, speeds=False, selected=selected,
-                            weights=weights, T_head_ee_demo=T_head_ee_demo)
-        return not bool(report.keep_out[0])
+            for m in range(len(Q)):
+                if self._clear_at is not None:
+                    q0, T0, clear0 = self._clear_at
+                    if clear0 - _motion_one(Q[m], T[m], q0, T0, robot.lever_m,
+                                            self._body_lever_m) >= margin:
+                        continue
+                clearance = float(self.bounds(Q[m:m + 1], T[m:m + 1], margin).d.min())
+                if clearance < margin:
+                    return m
+                self._clear_at = (np.array(Q[m]), np.array(T[m]), clearance)
+            return len(Q)
+        known = self._clear_at is not None
+        q0 = np.array(self._clear_at[0] if self._clear_at is not None else np.zeros(Q.shape[1]))
+        T0 = np.array(self._clear_at[1] if self._clear_at is not None else np.zeros(7))
+        at = np.array([self._clear_at[2] if self._clear_at is not None else -np.inf])
+        c = robot.chain
+        count, changed = _clear_run_kernel(
+            Q, T, known, q0, T0, at, robot.lever_m, self._body_lever_m, robot.v_index,
+            robot.model.nv, c.placement, c.axis, c.prismatic, c.column, robot.M_base_world[:3],
+            self._layout, self._head_axis, self._head_half_m, robot.part_joint,
+            robot.part_ends_m, robot.radius_m, robot.part_group, robot.group_joint,
+            robot.group_centre_m, robot.group_radius_m, self._body_r_m, margin)
+        if changed:
+            self._clear_at = (q0, T0, float(at[0]))
+        return int(count)
 
     # -- the output samples --
 
