@@ -14,10 +14,11 @@ quicker than the arm can follow — the arm moves toward the target as fast as i
 and the step is flagged ``lagging``.
 
 The steps themselves are pure functions over values in :mod:`headadapt_cli.control`;
-:func:`plan_execution` is the loop over them. Without the person check, the steps that take the
-full advance as they are (most of a run) are solved and recorded in batches of up to
-:data:`FULL_RUN_MAX` (:func:`~headadapt_cli.control.full_steps`), the others one at a time: the
-plan is the step-by-step one.
+:func:`plan_execution` is the loop over them. The steps that take the full advance as they are
+(most of a run) are solved and recorded in batches of up to :data:`FULL_RUN_MAX`
+(:func:`~headadapt_cli.control.full_steps`), with the person check cut before the first step that
+would enter the person's keep-out (:func:`~headadapt_cli.control.clear_full_steps`), the others
+one at a time (the phase hold near the person among them): the plan is the step-by-step one.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from headadapt_cli.control import (
     StepLimits,
     StepState,
     choose_step,
+    clear_full_steps,
     first_solution,
     full_steps,
     keep_clear,
@@ -203,30 +205,38 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
     ahead = Lookahead(index, heads, ctx.params, ctx.phase_step, last_step)
     far, completed = FarWatch(), False
     run = FULL_RUN_FIRST
-    batched = batches = 0
+    batched = batches = cut = 0
     step = 1
     while step <= last_step:
-        if person is None:
-            # the steps that take the full advance as they are, in one batch
-            batch, phases, k = ahead.ahead(step, state.phase, state.current)
-            taken = full_steps(ctx, state, batch, phases, k, run)
-            if taken.count:
-                steps = np.arange(step, step + taken.count)
-                state = record_full_steps(state, taken, batch, phases, rows, steps * dt,
-                                          heads[steps], stale[steps])
-                if progress is not None:
-                    for phase in phases[k:k + taken.count]:
-                        progress(float(phase))
-                step += taken.count
-                batched, batches = batched + taken.count, batches + 1
-                if state.phase >= 1.0:
-                    completed = True
-                    break
-            # longer batches while they hold, shorter after a deviation (its IK is redone)
-            run = (min(FULL_RUN_MAX, 2 * run) if taken.count == taken.solved
-                   else max(1, run // 4))
-            if taken.count:
-                continue
+        # the steps that take the full advance as they are, in one batch, up to the first that
+        # would enter the person's keep-out
+        batch, phases, k = ahead.ahead(step, state.phase, state.current)
+        taken = full_steps(ctx, state, batch, phases, k, run)
+        if person is not None and taken.count:
+            solved = taken.count
+            taken = clear_full_steps(taken, batch, heads[step:step + taken.count],
+                                     person.steps_clear)
+            cut += taken.count < solved
+        if taken.count:
+            steps = np.arange(step, step + taken.count)
+            state = record_full_steps(state, taken, batch, phases, rows, steps * dt,
+                                      heads[steps], stale[steps])
+            if progress is not None:
+                for phase in phases[k:k + taken.count]:
+                    progress(float(phase))
+            step += taken.count
+            batched, batches = batched + taken.count, batches + 1
+            if state.phase >= 1.0:
+                completed = True
+                break
+        # longer batches while they hold, shorter after a deviation (its IK is redone)
+        run = (min(FULL_RUN_MAX, 2 * run) if taken.count == taken.solved
+               else max(1, run // 4))
+        if taken.count and taken.count == taken.solved:
+            continue
+        if step > last_step:
+            break
+        # the step after the batch deviates (or none was taken): one at a time
         t = step * dt
         state = dataclasses.replace(state, T_base_head=heads[step])
         full = try_step(ctx, state, 1.0, *ahead.get(step, state.phase, state.current))
@@ -249,7 +259,9 @@ def plan_execution(index: DemoIndex, sampler: HeadSampler, settings: AdaptSettin
             break
     plan = rows.plan(completed)
     log.debug("%d of %d control step(s) taken in %d batch(es) at the full advance, the others "
-              "one at a time", batched, len(plan.t_s) - 1, batches)
+              "one at a time%s", batched, len(plan.t_s) - 1, batches,
+              "" if person is None else
+              f"; {cut} batch(es) cut before a step that would enter the person's keep-out")
     _log_plan(plan, dt)
     return plan
 

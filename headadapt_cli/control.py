@@ -7,7 +7,8 @@ advance when it keeps within the joint limits; else the slowed or held phase
 when no candidate keeps within the limits, the catch-up toward the chosen solution
 (:func:`lag_step`). :class:`FarWatch` stops a run whose target stays far out of reach.
 The loop over the steps is :func:`headadapt_cli.adapt.plan_execution`; the steps that take the
-full advance as they are (most of a run) it takes in batches (:func:`full_steps`,
+full advance as they are (most of a run) it takes in batches (:func:`full_steps`, cut before the
+first that would enter the person's keep-out by :func:`clear_full_steps`,
 :func:`record_full_steps`), with the same answers as step by step. Units: s, rad, rad/s, m.
 """
 
@@ -412,6 +413,25 @@ def full_steps(ctx: StepContext, state: StepState, batch: WaypointBatch, phases:
     far = ~ik.ok & ~(ik.pos_err_m <= FAR_OUTSIDE_M)     # NaN counts as far
     count = _leading((violation <= 1.0) & ~far)
     return FullSteps(first, count, Q[:count], V[:count], ik, m)
+
+
+def clear_full_steps(taken: FullSteps, batch: WaypointBatch, T_base_head: np.ndarray,
+                     steps_clear: Callable[..., int]) -> FullSteps:
+    """Of the steps ``taken`` (head poses ``T_base_head`` (count, 7)), those before the first
+    that would enter the person's keep-out: the ones :func:`keep_clear` takes as they are.
+    ``steps_clear(Q_rad, T_base_head, selected, weights, T_head_ee_demo)`` counts them, asked
+    in turn as ``keep_clear`` asks one (e.g.
+    :meth:`~headadapt_cli.safety.PersonCheck.steps_clear`); the first step left out goes one at
+    a time (its hold)."""
+    if not taken.count:
+        return taken
+    rows = slice(taken.first, taken.first + taken.count)
+    clear = steps_clear(taken.q_rad, T_base_head, batch.ids[rows], batch.weights[rows],
+                        batch.T_head_ee_demo[rows])
+    if clear == taken.count:
+        return taken
+    return dataclasses.replace(taken, count=clear, q_rad=taken.q_rad[:clear],
+                               v_rad_s=taken.v_rad_s[:clear])
 
 
 def _leading(mask: np.ndarray) -> int:
