@@ -1,12 +1,13 @@
 """Adapt throughput: a 60 s head track at 20 Hz, 10 demonstrations, IK and timing included.
 
-Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×),
-where the time goes, and the person check's share of adapt's time (target ≤ 20 %). With TRAC-IK
-(``pytracik``) importable, it also tracks the adapted run's own targets (one per control step,
-each seeded with its previous solution) and compares the cost of a control step with its median
-solve (target: a step ≤ 2 TRAC-IK tracking solves).
-Best of 5 runs, wall and CPU time, with the load average (a shared machine's wall time varies
-with it). Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
+Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×)
+without the person check and with it, where the time goes, and the person check's share of
+adapt's time with it on (target ≤ 20 %). With TRAC-IK (``pytracik``) importable, it also tracks
+the adapted run's own targets (one per control step, each seeded with its previous solution) and
+compares the cost of a control step with its median solve (target: a step ≤ 2 TRAC-IK tracking
+solves). Best of 5 runs each, without and with the check in turn, wall and CPU time, with the
+load average (a shared machine's wall time varies with it).
+Run: ``.venv/bin/python bench/bench_adapt.py [--profile]``.
 """
 
 from __future__ import annotations
@@ -42,12 +43,19 @@ def main() -> None:
     track = clean_head_track(t, T, "bench")
     settings = AdaptSettings(params=task_params("generic"))
     adapt(index, track, settings, kin)                   # warm-up
-    runs, cpu = [], []
+    adapt(index, track, settings, kin, person=PersonCheck(kin, settings.params, index, Person()))
+    # without and with the person check in turn, so both see the same load
+    runs, cpu, shares = [], [], []
     for _ in range(5):
         t0, c0 = time.perf_counter(), time.process_time()
         res = adapt(index, track, settings, kin)
         runs.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
+        person = PersonCheck(kin, settings.params, index, Person())
+        t0, c0 = time.perf_counter(), time.process_time()
+        checked = adapt(index, track, settings, kin, person=person)
+        shares.append((person.elapsed_s, time.perf_counter() - t0, person.cpu_s,
+                       time.process_time() - c0))
     wall = min(runs)
     adapted = res.metrics["metrics"]["duration_adapted_s"]
     print(f"adapt: {adapted:.1f} s adapted (demo {res.metrics['metrics']['duration_demo_s']:.1f} s,"
@@ -58,6 +66,13 @@ def main() -> None:
     print(f"adapt: {len(res.plan.t_s)} control steps, {wall / len(res.plan.t_s) * 1e6:.0f} us per "
           f"step; task error {res.metrics['metrics']['task_error_mm']:.3f} mm, "
           f"IK failures {res.metrics['metrics']['ik_failures']}")
+    checked_wall = min(s[1] for s in shares)
+    checked_cpu = min(s[3] for s in shares)
+    adapted_checked = checked.metrics["metrics"]["duration_adapted_s"]
+    print(f"adapt with the person check: {adapted_checked:.1f} s adapted in "
+          f"{checked_wall * 1e3:.0f} ms -> {adapted_checked / checked_wall:.0f}x real time; "
+          f"best of 5, CPU {checked_cpu * 1e3:.0f} ms -> {adapted_checked / checked_cpu:.0f}x; "
+          f"without it CPU {min(cpu) * 1e3:.0f} ms; load average {os.getloadavg()[0]:.2f}")
     step_us = wall / len(res.plan.t_s) * 1e6
     solve = make_tracik(kin)
     if solve is None:
@@ -72,14 +87,8 @@ def main() -> None:
         tracik_us = float(np.median(times)) * 1e6
         print(f"adapt per control step: {step_us:.0f} us; TRAC-IK tracking solve: "
               f"{tracik_us:.0f} us; ratio {step_us / tracik_us:.2f}")
-    shares = []
-    for _ in range(3):
-        person = PersonCheck(kin, settings.params, index, Person())
-        t0, c0 = time.perf_counter(), time.process_time()
-        checked = adapt(index, track, settings, kin, person=person)
-        shares.append((person.elapsed_s, time.perf_counter() - t0, person.cpu_s,
-                       time.process_time() - c0))
-    spent, total, spent_cpu, total_cpu = min(shares, key=lambda s: s[1])
+    spent, total = min(shares, key=lambda s: s[1])[:2]            # the best run by wall time
+    spent_cpu, total_cpu = min(shares, key=lambda s: s[3])[2:]    # by CPU time
     m = checked.metrics["metrics"]
     print(f"adapt: person check {spent * 1e3:.0f} ms of {total * 1e3:.0f} ms "
           f"({len(checked.timed.t_s)} output samples) -> {100 * spent / total:.1f} % of adapt's "
