@@ -4,7 +4,9 @@ A chunk's records are walked with :class:`ChunkStream`: ``read(n)`` returns the 
 bytes of the uncompressed data and ``skip(n)`` steps over ``n`` of them. The decompressor is
 fed ``PIECE`` bytes of compressed input at a time and asked for at most what the caller needs,
 so a chunk that inflates to gigabytes costs the memory of the largest record read out of it
-(which the readers check against their message limit first), not of the chunk.
+(which the readers check against their message limit first), not of the chunk. zstd is read with
+``zstandard`` (the ``mcap`` library's own decompressor, about twice as fast here as the standard
+library's ``compression.zstd`` and its backport) where it is installed.
 """
 
 from __future__ import annotations
@@ -20,6 +22,31 @@ READAHEAD = 1 << 16
 
 class ChunkDataError(ValueError):
     """The chunk's data ends early or does not decompress."""
+
+
+class _FileRange:
+    """``datasize`` bytes at ``datapos`` of the open file ``fd`` as a file to read from."""
+
+    def __init__(self, fd: int, datapos: int, datasize: int) -> None:
+        self.fd, self.pos, self.end = fd, datapos, datapos + datasize
+
+    def read(self, n: int = -1) -> bytes:
+        n = self.end - self.pos if n < 0 else min(n, self.end - self.pos)
+        out = os.pread(self.fd, max(n, 0), self.pos)
+        self.pos += len(out)
+        return out
+
+
+def _zstd_reader(fd: int, datapos: int, datasize: int):
+    """A ``zstandard`` stream reader of the stored bytes (frames read one after another) and
+    the error it raises on bad data, or ``None`` without the ``zstandard`` package."""
+    try:
+        import zstandard
+    except ImportError:
+        return None
+    reader = zstandard.ZstdDecompressor().stream_reader(
+        _FileRange(fd, datapos, datasize), read_size=PIECE, read_across_frames=True)
+    return reader, zstandard.ZstdError
 
 
 def _decompressor(compression: str):
@@ -50,13 +77,22 @@ class ChunkStream:
         self.pos = 0  # position in the uncompressed data
         self.size = size
         self._in_pos, self._in_end = datapos, datapos + datasize
-        self._dec = None if self.compression == "none" else _decompressor(self.compression)
+        self._zstd = (_zstd_reader(fd, datapos, datasize) if self.compression == "zstd"
+                      else None)
+        self._dec = (None if self.compression == "none" or self._zstd is not None
+                     else _decompressor(self.compression))
         self._pending = b""  # compressed input not yet given to the decompressor
         self._buf, self._off = b"", 0  # uncompressed bytes after ``pos``: self._buf[self._off:]
         self._ahead = 0  # uncompressed offset just past the buffer
 
     def _inflate(self, limit: int) -> bytes:
         """Up to ``limit`` (> 0) more uncompressed bytes; ``b""`` at the end of the data."""
+        if self._zstd is not None:
+            reader, error = self._zstd
+            try:
+                return reader.read(limit)
+            except (error, OSError, ValueError) as err:
+                raise ChunkDataError(f"does not decompress ({err})") from err
         while True:
             dec = self._dec
             assert dec is not None  # only a compressed chunk inflates
@@ -95,7 +131,7 @@ class ChunkStream:
     def _more(self, need: int) -> bytes:
         """At least one and up to ``max(need, readahead)`` bytes after the buffer (``need``
         itself when it is the larger, so a large record is never overshot)."""
-        if self._dec is None:
+        if self.compression == "none":
             start = self._in_pos + self._ahead
             ask = max(need, READAHEAD)
             out = os.pread(self.fd, max(0, min(ask, self._in_end - start)), start)
@@ -140,7 +176,7 @@ class ChunkStream:
         need = n - have
         self._buf, self._off = b"", 0
         self.pos += n
-        if self._dec is None:
+        if self.compression == "none":
             self._ahead = self.pos
             return
         while need:
