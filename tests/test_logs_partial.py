@@ -11,10 +11,15 @@ from headadapt_cli.logs.writer import open_writer
 
 
 def _random_messages(rng, n):
+    seen: list[list[str]] = []  # name lists come again, as in a log (decoded ones are kept)
     for _ in range(n):
-        k = int(rng.integers(0, 20))
-        names = ["".join(rng.choice(list("abcxyz_0123"), int(rng.integers(1, 12))))
-                 for _ in range(k)]
+        if seen and rng.random() < 0.5:
+            names = seen[int(rng.integers(0, len(seen)))]
+        else:
+            names = ["".join(rng.choice(list("abcxyz_0123"), int(rng.integers(1, 12))))
+                     for _ in range(int(rng.integers(0, 20)))]
+            seen.append(names)
+        k = len(names)
         frame = "f" * int(rng.integers(0, 9))  # every alignment of what follows
         t = int(rng.integers(0, 2**31)) * 10**9 + int(rng.integers(0, 10**9))
         yield t, {"header": {"stamp": t, "frame_id": frame}, "name": names,

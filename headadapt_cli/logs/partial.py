@@ -70,6 +70,18 @@ _SEQ_TIME = struct.Struct("<III")
 _POSE = struct.Struct("<7d")
 
 
+#: decoded name lists by their wire bytes (a log repeats the same few lists in every message)
+_NAMES: dict[bytes, tuple[str, ...]] = {}
+_NAMES_KEPT = 256
+
+
+def _remember(key: bytes, names: tuple[str, ...]) -> tuple[str, ...]:
+    if len(_NAMES) >= _NAMES_KEPT:
+        _NAMES.clear()
+    _NAMES[key] = names
+    return names
+
+
 def _pose(data: bytes, pos: int) -> Pose:
     x, y, z, qx, qy, qz, qw = _POSE.unpack_from(data, pos)
     return Pose(Point(x, y, z), Quaternion(qx, qy, qz, qw))
@@ -85,13 +97,21 @@ def _ros1_header(data: bytes) -> tuple[Header, int]:
 
 def _ros1_strings(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
     (count,) = _U32.unpack_from(data, pos)
-    pos += 4
-    out = []
+    start = pos = pos + 4
     for _ in range(count):
         (n,) = _U32.unpack_from(data, pos)
-        out.append(bytes(data[pos + 4:pos + 4 + n]).decode())
         pos += 4 + n
-    return tuple(out), pos
+    key = bytes(data[start - 4:pos])
+    names = _NAMES.get(key)
+    if names is None:
+        out = []
+        at = start
+        for _ in range(count):
+            (n,) = _U32.unpack_from(data, at)
+            out.append(bytes(data[at + 4:at + 4 + n]).decode())
+            at += 4 + n
+        names = _remember(key, tuple(out))
+    return names, pos
 
 
 def ros1_joint_state(data: bytes) -> JointState:
@@ -122,14 +142,23 @@ def _cdr_header(data: bytes) -> tuple[Header, int]:
 def _cdr_strings(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
     pos = _align(pos, 4)
     (count,) = _U32.unpack_from(data, pos)
-    pos += 4
-    out = []
+    start = pos = pos + 4
     for _ in range(count):
         pos = _align(pos, 4)
         (n,) = _U32.unpack_from(data, pos)
-        out.append(bytes(data[pos + 4:pos + 4 + n - 1]).decode())
         pos += 4 + n
-    return tuple(out), pos
+    key = bytes(data[start - 4:pos])  # the strings start 4-aligned: the bytes fix the names
+    names = _NAMES.get(key)
+    if names is None:
+        out = []
+        at = start
+        for _ in range(count):
+            at = _align(at, 4)
+            (n,) = _U32.unpack_from(data, at)
+            out.append(bytes(data[at + 4:at + 4 + n - 1]).decode())
+            at += 4 + n
+        names = _remember(key, tuple(out))
+    return names, pos
 
 
 def cdr_joint_state(data: bytes) -> JointState:
