@@ -141,6 +141,9 @@ class Ros1BagReader(LogReader):
         """The messages at the index's ``items`` (offset, time, conn) of the chunk at ``pos``,
         stepping over everything else; none larger than the limit is read."""
         compression, size, datapos, datasize = self._chunk_head(pos)
+        if compression == "none":
+            yield from self._plain_chunk_messages(pos, datapos, datasize, items, info)
+            return
         stream = ChunkStream(self._fd, datapos, datasize, compression,
                              datasize if compression == "none" else size)
         limit = self.max_message_bytes
@@ -165,6 +168,61 @@ class Ros1BagReader(LogReader):
         except (ChunkDataError, struct.error, KeyError) as err:
             raise InputError(f"chunk at byte {pos} is damaged ({_reason(err)})",
                              path=self.path) from err
+
+
+    def _plain_chunk_messages(self, pos: int, datapos: int, datasize: int,
+                              items: list[tuple[int, int, int]],
+                              info: dict) -> Iterator[RawMessage]:
+        """:meth:`_chunk_messages` of an uncompressed chunk: each record read where the index
+        points, its head and a small message in one read, with the same checks."""
+        fd, limit, end = self._fd, self.max_message_bytes, datasize
+        done = 0  # end of the last record read, in the chunk's data
+        try:
+            for offset, t_ns, conn in items:
+                if offset < done:
+                    raise ChunkDataError(f"index offset {offset} points inside another record")
+                while True:  # a connection record may come before the message
+                    buf = os.pread(fd, max(0, min(_PLAIN_READ, end - offset)), datapos + offset)
+                    if len(buf) < 4:
+                        raise ChunkDataError(f"no record at index offset {offset}")
+                    (n,) = _U32.unpack_from(buf, 0)
+                    if n > min(limit, end - offset - 4):
+                        raise ChunkDataError(f"record header length {n} at {offset}")
+                    if len(buf) < 8 + n:
+                        buf = os.pread(fd, 8 + n, datapos + offset)
+                        if len(buf) < 8 + n:
+                            raise ChunkDataError("file ends inside the chunk")
+                    (m,) = _U32.unpack_from(buf, 4 + n)
+                    start = offset + 8 + n
+                    if m > end - start:
+                        raise ChunkDataError(f"record data length {m} at {start - 4} runs past "
+                                             "the chunk")
+                    op = _header_value(buf, 4, n, b"op=", 1)
+                    op_code = op[0] if op else 0
+                    if op_code != OP_CONNECTION:
+                        break
+                    offset = start + m
+                done = start + m
+                if op_code != OP_MSG_DATA:
+                    raise ChunkDataError(f"no message record at index offset {offset}")
+                topic, msgtype = info[conn]
+                if m > limit:
+                    self.stats.too_big(topic, m)
+                    continue
+                if len(buf) >= 8 + n + m:
+                    data = buf[8 + n:8 + n + m]
+                else:
+                    data = os.pread(fd, m, datapos + start)
+                    if len(data) < m:
+                        raise ChunkDataError("file ends inside the chunk")
+                yield RawMessage(topic, msgtype, t_ns, data, conn)
+        except (ChunkDataError, struct.error, KeyError) as err:
+            raise InputError(f"chunk at byte {pos} is damaged ({_reason(err)})",
+                             path=self.path) from err
+
+
+#: bytes read at a record of an uncompressed chunk: its head and most messages but images
+_PLAIN_READ = 4096
 
 
 def _merge_chunks(chunks: list[tuple[int, int]], open_chunk) -> Iterator[RawMessage]:
