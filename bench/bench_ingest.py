@@ -9,15 +9,22 @@ states 2x20 Hz, head poses 30 Hz, /tf_static) as an uncompressed ROS 1 ``.bag`` 
   seeking reader), the floor any reader of the file pays;
 - ``ingest``: ``headadapt_cli.ingest.ingest`` on the same file to a demonstration set.
 
-Prints size, seconds and GB/s of both, the ratio (target ≥ 0.8), and the peak RSS of the
-ingest process (target ≤ 300 MB; the quarter-size bag shows it is flat in log length).
-Run: ``python bench/bench_ingest.py [--gb 1.0] [--keep DIR]`` (a few minutes).
+Both decompress zstd with the same library (``zstandard``, the ``mcap`` library's); neither
+deserialises a depth image (ingest never reads them). Prints size, wall and CPU seconds and GB/s
+of both, the ratios (ingest throughput over bare; target ≥ 0.8), best of ``--runs`` each, the
+load average, whether Python writes bytecode (``PYTHONDONTWRITEBYTECODE``: the modules ingest
+imports while it runs are compiled from source in every run when it is set), and the peak RSS of
+the ingest process (target ≤ 300 MB; the quarter-size bag shows it is flat in log length). On a
+shared machine the CPU ratio is the comparable figure.
+Run: ``python bench/bench_ingest.py [--gb 1.0] [--keep DIR] [--runs 3]`` (a few minutes; with
+``--keep`` the logs are built once and read again by later runs).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import subprocess
@@ -153,11 +160,12 @@ def child(mode: str, path: str, out: str) -> None:
     import headadapt_cli.logs  # noqa: F401
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     n = _bare(Path(path)) if mode == "bare" else _ingest(Path(path), Path(out))
-    dt = time.perf_counter() - t
+    dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"seconds": dt, "n": n, "rss_mb": rss / 1024, "rss_import_mb": rss0 / 1024}))
+    print(json.dumps({"seconds": dt, "cpu_s": dcpu, "n": n, "rss_mb": rss / 1024,
+                      "rss_import_mb": rss0 / 1024}))
 
 
 def measure(mode: str, path: Path, out: Path) -> dict:
@@ -166,15 +174,22 @@ def measure(mode: str, path: Path, out: Path) -> dict:
     return json.loads(proc.stdout)
 
 
-def best(mode: str, path: Path, out: Path, runs: int = 2) -> dict:
+def best(mode: str, path: Path, out: Path, runs: int) -> dict:
+    """The fastest of ``runs`` by wall time and, separately, by CPU time."""
     results = [measure(mode, path, out) for _ in range(runs)]
-    return min(results, key=lambda r: r["seconds"])
+    return {**min(results, key=lambda r: r["seconds"]),
+            "cpu_s": min(r["cpu_s"] for r in results)}
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gb", type=float, default=1.0, help="Size of the depth payload [GB].")
     ap.add_argument("--keep", type=Path, help="Build the logs here and keep them.")
+    ap.add_argument("--runs", type=int, default=3, help="Runs of each measurement (best kept).")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -193,20 +208,27 @@ def main() -> None:
                 build(path, container, d, compression)
                 print(f"built {label}: {path.stat().st_size / 1e9:.2f} GB, {d:.0f} s of log "
                       f"in {time.perf_counter() - t:.0f} s", flush=True)
-        print(f"{'log':<24} {'file GB':>8} {'payload':>8} {'bare s':>7} {'GB/s':>6} "
-              f"{'ingest s':>9} {'GB/s':>6} {'ratio':>6} {'peak MB':>8} {'import MB':>9}")
+        bytecode = "not written" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "written"
+        print(f"load average {_load()}; best of {args.runs}; bytecode {bytecode} "
+              "(PYTHONDONTWRITEBYTECODE)", flush=True)
+        print(f"{'log':<24} {'file GB':>8} {'payload':>8} {'bare s':>7} {'CPU s':>6} "
+              f"{'GB/s':>6} {'ingest s':>9} {'CPU s':>6} {'GB/s':>6} {'ratio':>6} "
+              f"{'CPU':>5} {'peak MB':>8} {'import MB':>9}")
         for label, path, *_ in logs:
             size = path.stat().st_size / 1e9
-            bare = best("bare", path, tmp / "out.parquet")
-            ing = best("ingest", path, tmp / "out.parquet")
+            bare = best("bare", path, tmp / "out.parquet", args.runs)
+            ing = best("ingest", path, tmp / "out.parquet", args.runs)
             ratio = bare["seconds"] / ing["seconds"]
             payload = bare["n"] / 1e9
             print(f"{label:<24} {size:8.2f} {payload:8.2f} {bare['seconds']:7.2f} "
-                  f"{payload / bare['seconds']:6.2f} {ing['seconds']:9.2f} "
-                  f"{payload / ing['seconds']:6.2f} {ratio:6.2f} {ing['rss_mb']:8.0f} "
+                  f"{bare['cpu_s']:6.2f} {payload / bare['seconds']:6.2f} "
+                  f"{ing['seconds']:9.2f} {ing['cpu_s']:6.2f} {payload / ing['seconds']:6.2f} "
+                  f"{ratio:6.2f} {bare['cpu_s'] / ing['cpu_s']:5.2f} {ing['rss_mb']:8.0f} "
                   f"{ing['rss_import_mb']:9.0f}", flush=True)
-        print("GB/s of message payload; ratio = ingest throughput / bare iteration (target "
-              ">= 0.8 on the >= 1 GB logs); peak RSS of the ingest process (target <= 300 MB; "
+        print(f"load average {_load()}")
+        print("GB/s of message payload by wall time; ratio = ingest throughput / bare iteration "
+              "by wall time, CPU = the same by CPU time (target >= 0.8 on the >= 1 GB logs and "
+              "the quarter-size bag); peak RSS of the ingest process (target <= 300 MB; "
               "'import MB' after importing the libraries, before reading)")
     finally:
         if args.keep is None:
