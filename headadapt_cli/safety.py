@@ -575,7 +575,9 @@ class PersonCheck:
         reach = max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None else reach_m
         if M <= 2 * STRIDE:
             return self.bounds(Q_rad, T_base_head, reach)
-        knots = np.unique(np.r_[np.arange(0, M, STRIDE), M - 1])
+        knots = np.arange(0, M, STRIDE)
+        if knots[-1] != M - 1:
+            knots = np.append(knots, M - 1)
         at = self.bounds(Q_rad[knots], T_base_head[knots], reach)
         lo = np.searchsorted(knots, np.arange(M), side="right") - 1
         hi = np.minimum(lo + 1, len(knots) - 1)
@@ -783,10 +785,13 @@ class PersonCheck:
         tool_speed = np.zeros(M)
         closing = np.zeros(M)
         if speeds and M > 1:
-            tool_speed = np.maximum(_speed(t_s, p_task), _speed(t_s, p_tool))
             face = transform_point(T_base_head, self.params.task_point_head)
             gap = np.linalg.norm(p_task - face, axis=1)
-            closing = np.maximum(0.0, -np.gradient(gap, t_s))
+            # one finite difference for all seven columns (each column its own)
+            rate = np.gradient(np.column_stack([p_task, p_tool, gap]), t_s, axis=0)
+            tool_speed = np.maximum(np.linalg.norm(rate[:, :3], axis=1),
+                                    np.linalg.norm(rate[:, 3:6], axis=1))
+            closing = np.maximum(0.0, -rate[:, 6])
         cap = lim.near_face_speed_mps + SPEED_TOL_MPS
         too_fast = near_face & ((tool_speed > cap) | (closing > cap))
         first = _first(t_s, broad, allowed, keep_out, too_fast, tool_speed, closing, names, lim)
@@ -807,18 +812,22 @@ class PersonCheck:
         broad = self.strided_bounds(q_knots_rad, T_base_head,
                                     lim.near_face_radius_m + NEAR_SLACK_M)
         near = broad.part_min_m[:, 0] <= lim.near_face_radius_m + NEAR_SLACK_M
-        M_tool = self.robot.tool_placement(q_knots_rad)
-        p_tool = M_tool[:, :3, 3]
-        p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], self.params.task_point_ee) + p_tool
-        rel = p_task - transform_point(T_base_head, self.params.task_point_head)
-        step = np.max([np.linalg.norm(np.diff(x, axis=0), axis=1)
+        seg_near = np.flatnonzero(near[:-1] | near[1:])
+        out = np.zeros(max(len(q_knots_rad) - 1, 0))
+        log.debug("timing: %d of %d segment(s) near the face, capped", len(seg_near), len(out))
+        if not seg_near.size:
+            return out
+        # the tool only at the ends of the segments near the face
+        ends = np.stack([seg_near, seg_near + 1], axis=1)
+        M_tool = self.robot.tool_placement(q_knots_rad[ends.ravel()]).reshape(-1, 2, 4, 4)
+        p_tool = M_tool[:, :, :3, 3]
+        p_task = (np.einsum("smij,j->smi", M_tool[:, :, :3, :3], self.params.task_point_ee)
+                  + p_tool)
+        rel = p_task - transform_point(T_base_head[ends], self.params.task_point_head)
+        step = np.max([np.linalg.norm(x[:, 1] - x[:, 0], axis=1)
                        for x in (p_tool, p_task, rel)], axis=0)
-        seg_near = near[:-1] | near[1:]
-        return np.where(seg_near, step / (SPEED_CAP_SHARE * lim.near_face_speed_mps), 0.0)
-
-
-def _speed(t_s: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.gradient(p, t_s, axis=0), axis=1)
+        out[seg_near] = step / (SPEED_CAP_SHARE * lim.near_face_speed_mps)
+        return out
 
 
 def _first(t_s, broad, allowed, keep_out, too_fast, tool_speed, closing, names,
