@@ -529,11 +529,12 @@ class PersonCheck:
     # -- distances --
 
     def bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
-               reach_m: float | None = None) -> _Broad:
+               reach_m: float | None = None, head_only: bool = False) -> _Broad:
         """Broad phase at M samples: lower bounds (M, G, P) and what the narrow phase needs;
         the parts' capsules refine the bound of the pairs whose coarse bound (one sphere per
         joint for the parts moving with it) is under ``reach_m`` (default: the larger of the
-        near-face radius and the exact reach). Compiled (:func:`_broad_kernel`)."""
+        near-face radius and the exact reach). ``head_only``: the head's pairs alone (P = 1,
+        the same figures as its column of the whole). Compiled (:func:`_broad_kernel`)."""
         robot = self.robot
         frames = robot.joint_frames(Q_rad)
         body = body_pose(self.person.body, T_base_head)
@@ -542,13 +543,17 @@ class PersonCheck:
         B = np.concatenate([(body.head_p_m + half)[:, None], body.capsule_b_m], axis=1)
         reach = (max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None
                  else reach_m)
+        body_r = self._body_r_m
+        if head_only:
+            A, B, body_r = (np.ascontiguousarray(A[:, :1]), np.ascontiguousarray(B[:, :1]),
+                            body_r[:1])
         M = len(frames)
-        d = np.empty((M, len(robot.parts), len(PARTS)))
+        d = np.empty((M, len(robot.parts), A.shape[1]))
         near = np.empty(M, dtype=np.bool_)
         _broad_kernel(frames, robot.part_joint, robot.part_ends_m, robot.radius_m,
                       robot.part_group, robot.group_joint, robot.group_centre_m,
-                      robot.group_radius_m, A, B, self._body_r_m, float(reach), d, near)
-        part_min = np.empty((M, len(PARTS)))
+                      robot.group_radius_m, A, B, body_r, float(reach), d, near)
+        part_min = np.empty((M, A.shape[1]))
         part_at = np.empty(part_min.shape, dtype=np.int64)
         _per_part(d, np.zeros(d.shape[:2], dtype=np.bool_), part_min, part_min.copy(), part_at)
         return _Broad(np.arange(M), d, frames, body, part_min, part_at)
@@ -567,23 +572,24 @@ class PersonCheck:
         return out
 
     def strided_bounds(self, Q_rad: np.ndarray, T_base_head: np.ndarray,
-                       reach_m: float | None = None) -> _Broad:
+                       reach_m: float | None = None, head_only: bool = False) -> _Broad:
         """:meth:`bounds` at every :data:`STRIDE`-th sample; the samples between keep the
         better of their neighbours' bounds less the motion since (:meth:`motion_m`), and are
-        computed themselves only where that falls within reach of a decision."""
+        computed themselves only where that falls within reach of a decision (``head_only``:
+        of the head's pairs alone)."""
         M = len(Q_rad)
         reach = max(self.limits.near_face_radius_m, self.reach_m) if reach_m is None else reach_m
         if M <= 2 * STRIDE:
-            return self.bounds(Q_rad, T_base_head, reach)
+            return self.bounds(Q_rad, T_base_head, reach, head_only)
         knots = np.arange(0, M, STRIDE)
         if knots[-1] != M - 1:
             knots = np.append(knots, M - 1)
-        at = self.bounds(Q_rad[knots], T_base_head[knots], reach)
+        at = self.bounds(Q_rad[knots], T_base_head[knots], reach, head_only)
         lo = np.searchsorted(knots, np.arange(M), side="right") - 1
         hi = np.minimum(lo + 1, len(knots) - 1)
         is_knot = np.zeros(M, dtype=np.bool_)
         is_knot[knots] = True
-        part_min = np.empty((M, len(PARTS)))
+        part_min = np.empty((M, at.d.shape[2]))
         part_at = np.empty(part_min.shape, dtype=np.int64)
         row_min = np.empty(M)
         _between_knots(at.d, lo, hi,
@@ -600,7 +606,7 @@ class PersonCheck:
         knot_rows = is_knot[rows]
         d[knot_rows] = at.d[lo[rows[knot_rows]]]
         if redo.size:
-            again = self.bounds(Q_rad[redo], T_base_head[redo], reach)
+            again = self.bounds(Q_rad[redo], T_base_head[redo], reach, head_only)
             d[~knot_rows] = again.d
             part_min[redo] = again.part_min_m
             part_at[redo] = again.part_at
@@ -780,17 +786,16 @@ class PersonCheck:
         nearest = names[nearest_g]
         in_contact = np.zeros(M, dtype=bool)
         in_contact[rows] = allowed.any(axis=1)
-        keep_out = checked_m.min(axis=1) < lim.keep_out_margin_m
+        keep_out = _column_min(checked_m) < lim.keep_out_margin_m
         near_face = distance_m[:, 0] <= lim.near_face_radius_m
         tool_speed = np.zeros(M)
         closing = np.zeros(M)
         if speeds and M > 1:
             face = transform_point(T_base_head, self.params.task_point_head)
-            gap = np.linalg.norm(p_task - face, axis=1)
+            gap = _norm3(p_task - face)
             # one finite difference for all seven columns (each column its own)
             rate = np.gradient(np.column_stack([p_task, p_tool, gap]), t_s, axis=0)
-            tool_speed = np.maximum(np.linalg.norm(rate[:, :3], axis=1),
-                                    np.linalg.norm(rate[:, 3:6], axis=1))
+            tool_speed = np.maximum(_norm3(rate[:, :3]), _norm3(rate[:, 3:6]))
             closing = np.maximum(0.0, -rate[:, 6])
         cap = lim.near_face_speed_mps + SPEED_TOL_MPS
         too_fast = near_face & ((tool_speed > cap) | (closing > cap))
@@ -810,7 +815,7 @@ class PersonCheck:
         (its origin, its task point, and the task point relative to the head's)."""
         lim = self.limits
         broad = self.strided_bounds(q_knots_rad, T_base_head,
-                                    lim.near_face_radius_m + NEAR_SLACK_M)
+                                    lim.near_face_radius_m + NEAR_SLACK_M, head_only=True)
         near = broad.part_min_m[:, 0] <= lim.near_face_radius_m + NEAR_SLACK_M
         seg_near = np.flatnonzero(near[:-1] | near[1:])
         out = np.zeros(max(len(q_knots_rad) - 1, 0))
@@ -828,6 +833,19 @@ class PersonCheck:
                        for x in (p_tool, p_task, rel)], axis=0)
         out[seg_near] = step / (SPEED_CAP_SHARE * lim.near_face_speed_mps)
         return out
+
+
+def _norm3(v: np.ndarray) -> np.ndarray:
+    """The lengths of the rows of ``v`` (M, 3), summed in ``np.linalg.norm``'s order (the same
+    figures without its reduction over a short axis)."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
+def _column_min(a: np.ndarray) -> np.ndarray:
+    """The least of each row of ``a`` (M, P), column by column (``a.min(axis=1)`` without its
+    reduction over a short axis)."""
+    return functools.reduce(np.minimum, a.T[1:], a[:, 0])
 
 
 def _first(t_s, broad, allowed, keep_out, too_fast, tool_speed, closing, names,
