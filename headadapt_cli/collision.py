@@ -234,6 +234,8 @@ class ArmGeometry:
                      + 0.5 * float(np.linalg.norm(part.b_m - part.a_m))
                      + float(max(np.linalg.norm(part.a_m), np.linalg.norm(part.b_m))))
             extent[part.joint] = max(extent.get(part.joint, 0.0), reach)
+        offset = [float(np.linalg.norm(model.jointPlacements[i].translation))
+                  for i in range(model.njoints)]
         levers = []
         for name in joint_names:
             j = model.getJointId(name)
@@ -244,8 +246,7 @@ class ArmGeometry:
                     chain.append(int(model.parents[chain[-1]]))
                 if chain[-1] != j:
                     continue      # not downstream of j
-                offsets = sum(float(np.linalg.norm(model.jointPlacements[i].translation))
-                              for i in chain[:-1])
+                offsets = sum(offset[i] for i in chain[:-1])
                 lever = max(lever, offsets + extent.get(k, 0.0))
             levers.append(lever)
         return np.array(levers)

@@ -751,13 +751,14 @@ class PersonCheck:
         # (bounds refined up to the near-face radius: "near the face" is decided on them)
         d, rows = broad.d, broad.rows
         M = len(t_s)
+        tp = self.params.task_point_ee
         if T_base_tool is None:
             M_tool = self.robot.tool_placement(Q_rad)
-            R_tool, p_tool = M_tool[:, :3, :3], M_tool[:, :3, 3]
+            p_tool = M_tool[:, :3, 3]
+            p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], tp) + p_tool
         else:
-            R_tool, p_tool = quat_to_matrix(T_base_tool[:, 3:]), T_base_tool[:, :3]
-        tp = self.params.task_point_ee
-        p_task = np.einsum("mij,j->mi", R_tool, tp) + p_tool
+            p_tool = T_base_tool[:, :3]
+            p_task = _rotate_by_matrix(T_base_tool[:, 3:], tp) + p_tool
         allowed = np.zeros(d.shape[:2], dtype=bool)
         if self.zone is not None and rows.size:
             T_head_base = pose_inv(T_base_head[rows])
@@ -833,6 +834,17 @@ class PersonCheck:
                        for x in (p_tool, p_task, rel)], axis=0)
         out[seg_near] = step / (SPEED_CAP_SHARE * lim.near_face_speed_mps)
         return out
+
+
+def _rotate_by_matrix(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``quat_to_matrix(q) @ p`` (M, 3) for unit quaternions ``q`` (M, 4) and one point ``p``
+    (3,): the same entries and sums, without the (M, 3, 3) matrices."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    a, b, c = (float(v) for v in p)
+    return np.column_stack([
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - z * w) * b + 2 * (x * z + y * w) * c,
+        2 * (x * y + z * w) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - x * w) * c,
+        2 * (x * z - y * w) * a + 2 * (y * z + x * w) * b + (1 - 2 * (x * x + y * y)) * c])
 
 
 def _norm3(v: np.ndarray) -> np.ndarray:
