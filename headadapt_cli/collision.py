@@ -157,22 +157,43 @@ def _load(path: str, mtime_ns: int, joints: tuple[str, ...], tool: str) -> tuple
     return model, parts
 
 
+@functools.lru_cache(maxsize=8)
+def _built(path: str, mtime_ns: int, joint_names: tuple[str, ...], tool_frame: str,
+           held: tuple[HeldObject, ...], task_point_ee_m: tuple[float, ...]) -> ArmGeometry:
+    """The parts and bounds of an arm (its URDF as it is on disk, joints, tool frame, held
+    object and task point), derived once and copied into each :class:`ArmGeometry`."""
+    geometry = object.__new__(ArmGeometry)
+    geometry._build(path, mtime_ns, joint_names, tool_frame, held, task_point_ee_m)
+    return geometry
+
+
 class ArmGeometry:
     """The moving arm of ``kin`` (an ArmKinematics) as collision parts, plus ``held`` (the pieces
     of the task's held object) placed from ``task_point_ee_m`` in the tool frame; placements in
     ``base``."""
 
+    parts: list[RobotPart]
+    names: tuple[str, ...]
+
     def __init__(self, kin: Any, held: tuple[HeldObject, ...] = (),
                  task_point_ee_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        path = pathlib.Path(kin.urdf_path).resolve()
+        shared = _built(str(path), path.stat().st_mtime_ns, tuple(kin.joint_names),
+                        kin.tool_frame, tuple(held), tuple(float(x) for x in task_point_ee_m))
+        self.__dict__.update(shared.__dict__)
+        self.parts = list(shared.parts)
+        self._data = self.model.createData()      # each its own (pinocchio's FK writes it)
+        log.info("person check: %d robot part(s) of the %s arm (%s)", len(self.parts), kin.arm,
+                 ", ".join(dict.fromkeys(shared.names)))
+
+    def _build(self, path: str, mtime_ns: int, joint_names: tuple[str, ...], tool_frame: str,
+               held: tuple[HeldObject, ...], task_point_ee_m: tuple[float, ...]) -> None:
         import pinocchio as pin
 
-        path = pathlib.Path(kin.urdf_path).resolve()
-        model, parts = _load(str(path), path.stat().st_mtime_ns, tuple(kin.joint_names),
-                             kin.tool_frame)
+        model, parts = _load(path, mtime_ns, joint_names, tool_frame)
         self._pin = pin
         self.model = model
-        self._data = model.createData()
-        tool = model.frames[model.getFrameId(kin.tool_frame)]
+        tool = model.frames[model.getFrameId(tool_frame)]
         self.tool_joint = int(tool.parentJoint)
         self.M_joint_tool = _homogeneous(np.array(tool.placement.rotation),
                                          np.array(tool.placement.translation))
@@ -193,13 +214,13 @@ class ArmGeometry:
         self.names = tuple(p.name for p in self.parts)
         # the serial chain to the tool (None: pinocchio); the model velocity index of each arm
         # joint, in kin.joint_names order
-        self._names = tuple(kin.joint_names)
-        self.v_index = np.array([model.idx_vs[model.getJointId(n)] for n in kin.joint_names])
-        self.chain = self._serial_chain(model.getFrameId(kin.tool_frame))
+        self._names = tuple(joint_names)
+        self.v_index = np.array([model.idx_vs[model.getJointId(n)] for n in joint_names])
+        self.chain = self._serial_chain(model.getFrameId(tool_frame))
         self._A = np.array([p.a_m for p in self.parts])
         self._B = np.array([p.b_m for p in self.parts])
         self.radius_m = np.array([p.radius_m for p in self.parts])
-        self.lever_m = self._levers(kin.joint_names)
+        self.lever_m = self._levers(joint_names)
         # one bounding sphere per joint for the parts moving with it (the coarsest bound)
         joints = sorted({p.joint for p in self.parts})
         self.part_group = np.array([joints.index(p.joint) for p in self.parts])
@@ -220,8 +241,6 @@ class ArmGeometry:
         self.part_ends_m = np.array([[(p.M_joint_part @ np.append(e, 1.0))[:3]
                                       for e in (p.a_m, p.b_m)] for p in self.parts])
         self.group_joint = np.array(joints, dtype=np.int64)
-        log.info("person check: %d robot part(s) of the %s arm (%s)", len(self.parts), kin.arm,
-                 ", ".join(dict.fromkeys(self.names)))
 
     def _levers(self, joint_names: tuple[str, ...]) -> np.ndarray:
         """Per arm joint (``kin.joint_names`` order), a bound [m] on how far any point of a part
