@@ -94,6 +94,21 @@ def _bound(geometry: Any) -> tuple[np.ndarray, np.ndarray, float]:
     return c - d, c + d, float(np.linalg.norm(np.delete(half, axis)))
 
 
+def _measured_shape(geometry: Any) -> Any:
+    """What distances are measured to: a primitive as it is, a mesh as its convex hull (qhull).
+    GJK on the hull costs microseconds where the mesh's triangles cost milliseconds per pair
+    (JACO's links: 0.7–22 ms against 4–26 µs), and the hull holds the mesh, so a distance to it
+    is never larger than the mesh's own: the conservative side, closer by up to a few
+    centimetres on a concave link. (coal's convex representation of the mesh itself is not:
+    its support search on a non-convex mesh can report a distance larger than the mesh's.)"""
+    import coal
+
+    if isinstance(geometry, coal.BVHModelBase):
+        geometry.buildConvexHull(False, "Qt")
+        return geometry.convex
+    return geometry
+
+
 def held_shape(obj: HeldObject) -> Any:
     """The coal geometry of a held object (its frame centred on it, z along the tool's z)."""
     import coal
@@ -150,7 +165,7 @@ def _load(path: str, mtime_ns: int, joints: tuple[str, ...], tool: str) -> tuple
         M = obj.placement
         parts.append(RobotPart(model.frames[obj.parentFrame].name, int(obj.parentJoint),
                                _homogeneous(np.array(M.rotation), np.array(M.translation)),
-                               a, b, r, obj.geometry))
+                               a, b, r, _measured_shape(obj.geometry)))
     if not parts:
         raise InputError("the arm has no collision geometry (no <collision> on its links)",
                          path=path)
