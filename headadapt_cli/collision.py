@@ -372,8 +372,3 @@ class ArmGeometry:
         return _compose(frames, self.tool_joint, self.M_joint_tool,
                         np.empty((len(frames), 4, 4)))
 
-    def bound_segments(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The bounding capsules' end points in ``base`` (M, G, 3) for placements ``R``, ``p``."""
-        a = (R @ self._A[None, :, :, None])[..., 0] + p
-        b = (R @ self._B[None, :, :, None])[..., 0] + p
-        return a, b

@@ -100,16 +100,6 @@ def default_urdf_path() -> pathlib.Path:
     return baxter_robot().urdf_path
 
 
-def arm_joint_names(arm: str) -> tuple[str, ...]:
-    """The seven joints of Baxter's ``arm``, solver order: ``<arm>_s0, s1, e0, e1, w0, w1, w2``."""
-    return baxter_robot().arm(arm).joint_names
-
-
-def default_tool_frame(arm: str) -> str:
-    """The end-effector frame that Baxter's ``endpoint_state`` reports: ``<arm>_gripper``."""
-    return baxter_robot().arm(arm).tool_frame
-
-
 def camera_frame(arm: str) -> str:
     """Baxter's wrist camera's link frame: ``<arm>_hand_camera_link``."""
     frame = baxter_robot().arm(arm).camera_frame

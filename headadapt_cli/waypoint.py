@@ -86,16 +86,9 @@ def waypoint_batch(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.nda
     return WaypointBatch(target, rel, q_posture, gripper, tf_mean, d_mean, ids, weights)
 
 
-def waypoints_at(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.ndarray,
-                 params: TaskParams, current: int | None = None) -> list[Waypoint]:
-    """:func:`waypoint_batch` as one :class:`Waypoint` per step."""
-    batch = waypoint_batch(index, phases, T_base_head_now, params, current)
-    return [batch[m] for m in range(len(batch))]
-
-
 def waypoint_at(index: DemoIndex, phase: float, T_base_head_now: np.ndarray, params: TaskParams,
                 current: int | None = None) -> Waypoint:
-    """:func:`waypoints_at` for one step."""
+    """:func:`waypoint_batch` for one step."""
     return waypoint_batch(index, np.array([phase]), T_base_head_now[None], params, current)[0]
 
 
