@@ -758,7 +758,7 @@ class PersonCheck:
             p_task = np.einsum("mij,j->mi", M_tool[:, :3, :3], tp) + p_tool
         else:
             p_tool = T_base_tool[:, :3]
-            p_task = _rotate_by_matrix(T_base_tool[:, 3:], tp) + p_tool
+            p_task = transform_point(T_base_tool, tp)
         allowed = np.zeros(d.shape[:2], dtype=bool)
         if self.zone is not None and rows.size:
             T_head_base = pose_inv(T_base_head[rows])
@@ -834,17 +834,6 @@ class PersonCheck:
                        for x in (p_tool, p_task, rel)], axis=0)
         out[seg_near] = step / (SPEED_CAP_SHARE * lim.near_face_speed_mps)
         return out
-
-
-def _rotate_by_matrix(q: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``quat_to_matrix(q) @ p`` (M, 3) for unit quaternions ``q`` (M, 4) and one point ``p``
-    (3,): the same entries and sums, without the (M, 3, 3) matrices."""
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    a, b, c = (float(v) for v in p)
-    return np.column_stack([
-        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - z * w) * b + 2 * (x * z + y * w) * c,
-        2 * (x * y + z * w) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - x * w) * c,
-        2 * (x * z - y * w) * a + 2 * (y * z + x * w) * b + (1 - 2 * (x * x + y * y)) * c])
 
 
 def _norm3(v: np.ndarray) -> np.ndarray:
