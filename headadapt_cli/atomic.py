@@ -19,7 +19,8 @@ one of their own), write under a temporary name beside the output and rename it 
 a path that did not exist with ``renameat2(RENAME_NOREPLACE)`` (a path that appeared meanwhile is
 never replaced), onto the verified old output by an atomic exchange. The temporary output, the
 lock and any directory the claim created are removed however the run ends, on SIGINT and SIGTERM
-too (``cli.main`` turns them into :class:`~headadapt_cli.errors.Interrupted`).
+too (``cli.main`` turns them into :class:`~headadapt_cli.errors.Interrupted`; the steps that must
+not be cut in half wait for them: :func:`~headadapt_cli.interrupt.held`).
 
 A claim not taken over by a writer (the run failed first) is released when the function that made
 it returns (:func:`holds_outputs`), by the command line's error boundary, by the next claim of the
@@ -36,7 +37,6 @@ import functools
 import json
 import os
 import shutil
-import signal
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import ParamSpec, TypeVar
 
 from headadapt_cli.errors import UsageError
+from headadapt_cli.interrupt import held
 
 P = ParamSpec("P")
 T = TypeVar("T")
@@ -263,21 +264,6 @@ def _exchange(a: Path, b: Path) -> None:
     os.rename(aside, a)
 
 
-@contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT/SIGTERM wait until the block is done (a rename is finished or not started)."""
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    except (AttributeError, ValueError, OSError):
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 def _remove(path: Path) -> None:
     if os.path.isdir(path) and not os.path.islink(path):
         shutil.rmtree(path, ignore_errors=True)
@@ -327,7 +313,7 @@ class Claim:
             for d in reversed(missing):
                 d.mkdir()
                 self._made.append(d)
-            with _signals_held():  # a signal between creating the lock and holding it: a stray
+            with held():  # a signal between creating the lock and holding it: a stray
                 self._lock()
         except OSError as err:
             self.release()
@@ -379,7 +365,7 @@ class Claim:
 
     def commit(self, tmp: Path) -> None:
         """Put ``tmp`` at the output path: onto nothing, or onto the verified old output."""
-        with _signals_held():
+        with held():
             if not os.path.lexists(self.path):
                 try:
                     rename_noreplace(tmp, self.path)
@@ -498,7 +484,7 @@ def atomic_file(path: str | os.PathLike[str], force: bool = True, *,
     with _held(path, kind, force) as claim:
         tmp_path: Path | None = None
         try:
-            with _signals_held():  # a signal now would leave the temporary behind
+            with held():  # a signal now would leave the temporary behind
                 fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp-part",
                                            dir=path.parent)
                 os.close(fd)
@@ -523,7 +509,7 @@ def atomic_dir(path: str | os.PathLike[str], force: bool = False, *,
     with _held(path, kind, force) as claim:
         tmp: Path | None = None
         try:
-            with _signals_held():  # a signal now would leave the temporary behind
+            with held():  # a signal now would leave the temporary behind
                 tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp-part",
                                             dir=path.parent))
             os.chmod(tmp, 0o777 & ~_umask())

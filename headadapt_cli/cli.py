@@ -9,12 +9,11 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import logging
-import signal
 import sys
 
 import click
 
-from headadapt_cli import __version__
+from headadapt_cli import __version__, interrupt
 from headadapt_cli.errors import EXIT_USAGE, HeadadaptError, Interrupted
 
 EXIT_INTERNAL = 70
@@ -120,36 +119,11 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
     _state["traceback"] = traceback
 
 
-def _on_signal(signum: int, frame: object) -> None:
-    """SIGINT/SIGTERM: unwind the run (its ``finally`` blocks remove temporary outputs)."""
-    global _interrupted
-    if _interrupted:  # the clean-up of the first one is running: let it finish
-        return
-    _interrupted = True
-    raise Interrupted(signum)
-
-
-_interrupted = False
-
-
-def _install_signal_handlers() -> dict:
-    global _interrupted
-    _interrupted = False
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            old[sig] = signal.signal(sig, _on_signal)
-        except ValueError:  # not the main thread: leave the signals alone
-            pass
-    return old
-
-
 def _finish(old_handlers: dict) -> None:
     atomic = sys.modules.get("headadapt_cli.atomic")
     if atomic is not None:  # claims of a run that failed before writing its output
         atomic.release_claims()
-    for sig, handler in old_handlers.items():
-        signal.signal(sig, handler)
+    interrupt.restore(old_handlers)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -160,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     """
     args = sys.argv[1:] if argv is None else argv
     _state["traceback"] = False
-    old_handlers = _install_signal_handlers()
+    old_handlers = interrupt.install()
     try:
         _run(args)
     finally:

@@ -50,10 +50,12 @@ def leftovers(folder: Path) -> list[str]:
 
 
 def wait_for(folder: Path, pattern: str, proc: subprocess.Popen) -> bool:
-    """Poll until ``folder`` holds a ``pattern`` entry (True) or ``proc`` ended (False)."""
+    """Poll until ``folder`` holds a ``pattern`` entry (True) or ``proc`` ended (False); a lock
+    counts once it is taken (it names its holder's PID)."""
     while proc.poll() is None:
-        if list(folder.glob(pattern)):
-            return True
+        for p in folder.glob(pattern):
+            if not p.name.endswith(".lock") or p.read_text().strip() == str(proc.pid):
+                return True
         time.sleep(0.002)
     return False
 
@@ -355,12 +357,14 @@ def test_signal_mid_run_leaves_nothing(inputs, tmp_path, sig, code, pattern):
     proc = start_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out)
     try:
         assert wait_for(tmp_path, pattern, proc), "the run ended before it could be signalled"
-        proc.send_signal(sig)
+        seen = time.monotonic()
+        os.kill(proc.pid, sig)            # not Popen.send_signal: it skips a process that ended
         rc = proc.wait(60)
+        took = time.monotonic() - seen
     finally:
         proc.kill()
-    _, err = proc.communicate()
-    assert rc == code, err
+    out, err = proc.communicate()
+    assert rc == code, f"exit {rc} {took:.3f} s after the signal; stdout {out!r}; stderr {err!r}"
     assert f"interrupted by {sig.name}" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []                 # no temporary, no lock, no output
 
@@ -405,3 +409,34 @@ def write_head_track_forced(path, track):
 
     with claim_output(path, kind=HEAD_TRACK, force=True):
         write_head_track(path, track)
+
+
+def test_a_held_section_waits_for_a_signal_in_a_process_with_threads():
+    """The kernel hands a signal blocked in the main thread to another thread, and Python then runs
+    the handler in the main thread all the same: the hold must not depend on the mask alone."""
+    import threading
+
+    from headadapt_cli import interrupt
+    from headadapt_cli.errors import Interrupted
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    old = interrupt.install()
+    finished_inside = False
+    try:
+        with pytest.raises(Interrupted) as caught:
+            with interrupt.held():
+                os.kill(os.getpid(), signal.SIGINT)
+                t0 = time.monotonic()
+                while time.monotonic() - t0 < 0.3:   # Python code runs: the handler's chance
+                    pass
+                finished_inside = True
+        assert finished_inside and caught.value.exit_code == 130
+        interrupt.install()                          # a new run
+        with pytest.raises(Interrupted):             # outside a held section: at once
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+    finally:
+        interrupt.restore(old)
+        stop.set()

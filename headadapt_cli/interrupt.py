@@ -1,0 +1,77 @@
+"""SIGINT and SIGTERM as :class:`~headadapt_cli.errors.Interrupted`; the sections they wait for.
+
+The command's entry installs :func:`on_signal`: the run unwinds, and its ``finally`` blocks remove
+temporary outputs and locks. A few steps must never be cut in half (taking a lock, a rename, the
+exchange of an old output for a new one): they run inside :func:`held`, and a signal that arrives
+there is acted on as the section ends.
+
+Blocking the signals with ``pthread_sigmask`` alone does not hold them: it blocks them for the
+calling thread only, and as soon as the process has another thread (numpy's BLAS starts some at
+import), the kernel delivers the signal there and Python still runs the handler in the main thread,
+inside the section. So the handler itself defers while a section is held; the mask stays as well,
+for handlers other than this one (a library caller's ``KeyboardInterrupt``) in a one-thread process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+from collections.abc import Iterator
+
+from headadapt_cli.errors import Interrupted
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+#: held sections entered and not yet left; the signal that arrived meanwhile; one unwinding already
+_state: dict = {"held": 0, "pending": None, "unwinding": False}
+
+
+def on_signal(signum: int, frame: object) -> None:
+    """The handler: raise :class:`Interrupted`, or note it for the end of the held section."""
+    if _state["unwinding"]:  # the clean-up of the first one is running: let it finish
+        return
+    if _state["held"]:
+        if _state["pending"] is None:
+            _state["pending"] = signum
+        return
+    _state["unwinding"] = True
+    raise Interrupted(signum)
+
+
+def install() -> dict:
+    """Install :func:`on_signal` for SIGINT and SIGTERM; return the handlers it replaced."""
+    _state.update(held=0, pending=None, unwinding=False)
+    old = {}
+    for sig in SIGNALS:
+        try:
+            old[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread: leave the signals alone
+            pass
+    return old
+
+
+def restore(old_handlers: dict) -> None:
+    """Put back the handlers :func:`install` replaced."""
+    for sig, handler in old_handlers.items():
+        signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """SIGINT/SIGTERM wait until the block is done (a rename is finished or not started)."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, set(SIGNALS))
+    except (AttributeError, ValueError, OSError):
+        old = None
+    _state["held"] += 1
+    try:
+        yield
+    finally:
+        _state["held"] -= 1
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a blocked one is handled here
+        if not _state["held"] and _state["pending"] is not None:
+            signum, _state["pending"] = _state["pending"], None
+            if not _state["unwinding"]:
+                _state["unwinding"] = True
+                raise Interrupted(signum)
