@@ -119,11 +119,11 @@ def group(ctx: click.Context, verbose: int, quiet: bool, traceback: bool) -> Non
     _state["traceback"] = traceback
 
 
-def _finish(old_handlers: dict) -> None:
+def _finish(previous: interrupt.Previous) -> None:
     atomic = sys.modules.get("headadapt_cli.atomic")
     if atomic is not None:  # claims of a run that failed before writing its output
         atomic.release_claims()
-    interrupt.restore(old_handlers)
+    interrupt.restore(previous)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -134,11 +134,11 @@ def main(argv: list[str] | None = None) -> None:
     """
     args = sys.argv[1:] if argv is None else argv
     _state["traceback"] = False
-    old_handlers = interrupt.install()
+    previous = interrupt.install()
     try:
         _run(args)
     finally:
-        _finish(old_handlers)
+        _finish(previous)
 
 
 #: what the group's options decided for the error boundary (``--traceback``)

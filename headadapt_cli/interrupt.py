@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 from headadapt_cli.errors import Interrupted
 
@@ -38,27 +40,45 @@ def on_signal(signum: int, frame: object) -> None:
     raise Interrupted(signum)
 
 
-def install() -> dict:
-    """Install :func:`on_signal` for SIGINT and SIGTERM; return the handlers it replaced."""
+@dataclass(frozen=True)
+class Previous:
+    """What :func:`install` replaced: the handlers, and the main thread's signal mask."""
+
+    handlers: dict
+    mask: frozenset | None
+
+
+def install() -> Previous:
+    """Install :func:`on_signal` for SIGINT and SIGTERM, and unblock them (a process started
+    with them blocked, which the mask of its parent's thread decides, would never see them)."""
     _state.update(held=0, pending=None, unwinding=False)
-    old = {}
-    for sig in SIGNALS:
-        try:
-            old[sig] = signal.signal(sig, on_signal)
-        except ValueError:  # not the main thread: leave the signals alone
-            pass
-    return old
+    if threading.current_thread() is not threading.main_thread():
+        return Previous({}, None)  # only the main thread handles signals: leave them alone
+    handlers = {sig: signal.signal(sig, on_signal) for sig in SIGNALS}
+    try:
+        mask = frozenset(signal.pthread_sigmask(signal.SIG_UNBLOCK, set(SIGNALS)))
+    except (AttributeError, OSError):
+        mask = None
+    return Previous(handlers, mask)
 
 
-def restore(old_handlers: dict) -> None:
-    """Put back the handlers :func:`install` replaced."""
-    for sig, handler in old_handlers.items():
+def restore(previous: Previous) -> None:
+    """Put back what :func:`install` replaced."""
+    for sig, handler in previous.handlers.items():
         signal.signal(sig, handler)
+    if previous.mask is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous.mask)
 
 
 @contextlib.contextmanager
 def held() -> Iterator[None]:
-    """SIGINT/SIGTERM wait until the block is done (a rename is finished or not started)."""
+    """SIGINT/SIGTERM wait until the block is done (a rename is finished or not started).
+
+    Only the main thread's sections count: Python runs signal handlers in the main thread, so a
+    section in another thread is never cut by :func:`on_signal`."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     try:
         old = signal.pthread_sigmask(signal.SIG_BLOCK, set(SIGNALS))
     except (AttributeError, ValueError, OSError):

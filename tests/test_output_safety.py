@@ -37,10 +37,13 @@ def run_cli(*args):
     return run_main(*args)
 
 
-def start_cli(*args, cwd=ROOT):
+def start_cli(*args, cwd=ROOT, blocked=()):
+    """The command in a process of its own, started with the signals ``blocked`` (a parent's
+    mask is inherited through exec)."""
     return subprocess.Popen([sys.executable, "-m", "headadapt_cli", *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
-                            env=ENV)
+                            env=ENV, preexec_fn=(lambda: signal.pthread_sigmask(
+                                signal.SIG_BLOCK, set(blocked))) if blocked else None)
 
 
 def leftovers(folder: Path) -> list[str]:
@@ -348,13 +351,15 @@ def test_replacing_without_renameat2_leaves_no_old_copy(tmp_path, monkeypatch):
 # --- signals -------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("sig, code, pattern", [
-    (signal.SIGTERM, 143, ".out.*.tmp-part"),     # while the outputs are being written
-    (signal.SIGINT, 130, ".out.lock"),            # while computing
+@pytest.mark.parametrize("sig, code, pattern, blocked", [
+    (signal.SIGTERM, 143, ".out.*.tmp-part", ()),   # while the outputs are being written
+    # while computing, in a process started with both signals blocked: they still end it
+    (signal.SIGINT, 130, ".out.lock", (signal.SIGINT, signal.SIGTERM)),
 ])
-def test_signal_mid_run_leaves_nothing(inputs, tmp_path, sig, code, pattern):
+def test_signal_mid_run_leaves_nothing(inputs, tmp_path, sig, code, pattern, blocked):
     out = tmp_path / "out"
-    proc = start_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out)
+    proc = start_cli("adapt", inputs / "demos.index", inputs / "track.csv", "-o", out,
+                     blocked=blocked)
     try:
         assert wait_for(tmp_path, pattern, proc), "the run ended before it could be signalled"
         seen = time.monotonic()
