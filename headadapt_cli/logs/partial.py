@@ -6,10 +6,14 @@ ROS 1 and little-endian CDR directly and return light objects with the same attr
 the full messages, for the fields listed:
 
 - ``sensor_msgs/JointState``: ``header``, ``name``, ``position``;
-- ``baxter_core_msgs/EndpointState``: ``header``, ``pose``.
+- ``baxter_core_msgs/EndpointState`` and ``geometry_msgs/PoseStamped``: ``header``, ``pose``;
+- ``baxter_core_msgs/EndEffectorState`` (ROS 1): ``timestamp``, ``position``;
+- ``tf2_msgs/TFMessage`` (ROS 1): every transform's ``header``, ``child_frame_id`` and
+  ``transform``.
 
-They are used only for connections whose definition is the standard one (see
-:func:`applies`); anything else, including big-endian CDR, takes the full decoder.
+They are used only for connections whose type is the standard one (see :func:`applies`: by
+the digest, else by the fields of the definition); anything else, including big-endian CDR,
+takes the full decoder.
 """
 
 from __future__ import annotations
@@ -53,13 +57,41 @@ class Pose(NamedTuple):
     orientation: Quaternion
 
 
+class Vector3(NamedTuple):
+    x: float
+    y: float
+    z: float
+
+
+class Transform(NamedTuple):
+    translation: Vector3
+    rotation: Quaternion
+
+
+class TransformStamped(NamedTuple):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+class TFMessage(NamedTuple):
+    transforms: list[TransformStamped]
+
+
+class EndEffectorState(NamedTuple):
+    timestamp: Time
+    position: float
+
+
 class JointState(NamedTuple):
     header: Header
     name: tuple[str, ...]
     position: np.ndarray
 
 
-class EndpointState(NamedTuple):
+class PoseStamped(NamedTuple):
+    """The leading fields of ``PoseStamped`` and of Baxter's ``EndpointState``."""
+
     header: Header
     pose: Pose
 
@@ -68,6 +100,7 @@ _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
 _SEQ_TIME = struct.Struct("<III")
 _POSE = struct.Struct("<7d")
+_TIME_F32 = struct.Struct("<iI12xf")  # EndEffectorState: timestamp, id and 8 flags, position
 
 
 #: decoded name lists by their wire bytes (a log repeats the same few lists in every message)
@@ -121,9 +154,37 @@ def ros1_joint_state(data: bytes) -> JointState:
     return JointState(header, names, np.frombuffer(data, "<f8", count, pos + 4))
 
 
-def ros1_endpoint_state(data: bytes) -> EndpointState:
+def ros1_pose_stamped(data: bytes) -> PoseStamped:
     header, pos = _ros1_header(data)
-    return EndpointState(header, _pose(data, pos))
+    return PoseStamped(header, _pose(data, pos))
+
+
+def ros1_end_effector_state(data: bytes) -> EndEffectorState:
+    sec, nsec, position = _TIME_F32.unpack_from(data, 0)
+    return EndEffectorState(Time(sec, nsec), position)
+
+
+def _ros1_string(data: bytes, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(data, pos)
+    end = pos + 4 + n
+    if end > len(data):
+        raise ValueError("string runs past the message")
+    return bytes(data[pos + 4:end]).decode(), end
+
+
+def ros1_tf_message(data: bytes) -> TFMessage:
+    (count,) = _U32.unpack_from(data, 0)
+    pos = 4
+    out = []
+    for _ in range(count):
+        _, sec, nsec = _SEQ_TIME.unpack_from(data, pos)
+        frame, pos = _ros1_string(data, pos + 12)
+        child, pos = _ros1_string(data, pos)
+        x, y, z, qx, qy, qz, qw = _POSE.unpack_from(data, pos)
+        pos += _POSE.size
+        out.append(TransformStamped(Header(Time(sec, nsec), frame), child,
+                                    Transform(Vector3(x, y, z), Quaternion(qx, qy, qz, qw))))
+    return TFMessage(out)
 
 
 # --- CDR little endian: 4-byte encapsulation header, alignment from there, strings with NUL --
@@ -170,17 +231,21 @@ def cdr_joint_state(data: bytes) -> JointState:
     return JointState(header, names, np.frombuffer(data, "<f8", count, pos))
 
 
-def cdr_endpoint_state(data: bytes) -> EndpointState:
+def cdr_pose_stamped(data: bytes) -> PoseStamped:
     header, pos = _cdr_header(data)
-    return EndpointState(header, _pose(data, _align(pos, 8)))
+    return PoseStamped(header, _pose(data, _align(pos, 8)))
 
 
 #: (message type, serialisation) -> partial decoder
 PARTIAL: dict[tuple[str, str], Callable[[bytes], object]] = {
     ("sensor_msgs/msg/JointState", ROS1): ros1_joint_state,
     ("sensor_msgs/msg/JointState", CDR): cdr_joint_state,
-    ("baxter_core_msgs/msg/EndpointState", ROS1): ros1_endpoint_state,
-    ("baxter_core_msgs/msg/EndpointState", CDR): cdr_endpoint_state,
+    ("baxter_core_msgs/msg/EndpointState", ROS1): ros1_pose_stamped,
+    ("baxter_core_msgs/msg/EndpointState", CDR): cdr_pose_stamped,
+    ("geometry_msgs/msg/PoseStamped", ROS1): ros1_pose_stamped,
+    ("geometry_msgs/msg/PoseStamped", CDR): cdr_pose_stamped,
+    ("baxter_core_msgs/msg/EndEffectorState", ROS1): ros1_end_effector_state,
+    ("tf2_msgs/msg/TFMessage", ROS1): ros1_tf_message,
 }
 CDR_LE = b"\x00\x01"  # encapsulation id of little-endian plain CDR
 
@@ -190,15 +255,30 @@ _HEADER = (("header.stamp.sec", "int32"), ("header.stamp.nanosec", "uint32"),
 _POSE_FIELDS = tuple((f"pose.{part}.{c}", "float64")
                      for part, axes in (("position", "xyz"), ("orientation", "xyzw"))
                      for c in axes)
+_TRANSFORM = tuple((f"transforms[].transform.{part}.{c}", "float64")
+                   for part, axes in (("translation", "xyz"), ("rotation", "xyzw")) for c in axes)
 #: the leading fields each partial decoder reads, as (path, type) after ROS 1's Header.seq
+#: (fields of a sequence's elements follow it, as ``name[].field``)
 LAYOUTS = {
     "sensor_msgs/msg/JointState": _HEADER + (("name", "string[]"), ("position", "float64[]")),
     "baxter_core_msgs/msg/EndpointState": _HEADER + _POSE_FIELDS,
+    "geometry_msgs/msg/PoseStamped": _HEADER + _POSE_FIELDS,
+    "baxter_core_msgs/msg/EndEffectorState": (
+        ("timestamp.sec", "int32"), ("timestamp.nanosec", "uint32"), ("id", "uint32"),
+        *((flag, "uint8") for flag in ("enabled", "calibrated", "ready", "moving", "gripping",
+                                       "missed", "error", "reverse")),
+        ("position", "float32")),
+    "tf2_msgs/msg/TFMessage": (
+        ("transforms", "geometry_msgs/msg/TransformStamped[]"), ("transforms[].header.seq",
+                                                                 "uint32"),
+        *((f"transforms[].{path}", kind) for path, kind in _HEADER),
+        ("transforms[].child_frame_id", "string"), *_TRANSFORM),
 }
 
 
 def _flat(store: Typestore, msgtype: str, prefix: str = "") -> list[tuple[str, str]]:
-    """Fields of ``msgtype`` flattened depth first as (path, base type)."""
+    """Fields of ``msgtype`` flattened depth first as (path, base type); a sequence or array
+    of messages is followed by the fields of its element type (``path[].field``)."""
     out: list[tuple[str, str]] = []
     for name, desc in store.fielddefs[msgtype][1]:
         path = prefix + name
@@ -210,19 +290,24 @@ def _flat(store: Typestore, msgtype: str, prefix: str = "") -> list[tuple[str, s
             sub, size = desc[1]
             inner = sub[1][0] if sub[0] == Nodetype.BASE else sub[1]
             out.append((path, f"{inner}[{size if desc[0] == Nodetype.ARRAY else ''}]"))
+            if sub[0] == Nodetype.NAME:
+                out += _flat(store, sub[1], path + "[].")
     return out
 
 
 def applies(decoder: Decoder) -> bool:
-    """Whether a connection's type starts with the fields its partial decoder reads."""
+    """Whether a connection's type starts with the fields its partial decoder reads: its
+    digest says it is the standard type, or its definition's fields say so."""
     if (decoder.msgtype, decoder.serialization) not in PARTIAL:
         return False
+    if decoder.standard:
+        return True
     fields = _flat(decoder.store, decoder.msgtype)
-    if decoder.serialization == ROS1:
+    want = LAYOUTS[decoder.msgtype]
+    if decoder.serialization == ROS1 and want[0][0].startswith("header."):
         if fields[:1] != [("header.seq", "uint32")]:
             return False
         fields = fields[1:]
-    want = LAYOUTS[decoder.msgtype]
     return tuple(fields[:len(want)]) == want
 
 

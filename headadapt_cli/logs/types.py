@@ -7,6 +7,12 @@ win; the shipped ones are the fallback for logs that carry none (rosbag2 sqlite3
 ROS 2 releases), and are refused when the log's hash says the definition differs.
 
 Type names are normalised to the ROS 2 form ``pkg/msg/Type`` everywhere.
+
+A ROS 1 connection whose md5sum is that of a standard type ingest reads
+(:data:`STANDARD_ROS1_MD5`) carries that type: its decoder is made without parsing the
+definition, which is parsed (or, failing that, the shipped one taken) when a message is first
+decoded in full. Ingest reads those types with :mod:`headadapt_cli.logs.partial` and never
+decodes its images, so it parses no definition at all.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import functools
 import logging
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any, cast
@@ -34,6 +41,19 @@ ROS1 = "ros1"
 CDR = "cdr"
 
 IDL_SEPARATOR = "=" * 80 + "\nIDL: "
+
+#: ROS 1 md5sums of the shipped standard types that ingest reads (and the images beside them),
+#: as the shipped store computes them (checked by the tests)
+STANDARD_ROS1_MD5 = {
+    "sensor_msgs/msg/JointState": "3066dcd76a6cfaef579bd0f34173e9fd",
+    "baxter_core_msgs/msg/EndpointState": "44bea01d596ff699fa1447bec34167ac",
+    "baxter_core_msgs/msg/EndEffectorState": "ade777f069d738595bc19e246b8ec7a0",
+    "geometry_msgs/msg/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
+    "tf2_msgs/msg/TFMessage": "94810edda583a504dfda3829e70d7eec",
+    "sensor_msgs/msg/Image": "060021388200f6f0f447d0fcd9c64743",
+    "sensor_msgs/msg/CompressedImage": "8f7a12909da2c9d3332d540a0977563f",
+    "sensor_msgs/msg/CameraInfo": "c9a58c1b0b154e0e6da7578cb991d214",
+}
 
 
 def normalize_msgtype(name: str) -> str:
@@ -187,22 +207,51 @@ def _digest(store: Typestore, msgtype: str, serialization: str) -> str:
     return store.hash_rihs01(msgtype)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Decoder:
     """Turns one connection's raw bytes into a message object.
 
-    ``source`` says where the definition came from: ``log`` or ``shipped``.
+    ``resolve`` gives the type store and where the definition came from (``source``: ``log``
+    or ``shipped``); it runs once, when the store is first needed. ``standard``: the log's
+    digest says the type is the shipped standard one (:data:`STANDARD_ROS1_MD5`).
     """
 
     msgtype: str
     serialization: str
-    store: Typestore
-    source: str
+    resolve: Callable[[], tuple[Typestore, str]]
+    standard: bool = False
+
+    @functools.cached_property
+    def _resolved(self) -> tuple[Typestore, str]:
+        return self.resolve()
+
+    @property
+    def store(self) -> Typestore:
+        return self._resolved[0]
+
+    @property
+    def source(self) -> str:
+        return self._resolved[1]
 
     def __call__(self, data: bytes | memoryview) -> object:
         if self.serialization == ROS1:
             return _readers(self.store).ros1(data, self.msgtype)
         return _readers(self.store).cdr(data, self.msgtype)
+
+
+def _resolved(store: Typestore, source: str) -> Callable[[], tuple[Typestore, str]]:
+    return lambda: (store, source)
+
+
+def _standard_store(msgtype: str, definition: str, fmt: str) -> tuple[Typestore, str]:
+    """The store of a standard ROS 1 type: the log's definition, else the shipped one (the
+    digest matched it)."""
+    if definition.strip():
+        try:
+            return _store_from_definition(msgtype, definition, fmt), "log"
+        except (TypesysError, ValueError, KeyError) as err:
+            log.debug("%s: definition in the log does not parse: %s", msgtype, err)
+    return shipped_typestore(ROS1), "shipped"
 
 
 def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: str = "msg",
@@ -212,15 +261,19 @@ def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: st
 
     The log's ``definition`` is used when it parses; otherwise the shipped type of that name,
     unless ``digest`` (ROS 1 md5sum or RIHS01 hash) shows the log's type is a different one.
+    A ROS 1 ``digest`` of :data:`STANDARD_ROS1_MD5` defers all of that to the first use.
     """
     msgtype = normalize_msgtype(msgtype)
     if serialization not in (ROS1, CDR):
         return None, f"message encoding {serialization!r} is not ros1 or cdr"
+    if serialization == ROS1 and digest and STANDARD_ROS1_MD5.get(msgtype) == digest:
+        return Decoder(msgtype, ROS1, functools.partial(_standard_store, msgtype, definition,
+                                                        fmt), standard=True), ""
     reason = "no definition in the log"
     if definition.strip():
         try:
-            return Decoder(msgtype, serialization,
-                           _store_from_definition(msgtype, definition, fmt), "log"), ""
+            store = _store_from_definition(msgtype, definition, fmt)
+            return Decoder(msgtype, serialization, _resolved(store, "log")), ""
         except (TypesysError, ValueError, KeyError) as err:
             reason = "definition does not parse"
             log.debug("%s: definition in the log does not parse: %s", msgtype, err)
@@ -229,5 +282,4 @@ def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: st
         return None, f"{reason}, and {msgtype} is not a shipped type"
     if digest and _digest(store, msgtype, serialization) != digest:
         return None, f"{reason}, and the shipped {msgtype} has another hash"
-    return Decoder(msgtype, serialization, store, "shipped"), ""
-
+    return Decoder(msgtype, serialization, _resolved(store, "shipped")), ""
