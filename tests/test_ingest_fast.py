@@ -135,3 +135,44 @@ def test_gripper_and_tf_of_another_shape_take_the_full_decoder(tmp_path):
                    for c in log.connections)
         msgs = {m.topic: m.msg for m in log.messages(partial=True)}
     assert msgs["/g"].position == 42.5 and msgs["/tf"].x == 1.5
+
+
+def test_joint_states_of_mixed_name_lists_keep_their_order_and_values(tmp_path):
+    """Arm joints, one-name finger messages, unknown names and a bad length, interleaved; more
+    messages than a block: rows as a message-by-message reading gives them."""
+    from headadapt_cli.logs.series import Rows
+    from headadapt_cli.logs.streams import FINGER_TRAVEL_M, collect_streams
+    from headadapt_cli.robot import baxter_robot
+
+    robot = baxter_robot()
+    arm = list(robot.all_joint_names)
+    layouts = [arm, arm[::-1] + ["head_pan"], ["l_gripper_l_finger_joint"],
+               ["r_gripper_l_finger_joint", "r_gripper_r_finger_joint", arm[0]], ["other"]]
+    rng = np.random.default_rng(2)
+    path = tmp_path / "joints.bag"
+    expected_q, expected_f = [], []
+    with open_writer(path, "ros1-bag") as w:
+        w.add_topic("/j", "sensor_msgs/msg/JointState")
+        for i in range(Rows.BLOCK + 200):
+            names = layouts[int(rng.integers(0, len(layouts)))]
+            q = rng.uniform(-0.02, 0.02, len(names))
+            t = 10**9 + 10**7 * i
+            w.write("/j", t, {"header": {"stamp": t}, "name": names, "position": q})
+            row = np.full(len(arm), np.nan)
+            fingers = {0: [], 1: []}
+            for n, v in zip(names, q, strict=True):
+                if n in arm:
+                    row[arm.index(n)] = v
+                elif "finger" in n:
+                    fingers[0 if n.startswith("l_") else 1].append(abs(v))
+            if np.isfinite(row).any():
+                expected_q.append(row)
+            if fingers[0] or fingers[1]:
+                expected_f.append([100.0 * np.mean(f) / FINGER_TRAVEL_M if f else np.nan
+                                   for f in (fingers[0], fingers[1])])
+        w.write("/j", 5, {"header": {"stamp": 5}, "name": arm, "position": [0.0]})
+    with open_log(path) as log:
+        streams = collect_streams(log, {"joints": "/j"}, robot=robot)
+    np.testing.assert_allclose(streams.joints.values, expected_q, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(streams.fingers.values, expected_f, rtol=1e-12, atol=1e-15)
+    assert streams.counts["/j"]["bad_length"] == 1

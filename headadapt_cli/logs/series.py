@@ -13,31 +13,56 @@ from numpy.typing import ArrayLike, NDArray
 
 
 class Rows:
-    """Rows ``(t_ns, values[k])`` appended one at a time into numpy arrays (amortised O(1))."""
+    """Rows ``(t_ns, values[k])`` appended one at a time: gathered in lists (an append costs a
+    fraction of a numpy row write) and moved into numpy blocks every ``BLOCK`` rows, so memory
+    stays that of the arrays."""
 
-    def __init__(self, width: int, capacity: int = 256) -> None:
+    BLOCK = 1024
+
+    def __init__(self, width: int) -> None:
         self.width = width
-        self._t = np.empty(capacity, dtype=np.int64)
-        self._v = np.empty((capacity, width), dtype=np.float64)
+        self._t: list[int] = []
+        self._v: list[ArrayLike] = []
+        self._blocks: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
         self._n = 0
 
     def __len__(self) -> int:
         return self._n
 
     def append(self, t_ns: int, values: ArrayLike) -> None:
-        if self._n == len(self._t):
-            self._t = np.resize(self._t, 2 * len(self._t))
-            self._v = np.resize(self._v, (2 * len(self._v), self.width))
-        self._t[self._n] = t_ns
-        self._v[self._n] = values
+        self._t.append(t_ns)
+        self._v.append(values)
         self._n += 1
+        if len(self._t) >= self.BLOCK:
+            self._flush()
+
+    def extend(self, t_ns: NDArray[np.int64], values: NDArray[np.float64]) -> None:
+        """Rows already in arrays: stamps (N,) and values (N, k)."""
+        self._flush()
+        self._blocks.append((np.asarray(t_ns, dtype=np.int64),
+                             np.asarray(values, dtype=np.float64).reshape(len(t_ns), self.width)))
+        self._n += len(t_ns)
+
+    def _flush(self) -> None:
+        if self._t:
+            t = np.array(self._t, dtype=np.int64)
+            self._blocks.append((t, np.array(self._v, dtype=np.float64).reshape(len(t),
+                                                                               self.width)))
+            self._t, self._v = [], []
 
     def clear(self) -> None:
-        self._n = 0
+        self._t, self._v, self._blocks, self._n = [], [], [], 0
 
     def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Copies of the stamps (N,) [ns] and values (N, k)."""
-        return self._t[:self._n].copy(), self._v[:self._n].copy()
+        self._flush()
+        if not self._blocks:
+            return np.empty(0, dtype=np.int64), np.empty((0, self.width), dtype=np.float64)
+        if len(self._blocks) > 1:
+            self._blocks = [(np.concatenate([t for t, _ in self._blocks]),
+                             np.concatenate([v for _, v in self._blocks]))]
+        t, v = self._blocks[0]
+        return t.copy(), v.copy()
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from headadapt_cli.logs.base import LogReader, ReadStats
 from headadapt_cli.logs.fields import frame_name, stamp_ns, stamped_pose, transform7
@@ -49,6 +50,61 @@ class LogStreams:
     topics: dict[str, str | None] = field(default_factory=dict)
 
 
+class _JointLayout:
+    """Joint states of one name list: where their positions go (robot joints, fingers) and the
+    messages' order, stamps and positions, gathered as they come and stacked in blocks."""
+
+    BLOCK = 1024
+
+    def __init__(self, names: tuple[str, ...], index: dict[str, int],
+                 fingers: dict[str, int]) -> None:
+        arm = [(i, index[n]) for i, n in enumerate(names) if n in index]
+        fing = [(i, fingers[n]) for i, n in enumerate(names) if n in fingers]
+        self.width = len(names)
+        self.src = np.array([a for a, _ in arm], dtype=int)
+        self.dst = np.array([b for _, b in arm], dtype=int)
+        self.fsrc = np.array([a for a, _ in fing], dtype=int)
+        self.fdst = np.array([b for _, b in fing], dtype=int)
+        self.used = bool(arm or fing)
+        self._seq: list[int] = []
+        self._t: list[int] = []
+        self._pos: list = []
+        self._blocks: list[tuple[NDArray, NDArray, NDArray]] = []
+
+    def add(self, seq: int, t_ns: int, position) -> None:
+        self._seq.append(seq)
+        self._t.append(t_ns)
+        self._pos.append(position)
+        if len(self._t) >= self.BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._t:
+            pos = np.array(self._pos, dtype=float).reshape(len(self._t), self.width)
+            self._blocks.append((np.array(self._seq, dtype=np.int64),
+                                 np.array(self._t, dtype=np.int64), pos))
+            self._seq, self._t, self._pos = [], [], []
+
+    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """(arrival order, stamps [ns], positions (N, names))."""
+        self._flush()
+        return (np.concatenate([b[0] for b in self._blocks]),
+                np.concatenate([b[1] for b in self._blocks]),
+                np.concatenate([b[2] for b in self._blocks]))
+
+
+def _in_order(parts: list[tuple[NDArray, NDArray, NDArray]], width: int) -> Rows | None:
+    """Rows of several layouts' (arrival order, stamps, values), in arrival order."""
+    if not parts:
+        return None
+    seq = np.concatenate([p[0] for p in parts])
+    order = np.argsort(seq, kind="stable")
+    rows = Rows(width)
+    rows.extend(np.concatenate([p[1] for p in parts])[order],
+                np.concatenate([p[2] for p in parts])[order])
+    return rows
+
+
 class _Collector:
     """Per-topic handlers filling row buffers while the log streams by."""
 
@@ -72,7 +128,8 @@ class _Collector:
         self.counts: dict[str, Counter] = {}
         self.layouts: Counter = Counter()
         self.head_frames: dict[str, int] = {}
-        self._name_maps: dict[tuple[str, ...], tuple] = {}
+        self._layouts: dict[tuple[str, ...], _JointLayout] = {}
+        self._joint_seq = 0
         self.handlers: dict[str, Callable] = {}
         role_handlers = {"joints": self._joints, "head": self._head, "tf": self._tf,
                          "tf_static": self._tf_static}
@@ -101,37 +158,48 @@ class _Collector:
         return ns
 
     def _joints(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
-        names = tuple(msg.name)
-        maps = self._name_maps.get(names)
-        if maps is None:
-            index, fingers = self._arm_index, self._fingers
-            arm = [(i, index[n]) for i, n in enumerate(names) if n in index]
-            fing = [(i, fingers[n]) for i, n in enumerate(names) if n in fingers]
-            maps = self._name_maps[names] = (
-                np.array([a for a, _ in arm], dtype=int), np.array([b for _, b in arm], dtype=int),
-                np.array([a for a, _ in fing], dtype=int), np.array([b for _, b in fing],
-                                                                    dtype=int))
-        src, dst, fsrc, fdst = maps
+        names = msg.name
+        layout = self._layouts.get(names if isinstance(names, tuple) else tuple(names))
+        if layout is None:
+            layout = self._layouts[tuple(names)] = _JointLayout(
+                tuple(names), self._arm_index, self._fingers)
         self.layouts[len(names)] += 1
-        pos = np.asarray(msg.position, dtype=float)
+        pos = msg.position
         if len(pos) != len(names):
             self.counts[topic]["bad_length"] += 1
             return
         t = self._stamp(topic, msg.header.stamp, log_ns)
-        if len(src):
-            row = np.full(self._width, np.nan)
-            row[dst] = pos[src]
-            self._rows("joints", self._width).append(t, row)
-        if len(fsrc):
-            arms = self.robot.arms
-            opening = np.full(len(arms), np.nan)
-            for side in range(len(arms)):
-                vals = pos[fsrc[fdst == side]]
-                if len(vals):
-                    opening[side] = (100.0 * np.mean(np.abs(vals)) / FINGER_TRAVEL_M
-                                     if self.robot.is_baxter
-                                     else arms[side].gripper_pct(float(np.mean(vals))))
-            self._rows("fingers", len(arms)).append(t, opening)
+        if layout.used:
+            layout.add(self._joint_seq, t, pos)
+            self._joint_seq += 1
+
+    def joint_rows(self) -> tuple[Rows | None, Rows | None]:
+        """Rows of the joints (in the robot's joint order) and of the fingers' openings [%],
+        in the order the messages came."""
+        joints: list[tuple[NDArray, NDArray, NDArray]] = []
+        fingers: list[tuple[NDArray, NDArray, NDArray]] = []
+        arms = self.robot.arms
+        for layout in self._layouts.values():
+            if not layout.used:
+                continue
+            seq, t, pos = layout.arrays()
+            if len(layout.src):
+                row = np.full((len(t), self._width), np.nan)
+                row[:, layout.dst] = pos[:, layout.src]
+                joints.append((seq, t, row))
+            if len(layout.fsrc):
+                opening = np.full((len(t), len(arms)), np.nan)
+                for side in range(len(arms)):
+                    vals = pos[:, layout.fsrc[layout.fdst == side]]
+                    if vals.shape[1]:
+                        if self.robot.is_baxter:
+                            opening[:, side] = (100.0 * np.mean(np.abs(vals), axis=1)
+                                                / FINGER_TRAVEL_M)
+                        else:
+                            opening[:, side] = [arms[side].gripper_pct(float(m))
+                                                for m in np.mean(vals, axis=1)]
+                fingers.append((seq, t, opening))
+        return _in_order(joints, self._width), _in_order(fingers, len(arms))
 
     def _endpoint(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
         p, q = msg.pose.position, msg.pose.orientation
@@ -188,8 +256,11 @@ def collect_streams(log: LogReader, topics: dict[str, str | None], *, clock: str
     if progress is not None:
         progress(1.0)
 
+    joint_rows, finger_rows = col.joint_rows()
+    rows_of = {**col.rows, "joints": joint_rows, "fingers": finger_rows}
+
     def series(key: str, topic: str | None) -> Series | None:
-        rows = col.rows.get(key)
+        rows = rows_of.get(key)
         if rows is None or not len(rows) or topic is None:
             return None
         t, v = rows.arrays()
