@@ -174,30 +174,37 @@ class Ros1BagReader(LogReader):
                               items: list[tuple[int, int, int]],
                               info: dict) -> Iterator[RawMessage]:
         """:meth:`_chunk_messages` of an uncompressed chunk: each record read where the index
-        points, its head and a small message in one read, with the same checks."""
+        points, its head and a small message in one read (the records that read reaches are
+        taken from it too), with the same checks."""
         fd, limit, end = self._fd, self.max_message_bytes, datasize
         done = 0  # end of the last record read, in the chunk's data
+        win, win_at = b"", 0  # the last read: the chunk's data from win_at
         try:
             for offset, t_ns, conn in items:
                 if offset < done:
                     raise ChunkDataError(f"index offset {offset} points inside another record")
                 while True:  # a connection record may come before the message
-                    buf = os.pread(fd, max(0, min(_PLAIN_READ, end - offset)), datapos + offset)
-                    if len(buf) < 4:
+                    rel = offset - win_at
+                    if rel < 0 or rel + 8 > len(win):
+                        win = os.pread(fd, max(0, min(_PLAIN_READ, end - offset)),
+                                       datapos + offset)
+                        win_at, rel = offset, 0
+                    if len(win) - rel < 4:
                         raise ChunkDataError(f"no record at index offset {offset}")
-                    (n,) = _U32.unpack_from(buf, 0)
+                    (n,) = _U32.unpack_from(win, rel)
                     if n > min(limit, end - offset - 4):
                         raise ChunkDataError(f"record header length {n} at {offset}")
-                    if len(buf) < 8 + n:
-                        buf = os.pread(fd, 8 + n, datapos + offset)
-                        if len(buf) < 8 + n:
+                    if len(win) - rel < 8 + n:
+                        win = os.pread(fd, 8 + n, datapos + offset)
+                        win_at, rel = offset, 0
+                        if len(win) < 8 + n:
                             raise ChunkDataError("file ends inside the chunk")
-                    (m,) = _U32.unpack_from(buf, 4 + n)
+                    (m,) = _U32.unpack_from(win, rel + 4 + n)
                     start = offset + 8 + n
                     if m > end - start:
                         raise ChunkDataError(f"record data length {m} at {start - 4} runs past "
                                              "the chunk")
-                    op = _header_value(buf, 4, n, b"op=", 1)
+                    op = _header_value(win, rel + 4, n, b"op=", 1)
                     op_code = op[0] if op else 0
                     if op_code != OP_CONNECTION:
                         break
@@ -209,8 +216,8 @@ class Ros1BagReader(LogReader):
                 if m > limit:
                     self.stats.too_big(topic, m)
                     continue
-                if len(buf) >= 8 + n + m:
-                    data = buf[8 + n:8 + n + m]
+                if len(win) - rel >= 8 + n + m:
+                    data = win[rel + 8 + n:rel + 8 + n + m]
                 else:
                     data = os.pread(fd, m, datapos + start)
                     if len(data) < m:
