@@ -16,8 +16,9 @@ load average, whether Python writes bytecode (``PYTHONDONTWRITEBYTECODE``: the m
 imports while it runs are compiled from source in every run when it is set), and the peak RSS of
 the ingest process (target ≤ 300 MB; the quarter-size bag shows it is flat in log length). On a
 shared machine the CPU ratio is the comparable figure.
-Run: ``python bench/bench_ingest.py [--gb 1.0] [--keep DIR] [--runs 3]`` (a few minutes; with
-``--keep`` the logs are built once and read again by later runs).
+Run: ``python bench/bench_ingest.py [--gb 1.0] [--keep DIR] [--runs 3] [--only quarter]`` (a few
+minutes; with ``--keep`` the logs are built once and read again by later runs; ``--only`` measures
+some of the logs: ``bag``, ``mcap``, ``quarter``).
 """
 
 from __future__ import annotations
@@ -190,6 +191,8 @@ def main() -> None:
     ap.add_argument("--gb", type=float, default=1.0, help="Size of the depth payload [GB].")
     ap.add_argument("--keep", type=Path, help="Build the logs here and keep them.")
     ap.add_argument("--runs", type=int, default=3, help="Runs of each measurement (best kept).")
+    ap.add_argument("--only", action="append", choices=("bag", "mcap", "quarter"),
+                    help="Measure this log only (repeatable; default: all three).")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -201,6 +204,8 @@ def main() -> None:
     logs = [("uncompressed .bag", tmp / "big.bag", "ros1-bag", None, duration),
             ("zstd .mcap", tmp / "big.mcap", "mcap-ros2", "zstd", duration),
             ("uncompressed .bag, 1/4", tmp / "quarter.bag", "ros1-bag", None, duration / 4)]
+    if args.only:
+        logs = [lg for lg, key in zip(logs, ("bag", "mcap", "quarter")) if key in args.only]
     try:
         for label, path, container, compression, d in logs:
             if not path.exists():
