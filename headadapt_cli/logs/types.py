@@ -267,6 +267,8 @@ def make_decoder(msgtype: str, serialization: str, definition: str = "", fmt: st
     if serialization not in (ROS1, CDR):
         return None, f"message encoding {serialization!r} is not ros1 or cdr"
     if serialization == ROS1 and digest and STANDARD_ROS1_MD5.get(msgtype) == digest:
+        log.debug("%s: the standard type by its md5sum; its definition is parsed when first "
+                  "needed", msgtype)
         return Decoder(msgtype, ROS1, functools.partial(_standard_store, msgtype, definition,
                                                         fmt), standard=True), ""
     reason = "no definition in the log"
