@@ -20,7 +20,6 @@ compared with the tolerances are then the weighted ones.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Iterator
@@ -542,7 +541,7 @@ def newton(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
     return best_q, math.sqrt(best_p2), math.sqrt(best_r2), it
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")   # compiled into solve_chained, its one caller
 def solve_pose(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
                column: NDArray[np.int64], tool: Array, lo: Array, hi: Array, weights: Array,
                constants: Array, T_base_target: Array, R_root_base: Array, p_root_base: Array,
@@ -587,6 +586,34 @@ def solve_pose(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
                            posture_step, avoid_limits)
     return q, pe, re, it, True
 
+
+
+@numba.njit(cache=True)
+def solve_chained(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
+                  column: NDArray[np.int64], tool: Array, lo: Array, hi: Array, weights: Array,
+                  constants: Array, T_base_target: Array, R_root_base: Array, p_root_base: Array,
+                  q_seed: Array, posture: Array, max_iter: int, pos_tol: float, rot_tol: float,
+                  posture_step: float, avoid_limits: bool
+                  ) -> tuple[Array, Array, Array, NDArray[np.int64], int]:
+    """:func:`solve_pose` of each of ``T_base_target`` (B, 7) in turn, each from the previous
+    one's solution (the first from ``q_seed``), pulled toward its row of ``posture`` (B, n): the
+    joints (B, n), residuals and iterations (B,), and how many were solved (B, or the row of
+    the first that was not finite: nothing solved from it on)."""
+    B, n = T_base_target.shape[0], q_seed.shape[0]
+    Q = np.empty((B, n))
+    pe = np.empty(B)
+    re = np.empty(B)
+    it = np.zeros(B, dtype=np.int64)
+    q = q_seed
+    for b in range(B):
+        q, pe[b], re[b], it[b], valid = solve_pose(
+            placement, axis, prismatic, column, tool, lo, hi, weights, constants,
+            T_base_target[b], R_root_base, p_root_base, q, posture[b], True, max_iter, pos_tol,
+            rot_tol, posture_step, avoid_limits)
+        if not valid:
+            return Q, pe, re, it, b
+        Q[b] = q
+    return Q, pe, re, it, B
 
 def solver_constants(*, fine_pos_m: float, fine_rot_rad: float, step_done_rad: float,
                      max_step_rad: float, damping_floor: float, damping_gain: float,
@@ -657,21 +684,30 @@ class ChainSolver:
                    q_seed: Array, posture: Array | None, max_iter: int, pos_tol: float,
                    rot_tol: float, posture_step: float, avoid_limits: bool
                    ) -> tuple[Array, float, float, int, bool]:
-        """:func:`solve_pose` on this chain (``posture`` ``None``: no pull)."""
-        placement, axis, prismatic, column, tool = self._geometry
-        return solve_pose(placement, axis, prismatic, column, tool, self._lo, self._hi,
-                          self._weights, self._constants, T_base_target,
-                          np.ascontiguousarray(R_root_base), np.ascontiguousarray(p_root_base),
-                          q_seed, self._no_posture if posture is None else posture,
-                          posture is not None, int(max_iter), float(pos_tol), float(rot_tol),
-                          float(posture_step), bool(avoid_limits))
+        """:func:`solve_pose` on this chain (``posture`` ``None``: no pull), through
+        :func:`solve_chained` of the one target (one compiled entry for both)."""
+        no_pull = np.full(self.chain.n_dof, np.nan)   # not finite: no pull
+        Q, pe, re, it, solved = self.solve_chained(
+            np.reshape(T_base_target, (1, 7)), R_root_base, p_root_base, q_seed,
+            (no_pull if posture is None else posture)[None], max_iter, pos_tol, rot_tol,
+            posture_step, avoid_limits)
+        if not solved:
+            return np.array(q_seed, dtype=float), math.inf, math.inf, 0, False
+        return Q[0], float(pe[0]), float(re[0]), int(it[0]), True
 
-    def pose_kernel(self) -> Any:
-        """:func:`solve_pose` with this chain's geometry, limits, weights and constants bound,
-        to be called with the arguments from ``T_base_target`` on: for a loop of many solves,
-        without :meth:`solve_pose`'s conversions on every call."""
-        return functools.partial(solve_pose, *self._geometry, self._lo, self._hi,
-                                 self._weights, self._constants)
+    def solve_chained(self, T_base_target: Array, R_root_base: Array, p_root_base: Array,
+                      q_seed: Array, posture: Array, max_iter: int, pos_tol: float,
+                      rot_tol: float, posture_step: float, avoid_limits: bool
+                      ) -> tuple[Array, Array, Array, NDArray[np.int64], int]:
+        """:func:`solve_chained` on this chain (writable C-ordered copies: one compiled
+        variant)."""
+        def c(a: Array) -> Array:
+            return np.array(a, dtype=float, order="C")
+
+        return solve_chained(*self._geometry, self._lo, self._hi, self._weights,
+                             self._constants, c(T_base_target), c(R_root_base), c(p_root_base),
+                             c(q_seed), c(posture), int(max_iter), float(pos_tol),
+                             float(rot_tol), float(posture_step), bool(avoid_limits))
 
     def newton(self, q: Array, p_des: Array, R_des: Array, posture: Array | None,
                max_iter: int, pos_tol: float, rot_tol: float, posture_step: float,

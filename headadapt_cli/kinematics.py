@@ -580,32 +580,23 @@ class ArmKinematics:
         previous one's solution (the first at ``q_seed`` (n,)) and pulled toward its row of
         ``q_posture`` (B, n): the answers of B calls of :meth:`solve`, without their per-call
         checks and result objects (the control loop's batched steps)."""
-        # writable C-ordered copies, as solve passes them (a read-only or other-layout array
-        # would compile another variant of the kernel)
-        T = np.array(targets, dtype=float, order="C")
-        P = np.array(self._to_model(q_posture), order="C")
+        T = np.asarray(targets, dtype=float)
+        P = self._to_model(q_posture)
         q = self._to_model(q_seed)
         B = T.shape[0]
         if T.shape != (B, 7) or P.shape != (B, self._n) or q.shape != (self._n,):
             raise ValueError(f"expected targets (B, 7), postures (B, {self._n}) and a seed "
                              f"({self._n},), got {T.shape}, {P.shape}, {q.shape}")
-        solve = self._solver.pose_kernel()
-        R_wb = np.ascontiguousarray(self._am.R_world_base)
-        p_wb = np.ascontiguousarray(self._am.p_world_base)
-        args = (int(max_iter), float(pos_tol_m), float(self._rot_tol(rot_tol_rad)),
-                float(posture_step_rad), False)
-        answers = []
-        for T_i, P_i in zip(T, P):
-            answer = solve(T_i, R_wb, p_wb, q, P_i, True, *args)
-            if not answer[4]:   # raise what is wrong with this target or seed
-                self.solve(T_i, self._from_model(q), self._from_model(P_i),
-                           pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad)
-            q = answer[0]
-            answers.append(answer)
-        Q = np.array([a[0] for a in answers]).reshape(B, self._n)
-        pe = np.array([a[1] for a in answers], dtype=float)
-        re = np.array([a[2] for a in answers], dtype=float) / self._rot_w
-        it = np.array([a[3] for a in answers], dtype=np.int64)
+        # one compiled loop over the targets (no call into the kernel per target)
+        Q, pe, re, it, solved = self._solver.solve_chained(
+            T, self._am.R_world_base, self._am.p_world_base, q, P, max_iter, pos_tol_m,
+            self._rot_tol(rot_tol_rad), posture_step_rad, False)
+        if solved < B:   # raise what is wrong with this target or seed
+            seed = Q[solved - 1] if solved else q
+            self.solve(T[solved], self._from_model(seed), self._from_model(P[solved]),
+                       pos_tol_m=pos_tol_m, rot_tol_rad=rot_tol_rad)
+            raise ValueError(f"cannot solve for the target {T[solved]!r}")
+        re = re / self._rot_w
         ok = (pe <= pos_tol_m) & (self.underactuated | (re <= rot_tol_rad))
         return ChainedIK(self._from_model(Q), ok, pe, re, it)
 
