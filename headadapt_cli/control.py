@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from headadapt_cli.errors import UnreachableError
+from headadapt_cli.geometry import dot_last, norm_last
 from headadapt_cli.index import DemoIndex
 from headadapt_cli.plan import FLAG_DENSIFIED, FLAG_LAGGING, FLAG_UNREACHABLE, Plan
 from headadapt_cli.tasks import TaskParams
@@ -393,8 +394,8 @@ def full_steps(ctx: StepContext, state: StepState, batch: WaypointBatch, phases:
     targets = batch.T_base_ee_target[first:end]
     prev = np.concatenate([state.prev_target[None], targets[:-1]])
     # densify's pose count, vectorised; a step near one pose is left to densify itself
-    dist_m = np.linalg.norm(targets[:, :3] - prev[:, :3], axis=1)
-    dot = np.minimum(1.0, np.abs(np.sum(targets[:, 3:] * prev[:, 3:], axis=1)))
+    dist_m = norm_last(targets[:, :3] - prev[:, :3])
+    dot = np.minimum(1.0, np.abs(dot_last(targets[:, 3:], prev[:, 3:])))
     steps = np.maximum(dist_m / params.densify_step_m,
                        2.0 * np.arccos(dot) / params.densify_step_rad)
     m = _leading(steps < 1.0 - 1e-9)

@@ -17,14 +17,50 @@ Array = NDArray[np.float64]
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
 
+# --- the small operations over the last axis ----------------------------------------------------
+# numpy's reductions and stacking over a last axis of 3 or 4 cost several times the arithmetic on
+# the arrays of a control batch; these give the same floats (the same products, summed in the
+# same order as ``np.add.reduce``)
+
+def dot_last(a: Array, b: Array) -> Array:
+    """``np.sum(a * b, axis=-1)``, bit for bit, for a short last axis."""
+    out = a[..., 0] * b[..., 0]
+    for i in range(1, a.shape[-1]):
+        out += a[..., i] * b[..., i]
+    return out
+
+
+def norm_last(v: Array) -> Array:
+    """``np.linalg.norm(v, axis=-1)``, bit for bit, for a short last axis."""
+    return np.sqrt(dot_last(v, v))
+
+
+def stack_last(parts: list[Array]) -> Array:
+    """``np.stack(parts, axis=-1)`` of arrays that broadcast together."""
+    out = np.empty(np.broadcast(*parts).shape + (len(parts),))
+    for i, x in enumerate(parts):
+        out[..., i] = x
+    return out
+
+
+def join_last(a: Array, b: Array) -> Array:
+    """``np.concatenate([a, b], axis=-1)`` of arrays of the same leading shape."""
+    na = a.shape[-1]
+    lead = a.shape[:-1] if a.shape[:-1] == b.shape[:-1] else np.broadcast(a[..., 0],
+                                                                           b[..., 0]).shape
+    out = np.empty(lead + (na + b.shape[-1],))
+    out[..., :na] = a
+    out[..., na:] = b
+    return out
+
+
 # --- quaternions (x, y, z, w) -------------------------------------------------------------------
 
 def quat_normalize(q: ArrayLike) -> Array:
     """Unit quaternions; shape ``(..., 4)``. Zero quaternions become NaN."""
     q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 1e-12, q / n, np.nan)
+    n = norm_last(q)[..., None]
+    return np.divide(q, n, out=np.full(q.shape, np.nan), where=n > 1e-12)
 
 
 def quat_mul(a: ArrayLike, b: ArrayLike) -> Array:
@@ -33,12 +69,12 @@ def quat_mul(a: ArrayLike, b: ArrayLike) -> Array:
     b = np.asarray(b, dtype=float)
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([
+    return stack_last([
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
         aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    ])
 
 
 def quat_conj(q: ArrayLike) -> Array:
@@ -49,9 +85,9 @@ def quat_conj(q: ArrayLike) -> Array:
 
 def _cross(u: Array, v: Array) -> Array:
     """Cross product over the last axis (cheaper than np.cross on small arrays)."""
-    return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
-                     u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
-                     u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
+    return stack_last([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+                       u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+                       u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]])
 
 
 def quat_rotate(q: ArrayLike, v: ArrayLike) -> Array:
@@ -66,7 +102,7 @@ def quat_rotate(q: ArrayLike, v: ArrayLike) -> Array:
 def quat_angle(q: ArrayLike) -> Array:
     """Geodesic rotation angle [rad] in ``[0, pi]`` of unit quaternions ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
-    return 2.0 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3]))
+    return 2.0 * np.arctan2(norm_last(q[..., :3]), np.abs(q[..., 3]))
 
 
 def rotation_distance(qa: ArrayLike, qb: ArrayLike) -> Array:
@@ -79,7 +115,7 @@ def quat_slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> Array:
     q0 = np.asarray(q0, dtype=float)
     q1 = np.asarray(q1, dtype=float)
     t = np.asarray(t, dtype=float)[..., None]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    dot = dot_last(q0, q1)[..., None]
     # q1 on q0's hemisphere: its sign folded into its weight (the same products, exactly)
     sign = np.where(dot < 0.0, -1.0, 1.0)
     theta = np.arccos(np.minimum(np.abs(dot), 1.0))
@@ -132,7 +168,7 @@ def pose_mul(T_a_b: ArrayLike, T_b_c: ArrayLike) -> Array:
     A = np.asarray(T_a_b, dtype=float)
     B = np.asarray(T_b_c, dtype=float)
     p = A[..., :3] + quat_rotate(A[..., 3:], B[..., :3])
-    return np.concatenate([p, quat_mul(A[..., 3:], B[..., 3:])], axis=-1)
+    return join_last(p, quat_mul(A[..., 3:], B[..., 3:]))
 
 
 def transform_point(T_a_b: ArrayLike, p_b: ArrayLike) -> Array:
@@ -145,7 +181,7 @@ def pose_inv(T_a_b: ArrayLike) -> Array:
     """``T_b_a = (T_a_b)⁻¹``; shape ``(..., 7)``."""
     A = np.asarray(T_a_b, dtype=float)
     qi = quat_conj(A[..., 3:])
-    return np.concatenate([-quat_rotate(qi, A[..., :3]), qi], axis=-1)
+    return join_last(-quat_rotate(qi, A[..., :3]), qi)
 
 
 def pose_to_matrix(T: ArrayLike) -> Array:
@@ -170,14 +206,14 @@ def pose_interp(T0: ArrayLike, T1: ArrayLike, t: ArrayLike) -> Array:
     T1 = np.asarray(T1, dtype=float)
     t = np.asarray(t, dtype=float)
     p = T0[..., :3] + t[..., None] * (T1[..., :3] - T0[..., :3])
-    return np.concatenate([p, quat_slerp(T0[..., 3:], T1[..., 3:], t)], axis=-1)
+    return join_last(p, quat_slerp(T0[..., 3:], T1[..., 3:], t))
 
 
 def pose_distance(T0: ArrayLike, T1: ArrayLike) -> tuple[Array, Array]:
     """Translation [m] and geodesic rotation [rad] between poses."""
     T0 = np.asarray(T0, dtype=float)
     T1 = np.asarray(T1, dtype=float)
-    return (np.linalg.norm(T1[..., :3] - T0[..., :3], axis=-1),
+    return (norm_last(T1[..., :3] - T0[..., :3]),
             rotation_distance(T0[..., 3:], T1[..., 3:]))
 
 
@@ -233,35 +269,35 @@ def ema_filter(t_s: ArrayLike, T: ArrayLike, alpha: float, max_gap_s: float) -> 
     rows = T[valid].tolist()
     times = t_s[valid].tolist()
     filtered = []
-    state: list[float] | None = None
     t_last = -math.inf
     beta = 1.0 - alpha
-    for x, t in zip(rows, times):
-        if state is None or t - t_last > max_gap_s:
-            state = x
+    # the state as scalars and the slerp written out (a sample's step is the filter's whole
+    # cost): on the newest sample's hemisphere, plain weights where the two nearly agree
+    p0 = p1 = p2 = a0 = a1 = a2 = a3 = 0.0
+    acos, sin, sqrt = math.acos, math.sin, math.sqrt
+    first = True
+    for (x0, x1, x2, b0, b1, b2, b3), t in zip(rows, times):
+        if first or t - t_last > max_gap_s:
+            first = False
+            p0, p1, p2, a0, a1, a2, a3 = x0, x1, x2, b0, b1, b2, b3
         else:
-            state = [alpha * x[0] + beta * state[0], alpha * x[1] + beta * state[1],
-                     alpha * x[2] + beta * state[2], *_slerp4(state[3:], x[3:], alpha)]
+            p0, p1, p2 = alpha * x0 + beta * p0, alpha * x1 + beta * p1, alpha * x2 + beta * p2
+            dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
+            if dot < 0.0:
+                b0, b1, b2, b3, dot = -b0, -b1, -b2, -b3, -dot
+            if dot > 1.0 - 1e-12:
+                w0, w1 = beta, alpha
+            else:
+                theta = acos(dot)
+                s = sin(theta)
+                w0, w1 = sin(beta * theta) / s, sin(alpha * theta) / s
+            c0, c1 = w0 * a0 + w1 * b0, w0 * a1 + w1 * b1
+            c2, c3 = w0 * a2 + w1 * b2, w0 * a3 + w1 * b3
+            n = sqrt(c0 * c0 + c1 * c1 + c2 * c2 + c3 * c3)
+            a0, a1, a2, a3 = c0 / n, c1 / n, c2 / n, c3 / n
         t_last = t
-        filtered.append(state)
+        filtered.append((p0, p1, p2, a0, a1, a2, a3))
     if filtered:
         out[valid] = filtered
     return out
 
-
-def _slerp4(q0: list[float], q1: list[float], t: float) -> list[float]:
-    """Slerp of two unit quaternions given as 4-lists (scalar code for sequential filters)."""
-    a0, a1, a2, a3 = q0
-    b0, b1, b2, b3 = q1
-    dot = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
-    if dot < 0.0:
-        b0, b1, b2, b3, dot = -b0, -b1, -b2, -b3, -dot
-    if dot > 1.0 - 1e-12:
-        w0, w1 = 1.0 - t, t
-    else:
-        theta = math.acos(dot)
-        s = math.sin(theta)
-        w0, w1 = math.sin((1.0 - t) * theta) / s, math.sin(t * theta) / s
-    c0, c1, c2, c3 = w0 * a0 + w1 * b0, w0 * a1 + w1 * b1, w0 * a2 + w1 * b2, w0 * a3 + w1 * b3
-    n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2 + c3 * c3)
-    return [c0 / n, c1 / n, c2 / n, c3 / n]

@@ -83,13 +83,17 @@ class DemoIndex:
         i, u = self._bracket(s)
         return pose_interp(self.T_base_head[:, i], self.T_base_head[:, i + 1], u)
 
-    def at_phase(self, s: np.ndarray, ids: np.ndarray
+    def at_phase(self, s: np.ndarray, ids: np.ndarray, heads_at_s: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Demonstrations ``ids`` (M, k) at phases ``s`` (M,): heads and ee (M, k, 7), q
-        (M, k, J), gripper (M, k, A). Poses are lerped/slerped between grid points."""
+        (M, k, J), gripper (M, k, A). Poses are lerped/slerped between grid points; the heads
+        are taken from ``heads_at_s`` (N, M, 7), :meth:`heads_at_phase` of ``s``, if given."""
         i, u = self._bracket(s)
         i0, i1, uu = i[:, None], i[:, None] + 1, u[:, None]
-        head = pose_interp(self.T_base_head[ids, i0], self.T_base_head[ids, i1], uu)
+        if heads_at_s is None:
+            head = pose_interp(self.T_base_head[ids, i0], self.T_base_head[ids, i1], uu)
+        else:
+            head = heads_at_s[ids, np.arange(len(i))[:, None]]
         ee = pose_interp(self.T_base_ee[ids, i0], self.T_base_ee[ids, i1], uu)
         q = (1 - uu[..., None]) * self.q_rad[ids, i0] + uu[..., None] * self.q_rad[ids, i1]
         g = ((1 - uu[..., None]) * self.gripper_pct[ids, i0]

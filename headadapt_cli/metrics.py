@@ -13,7 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_inv, pose_mul, rotation_distance, transform_point
+from headadapt_cli.geometry import (
+    norm_last,
+    pose_inv,
+    pose_mul,
+    rotation_distance,
+    transform_point,
+)
 
 TASK_TF = 0.99
 #: the task metrics are taken during the hold: TF ≥ TASK_TF and the demonstration's task
@@ -28,7 +34,7 @@ def head_relative_error(T_base_head: np.ndarray, T_base_ee: np.ndarray, T_head_e
     T_head_ee = pose_mul(pose_inv(T_base_head), T_base_ee)
     p = transform_point(T_head_ee, task_point_ee_m)
     p_demo = transform_point(T_head_ee_demo, task_point_ee_m)
-    return (np.linalg.norm(p - p_demo, axis=-1),
+    return (norm_last(p - p_demo),
             rotation_distance(T_head_ee[..., 3:], T_head_ee_demo[..., 3:]))
 
 
@@ -97,7 +103,7 @@ def run_metrics(index, track, plan, timed, T_base_ee_achieved, kin, settings, sa
     h = np.diff(timed.t_s)[:, None]
     vel_fd = np.diff(timed.q_rad, axis=0) / h
     acc = np.diff(vel_fd, axis=0) / h[1:]
-    dist_head = np.linalg.norm(T_base_ee_achieved[:, :3] - T_base_head[:, :3], axis=1)
+    dist_head = norm_last(T_base_ee_achieved[:, :3] - T_base_head[:, :3])
     bad = np.flatnonzero(plan.flags & FLAG_UNREACHABLE)
     first = plan.selected[:, 0]
     switches = int(np.count_nonzero(np.diff(first)))

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from headadapt_cli.geometry import pose_interp, pose_inv, pose_mul, quat_mean
+from headadapt_cli.geometry import pose_interp, quat_mean
 from headadapt_cli.index import DemoIndex, select
 from headadapt_cli.tasks import TaskParams
-from headadapt_cli.transfer import adapt_waypoint
+from headadapt_cli.transfer import adapt_waypoint, head_relative
 
 #: at most this many poses per control step between two targets: a jump of the target (a head
 #: far away) costs bounded work, its steps then longer than ``densify_step_m``/``_rad``
@@ -65,14 +65,15 @@ def waypoint_batch(index: DemoIndex, phases: np.ndarray, T_base_head_now: np.nda
     steps; ``current`` is the demonstration chosen before (for the hysteresis)."""
     phases = np.atleast_1d(np.asarray(phases, dtype=float))
     heads_now = np.atleast_2d(T_base_head_now)
-    selection = select(index.heads_at_phase(phases), heads_now, params.beta_m_per_rad,
-                       params.knn_k, current, params.hysteresis_m)
+    demo_heads = index.heads_at_phase(phases)                            # (N, M, 7)
+    selection = select(demo_heads, heads_now, params.beta_m_per_rad, params.knn_k, current,
+                       params.hysteresis_m)
     ids, weights = selection.ids, selection.weights                      # (M, k)
-    heads, ees, qs, grippers = index.at_phase(phases, ids)
+    heads, ees, qs, grippers = index.at_phase(phases, ids, demo_heads)
+    T_head_ee = head_relative(ees, heads)
     targets, tf, d_m = adapt_waypoint(ees, heads, heads_now[:, None], params.tf_slope_per_m,
                                       params.tf_midpoint_m, params.task_point_ee,
-                                      params.task_point_head)
-    T_head_ee = pose_mul(pose_inv(heads), ees)
+                                      params.task_point_head, T_head_ee)
     if ids.shape[1] == 1:
         target, rel = targets[:, 0], T_head_ee[:, 0]
     else:
