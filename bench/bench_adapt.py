@@ -1,7 +1,8 @@
 """Adapt throughput: a 60 s head track at 20 Hz, 10 demonstrations, IK and timing included.
 
 Prints the adapted duration per wall-clock second (a multiple of real time; target ≥ 500×)
-without the person check and with it, where the time goes, and the person check's share of
+without the person check and with it (the line ``adapt as run`` is the target's: adapt as users
+run it, with the person check, its default), where the time goes, and the person check's share of
 adapt's time with it on (target ≤ 20 %). With TRAC-IK (``pytracik``) importable, it also tracks
 the adapted run's own targets (one per control step, each seeded with its previous solution) and
 compares the cost of a control step with its median solve (target: a step ≤ 2 TRAC-IK tracking
@@ -73,6 +74,10 @@ def main() -> None:
           f"{checked_wall * 1e3:.0f} ms -> {adapted_checked / checked_wall:.0f}x real time; "
           f"best of 5, CPU {checked_cpu * 1e3:.0f} ms -> {adapted_checked / checked_cpu:.0f}x; "
           f"without it CPU {min(cpu) * 1e3:.0f} ms; load average {os.getloadavg()[0]:.2f}")
+    # the issue's figure: adapt as users run it, the person check on (its default)
+    print(f"adapt as run (person check on, the default): {adapted_checked / checked_wall:.0f}x "
+          f"real time by wall, {adapted_checked / checked_cpu:.0f}x by CPU (target >= 500x); "
+          f"without the check {adapted / wall:.0f}x by wall, {adapted / min(cpu):.0f}x by CPU")
     step_us = wall / len(res.plan.t_s) * 1e6
     solve = make_tracik(kin)
     if solve is None:

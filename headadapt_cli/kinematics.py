@@ -62,7 +62,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from headadapt_cli.errors import InputError
-from headadapt_cli.geometry import matrix_to_quat, quat_normalize, quat_rotate, quat_to_matrix
+from headadapt_cli.geometry import (
+    join_last,
+    matrix_to_quat,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+)
 from headadapt_cli.robot import ArmSpec, RobotSpec, baxter_robot
 
 if TYPE_CHECKING:
@@ -460,10 +466,11 @@ class ArmKinematics:
                 M = pin.updateFramePlacement(model, data, fid)
                 p[i] = M.translation
                 R[i] = M.rotation
-        R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
-        p_base = (p - p_wb) @ R_wb          # R_wbᵀ (p − p_wb), row-wise
-        return np.concatenate([p_base, matrix_to_quat(R_wb.T @ R, orthonormal=True)],
-                              axis=-1)
+        if not self._base_is_root:
+            R_wb, p_wb = self._am.R_world_base, self._am.p_world_base
+            p = (p - p_wb) @ R_wb           # R_wbᵀ (p − p_wb), row-wise
+            R = R_wb.T @ R
+        return join_last(p, matrix_to_quat(R, orthonormal=True))
 
     # -- inverse kinematics --
 

@@ -39,6 +39,7 @@ import numpy as np
 from headadapt_cli.chain import fk_frames
 from headadapt_cli.collision import HELD_OBJECTS, ArmGeometry
 from headadapt_cli.geometry import (
+    norm_last,
     pose_inv,
     pose_mul,
     quat_to_matrix,
@@ -793,10 +794,10 @@ class PersonCheck:
         closing = np.zeros(M)
         if speeds and M > 1:
             face = transform_point(T_base_head, self.params.task_point_head)
-            gap = _norm3(p_task - face)
+            gap = norm_last(p_task - face)
             # one finite difference for all seven columns (each column its own)
             rate = np.gradient(np.column_stack([p_task, p_tool, gap]), t_s, axis=0)
-            tool_speed = np.maximum(_norm3(rate[:, :3]), _norm3(rate[:, 3:6]))
+            tool_speed = np.maximum(norm_last(rate[:, :3]), norm_last(rate[:, 3:6]))
             closing = np.maximum(0.0, -rate[:, 6])
         cap = lim.near_face_speed_mps + SPEED_TOL_MPS
         too_fast = near_face & ((tool_speed > cap) | (closing > cap))
@@ -834,13 +835,6 @@ class PersonCheck:
                        for x in (p_tool, p_task, rel)], axis=0)
         out[seg_near] = step / (SPEED_CAP_SHARE * lim.near_face_speed_mps)
         return out
-
-
-def _norm3(v: np.ndarray) -> np.ndarray:
-    """The lengths of the rows of ``v`` (M, 3), summed in ``np.linalg.norm``'s order (the same
-    figures without its reduction over a short axis)."""
-    x, y, z = v[:, 0], v[:, 1], v[:, 2]
-    return np.sqrt(x * x + y * y + z * z)
 
 
 def _column_min(a: np.ndarray) -> np.ndarray:
