@@ -83,20 +83,22 @@ def quat_conj(q: ArrayLike) -> Array:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def _cross(u: Array, v: Array) -> Array:
-    """Cross product over the last axis (cheaper than np.cross on small arrays)."""
-    return stack_last([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
-                       u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
-                       u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]])
-
-
 def quat_rotate(q: ArrayLike, v: ArrayLike) -> Array:
     """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)``."""
-    q = np.asarray(q, dtype=float)
-    v = np.asarray(v, dtype=float)
-    u = q[..., :3]
-    t = 2.0 * _cross(u, v)
-    return v + q[..., 3:4] * t + _cross(u, t)
+    return stack_last(_rotated(np.asarray(q, dtype=float), np.asarray(v, dtype=float)))
+
+
+def _rotated(q: Array, v: Array) -> list[Array]:
+    """The components of :func:`quat_rotate`: ``v + w·t + u × t``, ``t = 2 u × v`` (one array
+    per component: cheaper than the same products on the rows of ``(..., 3)`` arrays)."""
+    ux, uy, uz, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    tx = 2.0 * (uy * vz - uz * vy)
+    ty = 2.0 * (uz * vx - ux * vz)
+    tz = 2.0 * (ux * vy - uy * vx)
+    return [vx + w * tx + (uy * tz - uz * ty),
+            vy + w * ty + (uz * tx - ux * tz),
+            vz + w * tz + (ux * ty - uy * tx)]
 
 
 def quat_angle(q: ArrayLike) -> Array:
@@ -114,8 +116,8 @@ def quat_slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> Array:
     """Spherical interpolation from ``q0`` (t=0) to ``q1`` (t=1) along the shorter arc."""
     q0 = np.asarray(q0, dtype=float)
     q1 = np.asarray(q1, dtype=float)
-    t = np.asarray(t, dtype=float)[..., None]
-    dot = dot_last(q0, q1)[..., None]
+    t = np.asarray(t, dtype=float)
+    dot = dot_last(q0, q1)
     # q1 on q0's hemisphere: its sign folded into its weight (the same products, exactly)
     sign = np.where(dot < 0.0, -1.0, 1.0)
     theta = np.arccos(np.minimum(np.abs(dot), 1.0))
@@ -124,8 +126,10 @@ def quat_slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> Array:
     divisor = np.where(small, 1.0, sin_theta)
     with np.errstate(invalid="ignore", divide="ignore"):
         w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / divisor)
-        w1 = np.where(small, t, np.sin(t * theta) / divisor)
-    return quat_normalize(w0 * q0 + (w1 * sign) * q1)
+        w1 = np.where(small, t, np.sin(t * theta) / divisor) * sign
+    # one array per component (the weights' products with the rows of (..., 4) arrays cost
+    # several times as much)
+    return quat_normalize(stack_last([w0 * q0[..., i] + w1 * q1[..., i] for i in range(4)]))
 
 
 def quat_to_matrix(q: ArrayLike) -> Array:
@@ -167,14 +171,16 @@ def pose_mul(T_a_b: ArrayLike, T_b_c: ArrayLike) -> Array:
     """``T_a_c = T_a_b · T_b_c``; shapes ``(..., 7)``."""
     A = np.asarray(T_a_b, dtype=float)
     B = np.asarray(T_b_c, dtype=float)
-    p = A[..., :3] + quat_rotate(A[..., 3:], B[..., :3])
-    return join_last(p, quat_mul(A[..., 3:], B[..., 3:]))
+    r = _rotated(A[..., 3:], B[..., :3])
+    return join_last(stack_last([A[..., i] + r[i] for i in range(3)]),
+                     quat_mul(A[..., 3:], B[..., 3:]))
 
 
 def transform_point(T_a_b: ArrayLike, p_b: ArrayLike) -> Array:
     """Points ``p_b`` (..., 3) given in frame ``b``, expressed in frame ``a``."""
     T = np.asarray(T_a_b, dtype=float)
-    return T[..., :3] + quat_rotate(T[..., 3:], np.asarray(p_b, dtype=float))
+    r = _rotated(T[..., 3:], np.asarray(p_b, dtype=float))
+    return stack_last([T[..., i] + r[i] for i in range(3)])
 
 
 def pose_inv(T_a_b: ArrayLike) -> Array:
@@ -205,7 +211,7 @@ def pose_interp(T0: ArrayLike, T1: ArrayLike, t: ArrayLike) -> Array:
     T0 = np.asarray(T0, dtype=float)
     T1 = np.asarray(T1, dtype=float)
     t = np.asarray(t, dtype=float)
-    p = T0[..., :3] + t[..., None] * (T1[..., :3] - T0[..., :3])
+    p = stack_last([T0[..., i] + t * (T1[..., i] - T0[..., i]) for i in range(3)])
     return join_last(p, quat_slerp(T0[..., 3:], T1[..., 3:], t))
 
 
