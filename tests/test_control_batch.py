@@ -1,6 +1,7 @@
 """The control loop's batched steps (full advance, one IK pose, within the limits, clear of the
 person) give the plan of the step-by-step loop, with the person check off and on; the chained IK
-and the compiled FK give the answers of their one-call and pinocchio counterparts."""
+and the compiled FK give the answers of their one-call and pinocchio counterparts; the control
+batch's small operations over the last axis give numpy's own floats."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from scenario import make_demos, moving_head_track
 
 from headadapt_cli import adapt as adapt_module
 from headadapt_cli.adapt import AdaptSettings, adapt
+from headadapt_cli.geometry import dot_last, join_last, norm_last, stack_last
 from headadapt_cli.headtrack import clean_head_track
 from headadapt_cli.index import build_index
 from headadapt_cli.kinematics import ArmKinematics
@@ -210,3 +212,21 @@ def test_compiled_fk_equals_pinocchio(kin):
     camera = kin.fk_batch(Q, frame=kin.hand_camera_frame)   # another frame: pinocchio's
     assert camera.shape == (50, 7) and not np.allclose(camera, T_chain)
 
+
+
+def test_last_axis_helpers_give_numpys_floats():
+    rng = np.random.default_rng(5)
+    for shape in ((7,), (60, 4), (10, 33, 3), (3, 1, 7)):
+        a = rng.standard_normal(shape) * rng.uniform(0.01, 100.0, shape[:-1] + (1,))
+        b = rng.standard_normal(shape)
+        np.testing.assert_array_equal(dot_last(a, b), np.sum(a * b, axis=-1))
+        np.testing.assert_array_equal(norm_last(a), np.linalg.norm(a, axis=-1))
+        # strided views (a pose's quaternion) too
+        np.testing.assert_array_equal(norm_last(a[..., 1:]), np.linalg.norm(a[..., 1:], axis=-1))
+    x, y = rng.standard_normal((5, 1)), rng.standard_normal(4)
+    parts = [x, y, x * y]
+    np.testing.assert_array_equal(stack_last(parts),
+                                  np.stack(np.broadcast_arrays(*parts), axis=-1))
+    p, q = rng.standard_normal((2, 8, 3)), rng.standard_normal((8, 4))
+    np.testing.assert_array_equal(join_last(p, q),
+                                  np.concatenate([p, np.broadcast_to(q, (2, 8, 4))], axis=-1))
