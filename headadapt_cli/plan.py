@@ -55,6 +55,9 @@ class Plan:
     def sample(self, knot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Head used, demonstrated ``T_head_ee`` and target at fractions ``u`` past ``knot``."""
         j = np.minimum(knot + 1, len(self.t_s) - 1)
-        return (pose_interp(self.T_base_head[knot], self.T_base_head[j], u),
-                pose_interp(self.T_head_ee_demo[knot], self.T_head_ee_demo[j], u),
-                pose_interp(self.T_base_ee_target[knot], self.T_base_ee_target[j], u))
+
+        def at(T: np.ndarray) -> np.ndarray:
+            # rows by take: the same rows as indexing with ``knot``, several times faster
+            return pose_interp(T.take(knot, axis=0), T.take(j, axis=0), u)
+
+        return at(self.T_base_head), at(self.T_head_ee_demo), at(self.T_base_ee_target)

@@ -91,11 +91,13 @@ def time_parameterize(t_s: np.ndarray, q_rad: np.ndarray, v_max_rad_s: np.ndarra
     rel = t_out - knot_t[j]
     in_blend = np.abs(rel) <= 0.5 * tau[j] + 1e-15
     # linear part: the segment the sample lies on passes through q[i] with velocity v_ext[i + 1]
-    q_lin = q[i] + v_ext[i + 1] * (t_out - knot_t[i])[:, None]
-    qd_lin = v_ext[i + 1]
+    # (rows gathered by take: the same rows as indexing, several times faster)
+    qd_lin = v_ext.take(i + 1, axis=0)
+    q_lin = q.take(i, axis=0) + qd_lin * (t_out - knot_t[i])[:, None]
     tb = (rel + 0.5 * tau[j])[:, None]
-    q_bl = q[j] + v_ext[j] * rel[:, None] + 0.5 * acc[j] * tb ** 2
-    qd_bl = v_ext[j] + acc[j] * tb
+    v_j, acc_j = v_ext.take(j, axis=0), acc.take(j, axis=0)
+    q_bl = q.take(j, axis=0) + v_j * rel[:, None] + 0.5 * acc_j * tb ** 2
+    qd_bl = v_j + acc_j * tb
     q_out = np.where(in_blend[:, None], q_bl, q_lin)
     qd_out = np.where(in_blend[:, None], qd_bl, qd_lin)
     done = t_out >= t_end
