@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Iterator
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -19,17 +21,46 @@ import numpy as np
 REL_TOL = 1e-9
 
 
+@cache
+def _field_names(cls: type) -> tuple[str, ...] | None:
+    """The fields of a dataclass type (``None``: not a dataclass), looked up once per type:
+    a log holds tens of thousands of messages of a handful of types."""
+    if not dataclasses.is_dataclass(cls):
+        return None
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
 def leaves(obj: object, where: str = "") -> Iterator[tuple[str, object]]:
     """(field path, value) of every scalar or array inside a decoded message."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        for f in dataclasses.fields(obj):
-            yield from leaves(getattr(obj, f.name), f"{where}.{f.name}")
+    out: list[tuple[str, object]] = []
+    _collect(obj, where, out)
+    return iter(out)
+
+
+def _collect(obj: object, where: str, out: list[tuple[str, object]]) -> None:
+    names = None if isinstance(obj, type) else _field_names(type(obj))
+    if names is not None:
+        for name in names:
+            _collect(getattr(obj, name), f"{where}.{name}", out)
     elif isinstance(obj, (list, tuple)):
-        yield f"{where}#len", len(obj)
+        out.append((f"{where}#len", len(obj)))
+        if all(type(item) is str for item in obj):          # names: compared exactly, at once
+            out.append((f"{where}[:]", tuple(obj)))
+            return
         for i, item in enumerate(obj):
-            yield from leaves(item, f"{where}[{i}]")
+            _collect(item, f"{where}[{i}]", out)
     else:
-        yield where, obj
+        out.append((where, obj))
+
+
+def _close(x, y, atol: float) -> bool:
+    """``np.isclose(x, y, rtol=0, atol=atol, equal_nan=True)`` of two scalars, in plain Python
+    (numpy's costs microseconds per call, and the logs hold hundreds of thousands)."""
+    if x == y:
+        return True
+    if math.isnan(x) and math.isnan(y):
+        return True
+    return abs(x - y) <= atol
 
 
 def difference(a: object, b: object, rel: float = REL_TOL, skip_arrays: bool = False) -> str:
@@ -42,17 +73,17 @@ def difference(a: object, b: object, rel: float = REL_TOL, skip_arrays: bool = F
             x, y = np.asarray(x), np.asarray(y)
             if x.shape != y.shape or x.dtype != y.dtype:
                 return f"{key}: shape/dtype {x.shape} {x.dtype} vs {y.shape} {y.dtype}"
-            if skip_arrays:
+            if skip_arrays or x.tobytes() == y.tobytes():    # the same bits: equal
                 continue
             if x.dtype.kind == "f":
                 scale = max(1.0, float(np.max(np.abs(x), initial=0.0)))
                 if not np.allclose(x, y, rtol=0.0, atol=rel * scale, equal_nan=True):
                     worst = float(np.nanmax(np.abs(x - y)))
                     return f"{key}: differs by {worst:.3g} (tolerance {rel * scale:.3g})"
-            elif not np.array_equal(x, y):
+            else:
                 return f"{key}: integer array differs"
         elif isinstance(x, float) or isinstance(y, float):
-            if not np.isclose(x, y, rtol=0.0, atol=rel * max(1.0, abs(x)), equal_nan=True):
+            if not _close(x, y, rel * max(1.0, abs(x))):
                 return f"{key}: {x!r} vs {y!r}"
         elif x != y:
             return f"{key}: {x!r} vs {y!r}"
