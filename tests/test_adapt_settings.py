@@ -2,10 +2,9 @@
 AdaptOverrides from the command line to the library."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+from entry import run_main
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli.adapt import AdaptOverrides, AdaptSettings
@@ -51,17 +50,15 @@ def test_cli_options_reach_the_run_and_defaults_come_from_the_library(tmp_path):
     build_index_file([tmp_path / "demos.parquet"], tmp_path / "demos.index", 0.1, 1)
     t, T = moving_head_track()
     write_head_track(tmp_path / "track.csv", clean_head_track(t, T, "track"))
-    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "adapt", tmp_path / "demos.index",
-                        tmp_path / "track.csv", "-o", tmp_path / "run", "--alpha", "0.5",
-                        "--max-gap", "0.3", "--rate", "50", "--control-rate", "10", "--k", "2",
-                        "--no-plots", "--json"], capture_output=True, text=True)
+    r = run_main("adapt", tmp_path / "demos.index", tmp_path / "track.csv", "-o",
+                 tmp_path / "run", "--alpha", "0.5", "--max-gap", "0.3", "--rate", "50",
+                 "--control-rate", "10", "--k", "2", "--no-plots", "--json")
     assert r.returncode == 0, r.stderr
     settings = json.loads((tmp_path / "run" / "summary.json").read_text())["settings"]
     assert (settings["alpha"], settings["max_gap_s"]) == (0.5, 0.3)
     assert (settings["output_rate_hz"], settings["control_rate_hz"]) == (50.0, 10.0)
     assert settings["params"]["knn_k"] == 2
     assert settings["pos_tol_m"] == AdaptSettings.pos_tol_m
-    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "adapt", "--help"],
-                       capture_output=True, text=True)
+    r = run_main("adapt", "--help")
     assert f"[default: {AdaptSettings.alpha}]" in r.stdout
     assert f"[default: {AdaptSettings.control_rate_hz}]" in r.stdout

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from bombs import write_bomb_bag
+from entry import run_main
 from test_logs_samples import make_recording, write_recording
 
 from headadapt_cli.logs import open_log
@@ -38,8 +39,8 @@ def _run_measured(*args) -> tuple[subprocess.CompletedProcess, float]:
 
 
 def _run(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True)
+    """The command in this process (its memory is measured by :func:`_run_measured` only)."""
+    return run_main(*args)
 
 
 @pytest.fixture(scope="module")
