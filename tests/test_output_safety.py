@@ -77,6 +77,15 @@ def adapt(inputs, out, *extra):
                    "--no-plots", *extra)
 
 
+@pytest.fixture(scope="module")
+def adapted(inputs, tmp_path_factory):
+    """One adapt run (no plots) on ``inputs``: copied where a test needs a previous run."""
+    out = tmp_path_factory.mktemp("adapted") / "run"
+    r = adapt(inputs, out)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
 def stamp(out: Path) -> dict:
     return json.loads((out / STAMP_NAME).read_text())
 
@@ -97,9 +106,10 @@ def test_force_refuses_a_directory_holding_a_foreign_file(inputs, tmp_path):
     assert leftovers(tmp_path) == []
 
 
-def test_force_replaces_a_previous_run_only_while_it_holds_only_its_files(inputs, tmp_path):
+def test_force_replaces_a_previous_run_only_while_it_holds_only_its_files(inputs, adapted,
+                                                                         tmp_path):
     out = tmp_path / "run"
-    assert adapt(inputs, out).returncode == 0
+    shutil.copytree(adapted, out)                            # a previous run
     first = stamp(out)
     assert first["command"] == "adapt" and "joints.csv" in first["files"]
     assert sorted(p.name for p in out.iterdir()) == sorted([STAMP_NAME, *first["files"]])
@@ -117,10 +127,10 @@ def test_force_replaces_a_previous_run_only_while_it_holds_only_its_files(inputs
 
 
 @pytest.fixture(scope="module")
-def report_dir(inputs, tmp_path_factory):
+def report_dir(adapted, tmp_path_factory):
     """An adapt run and a report on it (rendering a report takes a while: made once)."""
     d = tmp_path_factory.mktemp("report")
-    assert adapt(inputs, d / "run").returncode == 0
+    shutil.copytree(adapted, d / "run")
     r = run_cli("report", d / "run", "-o", d / "rep")
     assert r.returncode == 0, r.stderr
     return d
@@ -193,12 +203,11 @@ def test_report_force_replaces_its_own_report_only(report_dir, tmp_path):
     assert r.returncode == 2 and "mine.html" in r.stderr and (rep / "mine.html").exists()
     r = run_cli("report", run, "-o", run / "rep", "--force")   # inside its input
     assert r.returncode == 2 and "lies inside the input" in r.stderr
-    (rep / "mine.html").unlink()
-    old = (rep / "metrics.json").stat().st_ino
-    r = run_cli("report", run, "-o", rep, "--force")
-    assert r.returncode == 0, r.stderr
-    assert (rep / "metrics.json").stat().st_ino != old and stamp(rep)["command"] == "report"
+    assert (rep / "metrics.json").exists() and not (run / "rep").exists()
     assert leftovers(tmp_path) == []
+    # once the user's file is gone, --force replaces the report (a new directory in its place,
+    # nothing left beside): test_report.py's test_cli_passing_checks_exit_0_and_force_replaces
+    # (drawing a report costs about 25 s of CPU)
 
 
 # --- odd output paths, before any work -----------------------------------------------------------
@@ -241,9 +250,9 @@ def test_read_only_output_directory_is_refused_before_any_work(inputs, tmp_path)
         ro.chmod(0o755)
 
 
-def test_force_over_a_symbolic_link_leaves_link_and_target(inputs, tmp_path):
+def test_force_over_a_symbolic_link_leaves_link_and_target(inputs, adapted, tmp_path):
     target = tmp_path / "target"
-    assert adapt(inputs, target).returncode == 0
+    shutil.copytree(adapted, target)                         # a run headadapt wrote
     files = sorted(p.name for p in target.iterdir())
     link = tmp_path / "out"
     link.symlink_to(target)
