@@ -6,21 +6,20 @@ from __future__ import annotations
 import io
 import json
 import operator
-import os
 import shutil
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 from browser import run_chromium
+from entry import run_main
 from hypothesis import given
 from hypothesis import strategies as st
 from scenario import make_demos, moving_head_track
 
 from headadapt_cli import pipeline
 from headadapt_cli.adapt import AdaptOverrides
+from headadapt_cli.atomic import STAMP_NAME
 from headadapt_cli.errors import UsageError
 from headadapt_cli.headtrack import clean_head_track, write_head_track
 from headadapt_cli.kinematics import ArmKinematics
@@ -81,17 +80,18 @@ def book(runs):
 
 
 def run_cli(*args):
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "headadapt_cli", *map(str, args)],
-                          capture_output=True, text=True, env=env)
+    """The command through the real entry point in this process (no process behaviour is
+    tested here; a start-up costs seconds of imports per run)."""
+    return run_main(*args)
 
 
 @pytest.fixture(scope="module")
 def cli_report(runs):
-    """``headadapt report follow book -o report --fail-on ... --json`` (ik_failures fails)."""
+    """``headadapt report follow book -o report --fail-on ... --json --jobs 2`` (ik_failures
+    fails): the figures drawn in two processes, one per run."""
     out = runs / "report"
     r = run_cli("report", runs / "follow", runs / "book", "-o", out,
-                *[a for c in CLI_CHECKS for a in ("--fail-on", c[0])], "--json")
+                *[a for c in CLI_CHECKS for a in ("--fail-on", c[0])], "--json", "--jobs", "2")
     return r, out
 
 
@@ -454,24 +454,49 @@ def test_cli_report_writes_everything_and_fails_the_check(cli_report, runs):
     assert not list(runs.glob(".report*"))                  # no temporary left behind
 
 
-def test_cli_passing_checks_exit_0_and_force_replaces(runs, tmp_path):
-    out = tmp_path / "ok"
+PASSING = ("--fail-on", "ik_failures>0", "--fail-on", "completed==false",
+           "--fail-on", "task_error_mm>=2")
+
+
+@pytest.fixture(scope="module")
+def serial_report(runs, tmp_path_factory):
+    """The report of follow and book drawn in one process (``--jobs 1``), written with --force
+    into a directory once the user's file in it is gone; before that, the attempts refused while
+    it was there. {"refused", "foreign", "stale_kept", "written": results, "out": the report}"""
+    out = tmp_path_factory.mktemp("serial") / "ok"
     out.mkdir()
     (out / "stale.txt").write_text("old")
-    r = run_cli("report", runs / "follow", "-o", out, "--fail-on", "ik_failures>0",
-                "--fail-on", "completed==false", "--fail-on", "task_error_mm>=2")
-    assert r.returncode == 2 and "exists" in r.stderr
+    got: dict = {"out": out}
+    got["refused"] = run_cli("report", runs / "follow", "-o", out, *PASSING)
     # --force does not delete a file headadapt did not write ...
-    r = run_cli("report", runs / "follow", "-o", out, "--force")
-    assert r.returncode == 2 and "stale.txt" in r.stderr and (out / "stale.txt").exists()
+    got["foreign"] = run_cli("report", runs / "follow", "-o", out, "--force")
+    got["stale_kept"] = (out / "stale.txt").exists()
     (out / "stale.txt").unlink()
-    assert run_cli("report", runs / "follow", "-o", out, "--force").returncode == 0
-    # ... and replaces a report it wrote
-    r = run_cli("report", runs / "follow", "-o", out, "--force", "--fail-on", "ik_failures>0",
-                "--fail-on", "completed==false", "--fail-on", "task_error_mm>=2")
+    got["written"] = run_cli("report", runs / "follow", runs / "book", "-o", out, "--force",
+                             "--jobs", "1")
+    return got
+
+
+def test_cli_passing_checks_exit_0_and_force_replaces(serial_report, runs, tmp_path):
+    r = serial_report["refused"]
+    assert r.returncode == 2 and "exists" in r.stderr
+    r = serial_report["foreign"]
+    assert r.returncode == 2 and "stale.txt" in r.stderr and serial_report["stale_kept"]
+    r = serial_report["written"]                            # the directory, emptied: written
+    assert r.returncode == 0, r.stderr
+    # ... and replaces a report it wrote (a new directory in its place, nothing left beside)
+    out = tmp_path / "ok"
+    shutil.copytree(serial_report["out"], out)
+    old = (out / "metrics.json").stat().st_ino
+    r = run_cli("report", runs / "follow", "-o", out, "--force", *PASSING)
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and (out / "index.html").exists()
-    assert json.loads((out / "metrics.json").read_text())["passed"] is True
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["passed"] is True and [x["label"] for x in report["runs"]] == ["follow"]
+    stamp = json.loads((out / STAMP_NAME).read_text())
+    assert (out / "metrics.json").stat().st_ino != old and stamp["command"] == "report"
+    assert "metrics.json" in stamp["files"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok"]   # no temporary, lock, old copy
 
 
 def test_cli_usage_and_input_errors_write_nothing(runs, tmp_path):
@@ -546,17 +571,21 @@ def test_page_renders_in_headless_chromium(chromium, cli_report, tmp_path):
     assert img.shape[:2] == (2000, 1400) and float(img[..., :3].std()) > 0.05
 
 
-def test_figures_drawn_in_processes_equal_those_drawn_in_one(runs, tmp_path):
-    """--jobs 2 draws each run's figures in a pool: the same files, the same PNG pixels."""
+def test_figures_drawn_in_processes_equal_those_drawn_in_one(runs, cli_report, serial_report):
+    """--jobs 2 draws each run's figures in a pool (the CLI report), --jobs 1 in the command's
+    own process: the same files, the same PNG pixels."""
     from headadapt_cli.report.build import write_report
 
-    one = write_report([runs / "follow", runs / "book"], tmp_path / "one", jobs=1)
-    two = write_report([runs / "follow", runs / "book"], tmp_path / "two", jobs=2)
-    assert one.figures == two.figures and one.metrics == two.metrics
-    for files in one.figures.values():
-        for name in files:
-            if name.endswith(".png"):
-                assert (tmp_path / "one" / name).read_bytes() == \
-                    (tmp_path / "two" / name).read_bytes(), name
+    assert serial_report["written"].returncode == 0, serial_report["written"].stderr
+    one, (_, two) = serial_report["out"], cli_report
+    runs_one = json.loads((one / "metrics.json").read_text())["runs"]
+    runs_two = json.loads((two / "metrics.json").read_text())["runs"]
+    assert [r["label"] for r in runs_one] == ["follow", "book"]
+    assert [r["figures"] for r in runs_one] == [r["figures"] for r in runs_two]
+    assert [r["metrics"] for r in runs_one] == [r["metrics"] for r in runs_two]
+    pngs = [name for r in runs_one for name in r["figures"] if name.endswith(".png")]
+    assert len(pngs) == 2 * len(figs.FIGURES)
+    for name in pngs:
+        assert (one / name).read_bytes() == (two / name).read_bytes(), name
     with pytest.raises(UsageError, match="--jobs 0"):
-        write_report([runs / "follow"], tmp_path / "none", jobs=0)
+        write_report([runs / "follow"], runs / "none", jobs=0)
