@@ -84,10 +84,11 @@ def test_truth_in_another_clock_is_an_error_naming_both(files):
     a = summary["clock"]["truth_alignment"]
     assert a["mode"] == "start" and abs(a["shift_ns"] + EPOCH_NS) < 1_000
     # the truth is the track itself: the task figures against it equal those of the same
-    # track given in its own clock, and differ from a truth two seconds off
-    runs = {}
-    for name, truth, extra in (("shifted", "epoch.csv", ("--align", "start")),
-                               ("same", "relative.csv", ()),
+    # track given in its own clock, and differ from a truth two seconds off (the run above is
+    # the shifted one: its task is the demonstrations', book)
+    assert summary["settings"]["task"] == "book"
+    runs = {"shifted": summary["task_metrics"]}
+    for name, truth, extra in (("same", "relative.csv", ()),
                                ("late", "relative.csv", ("--truth-time-offset", "2"))):
         d = files / f"book_{name}"
         r = run_main("adapt", files / "demos.index", files / "relative.csv", "-o", d, "--task",
