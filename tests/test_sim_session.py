@@ -1,11 +1,10 @@
 """Simulated sessions: the logs hold what the robot publishes, deterministically."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from entry import run_main
 from rosbags.highlevel import AnyReader
 
 from headadapt_cli.geometry import pose_distance, pose_inv, pose_mul
@@ -81,9 +80,8 @@ def test_same_seed_gives_identical_files(kin, tmp_path):
 
 def test_simulate_command_writes_logs_and_manifest(tmp_path):
     out = tmp_path / "sim"
-    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "simulate", "bottle", "-o", out,
-                        "--demos", "2", "--tracks", "1", "--format", "both", "--json"],
-                       capture_output=True, text=True)
+    r = run_main("simulate", "bottle", "-o", out, "--demos", "2", "--tracks", "1", "--format",
+                 "both", "--json")
     assert r.returncode == 0, r.stderr
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest == json.loads(r.stdout)
@@ -93,8 +91,7 @@ def test_simulate_command_writes_logs_and_manifest(tmp_path):
         "tracks/bottle-track-static.mcap"}
     for f in manifest["files"]:
         assert (out / f["path"]).stat().st_size > 1000
-    r = subprocess.run([sys.executable, "-m", "headadapt_cli", "simulate", "bottle", "-o", out],
-                       capture_output=True, text=True)
+    r = run_main("simulate", "bottle", "-o", out)
     assert r.returncode == 2 and "exists" in r.stderr
 
 
