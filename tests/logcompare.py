@@ -60,6 +60,8 @@ def _close(x, y, atol: float) -> bool:
         return True
     if math.isnan(x) and math.isnan(y):
         return True
+    if math.isinf(x) or math.isinf(y):         # an infinity equals only itself
+        return False
     return abs(x - y) <= atol
 
 
