@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.headpose import estimate_frame, estimate_stream, load_model
-from headadapt_cli.headpose.estimate import planar_fraction, sphere_fraction
+from headadapt_cli.headpose.estimate import planar_fraction, quadric_fraction, sphere_fraction
 from headadapt_cli.headpose.features import foreground, prepare
 from headadapt_cli.headpose.frames import rotvec_to_matrix
 from headadapt_cli.headpose.modelio import default_model_path
@@ -150,10 +150,11 @@ def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
     assert fr.T_cam_head is None
     loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0,
                                 max_planar_fraction=1.0, max_sphere_fraction=1.0,
-                                max_neck_gap=1.0)
+                                max_neck_gap=1.0, max_quadric_fraction=1.0)
     assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
     est = estimate_frame(model.with_settings(refine_max_cost=1.0, max_planar_fraction=1.0,
-                                             max_sphere_fraction=1.0), fr.depth_m, fr.intrinsics)
+                                             max_sphere_fraction=1.0, max_quadric_fraction=1.0),
+                         fr.depth_m, fr.intrinsics)
     assert not est.found and "hide surfaces seen behind it" in est.reason
     assert not estimate_frame(model, fr.depth_m, fr.intrinsics).found
 
@@ -179,6 +180,7 @@ def test_a_flat_surface_is_no_head_and_a_head_is_neither_flat_nor_a_ball(model, 
         tol = model.estimator.shape_tolerance_m
         assert planar_fraction(p, tol) < 0.85 * limit
         assert sphere_fraction(p, tol) < 0.9 * model.estimator.max_sphere_fraction
+        assert quadric_fraction(p, tol) < model.estimator.max_quadric_fraction
 
 
 @settings(max_examples=25)
@@ -233,3 +235,59 @@ def test_a_head_with_nothing_below_it_is_refused(model, frames):
     assert neck_gap_fraction(T, 1.0, ri, model.estimator.neck_gap_m) > 0.6
     est = estimate_frame(model, floating, K)
     assert not est.found and "nothing carries" in est.reason, est.reason
+
+
+def test_an_ellipsoid_in_any_pose_lies_on_one_quadric():
+    """The visible half of a head-sized ellipsoid, moved rigidly anywhere: all its points on the
+    fitted quadric; a plane with a ball beside it: far fewer."""
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(2000, 3))
+    e = d / np.linalg.norm(d, axis=1, keepdims=True) * [0.07, 0.09, 0.11]
+    e = e[e[:, 2] < 0]
+    flat = np.c_[rng.uniform(-0.1, 0.1, (200, 2)), np.zeros(200)]
+    mix = np.concatenate([flat, 0.5 * e[:200] + [0.0, 0.0, -0.05]])
+    for k in range(5):
+        R, x = rotvec_to_matrix(rng.uniform(-3, 3, 3)), rng.uniform(-1, 1, 3) + [0, 0, 1.5]
+        assert quadric_fraction(e @ R.T + x, 0.003) > 0.99, k
+        assert quadric_fraction(mix @ R.T + x, 0.003) < 0.7, k
+
+
+def test_a_head_sized_ellipsoid_without_a_person_is_no_head(model):
+    """A widened frame without a person (seed 5150, the seed its threshold was chosen on): a
+    head-sized object the forest and the fit take for a head without the quadric check, refused
+    with it, naming the quadric."""
+    from headadapt_cli.headpose.widen import Widening
+
+    w = Widening(fraction=1.0, camera_probs=(1.0, 0.0, 0.0), occlusion_prob=0.0)
+    spec = FrameSpec(180, 5150, n_subjects=6, empty_fraction=60 / 180, widening=w)
+    fr = next(render_frames(spec, range(32, 33)))
+    assert fr.T_cam_head is None
+    assert estimate_frame(model.with_settings(max_quadric_fraction=1.0), fr.depth_m,
+                          fr.intrinsics).found
+    est = estimate_frame(model, fr.depth_m, fr.intrinsics)
+    assert not est.found and "ellipsoid" in est.reason and "on one quadric" in est.reason
+
+
+def test_the_camera_sees_through_a_misplaced_head_more_than_the_true_one(model, frames):
+    """The free-space term of the fit's score: the mean head at each frame's true pose lets
+    fewer rays through it than the same head turned 60° in yaw, 40° in pitch or 4 cm aside."""
+    from headadapt_cli.geometry import quat_to_matrix
+    from headadapt_cli.headpose.refine import (
+        FREE_SPACE_BOX_M,
+        RefineParams,
+        fit_from,
+        free_space_fraction,
+    )
+
+    for f in frames[:5]:
+        ri = prepare(f.depth_m, f.intrinsics)
+        R, c = quat_to_matrix(f.T_cam_head[3:]), f.T_cam_head[:3]
+        Rs = np.stack([R, R @ rotvec_to_matrix(np.array([0.0, 0.0, np.radians(60)])),
+                       R @ rotvec_to_matrix(np.array([0.0, np.radians(40), 0.0])), R])
+        ts = np.stack([c, c, c, c + [0.04, 0.0, 0.0]])
+        fits = fit_from(model.shape, np.zeros((5, 3)) + c, Rs, ts, np.ones(4),
+                        model.shape.n_modes, 0, RefineParams())
+        through = free_space_fraction(model.shape, fits, ri, ri.box_around(c, FREE_SPACE_BOX_M),
+                                      0.01, 400)
+        assert np.all((through >= 0) & (through <= 1))
+        assert through[0] + 0.01 < through[1:].min(), through

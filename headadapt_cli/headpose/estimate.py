@@ -16,8 +16,12 @@
    certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
    ``refine_radius_m`` of the voted centre give no pose when more than ``max_planar_fraction``
-   of them lie within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box) or
-   more than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball).
+   of them lie within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box),
+   more than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball) or
+   more than ``max_quadric_fraction`` on one quadric (:func:`quadric_fraction`: an ellipsoid, a
+   capsule's end, a rounded box; chosen on the training generator's widened frames, seed 5150,
+   where head-sized objects without a person gave poses on 12 of 60 frames, 6 with it: a head
+   seen from above, its crown alone, reaches 0.82).
    Otherwise they are fitted to the shape model, pose, scale and shape together, from several
    starting rotations, the candidates scored by their cost and by how many of the cluster's
    rotation votes agree with them (every vote, or every k-th, k = votes // ``max_support_votes``)
@@ -222,7 +226,11 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if ball > params.max_sphere_fraction:
         return _none(f"the surface at the voted head is a ball ({100 * ball:.0f} % of its points "
                      f"on one sphere > {100 * params.max_sphere_fraction:.0f} %)", n)
-    res = refine_head(shape, pts, R, c, refine, R_votes)
+    oval = quadric_fraction(pts, params.shape_tolerance_m)
+    if oval > params.max_quadric_fraction:
+        return _none(f"the surface at the voted head is an ellipsoid ({100 * oval:.0f} % of its "
+                     f"points on one quadric > {100 * params.max_quadric_fraction:.0f} %)", n)
+    res = refine_head(shape, pts, R, c, refine, R_votes, ri)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         return _none(f"the surface at the voted head does not fit a head (RMS "
@@ -303,6 +311,25 @@ def sphere_fraction(points_m: NDArray, tolerance_m: float, max_points: int = 400
     c = x[:3]
     r = np.sqrt(max(float(x[3] + c @ c), 0.0))
     return float(np.mean(np.abs(np.linalg.norm(p - c, axis=1) - r) < tolerance_m))
+
+
+def quadric_fraction(points_m: NDArray, tolerance_m: float, max_points: int = 400) -> float:
+    """The fraction of ``points_m`` (N, 3) [m] (about ``max_points``, :func:`_spread`) within
+    ``tolerance_m`` of the quadric fitted to them (linear least squares on
+    ``q(p − p̄) = 1`` over the nine second- and first-order terms; the distance to first order,
+    ``|q − 1| / |∇q|``): near 1 for an ellipsoid, a capsule's end or a rounded box, under about
+    0.65 for a head (nose, eye sockets, chin, the neck below)."""
+    p = _spread(points_m, max_points)
+    if len(p) < 10:
+        return 0.0
+    x, y, z = (p - p.mean(0)).T
+    A = np.stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z], axis=1)
+    k, *_ = np.linalg.lstsq(A, np.ones(len(p)), rcond=None)
+    grad = np.stack([2 * k[0] * x + k[3] * y + k[4] * z + k[6],
+                     2 * k[1] * y + k[3] * x + k[5] * z + k[7],
+                     2 * k[2] * z + k[4] * x + k[5] * y + k[8]], axis=1)
+    d = np.abs(A @ k - 1.0) / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
+    return float(np.mean(d < tolerance_m))
 
 
 #: Head-frame points [m] (at unit head scale) where a neck is: a disc of 2 cm radius below and

@@ -37,6 +37,7 @@ class EstimatorParams:
     max_shape_norm: float = 7.5
     max_planar_fraction: float = 0.75
     max_sphere_fraction: float = 0.85
+    max_quadric_fraction: float = 0.85
     shape_tolerance_m: float = 0.003
     max_support_votes: int = 400
     refine_max_step_m: float = 0.05

@@ -18,19 +18,27 @@ orientations (yaw, pitch and roll, a wider robust scale while ranking: a wider b
 candidate's score is its cost minus ``vote_weight`` times its :func:`vote_support` (capped at
 ``vote_cap``): the fraction of the forest's rotation votes that agree with it, evidence the
 surface fit lacks on profile views, where a head turned the other way can fit the same surface
-nearly as well. The best-scoring candidate is polished with trilinear sampling.
+nearly as well; plus ``free_space_weight`` times its :func:`free_space_fraction`, the
+symmetric half of the cost: the cost measures the data's points against the model, this the
+fitted head (pose, scale and shape) against the rays of the depth image, where the camera
+sees through it (a head fitted turned the wrong way puts its nose or chin where the camera sees
+the wall). The best-scoring candidate is polished with trilinear sampling.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from headadapt_cli.headpose.frames import absolute_rotation, rotvec_to_matrix
 from headadapt_cli.headpose.shape import HeadShapeModel
+
+if TYPE_CHECKING:
+    from headadapt_cli.headpose.features import RangeImage
 
 
 @dataclass(frozen=True)
@@ -47,7 +55,11 @@ class RefineParams:
     ``retry_cost``; 0: never): the ``retry_grid_*`` orientations ranked with ``retry_points``
     points, ``retry_iterations`` and robust scale ``retry_sigma_m``, ``retry_candidates`` full
     fits. Candidates are scored by cost − ``vote_weight``·min(support, ``vote_cap``), the
-    support counting votes within ``vote_angle_deg``."""
+    support counting votes within ``vote_angle_deg``, + ``free_space_weight`` times the
+    fraction of ``free_space_rays`` rays that pass through the fitted head ``free_space_m``
+    [m] or more before their surface (:func:`free_space_fraction`; only with the depth image).
+    The free-space weight was chosen on widened frames of the training generator (seed 5150)
+    and on its own frames (seeds 1001 and 6060)."""
 
     iterations: int = 5
     trilinear_iterations: int = 2
@@ -78,6 +90,9 @@ class RefineParams:
     vote_weight: float = 0.5
     vote_cap: float = 0.4
     vote_angle_deg: float = 50.0
+    free_space_weight: float = 1.0
+    free_space_m: float = 0.01
+    free_space_rays: int = 400
 
 
 @dataclass(frozen=True)
@@ -250,11 +265,54 @@ def _search(model: HeadShapeModel, p: NDArray, R0: NDArray, c: NDArray,
                     ranked.s[pick], K, full.iterations, full, nearest=True)
 
 
+#: half the side of the box of cells the free-space term looks along [m] (a head's size)
+FREE_SPACE_BOX_M = 0.12
+
+
+def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
+                        box: tuple[int, int, int, int], margin_m: float,
+                        n_rays: int) -> NDArray:
+    """(S,) for each fit of ``f`` (pose, scale and shape): of about ``n_rays`` cells with a
+    return in ``box`` = (u0, u1, v0, v1) of ``depth``, the fraction whose ray passes through the
+    fitted head more than ``margin_m`` before the observed surface: at the head centre's depth
+    with the surface seen farther behind, or at the observed point brought ``margin_m`` nearer
+    the camera. Where the camera sees through the fitted head: the symmetric half of the fit's
+    cost, which measures the data against the model (a head turned the wrong way puts its nose
+    or chin where the camera sees the wall)."""
+    u0, u1, v0, v1 = box
+    v, u = np.mgrid[v0:v1, u0:u1]
+    v, u = v.ravel(), u.ravel()
+    z_obs = depth.z_m[v, u].astype(float)
+    seen = np.isfinite(z_obs)
+    v, u, z_obs = v[seen], u[seen], z_obs[seen]
+    if len(z_obs) == 0:
+        return np.zeros(len(f.R))
+    k = max(1, len(z_obs) // n_rays)
+    v, u, z_obs = v[::k], u[::k], z_obs[::k]
+    ray = np.stack([(u - depth.cx) / depth.fx, (v - depth.cy) / depth.fy, np.ones(len(u))], -1)
+    near = ray * (z_obs - margin_m)[:, None]
+    S, M, K = len(f.R), len(u), f.beta.shape[1]
+    out = np.empty(S)
+    coef = np.repeat(np.concatenate([np.ones((1, 1)), np.zeros((1, K))], axis=1), 2 * M, axis=0)
+    for i in range(S):
+        zc = float(f.t[i, 2])
+        mid = ray * zc
+        x = np.concatenate([mid, near])
+        q = ((x - f.t[i]) @ f.R[i]) / f.s[i]
+        coef[:, 1:] = f.beta[i]
+        D, _, _, ok = model.sample_nearest(q, coef, 1 + K)
+        inside = ok & (D < 0.0)
+        through = (inside[:M] & (z_obs > zc + margin_m)) | inside[M:]
+        out[i] = through.mean()
+    return out
+
+
 def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
                 c_voted: NDArray, params: RefineParams = RefineParams(),
-                R_votes: NDArray | None = None) -> RefineResult:
+                R_votes: NDArray | None = None, depth: RangeImage | None = None) -> RefineResult:
     """Fit ``points_cam`` (N, 3) [m] from the voted pose; ``R_votes`` (M, 3, 3) the forest's
-    rotation votes ``R_cam_head`` (module docstring)."""
+    rotation votes ``R_cam_head``; ``depth`` the frame's range image, for the free-space term
+    of the score (module docstring)."""
     from headadapt_cli.geometry import matrix_to_quat
 
     p = np.asarray(points_cam, float)
@@ -263,7 +321,12 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
 
     def score(f: _Fits) -> NDArray:
         support = vote_support(f.R, R_votes, params.vote_angle_deg)
-        return f.cost - params.vote_weight * np.minimum(support, params.vote_cap)
+        out = f.cost - params.vote_weight * np.minimum(support, params.vote_cap)
+        if depth is not None and params.free_space_weight > 0:
+            out = out + params.free_space_weight * free_space_fraction(
+                model, f, depth, depth.box_around(c, FREE_SPACE_BOX_M), params.free_space_m,
+                params.free_space_rays)
+        return out
 
     R0 = start_rotations(c, np.asarray(R_voted, float), params)
     if params.mode_samples and len(R_votes):
