@@ -99,17 +99,21 @@ def heldout_family(n: int, empty: int, per_session: int, cache: str | None) -> l
 
 
 def first_pass(model, frames: list[Frame], repeats: int):
-    """Estimates (with the points the session mode needs) and each frame's least time [s]."""
-    out, times = [], []
+    """Estimates (with the points the session mode needs), each frame's least time [s] and its
+    CPU time in that run [s]."""
+    out, times, cpu = [], [], []
     for fr in frames:
-        best = float("inf")
+        best, best_cpu = float("inf"), float("inf")
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             est = estimate_frame(model, fr.depth_m, fr.intrinsics, keep_points=True)
-            best = min(best, time.perf_counter() - t0)
+            wall = time.perf_counter() - t0
+            if wall < best:
+                best, best_cpu = wall, time.process_time() - c0
         out.append(est)
         times.append(best)
-    return out, np.array(times)
+        cpu.append(best_cpu)
+    return out, np.array(times), np.array(cpu)
 
 
 def session_pass(frames: list[Frame], ests, repeats: int):
@@ -233,7 +237,7 @@ def main() -> None:
     speed = []
     final = None
     for name, frames in fam.items():
-        ests, times = first_pass(model, frames, a.repeats)
+        ests, times, cpu = first_pass(model, frames, a.repeats)
         sess, t_second, segments = session_pass(frames, ests, a.repeats)
         off_m = None
         if name == "held-out":
@@ -246,7 +250,8 @@ def main() -> None:
         n = len(frames)
         single = n / times.sum() / CAMERA_FPS
         overall = n / (times.sum() + t_second) / CAMERA_FPS
-        speed.append(f"  {name}: first pass {1000 * times.mean():.1f} ms/frame = "
+        speed.append(f"  {name}: first pass {1000 * times.mean():.1f} ms/frame "
+                     f"({1000 * cpu.mean():.1f} ms CPU) = "
                      f"{single:.2f} x 30 fps (target ≥ {TARGETS['single_ratio']:g}); second pass "
                      f"{1000 * t_second / n:.1f} ms/frame; session mode overall {overall:.2f} x "
                      f"30 fps (target ≥ {TARGETS['session_ratio']:g}); {segments} segments "
@@ -255,12 +260,13 @@ def main() -> None:
     print("\nthe two families, first pass and session mode (offset: the held-out family's "
           "constant head-frame offset, measured on its first pass and removed from both)")
     table(cols, final)
-    print("\nframe rates, one core, same run:")
+    print(f"\nframe rates, one core, same run (load average {os.getloadavg()[0]:.1f} at the "
+          "end: under load they say little, CPU time per frame says more):")
     print("\n".join(speed))
     if a.occluded:
         occ = [Frame(f.depth_m, f.intrinsics, f.T_cam_head, 0) for f in render_frames(
             FrameSpec(a.occluded, BENCH_SEED + 1, n_subjects=a.occluded, occlusion_prob=1.0))]
-        ests, _ = first_pass(model, occ, 1)
+        ests, _, _ = first_pass(model, occ, 1)
         print("\na hand or an object in front of the face (training family, first pass):")
         table([("occluded", figures(occ, ests))])
 
