@@ -16,6 +16,7 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from headadapt_cli.atomic import REPORT, atomic_dir, claim_output, holds_outputs
 from headadapt_cli.errors import UsageError
@@ -32,6 +33,11 @@ from headadapt_cli.report.metrics import (
     run_metrics,
     task_metric_specs,
 )
+
+if TYPE_CHECKING:
+    from headadapt_cli.model import HeadTrack
+    from headadapt_cli.report.figures import FigureOptions
+    from headadapt_cli.report.run import RunData
 
 REPORT_SCHEMA = "headadapt.report/1"
 
@@ -70,6 +76,44 @@ class ReportResult:
         }
 
 
+Rendered = list[tuple[str, bytes, bytes | None]]
+
+
+@dataclass(frozen=True)
+class DrawnRun:
+    """One run loaded (with its baselines) and its figures rendered, ready for
+    :func:`write_report`: ``(key, PNG, SVG or None)`` per figure, drawn with ``options``."""
+
+    run: RunData
+    baselines: tuple[RunData, ...]
+    figures: Rendered
+    options: FigureOptions
+
+
+def draw_run(run_dir: str | Path, label: str, options: FigureOptions | None = None,
+             head_track: HeadTrack | None = None) -> DrawnRun:
+    """Load the run ``run_dir`` under the report's ``label`` for it (:func:`report_labels`) and
+    render its figures (what :func:`write_report` does for each run it is not handed drawn);
+    ``head_track``: its raw head track as adapt read it (see
+    :func:`~headadapt_cli.report.run.load_run`)."""
+    from headadapt_cli.report.baselines import load_baselines
+    from headadapt_cli.report.figures import FigureOptions
+    from headadapt_cli.report.run import load_run
+
+    opt = options or FigureOptions()
+    run = load_run(run_dir, label, head_track)
+    baselines = load_baselines(run)
+    return DrawnRun(run, baselines, _run_figures(run, opt, baselines), opt)
+
+
+def report_labels(run_dirs: Sequence[str | Path], tasks: Sequence[str]) -> list[str]:
+    """The labels the report gives runs ``run_dirs`` of ``tasks`` (the tasks their summaries
+    name), to draw a run before the report is written."""
+    from headadapt_cli.report.run import run_labels
+
+    return run_labels([Path(p) for p in run_dirs], list(tasks))
+
+
 def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("._") or "run"
 
@@ -79,10 +123,13 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
                  fail_on: Sequence[str] = (), force: bool = False,
                  keep_out_radius_m: float = KEEP_OUT_RADIUS_M,
                  progress: Callable[[float], None] | None = None,
-                 jobs: int | None = None, svg: bool = True) -> ReportResult:
+                 jobs: int | None = None, svg: bool = True,
+                 drawn: Sequence[DrawnRun] = ()) -> ReportResult:
     """Report on ``run_dirs`` (``adapt`` output directories) into ``outdir``; the runs'
     figures are drawn by ``jobs`` processes (default: one per core; the same bytes as one),
-    as PNG and SVG (PNG only without ``svg``: a third of the drawing time less)."""
+    as PNG and SVG (PNG only without ``svg``: a third of the drawing time less). ``drawn``:
+    runs already loaded and drawn (:func:`draw_run`), used where their directory, label and
+    figure options are the ones this report gives them (any other is loaded and drawn here)."""
     from headadapt_cli import __version__
     from headadapt_cli.report.baselines import (
         BASELINES_CAPTION,
@@ -95,7 +142,13 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
         load_baselines,
         verdicts_section,
     )
-    from headadapt_cli.report.figures import FIGURES, FigureKind, FigureOptions, fig_compare, render
+    from headadapt_cli.report.figures import (
+        FIGURES,
+        FigureKind,
+        FigureOptions,
+        fig_compare,
+        render,
+    )
     from headadapt_cli.report.page import PageFigure, build_page
     from headadapt_cli.report.run import load_run, run_labels
 
@@ -109,11 +162,21 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     if jobs is not None and jobs < 1:
         raise UsageError(f"--jobs {jobs}: must be at least 1")
     claim_output(outdir, kind=REPORT, force=force, inputs=run_paths)
-    runs = [load_run(p) for p in run_paths]
-    runs = [dataclasses.replace(r, label=lb) for r, lb in
-            zip(runs, run_labels(run_paths, [r.task for r in runs]), strict=True)]
+    opt = FigureOptions(keep_out_radius_m=keep_out_radius_m, svg=svg)
+    ready = {Path(d.run.path).resolve(): d for d in drawn if d.options == opt}
+    runs = [ready[p.resolve()].run if p.resolve() in ready else load_run(p) for p in run_paths]
+    labels = run_labels(run_paths, [r.task for r in runs])
+    done_runs = [ready.get(p.resolve()) for p in run_paths]
+    done_runs = [d if d is not None and d.run.label == lb else None
+                 for d, lb in zip(done_runs, labels, strict=True)]
+    runs = [d.run if d is not None else dataclasses.replace(r, label=lb)
+            for d, r, lb in zip(done_runs, runs, labels, strict=True)]
+    if drawn:
+        log.info("report: %d of %d run(s) drawn before", sum(d is not None for d in done_runs),
+                 len(runs))
     metrics = {r.label: run_metrics(r, keep_out_radius_m) for r in runs}
-    baselines = {r.label: load_baselines(r) for r in runs}
+    baselines = {r.label: d.baselines if d is not None else load_baselines(r)
+                 for r, d in zip(runs, done_runs, strict=True)}
     b_metrics = {lb: {baseline_name(b): run_metrics(b, keep_out_radius_m) for b in bs}
                  for lb, bs in baselines.items()}
     specs = {k: v for r in runs for k, v in task_metric_specs(r.summary).items()}
@@ -131,15 +194,14 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     table_runs = [x for r in runs for x in (r, *baselines[r.label])]
     lead_kind = FigureKind(BASELINES_KEY, BASELINES_TITLE, BASELINES_CAPTION, fig_baselines)
 
-    opt = FigureOptions(keep_out_radius_m=keep_out_radius_m, svg=svg)
     total = len(runs) * len(FIGURES) + sum(bool(b) for b in baselines.values()) + (len(runs) > 1)
     done = 0
     page_figures: list[PageFigure] = []
     figure_files: dict[str, tuple[str, ...]] = {}
     with atomic_dir(outdir, force=force, kind=REPORT) as tmp:
         (tmp / "figures").mkdir()
-        drawn = _rendered(runs, [baselines[r.label] for r in runs], opt, jobs)
-        for n, (run, rendered) in enumerate(zip(runs, drawn, strict=True), start=1):
+        rendered_runs = _rendered(runs, [baselines[r.label] for r in runs], done_runs, opt, jobs)
+        for n, (run, rendered) in enumerate(zip(runs, rendered_runs, strict=True), start=1):
             sub = Path("figures") / f"{n}_{_safe(run.label)}"
             (tmp / sub).mkdir()
             files = []
@@ -184,9 +246,6 @@ def write_report(run_dirs: Sequence[str | Path], outdir: str | Path,
     return result
 
 
-Rendered = list[tuple[str, bytes, bytes | None]]
-
-
 def _run_figures(run, opt, baselines=()) -> Rendered:
     """(key, PNG, SVG or ``None``) of every figure of one run (and the one beside its
     ``baselines``)."""
@@ -199,16 +258,22 @@ def _run_figures(run, opt, baselines=()) -> Rendered:
     return out
 
 
-def _rendered(runs, baselines, opt, jobs: int | None) -> Iterator[Rendered]:
-    """The figures of each run, in order: in this process, or drawn by a pool of processes
-    (they return bytes; only this process writes the report)."""
-    jobs = min(jobs or os.cpu_count() or 1, len(runs))
+def _rendered(runs, baselines, done: Sequence[DrawnRun | None], opt,
+              jobs: int | None) -> Iterator[Rendered]:
+    """The figures of each run, in order: those ``done`` before as they are, the others drawn
+    in this process or by a pool of processes (they return bytes; only this process writes the
+    report)."""
+    todo = [i for i, d in enumerate(done) if d is None]
+    jobs = min(jobs or os.cpu_count() or 1, len(todo))
     if jobs <= 1:
-        for run, b in zip(runs, baselines, strict=True):
-            yield _run_figures(run, opt, b)
+        for run, b, d in zip(runs, baselines, done, strict=True):
+            yield d.figures if d is not None else _run_figures(run, opt, b)
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    log.info("drawing the figures of %d runs in %d processes", len(runs), jobs)
+    log.info("drawing the figures of %d runs in %d processes", len(todo), jobs)
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        yield from pool.map(_run_figures, runs, [opt] * len(runs), baselines)
+        drawn = pool.map(_run_figures, [runs[i] for i in todo], [opt] * len(todo),
+                         [baselines[i] for i in todo])
+        for d in done:
+            yield d.figures if d is not None else next(drawn)

@@ -22,6 +22,7 @@ from headadapt_cli.summary import RunSummary
 if TYPE_CHECKING:
     import pandas as pd
 
+    from headadapt_cli.model import HeadTrack
     from headadapt_cli.tasks import TaskParams
 
 #: summary.json's inputs.urdf for a preset's own URDF: ``example-robot-data <robot>``
@@ -185,8 +186,8 @@ def _load_index(summary: RunSummary, run_dir: Path, arm: str, missing: list[str]
 
 def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
                      key: str = "head_track",
-                     what: str = "raw head track", required: bool = True
-                     ) -> RawHeadTrack | None:
+                     what: str = "raw head track", required: bool = True,
+                     given: HeadTrack | None = None) -> RawHeadTrack | None:
     from headadapt_cli.adapt import AdaptSettings
     from headadapt_cli.headtrack import HeadSampler
     from headadapt_cli.ingest.track import read_head_track_any
@@ -204,7 +205,7 @@ def _load_head_track(summary: RunSummary, run_dir: Path, missing: list[str],
                if key == "head_track" else {"head_topic": inputs.truth_topic})
     options = {k: v for k, v in options.items() if v}
     try:
-        track = read_head_track_any(path, **options)
+        track = given if given is not None else read_head_track_any(path, **options)
     except HeadadaptError as err:
         missing.append(f"{what} not shown: {err}")
         return None
@@ -251,8 +252,11 @@ def _load_kinematics(summary: RunSummary, run_dir: Path, arm: str, table, missin
     return limits, T_base_cam
 
 
-def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
-    """Read one ``adapt`` output directory (see the module docstring)."""
+def load_run(run_dir: str | Path, label: str | None = None,
+             head_track: HeadTrack | None = None) -> RunData:
+    """Read one ``adapt`` output directory (see the module docstring); ``head_track``: the raw
+    head track the run was adapted to, as adapt read it (not read again: the depth estimator's
+    track costs as much as the run)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError("no such run directory", path=run_dir)
@@ -261,7 +265,7 @@ def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
     arm = summary.arm
     missing: list[str] = []
     demos = _load_index(summary, run_dir, arm, missing)
-    head = _load_head_track(summary, run_dir, missing)
+    head = _load_head_track(summary, run_dir, missing, given=head_track)
     truth = _load_head_track(summary, run_dir, missing, "truth", "ground-truth head track",
                              required=False)
     limits, T_base_cam = _load_kinematics(summary, run_dir, arm, table, missing)
