@@ -15,6 +15,7 @@ from headadapt_cli.summary import RunClock, RunInputs, RunSummary
 
 if TYPE_CHECKING:
     from headadapt_cli.adapt import AdaptOverrides
+    from headadapt_cli.model import HeadTrack
     from headadapt_cli.robot import RobotChoice, RobotSpec
 
 
@@ -56,7 +57,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
                  head_source: str | None = None, truth_topic: str | None = None,
                  truth_align: str = DEFAULT_ALIGN, truth_time_offset_s: float = 0.0,
                  person_check: bool = True, person_file: str | Path | None = None,
-                 allow_contact: bool = False, baselines: Sequence[str] = ()) -> RunSummary:
+                 allow_contact: bool = False, baselines: Sequence[str] = (),
+                 head_track: HeadTrack | None = None) -> RunSummary:
     """``headadapt adapt``: index + head track -> output directory; returns the summary.
 
     Raises UnreachableError (after writing nothing) when IK failed on some waypoint, unless
@@ -74,7 +76,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     :data:`headadapt_cli.baselines.BASELINES`) are run on the same index and head track, through
     the same person check (a baseline's violations are counted in its summary, never refused),
     and written into ``outdir/baselines/<name>/``; their unreachable waypoints never stop the
-    run.
+    run. ``head_track``: the track of ``head_track_path`` already read (with ``head_topic`` and
+    ``head_source``; the demo hands the one it estimated to the report too), else read here.
     """
     from headadapt_cli.adapt import AdaptOverrides, adapt
     from headadapt_cli.index import read_index
@@ -105,7 +108,8 @@ def adapt_to_dir(index_path: str | Path, head_track_path: str | Path, outdir: st
     if params.knn_k > index.n_demos:
         raise UsageError(f"--k {params.knn_k} exceeds the {index.n_demos} demonstrations")
     settings = chosen.settings(params)
-    track = read_head_track_any(head_track_path, head_topic=head_topic, head_source=head_source)
+    track = head_track if head_track is not None else \
+        read_head_track_any(head_track_path, head_topic=head_topic, head_source=head_source)
     truth, truth_alignment = None, None
     if truth_path is not None:
         raw = read_head_track_any(truth_path, head_topic=truth_topic)
