@@ -24,8 +24,9 @@ def demo(tmp_path_factory):
     simulate(src / "jaco-book", SimulateOptions(task="book", robot="jaco", demos=2,
                                                 tracks=("static",), formats=("bag",), seed=5))
     out_dir = root / "out"
-    # two task folders in two processes: each task's lines together, the rows in task order
-    r = run_cli("demo", src, "-o", out_dir, "--jobs", "2", env={**os.environ, "MPLBACKEND": "Agg"})
+    # two task folders in two processes: each job's lines together, the rows in task order
+    r = run_cli("-v", "demo", src, "-o", out_dir, "--jobs", "2",
+                env={**os.environ, "MPLBACKEND": "Agg"})
     assert r.returncode == 0, r.stderr
     return src, out_dir, r.stdout, r.stderr
 
@@ -94,6 +95,26 @@ def test_demo_report_draws_every_figure_once_as_png(demo):
     page = (report / "index.html").read_text()
     assert page.count("<img ") == sum(len(r["figures"]) for r in metrics["runs"]) + 1
     assert ">SVG</a>" not in page and page.count(">PNG</a>") == page.count("<img ")
+
+
+def test_demo_draws_each_run_where_it_was_adapted(demo, tmp_path):
+    """The workers draw each run's figures as soon as it is adapted; the report only writes
+    them: the same bytes as the report draws itself, the kernels compiled by one process."""
+    from headadapt_cli.report.build import write_report
+
+    _, out_dir, _, err = demo
+    assert "report: 3 of 3 run(s) drawn before" in err
+    assert "drawing the figures of" not in err
+    assert err.count("compiling the kinematics solver") <= 1
+    assert "[jaco-book] ingested: " in err and "[bottle] track 'static' adapted and drawn: " in err
+    run_dir = out_dir / "bottle" / "runs" / "static"     # no baselines: its label is not drawn
+    alone = write_report([run_dir], tmp_path / "alone", jobs=1, svg=False)
+    metrics = json.loads((out_dir / "report" / "metrics.json").read_text())
+    ours = next(r["figures"] for r in metrics["runs"] if r["path"] == str(run_dir))
+    theirs = alone.figures[alone.labels[0]]
+    assert [f.split("/")[-1] for f in ours] == [f.split("/")[-1] for f in theirs]
+    for a, b in zip(ours, theirs, strict=True):
+        assert (out_dir / "report" / a).read_bytes() == (tmp_path / "alone" / b).read_bytes()
 
 
 def test_a_second_demo_replaces_only_what_headadapt_wrote(demo, tmp_path, capsys):

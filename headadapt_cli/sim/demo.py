@@ -17,10 +17,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from headadapt_cli.errors import InputError
 from headadapt_cli.robot import DEFAULT_ROBOT
 from headadapt_cli.sim.session import TRACKER_TOPIC, TRUTH_TOPIC
+
+if TYPE_CHECKING:
+    from headadapt_cli.model import HeadTrack
+    from headadapt_cli.report.build import DrawnRun
+    from headadapt_cli.report.figures import FigureOptions
 
 log = logging.getLogger(__name__)
 
@@ -71,99 +77,274 @@ def robot_options(manifest: dict) -> dict:
     return {} if robot == DEFAULT_ROBOT else {"robot": robot}
 
 
-def run_task(task_dir: Path, out: Path, say: Callable[[str], None]) -> list[DemoRun]:
-    """Ingest, index and adapt one task folder; returns one row per run."""
-    from headadapt_cli.baselines import available_baselines, baseline_summaries
+@dataclass(frozen=True)
+class DemoTask:
+    """One task folder of the samples as the demo runs it: its ``label`` (the folder's name),
+    the manifest's task and robot, how to read the head, its demonstration logs, its test
+    tracks and their names, the track the baselines run on, and its output folder."""
+
+    label: str
+    folder: Path
+    out: Path
+    task: str
+    robot: str
+    head: dict
+    demos: tuple[Path, ...]
+    tracks: tuple[Path, ...]
+    names: tuple[str, ...]
+    beside: str
+
+    @classmethod
+    def read(cls, folder: Path, out: Path) -> DemoTask:
+        manifest = json.loads((folder / "manifest.json").read_text())
+
+        def logs(sub: str) -> tuple[Path, ...]:
+            return tuple(sorted(p for p in (folder / sub).iterdir()
+                                if p.suffix in (".bag", ".mcap")))
+
+        tracks = logs("tracks")
+        names = tuple(track.stem.split("-track-")[-1] for track in tracks)
+        return cls(folder.name, folder, out, manifest["task"],
+                   manifest.get("robot", DEFAULT_ROBOT), head_options(manifest), logs("demos"),
+                   tracks, names, BASELINE_TRACK if BASELINE_TRACK in names else names[0])
+
+    @property
+    def depth(self) -> bool:
+        """The head comes from the depth estimator (no head-pose topic)."""
+        return "head_source" in self.head
+
+    def run_dir(self, name: str) -> Path:
+        return self.out / "runs" / name
+
+
+@dataclass(frozen=True)
+class DemoRunJob:
+    """One adapt run of the demo: its task, track (``name``), the report's label for it, and
+    whether the baselines run beside it."""
+
+    task: DemoTask
+    track: Path
+    name: str
+    label: str
+    with_baselines: bool
+
+    @property
+    def cost(self) -> int:
+        """Its relative cost, to start the longest first: an adapt run and its figures, each
+        baseline about one more."""
+        return 1 + 2 * self.with_baselines
+
+
+def ingest_task(task: DemoTask, say: Callable[[str], None]) -> None:
+    """Ingest the demonstrations of one task folder (on the manifest's robot) and index them."""
     from headadapt_cli.ingest.driver import ingest
     from headadapt_cli.ingest.options import load_options
-    from headadapt_cli.pipeline import adapt_to_dir, build_index_file
+    from headadapt_cli.pipeline import build_index_file
 
-    manifest = json.loads((task_dir / "manifest.json").read_text())
-    task = manifest["task"]
-    head = head_options(manifest)
-    robot = robot_options(manifest)
-    label = task_dir.name
-    demos = sorted(p for p in (task_dir / "demos").iterdir() if p.suffix in (".bag", ".mcap"))
-    tracks = sorted(p for p in (task_dir / "tracks").iterdir() if p.suffix in (".bag", ".mcap"))
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    say(f"[{label}] ingest {len(demos)} demonstration(s) "
-        f"({'depth head-pose estimator' if 'head_source' in head else 'tracker topic'})")
-    ingest(demos, out / "demos.parquet", load_options(task=task, **head, **robot), force=True)
-    build_index_file([out / "demos.parquet"], out / "demos.index", 0.1, 1, force=True)
-    rows = []
-    baselines = available_baselines()
-    names = [track.stem.split("-track-")[-1] for track in tracks]
-    beside = BASELINE_TRACK if BASELINE_TRACK in names else names[0]
-    log.info("[%s] baselines (%s) on track '%s' only", label, ", ".join(baselines), beside)
-    for track, name in zip(tracks, names, strict=True):
-        run_dir = out / "runs" / name
-        say(f"[{label}] adapt to track '{name}'")
-        # unreachable waypoints (a head leaving the demonstrated range) and the person check's
-        # violations are written, flagged and counted; the run's figures are the report's
-        # (drawn once, there)
-        summary = adapt_to_dir(out / "demos.index", track, run_dir, task=task,
-                               truth_path=track, truth_topic=TRUTH_TOPIC, force=True,
-                               allow_unreachable=True, allow_contact=True, plots=False,
-                               baselines=baselines if name == beside else (), **head)
-        m = summary.metrics
-        tm = summary.task_metrics or {}
-        others = tuple((b, s.metrics.get("hold_error_mm"), (s.task_metrics or {}).get("pass"))
-                       for b, s in baseline_summaries(run_dir).items())
-        rows.append(DemoRun(task, name, manifest.get("robot", DEFAULT_ROBOT), str(run_dir),
-                            m["duration_adapted_s"], m["duration_demo_s"], m["task_error_mm"],
-                            m["ik_failures"], tm.get("pass"), m.get("hold_error_mm"), others,
-                            int(m.get("keep_out_violations", 0))
-                            + int(m.get("near_face_speed_violations", 0))))
-    say(f"[{label}] done in {time.perf_counter() - t0:.1f} s")
-    return rows
+    robot = robot_options({"robot": task.robot})
+    task.out.mkdir(parents=True, exist_ok=True)
+    say(f"[{task.label}] ingest {len(task.demos)} demonstration(s) "
+        f"({'depth head-pose estimator' if task.depth else 'tracker topic'})")
+    ingest(task.demos, task.out / "demos.parquet",
+           load_options(task=task.task, **task.head, **robot), force=True)
+    build_index_file([task.out / "demos.parquet"], task.out / "demos.index", 0.1, 1, force=True)
 
 
-def _task_collecting(args: tuple[Path, Path]) -> tuple[list[DemoRun], list[str]]:
-    """:func:`run_task` in a worker process: its rows and the lines it would have said."""
+def read_track(job: DemoRunJob) -> HeadTrack:
+    """The head track of a run, as adapt reads it (the depth estimator's: as costly as the
+    run, and needing none of the kernels the run compiles)."""
+    from headadapt_cli.ingest.track import read_head_track_any
+
+    return read_head_track_any(job.track, **job.task.head)
+
+
+def adapt_run(job: DemoRunJob, say: Callable[[str], None],
+              figures: FigureOptions | None = None,
+              track: HeadTrack | None = None) -> tuple[DemoRun, DrawnRun | None]:
+    """Adapt one track of an ingested task (the baselines beside it where ``with_baselines``);
+    its row, and with ``figures`` the run loaded and its report figures drawn. ``track``: its
+    head track already read (:func:`read_track`; read here when ``None``), handed to the
+    report too."""
+    from headadapt_cli.baselines import available_baselines, baseline_summaries
+    from headadapt_cli.pipeline import adapt_to_dir
+    from headadapt_cli.report.build import draw_run
+
+    task, run_dir = job.task, job.task.run_dir(job.name)
+    baselines = available_baselines() if job.with_baselines else ()
+    say(f"[{task.label}] adapt to track '{job.name}'"
+        + (f" (baselines {', '.join(baselines)} beside it)" if baselines else ""))
+    # the head track read once, for the run and its figures (the depth estimator's is costly)
+    track = read_track(job) if track is None else track
+    # unreachable waypoints (a head leaving the demonstrated range) and the person check's
+    # violations are written, flagged and counted; the run's figures are the report's
+    summary = adapt_to_dir(task.out / "demos.index", job.track, run_dir, task=task.task,
+                           truth_path=job.track, truth_topic=TRUTH_TOPIC, force=True,
+                           allow_unreachable=True, allow_contact=True, plots=False,
+                           baselines=baselines, head_track=track, **task.head)
+    m = summary.metrics
+    tm = summary.task_metrics or {}
+    others = tuple((b, s.metrics.get("hold_error_mm"), (s.task_metrics or {}).get("pass"))
+                   for b, s in baseline_summaries(run_dir).items())
+    row = DemoRun(task.task, job.name, task.robot, str(run_dir), m["duration_adapted_s"],
+                  m["duration_demo_s"], m["task_error_mm"], m["ik_failures"], tm.get("pass"),
+                  m.get("hold_error_mm"), others,
+                  int(m.get("keep_out_violations", 0))
+                  + int(m.get("near_face_speed_violations", 0)))
+    if figures is None:
+        return row, None
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    drawn = draw_run(run_dir, job.label, figures, track)
+    log.info("[%s] track '%s' drawn for the report: %.1f s (%.1f s CPU)", task.label, job.name,
+             time.perf_counter() - t0, time.process_time() - cpu0)
+    return row, drawn
+
+
+def _timed(what: str, fn: Callable[..., Any], *args: Any) -> tuple[Any, list[str]]:
+    """``fn(*args, say)`` in a worker process: its result and the lines it would have said,
+    the last one its wall and CPU time."""
     said: list[str] = []
-    return run_task(*args, say=said.append), said
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    out = fn(*args, said.append)
+    said.append(f"{what}: {time.perf_counter() - t0:.1f} s ({time.process_time() - cpu0:.1f} s "
+                "CPU)")
+    return out, said
 
 
-def _run_tasks(tasks: list[Path], out: Path, say: Callable[[str], None],
-               jobs: int | None) -> list[list[DemoRun]]:
-    """The rows of every task folder, in order: one after the other, or in ``jobs`` processes
-    (the largest folders first; each task's lines said as it finishes)."""
-    jobs = min(jobs or os.cpu_count() or 1, len(tasks))
+def _ingest_job(task: DemoTask) -> tuple[None, list[str]]:
+    return _timed(f"[{task.label}] ingested", ingest_task, task)
+
+
+def _track_job(job: DemoRunJob) -> tuple[HeadTrack, list[str]]:
+    return _timed(f"[{job.task.label}] head track '{job.name}' read",
+                  lambda j, say: read_track(j), job)
+
+
+def _run_job(job: DemoRunJob, figures: FigureOptions, track: HeadTrack | None
+             ) -> tuple[tuple[DemoRun, DrawnRun | None], list[str]]:
+    return _timed(f"[{job.task.label}] track '{job.name}' adapted and drawn",
+                  lambda j, say: adapt_run(j, say, figures, track), job)
+
+
+def plan_runs(tasks: list[DemoTask]) -> list[DemoRunJob]:
+    """Every run of ``tasks`` in task order, each with the label the report gives it."""
+    from headadapt_cli.report.build import report_labels
+
+    pairs = [(t, track, name) for t in tasks for track, name in zip(t.tracks, t.names,
+                                                                    strict=True)]
+    labels = report_labels([t.run_dir(name) for t, _, name in pairs], [t.task for t, _, _ in pairs])
+    return [DemoRunJob(t, track, name, label, name == t.beside)
+            for (t, track, name), label in zip(pairs, labels, strict=True)]
+
+
+def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None,
+             figures: FigureOptions) -> tuple[list[DemoRun], list[DrawnRun]]:
+    """The rows of every run, in task and track order, and each run drawn for the report: one
+    after the other, or in ``jobs`` processes (each job's lines said as it finishes).
+
+    In processes, jobs of three kinds: the ingest of a task, the depth estimator's head track of
+    a run, and a run (adapted, then drawn by the same process as soon as it is done). The
+    compiled kernels (IK, the person check) compile on their first use on a machine, cached for
+    later runs; so that only one process compiles them, one run starts alone (the cheapest of
+    the task ingested first), while the other processes do what needs none of them: the other
+    tasks' ingest (the depth estimator's kernels are its own), then the depth estimator's head
+    tracks; the other runs start after it, the longest first."""
+    runs = plan_runs(tasks)
+    jobs = min(jobs or os.cpu_count() or 1, len(runs))
     if jobs <= 1:
-        return [run_task(t, out / t.name, say) for t in tasks]
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+        drawn: list[DrawnRun] = []
+        rows = []
+        for task in tasks:
+            ingest_task(task, say)
+            for job in (j for j in runs if j.task is task):
+                row, d = adapt_run(job, say, figures)
+                rows.append(row)
+                if d is not None:
+                    drawn.append(d)
+        return rows, drawn
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
-    def size(folder: Path) -> int:
-        return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+    def size(task: DemoTask) -> int:
+        return sum(f.stat().st_size for f in task.folder.rglob("*") if f.is_file())
 
-    rows: dict[Path, list[DemoRun]] = {}
+    # the smallest task first (one of its runs compiles the kernels), then the largest ones
+    by_size = sorted(tasks, key=size)
+    to_ingest = by_size[:1] + by_size[1:][::-1]
+    ingested: list[DemoTask] = []
+    to_read = [j for j in runs if j.task.depth]
+    tracks: dict[str, HeadTrack] = {}     # by run label
+    waiting = list(runs)
+    first: DemoRunJob | None = None
+    compiled = False
+    results: dict[str, tuple[DemoRun, DrawnRun | None]] = {}   # by label
+    running: dict[Future, tuple[str, Any]] = {}
+    kind: str
+    what: Any      # a DemoTask to ingest, a DemoRunJob to run or whose track to read
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_task_collecting, (t, out / t.name)): t
-                   for t in sorted(tasks, key=size, reverse=True)}
-        for future in as_completed(futures):
-            rows[futures[future]], said = future.result()
-            for line in said:
-                say(line)
-    return [rows[t] for t in tasks]
+        while to_ingest or to_read or waiting or running:
+            while len(running) < jobs:
+                ready = [j for j in waiting if j.task in ingested
+                         and (not j.task.depth or j.label in tracks)]
+                if first is None and ready:
+                    first = min(ready, key=lambda j: j.cost)
+                    log.info("run %s compiles the kernels where they are not cached; the "
+                             "other runs start after it", first.label)
+                    kind, what = "run", first
+                elif to_ingest:
+                    kind, what = "ingest", to_ingest.pop(0)
+                elif to_read:
+                    kind, what = "track", to_read.pop(0)
+                elif compiled and ready:
+                    kind, what = "run", max(ready, key=lambda j: j.cost)
+                else:
+                    break
+                future: Future[tuple[Any, list[str]]]
+                if kind == "run":
+                    waiting.remove(what)
+                    future = pool.submit(_run_job, what, figures, tracks.get(what.label))
+                elif kind == "track":
+                    future = pool.submit(_track_job, what)
+                else:
+                    future = pool.submit(_ingest_job, what)
+                running[future] = (kind, what)
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                kind, what = running.pop(future)
+                out: Any
+                out, said = future.result()
+                for line in said:
+                    say(line)
+                if kind == "run":
+                    results[what.label] = out
+                    compiled = compiled or what is first
+                elif kind == "track":
+                    tracks[what.label] = out
+                else:
+                    ingested.append(what)
+    rows = [results[j.label][0] for j in runs]
+    return rows, [d for j in runs if (d := results[j.label][1]) is not None]
 
 
 def run_demo(src: str | Path, out: str | Path,
              say: Callable[[str], None] = log.info, jobs: int | None = None) -> DemoResult:
-    """Every task folder of ``src`` through the pipeline into ``out`` (``jobs`` task folders
-    at a time, default one per core), then one report."""
+    """Every task folder of ``src`` through the pipeline into ``out`` (``jobs`` processes,
+    default one per core), then one report."""
     from headadapt_cli.report.build import write_report
+    from headadapt_cli.report.figures import FigureOptions
 
     src, out = Path(src), Path(out)
-    tasks = sorted(p for p in src.iterdir() if (p / "manifest.json").exists()) \
+    folders = sorted(p for p in src.iterdir() if (p / "manifest.json").exists()) \
         if src.is_dir() else []
-    if not tasks:
+    if not folders:
         raise InputError("no task folders with manifest.json (see sample_logs/README.md)",
                          path=src)
     t0 = time.perf_counter()
-    rows: list[DemoRun] = []
-    for task_rows in _run_tasks(tasks, out, say, jobs):
-        rows += task_rows
+    tasks = [DemoTask.read(f, out / f.name) for f in folders]
+    for task in tasks:
+        log.info("[%s] baselines on track '%s' only", task.label, task.beside)
+    # PNG only: the page embeds the PNGs
+    figures = FigureOptions(svg=False)
+    rows, drawn = _run_all(tasks, say, jobs, figures)
     say(f"report over {len(rows)} run(s)")
-    write_report([r.run_dir for r in rows], out / "report", force=True, jobs=jobs, svg=False)
+    write_report([r.run_dir for r in rows], out / "report", force=True, jobs=jobs,
+                 svg=figures.svg, drawn=drawn)
     return DemoResult(rows, str(out / "report" / "index.html"), time.perf_counter() - t0)
