@@ -9,18 +9,25 @@ export MPLBACKEND := Agg
 .PHONY: install demo test bench lint sample-logs clean
 
 LOG    := $(VENV)/install.log
+UV     := $(BIN)/uv
+# uv (a PyPI client, from PyPI itself) downloads and unpacks the wheels in parallel: from an empty
+# cache the install takes about half of pip's time. --compile-bytecode: where
+# PYTHONDONTWRITEBYTECODE is set, as on this machine kind, nothing writes the bytecode later and
+# each process would compile pandas, scipy and numba anew (about 7 s of CPU per process).
+UV_PIP := $(UV) pip install --python $(BIN)/python --compile-bytecode
 
-# One line per step; pip's own output (and its warnings) goes to $(LOG), shown on failure.
-# --no-build-isolation: sdists build with .venv's setuptools, so movement-primitives (an sdist
-# only) installs as pure Python, without its optional Cython extension (no Cython in .venv):
+# One line per step; the installers' own output (and their warnings) goes to $(LOG), shown on
+# failure. --no-build-isolation: sdists build with .venv's setuptools, so movement-primitives (an
+# sdist only) installs as pure Python, without its optional Cython extension (no Cython in .venv):
 # about 45 s of CPU less on a fresh machine, the DMP baseline's results unchanged.
 $(STAMP): pyproject.toml
 	@echo "install: creating $(VENV) with $(PYTHON)"
 	@$(PYTHON) -m venv $(VENV) && : > $(LOG)
-	@echo "install: upgrading pip, setuptools and wheel (log: $(LOG))"
-	@$(BIN)/pip install --upgrade pip setuptools wheel >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@echo "install: uv, then setuptools and wheel (log: $(LOG))"
+	@$(BIN)/pip install uv >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(UV_PIP) --upgrade setuptools wheel >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@echo "install: headadapt and its dependencies (log: $(LOG))"
-	@$(BIN)/pip install --no-build-isolation -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(UV_PIP) --no-build-isolation -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(STAMP)
 	@echo "install: done"
 
@@ -31,7 +38,7 @@ TEST_STAMP := $(VENV)/.test-installed
 # the tests' extras (pytest, hypothesis, Dask distributed for the batch tests' LocalCluster)
 $(TEST_STAMP): $(STAMP)
 	@echo "install: the test extras (log: $(LOG))"
-	@$(BIN)/pip install -e '.[test]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(UV_PIP) --no-build-isolation -e '.[test]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(TEST_STAMP)
 
 demo: $(STAMP)
@@ -47,7 +54,7 @@ LINT_STAMP := $(VENV)/.lint-installed
 
 $(LINT_STAMP): $(TEST_STAMP)
 	@echo "install: ruff and mypy (log: $(LOG))"
-	@$(BIN)/pip install -e '.[test,lint]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@$(UV_PIP) --no-build-isolation -e '.[test,lint]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@touch $(LINT_STAMP)
 
 lint: $(LINT_STAMP)
