@@ -244,7 +244,7 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     In processes, jobs of three kinds: the ingest of a task, the depth estimator's head track of
     a run, and a run (adapted, then drawn by the same process as soon as it is done). The
     compiled kernels (IK, the person check) compile on their first use on a machine, cached for
-    later runs; so that only one process compiles them, one run starts alone (the cheapest of
+    later runs; so that only one process compiles them, one run starts alone (the cheapest, of
     the task ingested first), while the other processes do what needs none of them: the other
     tasks' ingest (the depth estimator's kernels are its own), then the depth estimator's head
     tracks; the other runs start after it, the longest first."""
@@ -266,9 +266,10 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     def size(task: DemoTask) -> int:
         return sum(f.stat().st_size for f in task.folder.rglob("*") if f.is_file())
 
-    # the smallest task first (one of its runs compiles the kernels), then the largest ones
-    by_size = sorted(tasks, key=size)
-    to_ingest = by_size[:1] + by_size[1:][::-1]
+    # first the task with the cheapest run (it compiles the kernels; the smallest such task),
+    # then the largest ones
+    lead = min(tasks, key=lambda t: (min(j.cost for j in runs if j.task is t), size(t)))
+    to_ingest = [lead] + [t for t in sorted(tasks, key=size, reverse=True) if t is not lead]
     ingested: list[DemoTask] = []
     to_read = [j for j in runs if j.task.depth]
     tracks: dict[str, HeadTrack] = {}     # by run label
