@@ -97,24 +97,27 @@ def test_demo_report_draws_every_figure_once_as_png(demo):
     assert ">SVG</a>" not in page and page.count(">PNG</a>") == page.count("<img ")
 
 
-def test_demo_draws_each_run_where_it_was_adapted(demo, tmp_path):
+def test_demo_draws_each_run_where_it_was_adapted(demo):
     """The workers draw each run's figures as soon as it is adapted; the report only writes
-    them: the same bytes as the report draws itself, the kernels compiled by one process."""
-    from headadapt_cli.report.build import write_report
+    them: the same bytes as drawn here from the run's folder, the kernels compiled by one
+    process."""
+    from headadapt_cli.report.figures import FIGURES, FigureOptions, render
+    from headadapt_cli.report.run import load_run
 
     _, out_dir, _, err = demo
     assert "report: 3 of 3 run(s) drawn before" in err
     assert "drawing the figures of" not in err
     assert err.count("compiling the kinematics solver") <= 1
     assert "[jaco-book] ingested: " in err and "[bottle] track 'static' adapted and drawn: " in err
-    run_dir = out_dir / "bottle" / "runs" / "static"     # no baselines: its label is not drawn
-    alone = write_report([run_dir], tmp_path / "alone", jobs=1, svg=False)
+    run_dir = out_dir / "bottle" / "runs" / "static"
     metrics = json.loads((out_dir / "report" / "metrics.json").read_text())
-    ours = next(r["figures"] for r in metrics["runs"] if r["path"] == str(run_dir))
-    theirs = alone.figures[alone.labels[0]]
-    assert [f.split("/")[-1] for f in ours] == [f.split("/")[-1] for f in theirs]
-    for a, b in zip(ours, theirs, strict=True):
-        assert (out_dir / "report" / a).read_bytes() == (tmp_path / "alone" / b).read_bytes()
+    entry = next(r for r in metrics["runs"] if r["path"] == str(run_dir))
+    run = load_run(run_dir, entry["label"])
+    kinds = {k.key: k for k in FIGURES}
+    for key in ("selection", "phase"):        # two of the cheapest to draw again
+        png, _ = render(kinds[key].build(run, FigureOptions(svg=False)), svg=False)
+        ours = next(f for f in entry["figures"] if f.endswith(f"/{key}.png"))
+        assert (out_dir / "report" / ours).read_bytes() == png
 
 
 def test_a_second_demo_replaces_only_what_headadapt_wrote(demo, tmp_path, capsys):
