@@ -244,10 +244,10 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     In processes, jobs of three kinds: the ingest of a task, the depth estimator's head track of
     a run, and a run (adapted, then drawn by the same process as soon as it is done). The
     compiled kernels (IK, the person check) compile on their first use on a machine, cached for
-    later runs; so that only one process compiles them, one run starts alone (the cheapest, of
+    later runs; so that mostly one process compiles them, one run starts first (the cheapest, of
     the task ingested first), while the other processes do what needs none of them: the other
     tasks' ingest (the depth estimator's kernels are its own), then the depth estimator's head
-    tracks; the other runs start after it, the longest first."""
+    tracks; then the other runs, the longest first."""
     runs = plan_runs(tasks)
     jobs = min(jobs or os.cpu_count() or 1, len(runs))
     if jobs <= 1:
@@ -275,7 +275,6 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     tracks: dict[str, HeadTrack] = {}     # by run label
     waiting = list(runs)
     first: DemoRunJob | None = None
-    compiled = False
     results: dict[str, tuple[DemoRun, DrawnRun | None]] = {}   # by label
     running: dict[Future, tuple[str, Any]] = {}
     kind: str
@@ -288,13 +287,16 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
                 if first is None and ready:
                     first = min(ready, key=lambda j: j.cost)
                     log.info("run %s compiles the kernels where they are not cached; the "
-                             "other runs start after it", first.label)
+                             "other processes ingest first", first.label)
                     kind, what = "run", first
                 elif to_ingest:
                     kind, what = "ingest", to_ingest.pop(0)
                 elif to_read:
                     kind, what = "track", to_read.pop(0)
-                elif compiled and ready:
+                elif ready:
+                    # before the first run is done, only a process with nothing else to do:
+                    # by then most kernels are cached (numba caches each as it compiles), it
+                    # compiles what is left rather than wait
                     kind, what = "run", max(ready, key=lambda j: j.cost)
                 else:
                     break
@@ -316,7 +318,6 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
                     say(line)
                 if kind == "run":
                     results[what.label] = out
-                    compiled = compiled or what is first
                 elif kind == "track":
                     tracks[what.label] = out
                 else:
