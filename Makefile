@@ -11,7 +11,7 @@ export MPLBACKEND := Agg
 LOG    := $(VENV)/install.log
 UV     := $(BIN)/uv
 # uv (a PyPI client, from PyPI itself) downloads and unpacks the wheels in parallel: from an empty
-# cache the install takes about half of pip's time. --compile-bytecode: where
+# cache the install took 41 s against pip's 103 s (README, Benchmarks). --compile-bytecode: where
 # PYTHONDONTWRITEBYTECODE is set, as on this machine kind, nothing writes the bytecode later and
 # each process would compile pandas, scipy and numba anew (about 7 s of CPU per process).
 UV_PIP := $(UV) pip install --python $(BIN)/python --compile-bytecode
