@@ -19,7 +19,8 @@ UV_PIP := $(UV) pip install --python $(BIN)/python --compile-bytecode
 # One line per step; the installers' own output (and their warnings) goes to $(LOG), shown on
 # failure. --no-build-isolation: sdists build with .venv's setuptools, so movement-primitives (an
 # sdist only) installs as pure Python, without its optional Cython extension (no Cython in .venv):
-# about 45 s of CPU less on a fresh machine, the DMP baseline's results unchanged.
+# about 45 s of CPU less on a fresh machine. Its rollout in pure Python gives other floats than the
+# Cython one (the demo's DMP figures are those of this build).
 $(STAMP): pyproject.toml
 	@echo "install: creating $(VENV) with $(PYTHON)"
 	@$(PYTHON) -m venv $(VENV) && : > $(LOG)
@@ -28,6 +29,10 @@ $(STAMP): pyproject.toml
 	@$(UV_PIP) --upgrade setuptools wheel >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
 	@echo "install: headadapt and its dependencies (log: $(LOG))"
 	@$(UV_PIP) --no-build-isolation -e '.[dmp]' >>$(LOG) 2>&1 || { tail -n 40 $(LOG); exit 1; }
+	@# the package's own bytecode too (an editable install leaves it to the first import, which
+	@# writes none under PYTHONDONTWRITEBYTECODE): about 0.1 s less per command, e.g. ingest of
+	@# the quarter-size bench bag (an out-of-date file is compiled again in memory, as always)
+	@$(BIN)/python -m compileall -q headadapt_cli >>$(LOG) 2>&1
 	@touch $(STAMP)
 	@echo "install: done"
 
