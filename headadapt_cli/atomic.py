@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ParamSpec, TypeVar
 
+from headadapt_cli import interrupt
 from headadapt_cli.errors import UsageError
 from headadapt_cli.interrupt import held
 
@@ -364,8 +365,10 @@ class Claim:
                              "nothing was changed", path=self.path)
 
     def commit(self, tmp: Path) -> None:
-        """Put ``tmp`` at the output path: onto nothing, or onto the verified old output."""
+        """Put ``tmp`` at the output path: onto nothing, or onto the verified old output (never
+        after a signal: see :func:`~headadapt_cli.interrupt.check`)."""
         with held():
+            interrupt.check()
             if not os.path.lexists(self.path):
                 try:
                     rename_noreplace(tmp, self.path)

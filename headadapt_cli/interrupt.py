@@ -25,7 +25,8 @@ from headadapt_cli.errors import Interrupted
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 #: held sections entered and not yet left; the signal that arrived meanwhile; one unwinding already
-_state: dict = {"held": 0, "pending": None, "unwinding": False}
+#: (``signum``: the signal it unwinds for)
+_state: dict = {"held": 0, "pending": None, "unwinding": False, "signum": None}
 
 
 def on_signal(signum: int, frame: object) -> None:
@@ -36,8 +37,27 @@ def on_signal(signum: int, frame: object) -> None:
         if _state["pending"] is None:
             _state["pending"] = signum
         return
-    _state["unwinding"] = True
+    _state.update(unwinding=True, signum=signum)
     raise Interrupted(signum)
+
+
+def check() -> None:
+    """Raise :class:`Interrupted` again if a signal arrived in this run: called before an output
+    is put in place, so that no output is committed after a signal even where a library caught
+    the exception the handler raised (C code that checks for signals and clears the error), and
+    where one waits unseen: deferred by a held section, or blocked in every thread (a thread
+    inherits the mask of the one that started it)."""
+    if _state["signum"] is None:
+        try:
+            waiting = signal.sigpending() & set(SIGNALS)
+        except (AttributeError, OSError):
+            waiting = set()
+        if _state["pending"] is not None:
+            waiting.add(_state["pending"])
+        if waiting:
+            _state.update(unwinding=True, signum=min(waiting))
+    if _state["signum"] is not None:
+        raise Interrupted(_state["signum"])
 
 
 @dataclass(frozen=True)
@@ -51,7 +71,7 @@ class Previous:
 def install() -> Previous:
     """Install :func:`on_signal` for SIGINT and SIGTERM, and unblock them (a process started
     with them blocked, which the mask of its parent's thread decides, would never see them)."""
-    _state.update(held=0, pending=None, unwinding=False)
+    _state.update(held=0, pending=None, unwinding=False, signum=None)
     if threading.current_thread() is not threading.main_thread():
         return Previous({}, None)  # only the main thread handles signals: leave them alone
     handlers = {sig: signal.signal(sig, on_signal) for sig in SIGNALS}
@@ -63,7 +83,8 @@ def install() -> Previous:
 
 
 def restore(previous: Previous) -> None:
-    """Put back what :func:`install` replaced."""
+    """Put back what :func:`install` replaced; the run is over (its signal too)."""
+    _state.update(held=0, pending=None, unwinding=False, signum=None)
     for sig, handler in previous.handlers.items():
         signal.signal(sig, handler)
     if previous.mask is not None:
@@ -93,5 +114,5 @@ def held() -> Iterator[None]:
         if not _state["held"] and _state["pending"] is not None:
             signum, _state["pending"] = _state["pending"], None
             if not _state["unwinding"]:
-                _state["unwinding"] = True
+                _state.update(unwinding=True, signum=signum)
                 raise Interrupted(signum)

@@ -454,3 +454,54 @@ def test_a_held_section_waits_for_a_signal_in_a_process_with_threads():
     finally:
         interrupt.restore(old)
         stop.set()
+
+
+def test_no_output_is_committed_after_a_signal_a_library_swallowed(tmp_path):
+    """C code that checks for signals may clear the exception the handler raised: the run then
+    goes on, but its output is never put in place."""
+    from headadapt_cli import interrupt
+    from headadapt_cli.errors import Interrupted
+
+    old = interrupt.install()
+    try:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+        except Interrupted:
+            pass                                      # swallowed, as such a library would
+        with pytest.raises(Interrupted) as caught:
+            with atomic_dir(tmp_path / "run", kind=ADAPT_RUN) as tmp:
+                (tmp / "joints.csv").write_text("q\n")
+        assert caught.value.exit_code == 143
+    finally:
+        interrupt.restore(old)
+    assert list(tmp_path.iterdir()) == []
+    with atomic_dir(tmp_path / "run", kind=ADAPT_RUN) as tmp:   # a new run commits again
+        (tmp / "joints.csv").write_text("q\n")
+    assert (tmp_path / "run" / "joints.csv").read_text() == "q\n"
+
+
+def test_no_output_is_committed_while_a_signal_waits_blocked(tmp_path):
+    """A signal blocked in every thread is never handled: the commit still sees it waiting."""
+    from headadapt_cli import interrupt
+    from headadapt_cli.errors import Interrupted
+
+    old = interrupt.install()
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        signal.pthread_kill(threading_main_ident(), signal.SIGINT)   # pending in this thread
+        with pytest.raises(Interrupted) as caught:
+            with atomic_dir(tmp_path / "run", kind=ADAPT_RUN) as tmp:
+                (tmp / "joints.csv").write_text("q\n")
+        assert caught.value.exit_code == 130
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        signal.sigwait({signal.SIGINT})                              # consume it
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        interrupt.restore(old)
+
+
+def threading_main_ident() -> int:
+    import threading
+
+    return threading.main_thread().ident
