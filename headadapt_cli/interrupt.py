@@ -24,21 +24,26 @@ from headadapt_cli.errors import Interrupted
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-#: held sections entered and not yet left; the signal that arrived meanwhile; one unwinding already
-#: (``signum``: the signal it unwinds for)
-_state: dict = {"held": 0, "pending": None, "unwinding": False, "signum": None}
+#: held sections entered and not yet left; the signal that arrived meanwhile; the signal the run
+#: is unwinding for (``None``: not unwinding)
+_FRESH = {"held": 0, "pending": None, "signum": None}
+_state: dict = dict(_FRESH)
+
+
+def _unwind(signum: int) -> None:
+    _state["signum"] = signum
+    raise Interrupted(signum)
 
 
 def on_signal(signum: int, frame: object) -> None:
     """The handler: raise :class:`Interrupted`, or note it for the end of the held section."""
-    if _state["unwinding"]:  # the clean-up of the first one is running: let it finish
+    if _state["signum"] is not None:  # the clean-up of the first one is running: let it finish
         return
     if _state["held"]:
         if _state["pending"] is None:
             _state["pending"] = signum
         return
-    _state.update(unwinding=True, signum=signum)
-    raise Interrupted(signum)
+    _unwind(signum)
 
 
 def check() -> None:
@@ -55,8 +60,8 @@ def check() -> None:
         if _state["pending"] is not None:
             waiting.add(_state["pending"])
         if waiting:
-            _state.update(unwinding=True, signum=min(waiting))
-    if _state["signum"] is not None:
+            _unwind(min(waiting))
+    else:
         raise Interrupted(_state["signum"])
 
 
@@ -71,7 +76,7 @@ class Previous:
 def install() -> Previous:
     """Install :func:`on_signal` for SIGINT and SIGTERM, and unblock them (a process started
     with them blocked, which the mask of its parent's thread decides, would never see them)."""
-    _state.update(held=0, pending=None, unwinding=False, signum=None)
+    _state.update(_FRESH)
     if threading.current_thread() is not threading.main_thread():
         return Previous({}, None)  # only the main thread handles signals: leave them alone
     handlers = {sig: signal.signal(sig, on_signal) for sig in SIGNALS}
@@ -84,7 +89,7 @@ def install() -> Previous:
 
 def restore(previous: Previous) -> None:
     """Put back what :func:`install` replaced; the run is over (its signal too)."""
-    _state.update(held=0, pending=None, unwinding=False, signum=None)
+    _state.update(_FRESH)
     for sig, handler in previous.handlers.items():
         signal.signal(sig, handler)
     if previous.mask is not None:
@@ -113,6 +118,5 @@ def held() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a blocked one is handled here
         if not _state["held"] and _state["pending"] is not None:
             signum, _state["pending"] = _state["pending"], None
-            if not _state["unwinding"]:
-                _state.update(unwinding=True, signum=signum)
-                raise Interrupted(signum)
+            if _state["signum"] is None:
+                _unwind(signum)

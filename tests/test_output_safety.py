@@ -11,6 +11,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -428,8 +429,6 @@ def write_head_track_forced(path, track):
 def test_a_held_section_waits_for_a_signal_in_a_process_with_threads():
     """The kernel hands a signal blocked in the main thread to another thread, and Python then runs
     the handler in the main thread all the same: the hold must not depend on the mask alone."""
-    import threading
-
     from headadapt_cli import interrupt
     from headadapt_cli.errors import Interrupted
 
@@ -489,7 +488,7 @@ def test_no_output_is_committed_while_a_signal_waits_blocked(tmp_path):
     old = interrupt.install()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        signal.pthread_kill(threading_main_ident(), signal.SIGINT)   # pending in this thread
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)    # pending in this thread
         with pytest.raises(Interrupted) as caught:
             with atomic_dir(tmp_path / "run", kind=ADAPT_RUN) as tmp:
                 (tmp / "joints.csv").write_text("q\n")
@@ -499,9 +498,3 @@ def test_no_output_is_committed_while_a_signal_waits_blocked(tmp_path):
         signal.sigwait({signal.SIGINT})                              # consume it
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         interrupt.restore(old)
-
-
-def threading_main_ident() -> int:
-    import threading
-
-    return threading.main_thread().ident
