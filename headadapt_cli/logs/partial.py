@@ -122,10 +122,18 @@ def _pose(data: bytes, pos: int) -> Pose:
 
 # --- ROS 1: no alignment, strings without terminator ------------------------------------------
 
-def _ros1_header(data: bytes) -> tuple[Header, int]:
-    _, sec, nsec = _SEQ_TIME.unpack_from(data, 0)
-    (n,) = _U32.unpack_from(data, 12)
-    return Header(Time(sec, nsec), bytes(data[16:16 + n]).decode()), 16 + n
+def _ros1_string(data: bytes, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(data, pos)
+    end = pos + 4 + n
+    if end > len(data):
+        raise ValueError("string runs past the message")
+    return bytes(data[pos + 4:end]).decode(), end
+
+
+def _ros1_header(data: bytes, pos: int = 0) -> tuple[Header, int]:
+    _, sec, nsec = _SEQ_TIME.unpack_from(data, pos)
+    frame, pos = _ros1_string(data, pos + _SEQ_TIME.size)
+    return Header(Time(sec, nsec), frame), pos
 
 
 def _ros1_strings(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
@@ -164,25 +172,16 @@ def ros1_end_effector_state(data: bytes) -> EndEffectorState:
     return EndEffectorState(Time(sec, nsec), position)
 
 
-def _ros1_string(data: bytes, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(data, pos)
-    end = pos + 4 + n
-    if end > len(data):
-        raise ValueError("string runs past the message")
-    return bytes(data[pos + 4:end]).decode(), end
-
-
 def ros1_tf_message(data: bytes) -> TFMessage:
     (count,) = _U32.unpack_from(data, 0)
     pos = 4
     out = []
     for _ in range(count):
-        _, sec, nsec = _SEQ_TIME.unpack_from(data, pos)
-        frame, pos = _ros1_string(data, pos + 12)
+        header, pos = _ros1_header(data, pos)
         child, pos = _ros1_string(data, pos)
         x, y, z, qx, qy, qz, qw = _POSE.unpack_from(data, pos)
         pos += _POSE.size
-        out.append(TransformStamped(Header(Time(sec, nsec), frame), child,
+        out.append(TransformStamped(header, child,
                                     Transform(Vector3(x, y, z), Quaternion(qx, qy, qz, qw))))
     return TFMessage(out)
 
