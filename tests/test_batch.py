@@ -4,6 +4,7 @@ that redoes only what changed; bad manifests refused before any job starts."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -408,3 +409,32 @@ def test_scheduler_and_jobs_do_not_go_together(inputs, tmp_path, capsys):
                        "--scheduler", "tcp://127.0.0.1:1")
     assert code == 2 and "--jobs is for the local pool" in err
     assert not (tmp_path / "o").exists()
+
+
+def _profiling(pause: bool) -> bool:
+    """In a Dask task: whether the worker's profiler runs (inside ``_profiler_paused`` if
+    ``pause``), once the worker's event loop has run what the task queued there."""
+    import threading
+
+    import distributed
+
+    from headadapt_cli.batch.cluster import _profiler_paused
+
+    worker = distributed.get_worker()
+    with _profiler_paused() if pause else contextlib.nullcontext():
+        seen = threading.Event()
+        worker.loop.add_callback(seen.set)  # after the pause: the loop runs them in order
+        assert seen.wait(10)
+        return worker.periodic_callbacks["profile"].is_running()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_job_pauses_the_profiler_of_a_one_thread_dask_worker(threads):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=threads, processes=False,
+                                  dashboard_address=None, silence_logs=40) as cluster, \
+            distributed.Client(cluster) as client:
+        during = client.submit(_profiling, True, pure=False).result()
+        after = client.submit(_profiling, False, pure=False).result()
+    assert during is (threads != 1)  # a worker of more threads runs other tasks beside it
+    assert after is True

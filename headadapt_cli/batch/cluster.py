@@ -8,16 +8,25 @@ job's log shows it as the next attempt; if the task still ends as lost (``Killed
 is reported back like a local worker's death, for one retry. A task the cluster cannot run at all
 (its workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
 be on storage every worker sees at the same paths.
+
+While a job runs on a worker of one thread, that worker's statistical profiler is paused
+(:func:`run_dask_job`): it wakes the worker's event loop 100 times a second and walks the job's
+stack there, holding the interpreter lock the job needs. Measured on a worker of a 2-worker
+LocalCluster running the bench's jobs: its event loop took 0.052 CPU s per second with the
+profiler on, 0.028 with it off, which a job on the worker waits for and which, at one worker per
+core, no core is left for. The job's own log times it instead; other tasks keep their profiles.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from headadapt_cli.batch.jobs import JobResult, JobSpec
 from headadapt_cli.batch.local import Event
-from headadapt_cli.batch.worker import EXIT_INTERNAL
+from headadapt_cli.batch.worker import EXIT_INTERNAL, prepare_process, run_job
 from headadapt_cli.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -36,6 +45,55 @@ def _distributed() -> Any:
         raise UsageError(f"--scheduler needs Dask distributed, which is not installed: "
                          f"{INSTALL_HINT}") from None
     return distributed
+
+
+def run_dask_job(spec: JobSpec) -> JobResult:
+    """The Dask task of one job: :func:`~headadapt_cli.batch.worker.run_job` with the worker's
+    profiler paused."""
+    with _profiler_paused():
+        return run_job(spec)
+
+
+def prepare_dask_worker() -> None:
+    """The Dask task that prepares a worker (:func:`~headadapt_cli.batch.worker.prepare_process`)
+    with its profiler paused (the imports' deep stacks cost it most)."""
+    with _profiler_paused():
+        prepare_process()
+
+
+@contextlib.contextmanager
+def _profiler_paused() -> Iterator[None]:
+    """Stop this Dask worker's profiler (its periodic callback ``profile``) for the block, if the
+    worker has one thread (the block is then all it runs) and the profiler is on; started again
+    after. Both run on the worker's event loop (the callbacks are not thread-safe)."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):  # not in a Dask task
+        yield
+        return
+    pc = worker.periodic_callbacks.get("profile")
+    if pc is None or worker.state.nthreads != 1:
+        yield
+        return
+    paused = []
+
+    def pause() -> None:
+        if pc.is_running():
+            pc.stop()
+            paused.append(True)
+
+    def resume() -> None:
+        if paused and not pc.is_running():
+            pc.start()
+
+    worker.loop.add_callback(pause)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(RuntimeError):  # the worker's loop closed meanwhile
+            worker.loop.add_callback(resume)
 
 
 class DaskPool:
@@ -60,9 +118,7 @@ class DaskPool:
     def _prepare(self) -> None:
         """Prepare every worker for jobs now, all at once (not each on its first job): one task
         per worker, in its threads (its event loop answers the scheduler meanwhile)."""
-        from headadapt_cli.batch.worker import prepare_process
-
-        futures = [self._client.submit(prepare_process, key=f"headadapt-prepare-{address}",
+        futures = [self._client.submit(prepare_dask_worker, key=f"headadapt-prepare-{address}",
                                        workers=[address], allow_other_workers=False, pure=False)
                    for address in self._client.scheduler_info().get("workers", {})]
         try:
@@ -82,10 +138,8 @@ class DaskPool:
         return 1 << 30  # the scheduler queues what it cannot place yet
 
     def submit(self, spec: JobSpec) -> None:
-        from headadapt_cli.batch.worker import run_job
-
         key = f"headadapt-{spec.id}-{spec.key[:16]}-{spec.attempt}"
-        future = self._client.submit(run_job, spec, key=key, pure=False, retries=0)
+        future = self._client.submit(run_dask_job, spec, key=key, pure=False, retries=0)
         self._pending[future.key] = (spec, future)
         if self._as_completed is None:
             self._as_completed = self._distributed.as_completed([future])
