@@ -438,3 +438,23 @@ def test_a_job_pauses_the_profiler_of_a_one_thread_dask_worker(threads):
         after = client.submit(_profiling, False, pure=False).result()
     assert during is (threads != 1)  # a worker of more threads runs other tasks beside it
     assert after is True
+
+
+def test_jobs_start_longest_first_by_their_time_in_the_record(inputs, tmp_path):
+    """A record from an earlier batch (no job done with the same key: every job runs again): of
+    the adapt jobs, the one never timed starts first, then the longest."""
+    from headadapt_cli.batch.jobs import RECORD_SCHEMA
+
+    out = tmp_path / "out"
+    out.mkdir()
+    times = {"adapt:book-a": 0.2, "adapt:book-b": 0.9}  # book-c: never timed
+    (out / "batch.json").write_text(json.dumps({
+        "schema": RECORD_SCHEMA, "manifest": str(inputs / "book.toml"),
+        "jobs": {job: {"status": "done", "time_s": t} for job, t in times.items()}}))
+    proc = _batch(inputs / "book.toml", "-o", out, "--jobs", "1", "--json", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    jobs = json.loads(proc.stdout)["jobs"]
+    assert {j["status"] for j in jobs} == {"done"}
+    started = sorted((j["started"], j["id"]) for j in jobs)
+    assert [i for _, i in started] == ["ingest:book", "index:book", "adapt:book-c",
+                                       "adapt:book-b", "adapt:book-a"]

@@ -6,6 +6,7 @@ over the runs that finished."""
 from __future__ import annotations
 
 import logging
+import math
 import os
 import uuid
 from collections.abc import Callable
@@ -163,6 +164,27 @@ def run_batch(manifest_path: str | os.PathLike[str], outdir: str | os.PathLike[s
                        tuple(outcomes[n.id] for n in nodes))
 
 
+def _longest_first(nodes: list[JobNode], record: Record) -> list[JobNode]:
+    """The order to start the jobs that can run: after the jobs they read (each in one pass of
+    the driver, as a skipped job lets the jobs that read it go in the same pass), and among the
+    jobs as far down the graph, longest first by the time each took when the record last ran it,
+    a job never timed first (it may be the longest), in the manifest's order among equals; the
+    last jobs to start are then short, and no worker idles long at the end while another
+    finishes a long one."""
+    def last_time(node: JobNode) -> float:
+        t = record.jobs.get(node.id, {}).get("time_s")
+        return float(t) if isinstance(t, (int, float)) else math.inf
+
+    depth: dict[str, int] = {}
+    for n in nodes:  # in the plan's order: a job after the jobs it reads
+        depth[n.id] = 1 + max((depth[d] for d in n.deps), default=-1)
+    timed = sum(1 for n in nodes if last_time(n) < math.inf)
+    if timed:
+        log.debug("jobs started longest first by their time in the record (%d of %d timed)",
+                  timed, len(nodes))
+    return sorted(nodes, key=lambda n: (depth[n.id], -last_time(n)))
+
+
 class _Driver:
     def __init__(self, nodes: list[JobNode], layout: Layout, record: Record, pool: Pool,
                  verbosity: int, on_job: Callable[[JobOutcome], None] | None,
@@ -172,6 +194,7 @@ class _Driver:
         self.by_id = {n.id: n for n in nodes}
         self.state = {n.id: _PENDING for n in nodes}
         self.outcomes: dict[str, JobOutcome] = {}
+        self.order = _longest_first(nodes, record)
 
     def _settle(self, outcome: JobOutcome) -> None:
         self.state[outcome.id] = outcome.status
@@ -207,7 +230,7 @@ class _Driver:
         return node.inputs
 
     def _schedule(self) -> None:
-        for node in self.nodes:
+        for node in self.order:
             if self.state[node.id] != _PENDING:
                 continue
             inputs = self._inputs(node)
