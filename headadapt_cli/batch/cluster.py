@@ -11,10 +11,11 @@ be on storage every worker sees at the same paths.
 
 While a job runs on a worker of one thread, that worker's statistical profiler is paused
 (:func:`run_dask_job`): it wakes the worker's event loop 100 times a second and walks the job's
-stack there, holding the interpreter lock the job needs. Measured on a worker of a 2-worker
-LocalCluster running the bench's jobs: its event loop took 0.052 CPU s per second with the
-profiler on, 0.028 with it off, which a job on the worker waits for and which, at one worker per
-core, no core is left for. The job's own log times it instead; other tasks keep their profiles.
+stack there, holding the interpreter lock the job needs. Measured on the workers of a LocalCluster
+running the bench's jobs: a worker's event loop (its main thread) took 0.043-0.067 CPU s per
+second with the profiler on, 0.028-0.038 with this pause, as with the profiler off (0.028): time
+a job on that worker waits for, and which at one worker per core no core is left for. The job's
+own log times it instead; other tasks keep their profiles.
 """
 
 from __future__ import annotations
