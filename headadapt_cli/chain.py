@@ -605,11 +605,13 @@ def solve_chained(placement: Array, axis: Array, prismatic: NDArray[np.bool_],
     re = np.empty(B)
     it = np.zeros(B, dtype=np.int64)
     q = q_seed
+    # bool(True), not the literal True: newton is typed with a plain bool, the variant the direct
+    # call (ChainSolver.newton) compiles, rather than a second full compile of its own
     for b in range(B):
         q, pe[b], re[b], it[b], valid = solve_pose(
             placement, axis, prismatic, column, tool, lo, hi, weights, constants,
-            T_base_target[b], R_root_base, p_root_base, q, posture[b], True, max_iter, pos_tol,
-            rot_tol, posture_step, avoid_limits)
+            T_base_target[b], R_root_base, p_root_base, q, posture[b], bool(True),  # noqa: UP018
+            max_iter, pos_tol, rot_tol, posture_step, avoid_limits)
         if not valid:
             return Q, pe, re, it, b
         Q[b] = q

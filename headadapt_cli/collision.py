@@ -366,7 +366,8 @@ class ArmGeometry:
             out[:, :3, :3] = R
             out[:, :3, 3] = p
             out[:, 3, 3] = 1.0
-            frames = out[:, None, :3]
+            # C-ordered, as joint_frames' (one compiled variant of _compose)
+            frames = np.ascontiguousarray(out[:, None, :3])
             return _compose(frames, 0, self.M_base_world, np.empty_like(out))
         frames = self.joint_frames(Q_rad) if frames is None else frames
         return _compose(frames, self.tool_joint, self.M_joint_tool,

@@ -566,8 +566,10 @@ class PersonCheck:
         changes times their levers, plus the head's travel and its turn times the body's
         extent. Two configurations' pair distances differ by no more than this."""
         Q, T = np.atleast_2d(Q_rad), np.atleast_2d(T_base_head)
-        Q0 = np.broadcast_to(q0_rad, Q.shape)
-        T0 = np.broadcast_to(T0_base_head, T.shape)
+        # writable C-ordered rows (a broadcast view is read-only: a second compiled variant of
+        # _motion_one beside the control loop's)
+        Q0 = np.array(np.broadcast_to(q0_rad, Q.shape), dtype=float)
+        T0 = np.array(np.broadcast_to(T0_base_head, T.shape), dtype=float)
         out = np.empty(len(Q))
         _motion_kernel(Q, T, Q0, T0, self.robot.lever_m, self._body_lever_m, out)
         return out
