@@ -120,6 +120,22 @@ def test_demo_draws_each_run_where_it_was_adapted(demo):
         assert (out_dir / "report" / ours).read_bytes() == png
 
 
+def test_demo_warms_both_halves_of_the_kernels_before_any_run(demo):
+    """The IK and person check kernels are compiled (or loaded) by two warm-up jobs, the second
+    on the first task ingested, and no run starts before both are done."""
+    _, _, _, err = demo
+    lines = err.splitlines()
+
+    def at(text: str) -> list[int]:
+        return [i for i, line in enumerate(lines) if text in line]
+
+    starts = at("start: run ")
+    assert len(starts) == 3
+    ik, person = at("IK kernels compiled or loaded"), at("person check kernels compiled or loaded")
+    assert len(ik) == len(person) == 1 and max(ik + person) < min(starts)
+    assert at("start: ingest ")[0] < at("start: warm person")[0]
+
+
 def test_a_second_demo_replaces_only_what_headadapt_wrote(demo, tmp_path, capsys):
     src, out_dir, _, _ = demo
     out = tmp_path / "out"

@@ -199,6 +199,40 @@ def adapt_run(job: DemoRunJob, say: Callable[[str], None],
     return row, drawn
 
 
+def warm_ik(task: DemoTask) -> None:
+    """Compile the IK kernels (or load them from numba's cache) before any run: a solve and FK
+    on the arm of ``task``'s robot, the calls a run makes first (the kernels do not depend on
+    the robot: one compiled variant serves every arm)."""
+    from headadapt_cli.kinematics import ArmKinematics
+    from headadapt_cli.robot import preset_robot
+
+    kin = ArmKinematics(preset_robot(task.robot))
+    q = kin.neutral_rad()
+    kin.solve(kin.fk(q), q)
+    kin.fk(q)       # the compiled chain's FK, once the solver is built
+
+
+def warm_person_check(task: DemoTask) -> None:
+    """Compile the person check's kernels (or load them from numba's cache) before any run, on
+    an ingested task: the control loop's question over the first steps of its first
+    demonstration and the check of all its samples, as a run asks them (the default person)."""
+    import numpy as np
+
+    from headadapt_cli.index import read_index
+    from headadapt_cli.kinematics import ArmKinematics
+    from headadapt_cli.person import Person
+    from headadapt_cli.safety import PersonCheck
+    from headadapt_cli.tasks import task_params
+
+    index = read_index(task.out / "demos.index")
+    check = PersonCheck(ArmKinematics(index.robot, index.arm), task_params(task.task), index,
+                        Person())
+    Q = np.array(index.q_arm_rad[0], dtype=float)
+    T = np.array(index.T_base_head[0], dtype=float)
+    check.steps_clear(Q[:2], T[:2])
+    check.check(np.asarray(index.phase, dtype=float) * float(index.duration_s[0]), Q, T)
+
+
 def _timed(what: str, fn: Callable[..., Any], *args: Any) -> tuple[Any, list[str]]:
     """``fn(*args, say)`` in a worker process: its result and the lines it would have said,
     the last one its wall and CPU time."""
@@ -212,6 +246,20 @@ def _timed(what: str, fn: Callable[..., Any], *args: Any) -> tuple[Any, list[str
 
 def _ingest_job(task: DemoTask) -> tuple[None, list[str]]:
     return _timed(f"[{task.label}] ingested", ingest_task, task)
+
+
+def _warm_job(part: str, task: DemoTask) -> tuple[None, list[str]]:
+    """A warm-up (:data:`WARM_UPS`); its lines go to the log (``-v``), not to the output."""
+    what, fn = WARM_UPS[part]
+    return _timed(f"[{task.label}] {what} compiled or loaded from the cache",
+                  lambda t, say: fn(t), task)
+
+
+#: the warm-ups, each ``(the kernels it compiles, its function)``: the IK kernels (needing no
+#: ingest) and the person check's (needing an ingested task), each about half of what a run
+#: compiles (60–70 s of CPU on a cold cache)
+WARM_UPS: dict[str, tuple[str, Callable[[DemoTask], None]]] = {
+    "ik": ("IK kernels", warm_ik), "person": ("person check kernels", warm_person_check)}
 
 
 def _track_job(job: DemoRunJob) -> tuple[HeadTrack, list[str]]:
@@ -241,13 +289,16 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     """The rows of every run, in task and track order, and each run drawn for the report: one
     after the other, or in ``jobs`` processes (each job's lines said as it finishes).
 
-    In processes, jobs of three kinds: the ingest of a task, the depth estimator's head track of
-    a run, and a run (adapted, then drawn by the same process as soon as it is done). The
-    compiled kernels (IK, the person check) compile on their first use on a machine, cached for
-    later runs; so that mostly one process compiles them, one run starts first (the cheapest, of
-    the task ingested first), while the other processes do what needs none of them: the other
-    tasks' ingest (the depth estimator's kernels are its own), then the depth estimator's head
-    tracks; then the other runs, the longest first."""
+    In processes, jobs of four kinds: a warm-up (:data:`WARM_UPS`), the ingest of a task, the
+    depth estimator's head track of a run, and a run (adapted, then drawn by the same process as
+    soon as it is done). The compiled kernels (IK, the person check) compile on their first use
+    on a machine, cached for later runs: one process compiles the IK kernels from the start,
+    another the person check's once the first task (the smallest of those with the cheapest
+    run) is ingested, so that the two halves compile at once and no run compiles any of them
+    again. The other jobs meanwhile need none of them: the other tasks' ingest (the depth
+    estimator's kernels are its own), then the depth estimator's head tracks (once their task
+    is ingested: its kernels then cached); the runs start once both warm-ups are done, the
+    longest first."""
     runs = plan_runs(tasks)
     jobs = min(jobs or os.cpu_count() or 1, len(runs))
     if jobs <= 1:
@@ -266,46 +317,48 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
     def size(task: DemoTask) -> int:
         return sum(f.stat().st_size for f in task.folder.rglob("*") if f.is_file())
 
-    # first the task with the cheapest run (it compiles the kernels; the smallest such task),
-    # then the largest ones
+    # first the task with the cheapest run (its demonstrations warm the person check; the
+    # smallest such task), then the largest ones
     lead = min(tasks, key=lambda t: (min(j.cost for j in runs if j.task is t), size(t)))
     to_ingest = [lead] + [t for t in sorted(tasks, key=size, reverse=True) if t is not lead]
     ingested: list[DemoTask] = []
     to_read = [j for j in runs if j.task.depth]
     tracks: dict[str, HeadTrack] = {}     # by run label
     waiting = list(runs)
-    first: DemoRunJob | None = None
+    to_warm = list(WARM_UPS)
+    log.info("the IK and person check kernels compiled (or loaded) by two warm-ups, on %s, "
+             "before any run", lead.label)
     results: dict[str, tuple[DemoRun, DrawnRun | None]] = {}   # by label
     running: dict[Future, tuple[str, Any]] = {}
     kind: str
-    what: Any      # a DemoTask to ingest, a DemoRunJob to run or whose track to read
+    what: Any      # a warm-up's name, a DemoTask to ingest, a DemoRunJob to run or to read
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        while to_ingest or to_read or waiting or running:
+        while to_warm or to_ingest or to_read or waiting or running:
             while len(running) < jobs:
+                warmed = not to_warm and all(k != "warm" for k, _ in running.values())
                 ready = [j for j in waiting if j.task in ingested
                          and (not j.task.depth or j.label in tracks)]
-                if first is None and ready:
-                    first = min(ready, key=lambda j: j.cost)
-                    log.info("run %s compiles the kernels where they are not cached; the "
-                             "other processes ingest first", first.label)
-                    kind, what = "run", first
+                readable = [j for j in to_read if j.task in ingested]
+                if to_warm and (to_warm[0] == "ik" or lead in ingested):
+                    kind, what = "warm", to_warm.pop(0)
                 elif to_ingest:
                     kind, what = "ingest", to_ingest.pop(0)
-                elif to_read:
-                    kind, what = "track", to_read.pop(0)
-                elif ready:
-                    # before the first run is done, only a process with nothing else to do:
-                    # by then most kernels are cached (numba caches each as it compiles), it
-                    # compiles what is left rather than wait
+                elif readable:
+                    kind, what = "track", readable[0]
+                    to_read.remove(what)
+                elif ready and warmed:
                     kind, what = "run", max(ready, key=lambda j: j.cost)
                 else:
                     break
+                log.info("start: %s %s", kind, what if kind == "warm" else what.label)
                 future: Future[tuple[Any, list[str]]]
                 if kind == "run":
                     waiting.remove(what)
                     future = pool.submit(_run_job, what, figures, tracks.get(what.label))
                 elif kind == "track":
                     future = pool.submit(_track_job, what)
+                elif kind == "warm":
+                    future = pool.submit(_warm_job, what, lead)
                 else:
                     future = pool.submit(_ingest_job, what)
                 running[future] = (kind, what)
@@ -315,12 +368,12 @@ def _run_all(tasks: list[DemoTask], say: Callable[[str], None], jobs: int | None
                 out: Any
                 out, said = future.result()
                 for line in said:
-                    say(line)
+                    (log.info if kind == "warm" else say)(line)
                 if kind == "run":
                     results[what.label] = out
                 elif kind == "track":
                     tracks[what.label] = out
-                else:
+                elif kind == "ingest":
                     ingested.append(what)
     rows = [results[j.label][0] for j in runs]
     return rows, [d for j in runs if (d := results[j.label][1]) is not None]
