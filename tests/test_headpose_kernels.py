@@ -63,6 +63,31 @@ def test_compiled_fit_costs_what_numpy_sampling_gives(model, yaw, pitch, roll, b
     np.testing.assert_array_equal(fit.R, R0)                     # no iteration: no step
 
 
+def test_compiled_inside_test_agrees_with_numpy_sampling(model):
+    """Points near and far from two fitted heads (pose, scale and shape): the kernel of the
+    free-space term puts the same ones inside each head as the numpy nearest-voxel sampling
+    (those within rounding of the surface aside), points outside the grid never."""
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, inside_fits
+
+    shape = model.shape
+    rng = np.random.default_rng(5)
+    R = np.stack([matrix_from_ypr(*np.radians([30.0, -20.0, 10.0])), np.eye(3)])
+    t, s = np.array([[0.05, -0.03, 1.1], [0.0, 0.0, 0.9]]), np.array([1.05, 0.9])
+    beta = rng.normal(0.0, 1.0, (2, shape.n_modes))
+    x = t[:, None] + rng.uniform(-0.16, 0.16, (2, 600, 3))
+    got = inside_fits(x, R, t, s, beta, shape.taylor_bits(1 + shape.n_modes), HALF_TO_FLOAT,
+                      shape.origin_m, shape.voxel_m, shape.max_index, shape.voxel_strides)
+    for k in range(2):
+        q = ((x[k] - t[k]) @ R[k]) / s[k]
+        coef = np.repeat(np.concatenate([[1.0], beta[k]])[None], len(q), axis=0)
+        D, _, _, ok = shape.sample_nearest(q, coef, 1 + shape.n_modes)
+        want = ok & (D < 0.0)
+        clear = np.abs(D) > 1e-6
+        assert 50 < want.sum() < 550 and (~ok).sum() > 10
+        np.testing.assert_array_equal(got[k][clear], want[clear])
+        assert not got[k][~ok].any()
+
+
 def test_compiled_forest_reaches_the_leaves_of_a_walk_with_rect_feature(model, frame):
     """Every (patch, tree) leaf of the kernel equals a plain walk down the node arrays that
     evaluates each test with the numpy rectangle feature."""

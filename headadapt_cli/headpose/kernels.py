@@ -272,3 +272,22 @@ def range_cells(depth: np.ndarray, millimetres: bool, norm: np.ndarray, count_sc
         for j in range(1, w + 1):
             ii[i, j] += ii[i, j - 1]
     return ii, z_m, count
+
+
+@numba.njit(cache=True, error_model="numpy")
+def inside_fits(x: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta: np.ndarray,
+                table: np.ndarray, h2f: np.ndarray, origin: np.ndarray, voxel: float,
+                nmax: np.ndarray, strides: np.ndarray) -> np.ndarray:
+    """(S, N) whether each camera-frame point ``x[k]`` (S, N, 3) lies inside fit ``k`` (pose
+    ``R``, ``t``, scale ``s``, shape ``beta``; its field sampled as in :func:`fit_nearest`,
+    below zero and inside the grid), for the free-space term of
+    :func:`headadapt_cli.headpose.refine.free_space_fraction`."""
+    S, N, K = x.shape[0], x.shape[1], beta.shape[1]
+    out = np.zeros((S, N), np.bool_)
+    q, g, V = np.empty(3), np.empty(3), np.empty(max(K, 1))
+    for k in range(S):
+        for n in range(N):
+            r, ok = _residual(x[k, n], R[k], t[k], s[k], beta[k], table, h2f, origin, voxel,
+                              nmax, strides, q, g, V)
+            out[k, n] = ok and r < 0.0
+    return out

@@ -291,20 +291,18 @@ def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
     v, u, z_obs = v[::k], u[::k], z_obs[::k]
     ray = np.stack([(u - depth.cx) / depth.fx, (v - depth.cy) / depth.fy, np.ones(len(u))], -1)
     near = ray * (z_obs - margin_m)[:, None]
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, inside_fits
+
     S, M, K = len(f.R), len(u), f.beta.shape[1]
-    out = np.empty(S)
-    coef = np.repeat(np.concatenate([np.ones((1, 1)), np.zeros((1, K))], axis=1), 2 * M, axis=0)
-    for i in range(S):
-        zc = float(f.t[i, 2])
-        mid = ray * zc
-        x = np.concatenate([mid, near])
-        q = ((x - f.t[i]) @ f.R[i]) / f.s[i]
-        coef[:, 1:] = f.beta[i]
-        D, _, _, ok = model.sample_nearest(q, coef, 1 + K)
-        inside = ok & (D < 0.0)
-        through = (inside[:M] & (z_obs > zc + margin_m)) | inside[M:]
-        out[i] = through.mean()
-    return out
+    zc = f.t[:, 2]                                                   # (S,)
+    x = np.concatenate([ray[None] * zc[:, None, None],
+                        np.broadcast_to(near, (S, M, 3))], axis=1)  # (S, 2M, 3)
+    inside = inside_fits(x, np.ascontiguousarray(f.R, float), np.ascontiguousarray(f.t, float),
+                         np.ascontiguousarray(f.s, float), np.ascontiguousarray(f.beta, float),
+                         model.taylor_bits(1 + K), HALF_TO_FLOAT, model.origin_m,
+                         model.voxel_m, model.max_index, model.voxel_strides)
+    through = (inside[:, :M] & (z_obs[None] > zc[:, None] + margin_m)) | inside[:, M:]
+    return through.mean(1)
 
 
 def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
