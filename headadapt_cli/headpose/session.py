@@ -13,18 +13,33 @@ votes. Then:
    (another person) starts at the first of them above it. Frames that overlap the probe's
    surface too little (fewer than ``min_inliers`` paired: a side it has not seen) do not count.
 3. **The person's surface** (:func:`build_surface`): the points of a segment's confident frames,
-   brought into the head frame by their first-pass poses, averaged per ``voxel_m`` voxel (voxels
-   seen by fewer than ``min_voxel_frames`` frames dropped), with normals from their
-   neighbours (:class:`scipy.spatial.cKDTree`).
-4. **Second pass** (:func:`fit_surface`): each frame with a first-pass pose is fitted to its
-   segment's surface, robust point-to-plane ICP (Cauchy weights of scale ``sigma_m``, each point
-   paired with the surface point nearest its ``lookup_cell_m`` cell, pairs farther than
-   ``max_pair_m`` left out) from its own first-pass pose; no frame uses another
-   frame's pose, only the shared surface. The fit replaces the first-pass pose when it moved less
-   than ``max_turn_deg`` / ``max_shift_m``, fits with RMS ≤ ``max_rms_m`` over at least
-   ``min_inliers`` of the points, and at least the estimator's ``min_vote_support`` of the frame's
-   rotation votes agree with it (as in the first pass, this rejects a head fitted turned the other
-   way); otherwise the frame keeps its first-pass pose.
+   brought into the head frame by their poses, averaged per ``voxel_m`` voxel (voxels seen by
+   fewer than ``min_voxel_frames`` frames dropped), with normals from their neighbours
+   (:class:`scipy.spatial.cKDTree`).
+4. **Groupwise registration** (:func:`register`): the first-pass poses are each a few degrees off
+   (more on heads the shape model does not fit), so a surface fused with them is blurred. Rounds,
+   coarse to fine (the ``coarse_rounds``' larger voxel, Cauchy scale and farthest pair, then one
+   round at the second pass's own), each fuse the surface from the confident frames' current
+   poses and fit each of them to it (:func:`fit_surface`, from its current pose; the move kept
+   under the checks of 5 with the round's RMS limit), so the frames become consistent with each
+   other and the surface sharpens. Each half of the frames (alternate frames) is fitted to the
+   surface of the other half: a frame fitted to a surface holding its own points stays where it
+   is. Fitted to a surface
+   they built themselves the frames could drift together: after each round one head-frame
+   transform for the whole segment (:func:`_anchor`) brings the robust mean of the changes
+   ``(first-pass pose)⁻¹·(new pose)`` back to the identity (the first-pass errors average out
+   over a segment; a constant error of the first pass stays).
+5. **Second pass** (:func:`_refit`): each frame with a first-pass pose, confident or not, is
+   fitted to its segment's registered surface (finest voxel), robust point-to-plane ICP (Cauchy
+   weights of scale ``sigma_m``, each point paired with the surface point nearest its
+   ``lookup_cell_m`` cell, pairs farther than ``max_pair_m`` left out) from its own first-pass
+   pose and from that pose turned by each of ``start_turns_deg`` (a flipped or grossly wrong first
+   pass); of the fits that moved less than ``max_turn_deg`` / ``max_shift_m`` from the first
+   pass, fit with RMS ≤ ``max_rms_m`` over at least ``min_inliers`` of the points, and keep at
+   least ``min_vote_support`` of the frame's rotation votes (as in the first pass, this rejects a
+   head fitted turned the other way), the one of least robust cost over the frame's points
+   replaces the first-pass pose; with none, the frame keeps its first-pass pose. No frame uses
+   another frame's pose, only the shared surface and its head frame.
 
 With fewer than ``min_confident`` confident frames a segment keeps its first-pass poses.
 """
@@ -38,7 +53,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
+from headadapt_cli.geometry import matrix_to_quat, quat_mean, quat_to_matrix, rotation_distance
 from headadapt_cli.headpose.frames import rotvec_to_matrix
 from headadapt_cli.headpose.refine import vote_support
 
@@ -48,6 +63,17 @@ if TYPE_CHECKING:
     from headadapt_cli.headpose.estimate import HeadPoseEstimate
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Round:
+    """One round of the groupwise registration: voxel size, Cauchy scale, farthest pair and the
+    largest RMS of a fit that moves a frame [m]."""
+
+    voxel_m: float
+    sigma_m: float
+    max_pair_m: float
+    max_rms_m: float
 
 
 @dataclass(frozen=True)
@@ -69,12 +95,16 @@ class SessionParams:
     lookup_cell_m: float = 0.006
     max_rms_m: float = 0.004
     min_inliers: float = 0.6
-    max_turn_deg: float = 25.0
+    max_turn_deg: float = 40.0
     max_shift_m: float = 0.03
     vote_angle_deg: float = 50.0
     min_vote_support: float = 0.08
-    start_turns_deg: tuple[tuple[float, float], ...] = ()
-    rounds: int = 1
+    start_turns_deg: tuple[tuple[float, float], ...] = ((30.0, 0.0), (-30.0, 0.0), (0.0, 30.0),
+                                                        (0.0, -30.0))
+    retry_rms_m: float = 0.0025
+    coarse_rounds: tuple[Round, ...] = (Round(0.006, 0.008, 0.025, 0.008),)
+    anchor_scale_deg: float = 10.0
+    anchor_iterations: int = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,11 +135,14 @@ class HeadSurface:
 
 @dataclass(frozen=True)
 class SurfaceFit:
-    """A frame fitted to a surface: ``T_cam_head`` (7,), inlier RMS [m], inlier fraction."""
+    """A frame fitted to a surface: ``T_cam_head`` (7,), inlier RMS [m], inlier fraction and
+    the robust cost over all the points fitted (mean of ``log(1 + r²/σ²)``, a point without a
+    pair counted at ``max_pair_m``): what the starts of a frame are compared by."""
 
     T_cam_head: NDArray[np.float64]
     rms_m: float
     inliers: float
+    cost: float = float("inf")
 
 
 def _R_t(T: NDArray) -> tuple[NDArray, NDArray]:
@@ -126,6 +159,7 @@ def head_points(est: HeadPoseEstimate) -> NDArray:
 def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> HeadSurface | None:
     """The surface fused from ``estimates`` (module docstring, 3), or ``None`` with too few
     points."""
+    from scipy.ndimage import binary_dilation
     from scipy.spatial import cKDTree
 
     keys, pts, frame = [], [], []
@@ -137,8 +171,10 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> H
     if not pts:
         return None
     P, key, fr = np.concatenate(pts), np.concatenate(keys), np.concatenate(frame)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    key -= key.min(0)
+    span = key.max(0) + 1                       # one integer per voxel: a 1-D unique is faster
+    _, inv = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
+                       return_inverse=True)
     n_vox = int(inv.max()) + 1
     count = np.bincount(inv, minlength=n_vox)
     mean = np.stack([np.bincount(inv, P[:, j], n_vox) for j in range(3)], 1) / count[:, None]
@@ -154,11 +190,17 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> H
     normals = vec[:, :, 0]
     cell = params.lookup_cell_m
     origin = mean.min(0) - params.max_pair_m
-    shape = np.ceil((mean.max(0) + params.max_pair_m - origin) / cell).astype(int)
-    centres = origin + (np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"),
-                                 -1).reshape(-1, 3) + 0.5) * cell
-    _, near = tree.query(centres, distance_upper_bound=params.max_pair_m + cell)
-    nearest = np.where(near < len(mean), near, -1).astype(np.int32).reshape(tuple(shape))
+    shape = tuple(np.ceil((mean.max(0) + params.max_pair_m - origin) / cell).astype(int))
+    # only the cells within reach of a surface point are looked up (most of the box is not)
+    occupied = np.zeros(shape, bool)
+    occupied[tuple(np.floor((mean - origin) / cell).astype(np.intp).T)] = True
+    reach = binary_dilation(occupied, np.ones((3, 3, 3), bool),
+                            iterations=int(np.ceil(params.max_pair_m / cell)) + 1)
+    cells = np.argwhere(reach)
+    _, near = tree.query(origin + (cells + 0.5) * cell,
+                         distance_upper_bound=params.max_pair_m + cell)
+    nearest = np.full(shape, -1, np.int32)
+    nearest[tuple(cells.T)] = np.where(near < len(mean), near, -1)
     return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, nearest)
 
 
@@ -171,7 +213,6 @@ def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
         p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
     R, t = _R_t(T0)
     s2 = params.sigma_m ** 2
-    rms, inl = np.inf, 0.0
     for it in range(params.icp_iterations + 1):
         q = (p - t) @ R
         j = surface.lookup(q)
@@ -186,13 +227,15 @@ def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
         rms = float(np.sqrt((w * r * r).sum() / w.sum()))
         inl = float(np.mean(ok))
         if it == params.icp_iterations:
-            break
+            cost = float((np.log1p(r * r / s2).sum()
+                          + (len(q) - len(r)) * np.log1p(params.max_pair_m ** 2 / s2)) / len(q))
+            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, inl, cost)
         J = np.concatenate([np.cross(qo, n), n], 1)           # d r / d (ω, δ) of q' = q + ω×q + δ
         A = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
         x = -np.linalg.solve(A, (J * w[:, None]).T @ r)
         dR = rotvec_to_matrix(x[:3])
         R, t = R @ dR.T, t - R @ dR.T @ x[3:]
-    return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, inl)
+    raise AssertionError("unreachable")
 
 
 def _confident(e: HeadPoseEstimate, params: SessionParams) -> bool:
@@ -237,68 +280,137 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
     return starts
 
 
+def _pose(R: NDArray, t: NDArray) -> NDArray:
+    return np.concatenate([t, matrix_to_quat(R)])
+
+
+def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray,
+            max_turn_deg: float, params: SessionParams) -> bool:
+    """Whether fit ``f`` of frame ``e`` is close to the pose it is checked against (``R_from``,
+    ``t_from``), tight, covers enough of the points and keeps enough of the frame's rotation
+    votes (module docstring, 4)."""
+    R1, t1 = _R_t(f.T_cam_head)
+    if not ((np.trace(R_from.T @ R1) - 1.0) / 2.0 >= np.cos(np.radians(max_turn_deg))
+            and np.linalg.norm(t1 - t_from) <= params.max_shift_m
+            and f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
+        return False
+    if e.R_votes is None or not len(e.R_votes):
+        return True
+    return bool(vote_support(R1[None], np.asarray(e.R_votes, float), params.vote_angle_deg)[0]
+                >= params.min_vote_support)
+
+
 def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams
            ) -> HeadPoseEstimate | None:
-    """Frame ``e`` fitted to ``surface`` from its first-pass pose (and that pose turned by each
-    of ``start_turns_deg`` about the head's vertical and lateral axes; the fit with the least
-    RMS among the acceptable ones), or ``None`` when no fit is acceptable (module docstring, 4)."""
+    """Frame ``e`` fitted to ``surface`` from its first-pass pose and that pose turned by each
+    of ``start_turns_deg`` (yaw about the head's vertical axis, pitch about its lateral one):
+    of the acceptable fits the one of least robust cost over the frame's points, or ``None``
+    when none is acceptable (module docstring, 5)."""
     assert e.T_cam_head is not None and e.points_cam_m is not None
     R0, t0 = _R_t(e.T_cam_head)
-    cos_turn = np.cos(np.radians(params.max_turn_deg))
-    votes = None if e.R_votes is None or not len(e.R_votes) else np.asarray(e.R_votes, float)
-    best: SurfaceFit | None = None
-    for turn in ((0.0, 0.0),) + params.start_turns_deg:
-        yaw, pitch = np.radians(turn)
-        R_start = R0 @ rotvec_to_matrix(np.array([0.0, 0.0, yaw])) @ rotvec_to_matrix(
-            np.array([0.0, pitch, 0.0]))
-        f = fit_surface(surface, e.points_cam_m, np.concatenate([t0, matrix_to_quat(R_start)]),
-                        params)
-        R1, _ = _R_t(f.T_cam_head)
-        if not ((np.trace(R0.T @ R1) - 1.0) / 2.0 >= cos_turn
-                and np.linalg.norm(f.T_cam_head[:3] - t0) <= params.max_shift_m
-                and f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
-            continue
-        if votes is not None and vote_support(R1[None], votes, params.vote_angle_deg)[0] \
-                < params.min_vote_support:
-            continue
-        if best is None or f.rms_m < best.rms_m:
-            best = f
+    starts = [_pose(R0 @ rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)]))
+                    @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0])), t0)
+              for yaw, pitch in ((0.0, 0.0),) + params.start_turns_deg]
+    own = fit_surface(surface, e.points_cam_m, starts[0], params)
+    best = own if _accept(e, own, R0, t0, params.max_turn_deg, params) else None
+    if best is None or best.rms_m > params.retry_rms_m:
+        for T_start in starts[1:]:
+            f = fit_surface(surface, e.points_cam_m, T_start, params)
+            # a turned start must fit the frame's points tighter than its own pose did, and at
+            # less cost: where the surface barely covers the view (the crown), a fit can slide
+            # onto more of the surface at a worse residual
+            if f.rms_m < own.rms_m and f.cost < min(own.cost, np.inf if best is None
+                                                    else best.cost) \
+                    and _accept(e, f, R0, t0, params.max_turn_deg, params):
+                best = f
     return None if best is None else replace(e, T_cam_head=best.T_cam_head, fit_rms_m=best.rms_m)
+
+
+def _anchor(T0: NDArray, T: NDArray, params: SessionParams) -> NDArray:
+    """The one head-frame transform ``G`` (7,) of a segment such that ``T·G⁻¹`` has a robust
+    mean of ``T0⁻¹·T·G⁻¹`` equal to the identity: the weighted chordal mean of the frames'
+    changes ``T0⁻¹·T`` (n, 7) (their rotation and head-frame shift), reweighted by a Cauchy
+    weight of scale ``anchor_scale_deg`` of each change's angle from the mean."""
+    R0, R = quat_to_matrix(T0[:, 3:]), quat_to_matrix(T[:, 3:])
+    dR = np.einsum("nji,njk->nik", R0, R)
+    dt = np.einsum("nji,nj->ni", R0, T[:, :3] - T0[:, :3])
+    q = matrix_to_quat(dR)
+    w = np.ones(len(q))
+    for _ in range(params.anchor_iterations):
+        mean = quat_mean(q, w)
+        ang = np.degrees(rotation_distance(q, mean[None]))
+        w = 1.0 / (1.0 + (ang / params.anchor_scale_deg) ** 2)
+    mean = quat_mean(q, w)
+    return np.concatenate([(w[:, None] * dt).sum(0) / w.sum(), mean])
+
+
+def register(estimates: list[HeadPoseEstimate], params: SessionParams
+             ) -> tuple[list[HeadPoseEstimate], HeadSurface | None]:
+    """Groupwise registration of a segment's confident frames (module docstring, 4): their
+    estimates with the registered poses, and the surface fused from them at the last round's
+    voxel size (``None`` with too few points)."""
+    T0 = np.array([e.T_cam_head for e in estimates], float)
+    cur = list(estimates)
+    rounds = params.coarse_rounds + (Round(params.voxel_m, params.sigma_m, params.max_pair_m,
+                                           params.max_rms_m),)
+    for k, rnd in enumerate(rounds):
+        p = replace(params, voxel_m=rnd.voxel_m, sigma_m=rnd.sigma_m, max_pair_m=rnd.max_pair_m)
+        # each half of the frames is fitted to the surface of the other half: fitted to a
+        # surface holding its own points, a frame is held where it is
+        odd, even = build_surface(cur[1::2], p), build_surface(cur[0::2], p)
+        if odd is None or even is None:
+            break
+        halves = (odd, even)
+        moved = 0
+        for i, e in enumerate(cur):
+            assert e.T_cam_head is not None and e.points_cam_m is not None
+            f = fit_surface(halves[i % 2], e.points_cam_m, e.T_cam_head, p)
+            R0, t0 = _R_t(T0[i])
+            if _accept(e, f, R0, t0, params.max_turn_deg, replace(p, max_rms_m=rnd.max_rms_m)):
+                cur[i] = replace(e, T_cam_head=f.T_cam_head)
+                moved += 1
+        T = np.array([e.T_cam_head for e in cur], float)
+        G = _anchor(T0, T, params)
+        RG, tG = _R_t(G)
+        T_new = []
+        for Ti in T:
+            R, t = _R_t(Ti)
+            T_new.append(_pose(R @ RG.T, t - R @ RG.T @ tG))
+        cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(cur, T_new)]
+        log.info("session: round %d (voxel %.1f mm, Cauchy scale %.1f mm): %d of %d confident "
+                 "frames moved; the surface's head frame anchored by %.2f° and %.1f mm",
+                 k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved, len(cur),
+                 np.degrees(2 * np.arccos(min(1.0, abs(G[6])))), 1000 * np.linalg.norm(tG))
+    return cur, build_surface(cur, params)
 
 
 def session_poses(estimates: list[HeadPoseEstimate],
                   params: SessionParams = SessionParams()) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
-    counts (segments, confident frames, frames refitted). With ``rounds`` > 1 the surface is
-    fused again from the confident frames' session poses and every frame fitted again (still
-    from its own first-pass pose)."""
+    counts (segments, confident frames, frames refitted)."""
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
     counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0}
     for a, b in zip(starts[:-1], starts[1:]):
-        seg = estimates[a:b]
         conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
-        surface = (build_surface([estimates[k] for k in conf], params)
-                   if len(conf) >= params.min_confident else None)
+        surface = None
+        if len(conf) >= params.min_confident:
+            _, surface = register([estimates[k] for k in conf], params)
         if surface is None:
             log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
                      "at least %d needed)", a, b - 1, len(conf), params.min_confident)
             continue
-        for round_ in range(params.rounds):
-            log.info("session: frames %d-%d fitted to a head surface of %d points from %d "
-                     "frames (round %d)", a, b - 1, len(surface.points_m), len(conf), round_ + 1)
-            fits = [None if e.T_cam_head is None or e.points_cam_m is None
-                    else _refit(e, surface, params) for e in seg]
-            if round_ + 1 < params.rounds:
-                again = [fits[k - a] or estimates[k] for k in conf]
-                surface = build_surface(again, params) or surface
-                continue
-            for k, f in zip(range(a, b), fits):
-                if f is not None:
-                    out[k] = f
-                    counts["refitted"] += 1
-                elif estimates[k].found:
-                    counts["kept_first_pass"] += 1
+        log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
+                 a, b - 1, len(surface.points_m), len(conf))
+        for k in range(a, b):
+            e = estimates[k]
+            f = None if e.T_cam_head is None or e.points_cam_m is None \
+                else _refit(e, surface, params)
+            if f is not None:
+                out[k] = f
+                counts["refitted"] += 1
+            elif e.found:
+                counts["kept_first_pass"] += 1
     return out, counts
