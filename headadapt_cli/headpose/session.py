@@ -125,11 +125,11 @@ class HeadSurface:
     def lookup(self, q: NDArray) -> NDArray[np.intp]:
         """Index of a surface point near each head-frame point of ``q`` (n, 3) (-1: none)."""
         i = np.floor((q - self.origin_m) * (1.0 / self.cell_m)).astype(np.intp)
-        shape = np.array(self.nearest.shape)
-        inside = np.all((i >= 0) & (i < shape), axis=1)
+        s = self.nearest.shape
+        inside = ((i >= 0) & (i < s)).all(1)
         out = np.full(len(q), -1, np.intp)
         ii = i[inside]
-        out[inside] = self.nearest[ii[:, 0], ii[:, 1], ii[:, 2]]
+        out[inside] = self.nearest.ravel()[(ii[:, 0] * s[1] + ii[:, 1]) * s[2] + ii[:, 2]]
         return out
 
 
@@ -212,27 +212,33 @@ def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
     if len(p) > params.icp_points:
         p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
     R, t = _R_t(T0)
-    s2 = params.sigma_m ** 2
+    s2, pair2 = params.sigma_m ** 2, params.max_pair_m ** 2
+    P, N = surface.points_m, surface.normals
     for it in range(params.icp_iterations + 1):
         q = (p - t) @ R
         j = surface.lookup(q)
-        ok = j >= 0
-        d2 = ((q[ok] - surface.points_m[j[ok]]) ** 2).sum(1)
-        ok[ok] = d2 < params.max_pair_m ** 2
-        if ok.sum() < 6:
+        idx = np.flatnonzero(j >= 0)
+        jj = j[idx]
+        diff = q[idx] - P[jj]
+        near = np.einsum("ij,ij->i", diff, diff) < pair2
+        if np.count_nonzero(near) < 6:
             return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), np.inf, 0.0)
-        qo, m, n = q[ok], surface.points_m[j[ok]], surface.normals[j[ok]]
-        r = ((qo - m) * n).sum(1)
+        qo, jj, diff = q[idx[near]], jj[near], diff[near]
+        n = N[jj]
+        r = np.einsum("ij,ij->i", diff, n)
         w = 1.0 / (1.0 + r * r / s2)
-        rms = float(np.sqrt((w * r * r).sum() / w.sum()))
-        inl = float(np.mean(ok))
         if it == params.icp_iterations:
+            rms = float(np.sqrt((w * r * r).sum() / w.sum()))
             cost = float((np.log1p(r * r / s2).sum()
-                          + (len(q) - len(r)) * np.log1p(params.max_pair_m ** 2 / s2)) / len(q))
-            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, inl, cost)
-        J = np.concatenate([np.cross(qo, n), n], 1)           # d r / d (ω, δ) of q' = q + ω×q + δ
-        A = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
-        x = -np.linalg.solve(A, (J * w[:, None]).T @ r)
+                          + (len(q) - len(r)) * np.log1p(pair2 / s2)) / len(q))
+            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, len(r) / len(q), cost)
+        J = np.empty((len(r), 6))                  # d r / d (ω, δ) of q' = q + ω×q + δ
+        J[:, 0] = qo[:, 1] * n[:, 2] - qo[:, 2] * n[:, 1]
+        J[:, 1] = qo[:, 2] * n[:, 0] - qo[:, 0] * n[:, 2]
+        J[:, 2] = qo[:, 0] * n[:, 1] - qo[:, 1] * n[:, 0]
+        J[:, 3:] = n
+        Jw = J.T * w
+        x = -np.linalg.solve(Jw @ J + 1e-9 * np.eye(6), Jw @ r)
         dR = rotvec_to_matrix(x[:3])
         R, t = R @ dR.T, t - R @ dR.T @ x[3:]
     raise AssertionError("unreachable")
