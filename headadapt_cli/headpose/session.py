@@ -102,7 +102,12 @@ class SessionParams:
     start_turns_deg: tuple[tuple[float, float], ...] = ((30.0, 0.0), (-30.0, 0.0), (0.0, 30.0),
                                                         (0.0, -30.0))
     retry_rms_m: float = 0.0025
-    coarse_rounds: tuple[Round, ...] = (Round(0.006, 0.008, 0.025, 0.008),)
+    coarse_rounds: tuple[Round, ...] = (
+        Round(0.006, 0.008, 0.025, 0.008), Round(0.006, 0.008, 0.025, 0.008),
+        Round(0.006, 0.008, 0.025, 0.008), Round(0.004, 0.005, 0.018, 0.006),
+        Round(0.003, 0.004, 0.015, 0.004))
+    round_icp_points: int = 150
+    round_icp_iterations: int = 3
     anchor_scale_deg: float = 10.0
     anchor_iterations: int = 3
 
@@ -112,7 +117,10 @@ class HeadSurface:
     """A person's head surface in the head frame: points (n, 3) [m], unit normals (n, 3), the
     number of frames that saw each point, the nearest-point index, and a lookup grid of cells
     ``cell_m`` from ``origin_m``: the surface point nearest each cell's centre (-1: none within
-    ``max_pair_m`` plus a cell), cheaper than a tree query for each ICP step."""
+    ``max_pair_m`` plus a cell), cheaper than a tree query for each ICP step when many frames
+    are fitted to the surface; without the grid (``nearest`` None: a surface of one round of the
+    registration, fitted once by each of its frames) each point is paired with its nearest
+    surface point within ``max_pair_m``."""
 
     points_m: NDArray[np.float64]
     normals: NDArray[np.float64]
@@ -120,10 +128,14 @@ class HeadSurface:
     tree: cKDTree
     origin_m: NDArray[np.float64]
     cell_m: float
-    nearest: NDArray[np.int32]
+    nearest: NDArray[np.int32] | None
+    max_pair_m: float
 
     def lookup(self, q: NDArray) -> NDArray[np.intp]:
         """Index of a surface point near each head-frame point of ``q`` (n, 3) (-1: none)."""
+        if self.nearest is None:
+            _, j = self.tree.query(q, distance_upper_bound=self.max_pair_m)
+            return np.where(j < len(self.points_m), j, -1)
         i = np.floor((q - self.origin_m) * (1.0 / self.cell_m)).astype(np.intp)
         s = self.nearest.shape
         inside = ((i >= 0) & (i < s)).all(1)
@@ -156,9 +168,10 @@ def head_points(est: HeadPoseEstimate) -> NDArray:
     return (np.asarray(est.points_cam_m, float) - t) @ R
 
 
-def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> HeadSurface | None:
-    """The surface fused from ``estimates`` (module docstring, 3), or ``None`` with too few
-    points."""
+def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid: bool = True
+                  ) -> HeadSurface | None:
+    """The surface fused from ``estimates`` (module docstring, 3), with its lookup grid unless
+    ``grid`` is off, or ``None`` with too few points."""
     from scipy.ndimage import binary_dilation
     from scipy.spatial import cKDTree
 
@@ -190,6 +203,9 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> H
     normals = vec[:, :, 0]
     cell = params.lookup_cell_m
     origin = mean.min(0) - params.max_pair_m
+    if not grid:
+        return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, None,
+                           params.max_pair_m)
     shape = tuple(np.ceil((mean.max(0) + params.max_pair_m - origin) / cell).astype(int))
     # only the cells within reach of a surface point are looked up (most of the box is not)
     occupied = np.zeros(shape, bool)
@@ -201,7 +217,8 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams) -> H
                          distance_upper_bound=params.max_pair_m + cell)
     nearest = np.full(shape, -1, np.int32)
     nearest[tuple(cells.T)] = np.where(near < len(mean), near, -1)
-    return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, nearest)
+    return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, nearest,
+                       params.max_pair_m)
 
 
 def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
@@ -256,7 +273,7 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
     i = 0
     while i < len(conf):
         probe = conf[i:i + params.probe_frames]
-        surface = build_surface([estimates[k] for k in probe], params)
+        surface = register([estimates[k] for k in probe], params)[1]
         ratios: list[float] = []
         scored: list[int] = []
         j = i + len(probe)
@@ -306,8 +323,8 @@ def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray
                 >= params.min_vote_support)
 
 
-def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams
-           ) -> HeadPoseEstimate | None:
+def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams,
+           T_registered: NDArray | None = None) -> HeadPoseEstimate | None:
     """Frame ``e`` fitted to ``surface`` from its first-pass pose and that pose turned by each
     of ``start_turns_deg`` (yaw about the head's vertical axis, pitch about its lateral one):
     of the acceptable fits the one of least robust cost over the frame's points, or ``None``
@@ -319,6 +336,11 @@ def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams
               for yaw, pitch in ((0.0, 0.0),) + params.start_turns_deg]
     own = fit_surface(surface, e.points_cam_m, starts[0], params)
     best = own if _accept(e, own, R0, t0, params.max_turn_deg, params) else None
+    if T_registered is not None:        # a confident frame: also from its registered pose
+        f = fit_surface(surface, e.points_cam_m, T_registered, params)
+        if _accept(e, f, R0, t0, params.max_turn_deg, params) \
+                and (best is None or f.cost < best.cost):
+            best = own = f
     if best is None or best.rms_m > params.retry_rms_m:
         for T_start in starts[1:]:
             f = fit_surface(surface, e.points_cam_m, T_start, params)
@@ -360,10 +382,13 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
     rounds = params.coarse_rounds + (Round(params.voxel_m, params.sigma_m, params.max_pair_m,
                                            params.max_rms_m),)
     for k, rnd in enumerate(rounds):
-        p = replace(params, voxel_m=rnd.voxel_m, sigma_m=rnd.sigma_m, max_pair_m=rnd.max_pair_m)
+        p = replace(params, voxel_m=rnd.voxel_m, sigma_m=rnd.sigma_m, max_pair_m=rnd.max_pair_m,
+                    icp_points=params.round_icp_points,
+                    icp_iterations=params.round_icp_iterations)
         # each half of the frames is fitted to the surface of the other half: fitted to a
         # surface holding its own points, a frame is held where it is
-        odd, even = build_surface(cur[1::2], p), build_surface(cur[0::2], p)
+        odd, even = (build_surface(cur[1::2], p, grid=False),
+                     build_surface(cur[0::2], p, grid=False))
         if odd is None or even is None:
             break
         halves = (odd, even)
@@ -401,9 +426,10 @@ def session_poses(estimates: list[HeadPoseEstimate],
     for a, b in zip(starts[:-1], starts[1:]):
         conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
-        surface = None
+        surface, registered = None, {}
         if len(conf) >= params.min_confident:
-            _, surface = register([estimates[k] for k in conf], params)
+            reg, surface = register([estimates[k] for k in conf], params)
+            registered = {k: r.T_cam_head for k, r in zip(conf, reg)}
         if surface is None:
             log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
                      "at least %d needed)", a, b - 1, len(conf), params.min_confident)
@@ -413,7 +439,7 @@ def session_poses(estimates: list[HeadPoseEstimate],
         for k in range(a, b):
             e = estimates[k]
             f = None if e.T_cam_head is None or e.points_cam_m is None \
-                else _refit(e, surface, params)
+                else _refit(e, surface, params, registered.get(k))
             if f is not None:
                 out[k] = f
                 counts["refitted"] += 1
