@@ -8,13 +8,14 @@ import pytest
 from entry import run
 from test_headpose_log import write_log
 
-from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix, rotation_distance
+from headadapt_cli.geometry import matrix_to_quat, quat_mean, quat_to_matrix, rotation_distance
 from headadapt_cli.headpose.estimate import estimate_frame
 from headadapt_cli.headpose.frames import rotvec_to_matrix
 from headadapt_cli.headpose.modelio import load_model
 from headadapt_cli.headpose.session import (
     SessionParams,
     build_surface,
+    register,
     session_poses,
 )
 from headadapt_cli.headpose.simshape import head_distance
@@ -86,6 +87,43 @@ def test_the_second_pass_mends_a_perturbed_first_pass(two_people):
     assert np.median(after) < 2.0 and np.mean(after) < 0.5 * np.mean(before)
     centre_mm = [1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) for k in bad]
     assert np.median(centre_mm) < 5.0
+
+
+def _turned(ests, rng, lo_deg=10.0, hi_deg=15.0):
+    """``ests`` with their rotations turned 10-15° about random axes, the turns' mean removed."""
+    v = rng.normal(size=(len(ests), 3))
+    v *= np.radians(rng.uniform(lo_deg, hi_deg, len(ests)))[:, None] / np.linalg.norm(
+        v, axis=1, keepdims=True)
+    v -= v.mean(0)
+    out = []
+    for e, r in zip(ests, v):
+        T = e.T_cam_head.copy()
+        T[3:] = matrix_to_quat(quat_to_matrix(T[3:]) @ rotvec_to_matrix(r))
+        out.append(replace(e, T_cam_head=T))
+    return out
+
+
+def test_registration_brings_frames_turned_at_random_together_in_their_mean_head_frame(
+        two_people):
+    frames, ests = two_people
+    fr = frames[:PER_PERSON]
+    es = _turned(ests[:PER_PERSON], np.random.default_rng(0))
+    params = SessionParams()
+    assert all(e.fit_rms_m <= params.confident_rms_m for e in es)    # all confident
+    before = [_rot_err_deg(e, f) for e, f in zip(es, fr)]
+    reg, surface = register(es, params)
+    after = [_rot_err_deg(e, f) for e, f in zip(reg, fr)]
+    assert surface is not None and np.median(before) > 10.0
+    assert np.median(after) < 5.0 and np.median(after) < 0.4 * np.median(before)
+    # anchored: the frames' mean rotation error stays near the identity (no common drift)
+    R_err = np.einsum("nji,njk->nik", quat_to_matrix(np.array([f.T_cam_head[3:] for f in fr])),
+                      quat_to_matrix(np.array([e.T_cam_head[3:] for e in reg])))
+    mean = quat_mean(matrix_to_quat(R_err), np.ones(len(fr)))
+    assert np.degrees(rotation_distance(mean, np.array([0.0, 0.0, 0.0, 1.0]))) < 2.5
+    out, counts = session_poses(es)
+    final = [_rot_err_deg(e, f) for e, f in zip(out, fr)]
+    assert counts["segments"] == 1 and counts["refitted"] >= PER_PERSON - 1
+    assert np.median(final) < 3.5 and np.mean(final) < 0.5 * np.mean(before)
 
 
 def test_two_people_give_two_surfaces(two_people):

@@ -106,6 +106,7 @@ class SessionParams:
         Round(0.006, 0.008, 0.025, 0.008), Round(0.006, 0.008, 0.025, 0.008),
         Round(0.006, 0.008, 0.025, 0.008), Round(0.004, 0.005, 0.018, 0.006),
         Round(0.003, 0.004, 0.015, 0.004))
+    min_register_frames: int = 10
     round_icp_points: int = 150
     round_icp_iterations: int = 3
     anchor_scale_deg: float = 10.0
@@ -376,7 +377,10 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
              ) -> tuple[list[HeadPoseEstimate], HeadSurface | None]:
     """Groupwise registration of a segment's confident frames (module docstring, 4): their
     estimates with the registered poses, and the surface fused from them at the last round's
-    voxel size (``None`` with too few points)."""
+    voxel size (``None`` with too few points). Fewer than ``min_register_frames`` frames are not
+    moved (halves of so few frames cover too little of the head to fit to)."""
+    if len(estimates) < params.min_register_frames:
+        return list(estimates), build_surface(estimates, params)
     T0 = np.array([e.T_cam_head for e in estimates], float)
     cur = list(estimates)
     rounds = params.coarse_rounds + (Round(params.voxel_m, params.sigma_m, params.max_pair_m,
