@@ -5,41 +5,53 @@ with ``keep_points``) gives each frame a pose, its head points and a sample of i
 votes. Then:
 
 1. **Confident frames**: refined, fit RMS at most ``confident_rms_m``.
-2. **Segments** (:func:`split_segments`): one person at a time. A surface is built from the
-   first ``probe_frames`` confident frames of a segment; the later confident frames are fitted to
-   it in time order, each scored by its fit's RMS over its own first-pass fit's RMS (the same
-   points, the same depth noise: about 1-1.6 for the same person, 2-3 for another); where the
-   median score of ``split_run`` successive frames exceeds ``split_ratio``, a new segment
-   (another person) starts at the first of them above it. Frames that overlap the probe's
-   surface too little (fewer than ``min_inliers`` paired: a side it has not seen) do not count.
+2. **Segments** (:func:`split_segments`): one person at a time. A surface is registered (4) from
+   the first ``probe_frames`` confident frames of a segment; the later confident frames are
+   fitted to it in time order, each scored by its fit's RMS over its own first-pass fit's RMS
+   (the same points, the same depth noise: about 1-1.6 for the same person, 2-3 for another);
+   where the median score of ``split_run`` successive frames exceeds ``split_ratio``, a new
+   segment (another person) starts at the first of them above it. Frames that overlap the
+   probe's surface too little (fewer than ``min_inliers`` paired: a side it has not seen) do not
+   count.
 3. **The person's surface** (:func:`build_surface`): the points of a segment's confident frames,
    brought into the head frame by their poses, averaged per ``voxel_m`` voxel (voxels seen by
    fewer than ``min_voxel_frames`` frames dropped), with normals from their neighbours
    (:class:`scipy.spatial.cKDTree`).
-4. **Groupwise registration** (:func:`register`): the first-pass poses are each a few degrees off
-   (more on heads the shape model does not fit), so a surface fused with them is blurred. Rounds,
-   coarse to fine (the ``coarse_rounds``' larger voxel, Cauchy scale and farthest pair, then one
-   round at the second pass's own), each fuse the surface from the confident frames' current
-   poses and fit each of them to it (:func:`fit_surface`, from its current pose; the move kept
-   under the checks of 5 with the round's RMS limit), so the frames become consistent with each
-   other and the surface sharpens. Each half of the frames (alternate frames) is fitted to the
-   surface of the other half: a frame fitted to a surface holding its own points stays where it
-   is. Fitted to a surface
-   they built themselves the frames could drift together: after each round one head-frame
-   transform for the whole segment (:func:`_anchor`) brings the robust mean of the changes
+4. **Groupwise registration** (:func:`register`, at least ``min_register_frames`` confident
+   frames): the first-pass poses are each a few degrees off (more on heads the shape model does
+   not fit), so a surface fused with them is blurred. Rounds, coarse to fine (the
+   ``coarse_rounds``' larger voxels, Cauchy scales and farthest pairs, then one round at the
+   second pass's own), each fuse the surface from the confident frames' current poses and fit
+   each frame to it once (:func:`fit_surface` from its current pose, ``round_icp_points`` points,
+   ``round_icp_iterations`` steps; the move kept under the checks of 5 with the round's RMS
+   limit), so that the frames become consistent with each other and the surface sharpens. Each
+   half of the frames (alternate frames) is fitted to the surface of the other half: a frame
+   fitted to a surface holding its own points stays where it is. Fitted to a surface they built
+   themselves the frames could drift together: after each round one head-frame transform for
+   the whole segment (:func:`_anchor`) brings the robust mean of the changes
    ``(first-pass pose)⁻¹·(new pose)`` back to the identity (the first-pass errors average out
    over a segment; a constant error of the first pass stays).
 5. **Second pass** (:func:`_refit`): each frame with a first-pass pose, confident or not, is
    fitted to its segment's registered surface (finest voxel), robust point-to-plane ICP (Cauchy
    weights of scale ``sigma_m``, each point paired with the surface point nearest its
-   ``lookup_cell_m`` cell, pairs farther than ``max_pair_m`` left out) from its own first-pass
-   pose and from that pose turned by each of ``start_turns_deg`` (a flipped or grossly wrong first
-   pass); of the fits that moved less than ``max_turn_deg`` / ``max_shift_m`` from the first
-   pass, fit with RMS ≤ ``max_rms_m`` over at least ``min_inliers`` of the points, and keep at
-   least ``min_vote_support`` of the frame's rotation votes (as in the first pass, this rejects a
-   head fitted turned the other way), the one of least robust cost over the frame's points
-   replaces the first-pass pose; with none, the frame keeps its first-pass pose. No frame uses
-   another frame's pose, only the shared surface and its head frame.
+   ``lookup_cell_m`` cell, pairs farther than ``max_pair_m`` left out), from its own first-pass
+   pose and, for a confident frame, from its registered pose (its own, moved by the rounds).
+   When neither fit is tight (RMS above ``retry_rms_m``) or acceptable, it is fitted again from
+   the first-pass pose turned by each of ``start_turns_deg`` (yaw about the head's vertical axis,
+   pitch about its lateral one: a grossly wrong first pass); such a fit counts only when it fits
+   tighter and at less robust cost than the frame's own (where the surface barely covers the
+   view, the crown, a fit slides onto more of the surface at a worse residual). Acceptable: moved
+   less than ``max_turn_deg`` / ``max_shift_m`` from the first pass, RMS ≤ ``max_rms_m`` over at
+   least ``min_inliers`` of the points, and at least ``min_vote_support`` of the frame's
+   rotation votes agree (as in the first pass, this rejects a head fitted turned the other way).
+   The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
+   keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
+   head frame.
+
+The settings were chosen on sessions of the training generator only: its own frames (seed
+90210, 6 people x 30 frames; also with their first-pass rotations turned 10-15° at random) and
+widened ones (:mod:`.widen`, seeds 5150 and 6161, 8 people x 30 frames, one widened head and
+one camera per session); never on the held-out family.
 
 With fewer than ``min_confident`` confident frames a segment keeps its first-pass poses.
 """
@@ -326,10 +338,10 @@ def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray
 
 def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams,
            T_registered: NDArray | None = None) -> HeadPoseEstimate | None:
-    """Frame ``e`` fitted to ``surface`` from its first-pass pose and that pose turned by each
-    of ``start_turns_deg`` (yaw about the head's vertical axis, pitch about its lateral one):
-    of the acceptable fits the one of least robust cost over the frame's points, or ``None``
-    when none is acceptable (module docstring, 5)."""
+    """Frame ``e`` fitted to ``surface`` from its first-pass pose, its registered pose
+    ``T_registered`` (a confident frame) and, when those fit loosely, that first-pass pose
+    turned by each of ``start_turns_deg``; ``None`` when no fit is acceptable (module
+    docstring, 5)."""
     assert e.T_cam_head is not None and e.points_cam_m is not None
     R0, t0 = _R_t(e.T_cam_head)
     starts = [_pose(R0 @ rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)]))
