@@ -23,6 +23,11 @@ Run: ``.venv/bin/python bench/bench_headpose.py [--frames 600] [--heldout 300] [
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's headadapt
+
 import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one core
@@ -31,7 +36,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 

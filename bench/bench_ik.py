@@ -18,6 +18,11 @@ cold success rate drops when the machine is busy.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's headadapt
+
 import argparse
 import time
 
