@@ -611,6 +611,15 @@ class ArmKinematics:
         """The middle of every joint's range (n,) [rad]."""
         return 0.5 * (self.lower_rad + self.upper_rad)
 
+    def warm_up(self) -> None:
+        """Compile the IK kernels (or load them from numba's cache) before the first real use:
+        a solve from the middle of the joint ranges, then the compiled chain's FK (used once the
+        solver is built), the calls a run makes first. The kernels do not depend on the arm:
+        one compiled variant serves every robot."""
+        q = self.neutral_rad()
+        self.solve(self.fk(q), q)
+        self.fk(q)
+
     def random_q(self, rng: np.random.Generator, n: int | None = None) -> Array:
         """Uniform joint configurations within the limits, (n_joints,) or (n, n_joints) [rad]."""
         size = (self._n,) if n is None else (n, self._n)

@@ -65,8 +65,8 @@ def worker_name() -> str:
 def prepare_process() -> None:
     """Prepare this process for jobs, once: thread pools of one thread (a variable the user set
     is kept; a library loaded before keeps its pool), the :data:`PRELOAD` modules imported, the
-    compiled kinematics kernels loaded (a solve on Baxter's left arm), the message type stores
-    built. Forked processes inherit all of it."""
+    compiled kinematics kernels loaded (:meth:`ArmKinematics.warm_up` on Baxter's left arm),
+    the message type stores built. Forked processes inherit all of it."""
     global _prepared
     if _prepared:
         return
@@ -85,9 +85,7 @@ def prepare_process() -> None:
 
         for serialization in (ROS1, CDR):
             shipped_typestore(serialization)
-        kin = ArmKinematics("left")
-        q = kin.neutral_rad()
-        kin.solve(kin.fk(q), q)
+        ArmKinematics("left").warm_up()
     except Exception as err:  # only a head start: a job that meets this says it itself
         log.warning("batch worker %s: not prepared (%s: %s)", worker_name(),
                     type(err).__name__, err)

@@ -200,16 +200,12 @@ def adapt_run(job: DemoRunJob, say: Callable[[str], None],
 
 
 def warm_ik(task: DemoTask) -> None:
-    """Compile the IK kernels (or load them from numba's cache) before any run: a solve and FK
-    on the arm of ``task``'s robot, the calls a run makes first (the kernels do not depend on
-    the robot: one compiled variant serves every arm)."""
+    """Compile the IK kernels (or load them from numba's cache) before any run, on the arm of
+    ``task``'s robot (:meth:`~headadapt_cli.kinematics.ArmKinematics.warm_up`)."""
     from headadapt_cli.kinematics import ArmKinematics
     from headadapt_cli.robot import preset_robot
 
-    kin = ArmKinematics(preset_robot(task.robot))
-    q = kin.neutral_rad()
-    kin.solve(kin.fk(q), q)
-    kin.fk(q)       # the compiled chain's FK, once the solver is built
+    ArmKinematics(preset_robot(task.robot)).warm_up()
 
 
 def warm_person_check(task: DemoTask) -> None:
