@@ -321,12 +321,12 @@ def _pose(R: NDArray, t: NDArray) -> NDArray:
 
 
 def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray,
-            max_turn_deg: float, params: SessionParams) -> bool:
+            params: SessionParams) -> bool:
     """Whether fit ``f`` of frame ``e`` is close to the pose it is checked against (``R_from``,
     ``t_from``), tight, covers enough of the points and keeps enough of the frame's rotation
     votes (module docstring, 4)."""
     R1, t1 = _R_t(f.T_cam_head)
-    if not ((np.trace(R_from.T @ R1) - 1.0) / 2.0 >= np.cos(np.radians(max_turn_deg))
+    if not ((np.trace(R_from.T @ R1) - 1.0) / 2.0 >= np.cos(np.radians(params.max_turn_deg))
             and np.linalg.norm(t1 - t_from) <= params.max_shift_m
             and f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
         return False
@@ -348,10 +348,10 @@ def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams,
                     @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0])), t0)
               for yaw, pitch in ((0.0, 0.0),) + params.start_turns_deg]
     own = fit_surface(surface, e.points_cam_m, starts[0], params)
-    best = own if _accept(e, own, R0, t0, params.max_turn_deg, params) else None
+    best = own if _accept(e, own, R0, t0, params) else None
     if T_registered is not None:        # a confident frame: also from its registered pose
         f = fit_surface(surface, e.points_cam_m, T_registered, params)
-        if _accept(e, f, R0, t0, params.max_turn_deg, params) \
+        if _accept(e, f, R0, t0, params) \
                 and (best is None or f.cost < best.cost):
             best = own = f
     if best is None or best.rms_m > params.retry_rms_m:
@@ -362,7 +362,7 @@ def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams,
             # onto more of the surface at a worse residual
             if f.rms_m < own.rms_m and f.cost < min(own.cost, np.inf if best is None
                                                     else best.cost) \
-                    and _accept(e, f, R0, t0, params.max_turn_deg, params):
+                    and _accept(e, f, R0, t0, params):
                 best = f
     return None if best is None else replace(e, T_cam_head=best.T_cam_head, fit_rms_m=best.rms_m)
 
@@ -413,7 +413,7 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
             assert e.T_cam_head is not None and e.points_cam_m is not None
             f = fit_surface(halves[i % 2], e.points_cam_m, e.T_cam_head, p)
             R0, t0 = _R_t(T0[i])
-            if _accept(e, f, R0, t0, params.max_turn_deg, replace(p, max_rms_m=rnd.max_rms_m)):
+            if _accept(e, f, R0, t0, replace(p, max_rms_m=rnd.max_rms_m)):
                 cur[i] = replace(e, T_cam_head=f.T_cam_head)
                 moved += 1
         T = np.array([e.T_cam_head for e in cur], float)
