@@ -144,6 +144,17 @@ def _residuals(model: HeadShapeModel, p: NDArray, R: NDArray, t: NDArray, s: NDA
             ok.reshape(S, N))
 
 
+def _kernel_fields(model: HeadShapeModel, n_modes: int
+                   ) -> tuple[NDArray, NDArray, NDArray, float, NDArray, NDArray]:
+    """The shape model's fields (the mean and ``n_modes`` modes) as the compiled kernels sample
+    them at the nearest voxel: their table, the half-float decoding, the grid's origin [m],
+    voxel [m], largest index and strides."""
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT
+
+    return (model.taylor_bits(1 + n_modes), HALF_TO_FLOAT, model.origin_m, model.voxel_m,
+            model.max_index, model.voxel_strides)
+
+
 def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArray,
              s0: NDArray, n_modes: int, iterations: int, params: RefineParams,
              nearest: bool = False, beta0: NDArray | None = None) -> _Fits:
@@ -158,12 +169,10 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
     lo, hi = params.scale_range
     sig2 = params.sigma_m ** 2
     if nearest:
-        from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, fit_nearest
+        from headadapt_cli.headpose.kernels import fit_nearest
 
-        cost, rms, inliers = fit_nearest(
-            p, R, t, s, beta, iterations, model.taylor_bits(1 + K), HALF_TO_FLOAT, model.origin_m,
-            model.voxel_m, model.max_index, model.voxel_strides, sig2, params.damping,
-            params.shape_prior_m2, lo, hi)
+        cost, rms, inliers = fit_nearest(p, R, t, s, beta, iterations, *_kernel_fields(model, K),
+                                         sig2, params.damping, params.shape_prior_m2, lo, hi)
         return _Fits(R, t, s, beta, cost, rms, inliers)
     n_par = 7 + K
     reg = params.damping * np.eye(n_par)
@@ -291,7 +300,7 @@ def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
     v, u, z_obs = v[::k], u[::k], z_obs[::k]
     ray = np.stack([(u - depth.cx) / depth.fx, (v - depth.cy) / depth.fy, np.ones(len(u))], -1)
     near = ray * (z_obs - margin_m)[:, None]
-    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, inside_fits
+    from headadapt_cli.headpose.kernels import inside_fits
 
     S, M, K = len(f.R), len(u), f.beta.shape[1]
     zc = f.t[:, 2]                                                   # (S,)
@@ -299,8 +308,7 @@ def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
                         np.broadcast_to(near, (S, M, 3))], axis=1)  # (S, 2M, 3)
     inside = inside_fits(x, np.ascontiguousarray(f.R, float), np.ascontiguousarray(f.t, float),
                          np.ascontiguousarray(f.s, float), np.ascontiguousarray(f.beta, float),
-                         model.taylor_bits(1 + K), HALF_TO_FLOAT, model.origin_m,
-                         model.voxel_m, model.max_index, model.voxel_strides)
+                         *_kernel_fields(model, K))
     through = (inside[:, :M] & (z_obs[None] > zc[:, None] + margin_m)) | inside[:, M:]
     return through.mean(1)
 
