@@ -1,5 +1,6 @@
 """``headadapt batch`` throughput: 24 adapt jobs on 1 and 2 local processes and on a Dask
-LocalCluster of 1 and 2 worker processes (one thread each).
+LocalCluster of 1 and 2 worker processes (one thread each), started with the settings the README
+gives for a cluster (``CLUSTER_SETTINGS``) and with Dask's defaults.
 
 Each measurement is one ``headadapt batch`` process over a manifest of 24 head tracks (3 s,
 30 Hz) against one demonstration set (ingested and indexed once before: those jobs are skipped
@@ -221,18 +222,24 @@ def _machine_ceiling(n: int = 400_000) -> tuple[float, float]:
 
 #: batches of each configuration, in turn (best of these: noise on a shared machine only slows)
 ROUNDS = 3
-CONFIGS = (("local pool", 1), ("local pool", 2), ("Dask LocalCluster", 1),
-           ("Dask LocalCluster", 2))
+#: the Dask cluster with the settings the README gives (``CLUSTER_SETTINGS``), and with Dask's
+DASK, DASK_DEFAULTS = "Dask LocalCluster", "Dask LocalCluster, Dask's defaults"
+KINDS = ("local pool", DASK, DASK_DEFAULTS)
+CONFIGS = tuple((kind, n) for kind in KINDS for n in (1, 2))
 
 
 def _one(manifest: Path, out: Path, kind: str, n: int) -> Run:
     if kind == "local pool":
         return _batch(manifest, out, "--jobs", str(n))
+    import dask
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, worker_dashboard_address=None,
-                      silence_logs=40) as cluster:
+    from headadapt_cli.batch.cluster import CLUSTER_SETTINGS
+
+    with dask.config.set(CLUSTER_SETTINGS if kind == DASK else {}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None, worker_dashboard_address=None,
+                         silence_logs=40) as cluster:
         pids = [ws.pid for ws in cluster.scheduler.workers.values()]
         watch = {f"Dask worker {i + 1}'s event loop": (pid, True) for i, pid in enumerate(pids)}
         watch["the scheduler and nannies"] = (os.getpid(), False)
@@ -269,7 +276,7 @@ def main() -> None:
         best = {c: min(rs, key=lambda r: r.jobs_s) for c, rs in runs.items()}
         print(f"batch: each configuration {ROUNDS} times, in turn; the best of them (a shared "
               f"machine only slows a run), every run's figure beside it")
-        for kind in ("local pool", "Dask LocalCluster"):
+        for kind in KINDS:
             for n in (1, 2):
                 b, rs = best[kind, n], runs[kind, n]
                 print(f"batch, {kind}, {n} worker(s): {N_TRACKS} adapt jobs in {b.jobs_s:.1f} s "
@@ -296,10 +303,11 @@ def main() -> None:
             print(f"batch, {kind}, {n} worker(s): CPU beside the jobs while they run (median of "
                   f"the runs, CPU s per s): "
                   + ", ".join(f"{name} {v:.3f}" for name, v in rates.items()))
-        for n in (1, 2):
-            over = (best["Dask LocalCluster", n].jobs_s - best["local pool", n].jobs_s) / N_TRACKS
-            print(f"batch: Dask overhead against the local pool at {n} worker(s): "
-                  f"{over * 1e3:+.0f} ms per job (best against best)")
+        for kind in (DASK, DASK_DEFAULTS):
+            for n in (1, 2):
+                over = (best[kind, n].jobs_s - best["local pool", n].jobs_s) / N_TRACKS
+                print(f"batch: {kind}: overhead against the local pool at {n} worker(s): "
+                      f"{over * 1e3:+.0f} ms per job (best against best)")
         load = max(r.load for rs in runs.values() for r in rs)
         if load > cores:
             print(f"batch: load average up to {load:.1f} on {cores} core(s): the machine is busy "

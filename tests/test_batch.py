@@ -411,33 +411,60 @@ def test_scheduler_and_jobs_do_not_go_together(inputs, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def _profiling(pause: bool) -> bool:
-    """In a Dask task: whether the worker's profiler runs (inside ``_profiler_paused`` if
-    ``pause``), once the worker's event loop has run what the task queued there."""
+def _callbacks(quieten: bool) -> tuple[bool, float, float]:
+    """In a Dask task: whether the worker's profiler runs, and the periods [ms] of its tick and
+    memory monitor (inside ``_worker_quietened`` if ``quieten``), once the worker's event loop
+    has run what the task queued there."""
     import threading
 
     import distributed
 
-    from headadapt_cli.batch.cluster import _profiler_paused
+    from headadapt_cli.batch.cluster import _worker_quietened
 
     worker = distributed.get_worker()
-    with _profiler_paused() if pause else contextlib.nullcontext():
+    with _worker_quietened() if quieten else contextlib.nullcontext():
         seen = threading.Event()
-        worker.loop.add_callback(seen.set)  # after the pause: the loop runs them in order
+        worker.loop.add_callback(seen.set)  # after the change: the loop runs them in order
         assert seen.wait(10)
-        return worker.periodic_callbacks["profile"].is_running()
+        pcs = worker.periodic_callbacks
+        return (pcs["profile"].is_running(), pcs["tick"].callback_time,
+                pcs["memory_monitor"].callback_time)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_a_job_pauses_the_profiler_of_a_one_thread_dask_worker(threads):
+def test_a_job_quietens_a_one_thread_dask_worker_and_puts_it_back(threads):
+    """Dask's defaults on the worker (profiler on, tick 20 ms, memory monitor 100 ms): during a
+    job on a one-thread worker the profiler is stopped and both monitors run each second; after
+    it, all as before. A worker of more threads runs other tasks beside it: left alone."""
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=threads, processes=False,
-                                  dashboard_address=None, silence_logs=40) as cluster, \
+                                  dashboard_address=None, silence_logs=40,
+                                  memory_limit="4GiB") as cluster, \
             distributed.Client(cluster) as client:
-        during = client.submit(_profiling, True, pure=False).result()
-        after = client.submit(_profiling, False, pure=False).result()
-    assert during is (threads != 1)  # a worker of more threads runs other tasks beside it
-    assert after is True
+        during = client.submit(_callbacks, True, pure=False).result()
+        after = client.submit(_callbacks, False, pure=False).result()
+    assert after == (True, 20, 100)
+    assert during == ((True, 20, 100) if threads != 1 else (False, 1000, 1000))
+
+
+def test_the_cluster_settings_as_environment_variables_dask_reads():
+    """The README's variables for ``dask scheduler`` / ``dask worker``, read back by Dask as
+    :data:`CLUSTER_SETTINGS`."""
+    pytest.importorskip("distributed")
+    import dask.config
+
+    from headadapt_cli.batch.cluster import CLUSTER_SETTINGS, settings_environment
+
+    env = settings_environment()
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for name, value in env.items():
+        assert f"{name}={value}" in readme
+    read = dask.config.collect_env(env)
+    for key, value in CLUSTER_SETTINGS.items():
+        node = read
+        for part in key.split("."):
+            node = node[part.replace("-", "_")] if part.replace("-", "_") in node else node[part]
+        assert node == value, key
 
 
 def test_jobs_start_longest_first_by_their_time_in_the_record(inputs, tmp_path):

@@ -9,13 +9,16 @@ is reported back like a local worker's death, for one retry. A task the cluster 
 (its workers cannot import headadapt, say) fails with the cluster's message. Inputs and OUTDIR must
 be on storage every worker sees at the same paths.
 
-While a job runs on a worker of one thread, that worker's statistical profiler is paused
-(:func:`run_dask_job`): it wakes the worker's event loop 100 times a second and walks the job's
-stack there, holding the interpreter lock the job needs. Measured on the workers of a LocalCluster
-running the bench's jobs: a worker's event loop (its main thread) took 0.043-0.067 CPU s per
-second with the profiler on, 0.028-0.038 with this pause, as with the profiler off (0.028): time
-a job on that worker waits for, and which at one worker per core no core is left for. The job's
-own log times it instead; other tasks keep their profiles.
+Dask's own processes wake often by default: each server (scheduler, nanny, worker) measures its
+event loop's tick every 20 ms, a worker's memory monitor runs every 100 ms and its statistical
+profiler every 10 ms, walking the running task's stack under the interpreter lock the task needs.
+Measured on a LocalCluster of 2 one-thread workers, each running a numeric task for 10 s: the
+scheduler and nannies took 0.096 CPU s per second, each worker's event loop 0.072-0.078, about an
+eighth of the machine's 2 cores, which at one worker per core come out of the jobs. With
+:data:`CLUSTER_SETTINGS` (given to the scheduler, nannies and workers when they start, as the
+README says), 0.013 and 0.005-0.006. Whatever the cluster's settings, while a job runs on a
+worker of one thread (the job then is all it runs) that worker is quietened by
+:func:`_worker_quietened` the same way, and put back after.
 """
 
 from __future__ import annotations
@@ -37,6 +40,30 @@ INSTALL_HINT = "pip install 'headadapt[dask]'"
 CONNECT_TIMEOUT_S = 20
 #: seconds to wait for the workers' preparation (a worker lost meanwhile: its task never ends)
 PREPARE_TIMEOUT_S = 120
+#: Dask settings for the scheduler and workers that run headadapt's jobs (README, "On a
+#: cluster"): the loop's tick measured each second, the memory monitor each second, the system
+#: monitor (the dashboard's figures) every 5 s, no statistical profiler
+CLUSTER_SETTINGS: dict[str, str | bool] = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.profile.enabled": False,
+}
+#: a one-thread worker's periodic callbacks while a job runs on it: stopped (``None``) or the
+#: period of :data:`CLUSTER_SETTINGS` as the least
+_QUIET_CALLBACKS: dict[str, str | None] = {
+    "profile": None, "profile-cycle": None,
+    "tick": "distributed.admin.tick.interval",
+    "memory_monitor": "distributed.worker.memory.monitor-interval",
+    "monitor": "distributed.admin.system-monitor.interval",
+}
+
+
+def settings_environment() -> dict[str, str]:
+    """:data:`CLUSTER_SETTINGS` as the environment variables Dask reads them from when a
+    scheduler or worker starts (``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s``, ...)."""
+    return {"DASK_" + key.upper().replace(".", "__").replace("-", "_"): str(value)
+            for key, value in CLUSTER_SETTINGS.items()}
 
 
 def _distributed() -> Any:
@@ -49,24 +76,25 @@ def _distributed() -> Any:
 
 
 def run_dask_job(spec: JobSpec) -> JobResult:
-    """The Dask task of one job: :func:`~headadapt_cli.batch.worker.run_job` with the worker's
-    profiler paused."""
-    with _profiler_paused():
+    """The Dask task of one job: :func:`~headadapt_cli.batch.worker.run_job` on a quietened
+    worker."""
+    with _worker_quietened():
         return run_job(spec)
 
 
 def prepare_dask_worker() -> None:
     """The Dask task that prepares a worker (:func:`~headadapt_cli.batch.worker.prepare_process`)
-    with its profiler paused (the imports' deep stacks cost it most)."""
-    with _profiler_paused():
+    quietened (the imports' deep stacks cost its profiler most)."""
+    with _worker_quietened():
         prepare_process()
 
 
 @contextlib.contextmanager
-def _profiler_paused() -> Iterator[None]:
-    """Stop this Dask worker's profiler (its periodic callback ``profile``) for the block, if the
-    worker has one thread (the block is then all it runs) and the profiler is on; started again
-    after. Both run on the worker's event loop (the callbacks are not thread-safe)."""
+def _worker_quietened() -> Iterator[None]:
+    """For the block, if this Dask worker has one thread (the block is then all it runs): its
+    profiler stopped, its tick, memory and system monitors run at most as often as
+    :data:`CLUSTER_SETTINGS` says (:data:`_QUIET_CALLBACKS`); put back as they were after. Both
+    on the worker's event loop (its callbacks are not thread-safe)."""
     try:
         from distributed import get_worker
 
@@ -74,27 +102,40 @@ def _profiler_paused() -> Iterator[None]:
     except (ImportError, ValueError):  # not in a Dask task
         yield
         return
-    pc = worker.periodic_callbacks.get("profile")
-    if pc is None or worker.state.nthreads != 1:
+    if worker.state.nthreads != 1:
         yield
         return
-    paused = []
+    from dask.utils import parse_timedelta
 
-    def pause() -> None:
-        if pc.is_running():
-            pc.stop()
-            paused.append(True)
+    changed: list[tuple[Any, float | None]] = []  # (callback, its period before; None: stopped)
 
-    def resume() -> None:
-        if paused and not pc.is_running():
-            pc.start()
+    def quieten() -> None:
+        for name, setting in _QUIET_CALLBACKS.items():
+            pc = worker.periodic_callbacks.get(name)
+            if pc is None or not pc.is_running():
+                continue
+            if setting is None:
+                pc.stop()
+                changed.append((pc, None))
+                continue
+            period_ms = 1000 * parse_timedelta(CLUSTER_SETTINGS[setting])
+            if pc.callback_time < period_ms:
+                changed.append((pc, pc.callback_time))
+                pc.callback_time = period_ms
 
-    worker.loop.add_callback(pause)
+    def restore() -> None:
+        for pc, period_ms in changed:
+            if period_ms is not None:
+                pc.callback_time = period_ms
+            elif not pc.is_running():
+                pc.start()
+
+    worker.loop.add_callback(quieten)
     try:
         yield
     finally:
         with contextlib.suppress(RuntimeError):  # the worker's loop closed meanwhile
-            worker.loop.add_callback(resume)
+            worker.loop.add_callback(restore)
 
 
 class DaskPool:
