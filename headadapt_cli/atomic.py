@@ -118,6 +118,11 @@ def _real(path: Path) -> Path:
     return Path(os.path.realpath(path.parent)) / path.name
 
 
+#: tries to check, make and lock an output's parents, while other claims remove the parents
+#: they made (empty: released without writing) meanwhile
+_MAKE_ATTEMPTS = 50
+
+
 def _shown(names: list[str], total: int) -> str:
     more = f" and {total - len(names)} more" if total > len(names) else ""
     return ", ".join(names) + more
@@ -135,14 +140,20 @@ def _check_shape(path: Path) -> None:
         what = "a dangling symbolic link" if not os.path.exists(absolute) else "a symbolic link"
         raise UsageError(f"the output is {what} (to {target}); give the path it points to, or "
                          "remove the link", path=path)
-    ancestor = absolute.parent
-    while not os.path.lexists(ancestor):
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        raise UsageError(f"cannot create the output: {ancestor} is not a directory", path=path)
-    if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise UsageError(f"cannot write in {ancestor} (permission denied or read-only)",
-                         path=path)
+    for _ in range(_MAKE_ATTEMPTS):  # the nearest existing parent, unless removed meanwhile
+        ancestor = absolute.parent
+        while not os.path.lexists(ancestor):
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            if not os.path.lexists(ancestor):
+                continue
+            raise UsageError(f"cannot create the output: {ancestor} is not a directory",
+                             path=path)
+        if os.access(ancestor, os.W_OK | os.X_OK):
+            return
+        if os.path.lexists(ancestor):
+            break
+    raise UsageError(f"cannot write in {ancestor} (permission denied or read-only)", path=path)
 
 
 def _check_inputs(path: Path, inputs: Iterable[str | os.PathLike[str] | None]) -> None:
@@ -305,17 +316,16 @@ class Claim:
 
     def acquire(self) -> None:
         parent = self.path.parent
-        missing = []
-        p = parent
-        while not os.path.lexists(p):
-            missing.append(p)
-            p = p.parent
         try:
-            for d in reversed(missing):
-                d.mkdir()
-                self._made.append(d)
-            with held():  # a signal between creating the lock and holding it: a stray
-                self._lock()
+            for attempt in range(_MAKE_ATTEMPTS):
+                try:
+                    self._make_parents()
+                    with held():  # a signal between creating the lock and holding it: a stray
+                        self._lock()
+                    break
+                except FileNotFoundError:  # another claim removed a parent it had made, empty
+                    if attempt == _MAKE_ATTEMPTS - 1:
+                        raise
         except OSError as err:
             self.release()
             raise UsageError(f"cannot write in {parent} ({err.strerror or err})",
@@ -328,6 +338,23 @@ class Claim:
         except BaseException:
             self.release()
             raise
+
+    def _make_parents(self) -> None:
+        """Make the output's missing parent directories; one another process (a batch's other
+        job) made meanwhile is used as it is, and not this claim's to remove."""
+        missing = []
+        p = self.path.parent
+        while not os.path.lexists(p):
+            missing.append(p)
+            p = p.parent
+        for d in reversed(missing):
+            try:
+                d.mkdir()
+            except FileExistsError:
+                if not d.is_dir():
+                    raise
+                continue
+            self._made.append(d)
 
     def _lock(self) -> None:
         import fcntl

@@ -498,3 +498,34 @@ def test_no_output_is_committed_while_a_signal_waits_blocked(tmp_path):
         signal.sigwait({signal.SIGINT})                              # consume it
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         interrupt.restore(old)
+
+
+def _claim_beside_others(args: tuple[str, object]) -> str:
+    """In a forked process: claim one run directory once every process is ready; '' or why
+    not."""
+    path, barrier = args
+    barrier.wait()  # type: ignore[attr-defined]
+    try:
+        with claim_output(path, kind=ADAPT_RUN, force=False):
+            return ""
+    except UsageError as err:
+        return str(err)
+
+
+def test_runs_started_together_in_one_new_directory_all_claim_their_outputs(tmp_path):
+    """A batch's jobs start together, each writing a run in the same directory that does not
+    exist yet: each makes the missing parents or uses those another made meanwhile (none is
+    refused with 'File exists'); no lock is left behind."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    n = 12
+    for round_ in range(5):
+        parent = tmp_path / f"r{round_}" / "out" / "runs"
+        with ctx.Manager() as manager:
+            barrier = manager.Barrier(n)
+            with ctx.Pool(n) as pool:
+                errors = pool.map(_claim_beside_others,
+                                  [(str(parent / f"t{i}"), barrier) for i in range(n)])
+        assert errors == [""] * n
+        assert not list((tmp_path / f"r{round_}").rglob(".*.lock"))
