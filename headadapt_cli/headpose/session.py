@@ -59,6 +59,7 @@ With fewer than ``min_confident`` confident frames a segment keeps its first-pas
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -75,6 +76,8 @@ if TYPE_CHECKING:
     from headadapt_cli.headpose.estimate import HeadPoseEstimate
 
 log = logging.getLogger(__name__)
+
+_UNSET = -2         # a cell of a surface's lookup grid not looked up yet
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,8 @@ class SessionParams:
     normal_neighbours: int = 12
     icp_points: int = 300
     icp_iterations: int = 6
+    converged_deg: float = 0.02
+    converged_m: float = 0.00002
     sigma_m: float = 0.004
     max_pair_m: float = 0.015
     lookup_cell_m: float = 0.006
@@ -130,8 +135,9 @@ class HeadSurface:
     """A person's head surface in the head frame: points (n, 3) [m], unit normals (n, 3), the
     number of frames that saw each point, the nearest-point index, and a lookup grid of cells
     ``cell_m`` from ``origin_m``: the surface point nearest each cell's centre (-1: none within
-    ``max_pair_m`` plus a cell), cheaper than a tree query for each ICP step when many frames
-    are fitted to the surface; without the grid (``nearest`` None: a surface of one round of the
+    ``max_pair_m`` plus a cell; each cell found when first looked up, ``_UNSET`` before),
+    cheaper than a tree query for each ICP step when many frames are fitted to the surface;
+    without the grid (``nearest`` None: a surface of one round of the
     registration, fitted once by each of its frames) each point is paired with its nearest
     surface point within ``max_pair_m``."""
 
@@ -154,7 +160,16 @@ class HeadSurface:
         inside = ((i >= 0) & (i < s)).all(1)
         out = np.full(len(q), -1, np.intp)
         ii = i[inside]
-        out[inside] = self.nearest.ravel()[(ii[:, 0] * s[1] + ii[:, 1]) * s[2] + ii[:, 2]]
+        cell = (ii[:, 0] * s[1] + ii[:, 1]) * s[2] + ii[:, 2]
+        grid = self.nearest.reshape(-1)
+        j = grid[cell]
+        new = np.unique(cell[j == _UNSET])
+        if len(new):
+            centre = self.origin_m + (np.stack(np.unravel_index(new, s), 1) + 0.5) * self.cell_m
+            _, near = self.tree.query(centre, distance_upper_bound=self.max_pair_m + self.cell_m)
+            grid[new] = np.where(near < len(self.points_m), near, -1)
+            j = grid[cell]
+        out[inside] = j
         return out
 
 
@@ -174,6 +189,12 @@ def _R_t(T: NDArray) -> tuple[NDArray, NDArray]:
     return quat_to_matrix(np.asarray(T[3:], float)), np.asarray(T[:3], float)
 
 
+def _points(est: HeadPoseEstimate) -> NDArray:
+    """The frame's kept head points in the camera frame (n, 3) [m]."""
+    assert est.points_cam_m is not None
+    return est.points_cam_m
+
+
 def head_points(est: HeadPoseEstimate) -> NDArray:
     """The frame's kept head points in its first-pass head frame (n, 3) [m]."""
     assert est.T_cam_head is not None and est.points_cam_m is not None
@@ -181,22 +202,51 @@ def head_points(est: HeadPoseEstimate) -> NDArray:
     return (np.asarray(est.points_cam_m, float) - t) @ R
 
 
+def _head_points_of(estimates: list[HeadPoseEstimate]) -> tuple[NDArray, NDArray[np.intp]]:
+    """:func:`head_points` of all ``estimates`` at once: the points (n, 3) [m] and the index of
+    the estimate each comes from (n,)."""
+    T = np.array([e.T_cam_head for e in estimates], float)
+    pts = [np.asarray(_points(e), float) for e in estimates]
+    fr = np.repeat(np.arange(len(pts)), [len(p) for p in pts])
+    R = quat_to_matrix(T[:, 3:])
+    return np.einsum("ni,nij->nj", np.concatenate(pts) - T[fr, :3], R[fr]), fr
+
+
+def _least_eigenvectors(C: NDArray) -> NDArray:
+    """The unit eigenvector (n, 3) of the least eigenvalue of each symmetric positive
+    semi-definite ``C`` (n, 3, 3), in closed form (the trigonometric solution of the
+    characteristic cubic; the vector as the largest cross product of two rows of
+    ``C - λ I``): the batched ``numpy.linalg.eigh`` costs several times more on 3 x 3."""
+    c = C.reshape(-1, 9)
+    a, b, d, e, f, g = c[:, 0], c[:, 4], c[:, 8], c[:, 1], c[:, 2], c[:, 5]
+    m = (a + b + d) / 3.0
+    off = e * e + f * f + g * g
+    s = np.sqrt(((a - m) ** 2 + (b - m) ** 2 + (d - m) ** 2 + 2.0 * off) / 6.0)
+    s = np.where(s > 0, s, 1.0)
+    A, B, D = (a - m) / s, (b - m) / s, (d - m) / s
+    E, F, G = e / s, f / s, g / s
+    det = A * (B * D - G * G) - E * (E * D - G * F) + F * (E * G - B * F)
+    phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
+    lam = m + 2.0 * s * np.cos(phi + 2.0 * np.pi / 3.0)
+    M = C - lam[:, None, None] * np.eye(3)
+    cand = np.stack([np.cross(M[:, 0], M[:, 1]), np.cross(M[:, 0], M[:, 2]),
+                     np.cross(M[:, 1], M[:, 2])], 1)
+    norm = np.linalg.norm(cand, axis=2)
+    k = np.argmax(norm, axis=1)
+    i = np.arange(len(C))
+    return cand[i, k] / np.maximum(norm[i, k], 1e-300)[:, None]
+
+
 def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid: bool = True
                   ) -> HeadSurface | None:
     """The surface fused from ``estimates`` (module docstring, 3), with its lookup grid unless
     ``grid`` is off, or ``None`` with too few points."""
-    from scipy.ndimage import binary_dilation
     from scipy.spatial import cKDTree
 
-    keys, pts, frame = [], [], []
-    for k, e in enumerate(estimates):
-        q = head_points(e)
-        pts.append(q)
-        keys.append(np.floor(q / params.voxel_m).astype(np.int64))
-        frame.append(np.full(len(q), k))
-    if not pts:
+    if not estimates:
         return None
-    P, key, fr = np.concatenate(pts), np.concatenate(keys), np.concatenate(frame)
+    P, fr = _head_points_of(estimates)
+    key = np.floor(P / params.voxel_m).astype(np.int64)
     key -= key.min(0)
     span = key.max(0) + 1                       # one integer per voxel: a 1-D unique is faster
     _, inv = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
@@ -211,67 +261,99 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid
         return None
     tree = cKDTree(mean)
     _, nb = tree.query(mean, params.normal_neighbours)
-    X = mean[nb] - mean[nb].mean(1, keepdims=True)
-    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", X, X))
-    normals = vec[:, :, 0]
+    X = mean[nb]
+    X -= X.mean(1, keepdims=True)
+    normals = _least_eigenvectors(X.transpose(0, 2, 1) @ X)
     cell = params.lookup_cell_m
     origin = mean.min(0) - params.max_pair_m
     if not grid:
         return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, None,
                            params.max_pair_m)
     shape = tuple(np.ceil((mean.max(0) + params.max_pair_m - origin) / cell).astype(int))
-    # only the cells within reach of a surface point are looked up (most of the box is not)
-    occupied = np.zeros(shape, bool)
-    occupied[tuple(np.floor((mean - origin) / cell).astype(np.intp).T)] = True
-    reach = binary_dilation(occupied, np.ones((3, 3, 3), bool),
-                            iterations=int(np.ceil(params.max_pair_m / cell)) + 1)
-    cells = np.argwhere(reach)
-    _, near = tree.query(origin + (cells + 0.5) * cell,
-                         distance_upper_bound=params.max_pair_m + cell)
-    nearest = np.full(shape, -1, np.int32)
-    nearest[tuple(cells.T)] = np.where(near < len(mean), near, -1)
+    nearest = np.full(shape, _UNSET, np.int32)      # each cell filled when first looked up
     return HeadSurface(mean, normals, seen.astype(np.int64), tree, origin, cell, nearest,
                        params.max_pair_m)
 
 
+def _poses(R: NDArray, t: NDArray) -> NDArray:
+    """Poses (n, 7) of rotations ``R`` (n, 3, 3) and translations ``t`` (n, 3)."""
+    return np.concatenate([t, matrix_to_quat(R, orthonormal=True)], axis=1)
+
+
+def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDArray,
+                 params: SessionParams) -> list[SurfaceFit]:
+    """Robust point-to-plane ICP of each frame's points ``points_cam_m[f]`` (n_f, 3) to
+    ``surface`` from its start ``T0[f]`` (F, 7) (module docstring, 5), the frames side by side:
+    each step pairs all their points at once. A frame whose step turns it less than
+    ``converged_deg`` and moves it less than ``converged_m`` is scored at its new pose without
+    the remaining steps."""
+    n_frames = len(points_cam_m)
+    if n_frames == 0:
+        return []
+    sub = []
+    for p in points_cam_m:
+        p = np.asarray(p, float)
+        if len(p) > params.icp_points:
+            p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
+        sub.append(p)
+    P = np.zeros((n_frames, max(len(p) for p in sub), 3))
+    valid = np.zeros(P.shape[:2], bool)
+    for f, p in enumerate(sub):
+        P[f, :len(p)], valid[f, :len(p)] = p, True
+    T0 = np.asarray(T0, float).reshape(n_frames, 7)
+    R, t = quat_to_matrix(T0[:, 3:]), T0[:, :3].copy()
+    s2, pair2 = params.sigma_m ** 2, params.max_pair_m ** 2
+    far_cost = np.log1p(pair2 / s2)
+    step_rad, step_m = np.radians(params.converged_deg), params.converged_m
+    rms, inliers, cost = np.full(n_frames, np.inf), np.zeros(n_frames), np.full(n_frames, np.inf)
+    act = np.arange(n_frames)                 # frames still stepping
+    last = np.zeros(n_frames, bool)           # converged: scored at the next evaluation
+    Ps, Ns = surface.points_m, surface.normals
+    for it in range(params.icp_iterations + 1):
+        v = valid[act]
+        q = np.einsum("fmi,fij->fmj", P[act] - t[act, None], R[act])
+        j = np.full(v.shape, -1, np.intp)
+        j[v] = surface.lookup(q[v])
+        ok = j >= 0
+        j[~ok] = 0
+        diff = q - Ps[j]
+        ok &= np.einsum("fmi,fmi->fm", diff, diff) < pair2
+        n = Ns[j]
+        r = np.einsum("fmi,fmi->fm", diff, n) * ok
+        w = ok / (1.0 + r * r / s2)
+        n_pair, n_pts = ok.sum(1), v.sum(1)
+        failed = n_pair < 6                   # no fit: infinite RMS, no inliers
+        score = ~failed & (last[act] | (it == params.icp_iterations))
+        if score.any():
+            k, f = np.flatnonzero(score), act[score]
+            rms[f] = np.sqrt((w[k] * r[k] ** 2).sum(1) / w[k].sum(1))
+            inliers[f] = n_pair[k] / n_pts[k]
+            cost[f] = (np.log1p(r[k] ** 2 / s2).sum(1) + (n_pts[k] - n_pair[k]) * far_cost) \
+                / n_pts[k]
+        step = ~(failed | score)
+        if not step.any():
+            break
+        k, a = np.flatnonzero(step), act[step]
+        # d r / d (ω, δ) of q' = q + ω×q + δ
+        J = np.concatenate([np.cross(q[k], n[k]), n[k]], axis=2)
+        Jw = J * w[k, :, None]
+        H = np.einsum("fmi,fmj->fij", Jw, J) + 1e-9 * np.eye(6)
+        x = -np.linalg.solve(H, np.einsum("fmi,fm->fi", Jw, r[k])[:, :, None])[:, :, 0]
+        Rn = R[a] @ rotvec_to_matrix(x[:, :3]).transpose(0, 2, 1)
+        t[a] -= np.einsum("fij,fj->fi", Rn, x[:, 3:])
+        R[a] = Rn
+        last[a] = (np.linalg.norm(x[:, :3], axis=1) < step_rad) \
+            & (np.linalg.norm(x[:, 3:], axis=1) < step_m)
+        act = a
+    T = _poses(R, t)
+    return [SurfaceFit(T[f], float(rms[f]), float(inliers[f]), float(cost[f]))
+            for f in range(n_frames)]
+
+
 def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
                 params: SessionParams) -> SurfaceFit:
-    """Robust point-to-plane ICP of ``points_cam_m`` (n, 3) to ``surface`` from ``T0`` (7,)
-    (module docstring, 4)."""
-    p = np.asarray(points_cam_m, float)
-    if len(p) > params.icp_points:
-        p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
-    R, t = _R_t(T0)
-    s2, pair2 = params.sigma_m ** 2, params.max_pair_m ** 2
-    P, N = surface.points_m, surface.normals
-    for it in range(params.icp_iterations + 1):
-        q = (p - t) @ R
-        j = surface.lookup(q)
-        idx = np.flatnonzero(j >= 0)
-        jj = j[idx]
-        diff = q[idx] - P[jj]
-        near = np.einsum("ij,ij->i", diff, diff) < pair2
-        if np.count_nonzero(near) < 6:
-            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), np.inf, 0.0)
-        qo, jj, diff = q[idx[near]], jj[near], diff[near]
-        n = N[jj]
-        r = np.einsum("ij,ij->i", diff, n)
-        w = 1.0 / (1.0 + r * r / s2)
-        if it == params.icp_iterations:
-            rms = float(np.sqrt((w * r * r).sum() / w.sum()))
-            cost = float((np.log1p(r * r / s2).sum()
-                          + (len(q) - len(r)) * np.log1p(pair2 / s2)) / len(q))
-            return SurfaceFit(np.concatenate([t, matrix_to_quat(R)]), rms, len(r) / len(q), cost)
-        J = np.empty((len(r), 6))                  # d r / d (ω, δ) of q' = q + ω×q + δ
-        J[:, 0] = qo[:, 1] * n[:, 2] - qo[:, 2] * n[:, 1]
-        J[:, 1] = qo[:, 2] * n[:, 0] - qo[:, 0] * n[:, 2]
-        J[:, 2] = qo[:, 0] * n[:, 1] - qo[:, 1] * n[:, 0]
-        J[:, 3:] = n
-        Jw = J.T * w
-        x = -np.linalg.solve(Jw @ J + 1e-9 * np.eye(6), Jw @ r)
-        dR = rotvec_to_matrix(x[:3])
-        R, t = R @ dR.T, t - R @ dR.T @ x[3:]
-    raise AssertionError("unreachable")
+    """:func:`fit_surfaces` of one frame's points ``points_cam_m`` (n, 3) from ``T0`` (7,)."""
+    return fit_surfaces(surface, [points_cam_m], np.asarray(T0, float)[None], params)[0]
 
 
 def _confident(e: HeadPoseEstimate, params: SessionParams) -> bool:
@@ -287,16 +369,16 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
     while i < len(conf):
         probe = conf[i:i + params.probe_frames]
         surface = register([estimates[k] for k in probe], params)[1]
+        if surface is None:
+            break
+        later = [estimates[k] for k in conf[i + len(probe):]]
+        fits = fit_surfaces(surface, [_points(e) for e in later],
+                            np.array([e.T_cam_head for e in later]), params)
         ratios: list[float] = []
         scored: list[int] = []
-        j = i + len(probe)
         split_at = None
-        while surface is not None and j < len(conf):
-            e = estimates[conf[j]]
-            assert e.T_cam_head is not None and e.points_cam_m is not None
-            f = fit_surface(surface, e.points_cam_m, e.T_cam_head, params)
+        for j, (e, f) in enumerate(zip(later, fits), start=i + len(probe)):
             if f.inliers < params.min_inliers:       # a view the probe did not see: no evidence
-                j += 1
                 continue
             ratios.append(f.rms_m / max(e.fit_rms_m, 1e-4))
             scored.append(j)
@@ -305,7 +387,6 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
                 first = next(k for k, r in enumerate(window) if r > params.split_ratio)
                 split_at = scored[-params.split_run + first]
                 break
-            j += 1
         if split_at is None:
             break
         log.info("session: the head surface stops fitting at frame %d (the median of %d "
@@ -325,10 +406,11 @@ def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray
     """Whether fit ``f`` of frame ``e`` is close to the pose it is checked against (``R_from``,
     ``t_from``), tight, covers enough of the points and keeps enough of the frame's rotation
     votes (module docstring, 4)."""
+    if not (f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
+        return False
     R1, t1 = _R_t(f.T_cam_head)
     if not ((np.trace(R_from.T @ R1) - 1.0) / 2.0 >= np.cos(np.radians(params.max_turn_deg))
-            and np.linalg.norm(t1 - t_from) <= params.max_shift_m
-            and f.rms_m <= params.max_rms_m and f.inliers >= params.min_inliers):
+            and np.linalg.norm(t1 - t_from) <= params.max_shift_m):
         return False
     if e.R_votes is None or not len(e.R_votes):
         return True
@@ -336,35 +418,43 @@ def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray
                 >= params.min_vote_support)
 
 
-def _refit(e: HeadPoseEstimate, surface: HeadSurface, params: SessionParams,
-           T_registered: NDArray | None = None) -> HeadPoseEstimate | None:
-    """Frame ``e`` fitted to ``surface`` from its first-pass pose, its registered pose
-    ``T_registered`` (a confident frame) and, when those fit loosely, that first-pass pose
-    turned by each of ``start_turns_deg``; ``None`` when no fit is acceptable (module
-    docstring, 5)."""
-    assert e.T_cam_head is not None and e.points_cam_m is not None
-    R0, t0 = _R_t(e.T_cam_head)
-    starts = [_pose(R0 @ rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)]))
-                    @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0])), t0)
-              for yaw, pitch in ((0.0, 0.0),) + params.start_turns_deg]
-    own = fit_surface(surface, e.points_cam_m, starts[0], params)
-    best = own if _accept(e, own, R0, t0, params) else None
-    if T_registered is not None:        # a confident frame: also from its registered pose
-        f = fit_surface(surface, e.points_cam_m, T_registered, params)
-        if _accept(e, f, R0, t0, params) \
-                and (best is None or f.cost < best.cost):
-            best = own = f
-    if best is None or best.rms_m > params.retry_rms_m:
-        for T_start in starts[1:]:
-            f = fit_surface(surface, e.points_cam_m, T_start, params)
+def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: SessionParams,
+           T_registered: list[NDArray | None]) -> list[HeadPoseEstimate | None]:
+    """Each frame of ``estimates`` (each with a first-pass pose and points) fitted to
+    ``surface`` from its first-pass pose, its registered pose ``T_registered`` (a confident
+    frame; else None) and, when those fit loosely, that first-pass pose turned by each of
+    ``start_turns_deg``; ``None`` for a frame without an acceptable fit (module docstring, 5).
+    The frames are fitted side by side (:func:`fit_surfaces`), each from its own starts."""
+    pts = [_points(e) for e in estimates]
+    T0 = np.array([e.T_cam_head for e in estimates], float)
+    R0, t0 = quat_to_matrix(T0[:, 3:]), T0[:, :3]
+    own = fit_surfaces(surface, pts, T0, params)
+    best: list[SurfaceFit | None] = [f if _accept(e, f, R0[i], t0[i], params) else None
+                                     for i, (e, f) in enumerate(zip(estimates, own))]
+    reg = [i for i, T in enumerate(T_registered) if T is not None]
+    for i, f in zip(reg, fit_surfaces(surface, [pts[i] for i in reg],
+                                      np.array([T_registered[i] for i in reg]), params)):
+        b = best[i]
+        if _accept(estimates[i], f, R0[i], t0[i], params) and (b is None or f.cost < b.cost):
+            best[i] = own[i] = f
+    retry = [i for i, b in enumerate(best) if b is None or b.rms_m > params.retry_rms_m]
+    for yaw, pitch in params.start_turns_deg:
+        if not retry:
+            break
+        turn = rotvec_to_matrix(np.array([0.0, 0.0, np.radians(yaw)])) \
+            @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0]))
+        starts = _poses(R0[retry] @ turn, t0[retry])
+        for i, f in zip(retry, fit_surfaces(surface, [pts[i] for i in retry], starts, params)):
             # a turned start must fit the frame's points tighter than its own pose did, and at
             # less cost: where the surface barely covers the view (the crown), a fit can slide
             # onto more of the surface at a worse residual
-            if f.rms_m < own.rms_m and f.cost < min(own.cost, np.inf if best is None
-                                                    else best.cost) \
-                    and _accept(e, f, R0, t0, params):
-                best = f
-    return None if best is None else replace(e, T_cam_head=best.T_cam_head, fit_rms_m=best.rms_m)
+            b = best[i]
+            if f.rms_m < own[i].rms_m and f.cost < min(own[i].cost, np.inf if b is None
+                                                       else b.cost) \
+                    and _accept(estimates[i], f, R0[i], t0[i], params):
+                best[i] = f
+    return [None if b is None else replace(e, T_cam_head=b.T_cam_head, fit_rms_m=b.rms_m)
+            for e, b in zip(estimates, best)]
 
 
 def _anchor(T0: NDArray, T: NDArray, params: SessionParams) -> NDArray:
@@ -394,6 +484,9 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
     if len(estimates) < params.min_register_frames:
         return list(estimates), build_surface(estimates, params)
     T0 = np.array([e.T_cam_head for e in estimates], float)
+    R0, t0 = quat_to_matrix(T0[:, 3:]), T0[:, :3]
+    pts = [_points(e) for e in estimates]
+    T = T0.copy()
     cur = list(estimates)
     rounds = params.coarse_rounds + (Round(params.voxel_m, params.sigma_m, params.max_pair_m,
                                            params.max_rms_m),)
@@ -407,23 +500,20 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
                      build_surface(cur[0::2], p, grid=False))
         if odd is None or even is None:
             break
-        halves = (odd, even)
         moved = 0
-        for i, e in enumerate(cur):
-            assert e.T_cam_head is not None and e.points_cam_m is not None
-            f = fit_surface(halves[i % 2], e.points_cam_m, e.T_cam_head, p)
-            R0, t0 = _R_t(T0[i])
-            if _accept(e, f, R0, t0, replace(p, max_rms_m=rnd.max_rms_m)):
-                cur[i] = replace(e, T_cam_head=f.T_cam_head)
-                moved += 1
-        T = np.array([e.T_cam_head for e in cur], float)
+        check = replace(p, max_rms_m=rnd.max_rms_m)
+        for half, surface in ((0, odd), (1, even)):
+            idx = range(half, len(cur), 2)
+            fits = fit_surfaces(surface, [pts[i] for i in idx], T[half::2], p)
+            for i, f in zip(idx, fits):
+                if _accept(cur[i], f, R0[i], t0[i], check):
+                    T[i] = f.T_cam_head
+                    moved += 1
         G = _anchor(T0, T, params)
         RG, tG = _R_t(G)
-        T_new = []
-        for Ti in T:
-            R, t = _R_t(Ti)
-            T_new.append(_pose(R @ RG.T, t - R @ RG.T @ tG))
-        cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(cur, T_new)]
+        R = quat_to_matrix(T[:, 3:]) @ RG.T
+        T = _poses(R, T[:, :3] - R @ tG)
+        cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
         log.info("session: round %d (voxel %.1f mm, Cauchy scale %.1f mm): %d of %d confident "
                  "frames moved; the surface's head frame anchored by %.2f° and %.1f mm",
                  k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved, len(cur),
@@ -452,13 +542,15 @@ def session_poses(estimates: list[HeadPoseEstimate],
             continue
         log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
                  a, b - 1, len(surface.points_m), len(conf))
+        todo = [k for k in range(a, b) if estimates[k].T_cam_head is not None
+                and estimates[k].points_cam_m is not None]
+        refits = dict(zip(todo, _refit([estimates[k] for k in todo], surface, params,
+                                       [registered.get(k) for k in todo])))
         for k in range(a, b):
-            e = estimates[k]
-            f = None if e.T_cam_head is None or e.points_cam_m is None \
-                else _refit(e, surface, params, registered.get(k))
+            f = refits.get(k)
             if f is not None:
                 out[k] = f
                 counts["refitted"] += 1
-            elif e.found:
+            elif estimates[k].found:
                 counts["kept_first_pass"] += 1
     return out, counts
