@@ -207,9 +207,9 @@ def _head_points_of(estimates: list[HeadPoseEstimate]) -> tuple[NDArray, NDArray
     the estimate each comes from (n,)."""
     T = np.array([e.T_cam_head for e in estimates], float)
     pts = [np.asarray(_points(e), float) for e in estimates]
-    fr = np.repeat(np.arange(len(pts)), [len(p) for p in pts])
     R = quat_to_matrix(T[:, 3:])
-    return np.einsum("ni,nij->nj", np.concatenate(pts) - T[fr, :3], R[fr]), fr
+    return (np.concatenate([(p - Ti[:3]) @ Ri for p, Ti, Ri in zip(pts, T, R)]),
+            np.repeat(np.arange(len(pts)), [len(p) for p in pts]))
 
 
 def _least_eigenvectors(C: NDArray) -> NDArray:
@@ -311,15 +311,15 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
     Ps, Ns = surface.points_m, surface.normals
     for it in range(params.icp_iterations + 1):
         v = valid[act]
-        q = np.einsum("fmi,fij->fmj", P[act] - t[act, None], R[act])
+        q = (P[act] - t[act, None]) @ R[act]
         j = np.full(v.shape, -1, np.intp)
         j[v] = surface.lookup(q[v])
         ok = j >= 0
         j[~ok] = 0
         diff = q - Ps[j]
-        ok &= np.einsum("fmi,fmi->fm", diff, diff) < pair2
+        ok &= (diff * diff).sum(2) < pair2
         n = Ns[j]
-        r = np.einsum("fmi,fmi->fm", diff, n) * ok
+        r = (diff * n).sum(2) * ok
         w = ok / (1.0 + r * r / s2)
         n_pair, n_pts = ok.sum(1), v.sum(1)
         failed = n_pair < 6                   # no fit: infinite RMS, no inliers
@@ -335,12 +335,17 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
             break
         k, a = np.flatnonzero(step), act[step]
         # d r / d (ω, δ) of q' = q + ω×q + δ
-        J = np.concatenate([np.cross(q[k], n[k]), n[k]], axis=2)
-        Jw = J * w[k, :, None]
-        H = np.einsum("fmi,fmj->fij", Jw, J) + 1e-9 * np.eye(6)
-        x = -np.linalg.solve(H, np.einsum("fmi,fm->fi", Jw, r[k])[:, :, None])[:, :, 0]
+        qk, nk = q[k], n[k]
+        J = np.empty(qk.shape[:2] + (6,))
+        J[..., 0] = qk[..., 1] * nk[..., 2] - qk[..., 2] * nk[..., 1]
+        J[..., 1] = qk[..., 2] * nk[..., 0] - qk[..., 0] * nk[..., 2]
+        J[..., 2] = qk[..., 0] * nk[..., 1] - qk[..., 1] * nk[..., 0]
+        J[..., 3:] = nk
+        JwT = (J * w[k, :, None]).transpose(0, 2, 1)
+        H = JwT @ J + 1e-9 * np.eye(6)
+        x = -np.linalg.solve(H, JwT @ r[k][:, :, None])[:, :, 0]
         Rn = R[a] @ rotvec_to_matrix(x[:, :3]).transpose(0, 2, 1)
-        t[a] -= np.einsum("fij,fj->fi", Rn, x[:, 3:])
+        t[a] -= (Rn @ x[:, 3:, None])[:, :, 0]
         R[a] = Rn
         last[a] = (np.linalg.norm(x[:, :3], axis=1) < step_rad) \
             & (np.linalg.norm(x[:, 3:], axis=1) < step_m)
@@ -500,7 +505,7 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
                      build_surface(cur[0::2], p, grid=False))
         if odd is None or even is None:
             break
-        moved = 0
+        moved, T_before = 0, T.copy()
         check = replace(p, max_rms_m=rnd.max_rms_m)
         for half, surface in ((0, odd), (1, even)):
             idx = range(half, len(cur), 2)
@@ -512,11 +517,13 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
         G = _anchor(T0, T, params)
         RG, tG = _R_t(G)
         R = quat_to_matrix(T[:, 3:]) @ RG.T
-        T = _poses(R, T[:, :3] - R @ tG)
+        T_prev, T = T_before, _poses(R, T[:, :3] - R @ tG)
+        turn = np.degrees(rotation_distance(T_prev[:, 3:], T[:, 3:]))
         cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
         log.info("session: round %d (voxel %.1f mm, Cauchy scale %.1f mm): %d of %d confident "
-                 "frames moved; the surface's head frame anchored by %.2f° and %.1f mm",
-                 k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved, len(cur),
+                 "frames moved (median %.2f°, largest %.2f°); the surface's head frame anchored "
+                 "by %.2f° and %.1f mm", k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved,
+                 len(cur), np.median(turn), turn.max(),
                  np.degrees(2 * np.arccos(min(1.0, abs(G[6])))), 1000 * np.linalg.norm(tG))
     return cur, build_surface(cur, params)
 
