@@ -263,7 +263,10 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid
     _, nb = tree.query(mean, params.normal_neighbours)
     X = mean[nb]
     X -= X.mean(1, keepdims=True)
-    normals = _least_eigenvectors(X.transpose(0, 2, 1) @ X)
+    x, y, z = X[..., 0], X[..., 1], X[..., 2]
+    xy, xz, yz = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
+    normals = _least_eigenvectors(np.stack([(x * x).sum(1), xy, xz, xy, (y * y).sum(1), yz,
+                                            xz, yz, (z * z).sum(1)], 1).reshape(-1, 3, 3))
     cell = params.lookup_cell_m
     origin = mean.min(0) - params.max_pair_m
     if not grid:
