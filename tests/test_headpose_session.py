@@ -15,6 +15,8 @@ from headadapt_cli.headpose.modelio import load_model
 from headadapt_cli.headpose.session import (
     SessionParams,
     build_surface,
+    fit_surface,
+    fit_surfaces,
     register,
     session_poses,
 )
@@ -151,3 +153,35 @@ def test_estimate_head_splits_a_log_of_two_people_and_single_pass_keeps_each_fra
                          "--single-pass")
     assert code == 0, err
     assert "session mode" not in out and (tmp_path / "single_cam.csv").exists()
+
+
+def test_frames_fitted_side_by_side_end_where_each_fitted_alone_ends(two_people):
+    frames, ests = two_people
+    params = SessionParams()
+    es = [e for e in ests[:PER_PERSON] if e.refined]
+    surface = build_surface(es, params)
+    assert surface is not None
+    rng = np.random.default_rng(3)
+    pts, starts = [], []
+    for e in es:                        # starts a few degrees and millimetres off
+        T = e.T_cam_head.copy()
+        T[3:] = matrix_to_quat(quat_to_matrix(T[3:]) @ rotvec_to_matrix(rng.normal(0, 0.05, 3)))
+        T[:3] += rng.normal(0.0, 0.003, 3)
+        pts.append(e.points_cam_m)
+        starts.append(T)
+    pts.append(es[0].points_cam_m[:4])  # too few points to pair: no fit
+    starts.append(es[0].T_cam_head)
+    together = fit_surfaces(surface, pts, np.array(starts), params)
+    assert len(together) == len(pts)
+    for p, T, f in zip(pts[:-1], starts, together):
+        alone = fit_surface(surface, p, T, params)
+        assert np.isfinite(f.rms_m) and f.inliers > 0.6
+        assert np.degrees(rotation_distance(f.T_cam_head[3:], alone.T_cam_head[3:])) < 1e-6
+        assert np.allclose(f.T_cam_head[:3], alone.T_cam_head[:3], atol=1e-9)
+        assert f.rms_m == pytest.approx(alone.rms_m, rel=1e-9)
+        assert f.cost == pytest.approx(alone.cost, rel=1e-9)
+    assert together[-1].rms_m == np.inf and together[-1].inliers == 0.0
+    # fitted to the surface, the frames come back near their first-pass poses
+    back = [np.degrees(rotation_distance(f.T_cam_head[3:], e.T_cam_head[3:]))
+            for f, e in zip(together, es)]
+    assert np.median(back) < 1.5

@@ -22,7 +22,7 @@ votes. Then:
    not fit), so a surface fused with them is blurred. Rounds, coarse to fine (the
    ``coarse_rounds``' larger voxels, Cauchy scales and farthest pairs, then one round at the
    second pass's own), each fuse the surface from the confident frames' current poses and fit
-   each frame to it once (:func:`fit_surface` from its current pose, ``round_icp_points`` points,
+   each frame to it once (:func:`fit_surfaces` from its current pose, ``round_icp_points`` points,
    ``round_icp_iterations`` steps; the move kept under the checks of 5 with the round's RMS
    limit), so that the frames become consistent with each other and the surface sharpens. Each
    half of the frames (alternate frames) is fitted to the surface of the other half: a frame
@@ -47,6 +47,14 @@ votes. Then:
    The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
    keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
    head frame.
+
+Cost: the fits of a round, of the split test and of each start of the second pass run side by
+side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
+frames, each still from its own start to its own result); a frame whose step is below
+``converged_deg`` / ``converged_m`` is scored without the remaining steps. The rounds are not cut
+short: on the training generator's own sessions two coarse rounds instead of three, or 100 points
+instead of 150, split a person into two segments, and a segment registered with one coarse
+round left 12 frames turned 10-15° at a median error of 6.3° (under 5° with three).
 
 The settings were chosen on sessions of the training generator only: its own frames (seed
 90210, 6 people x 30 frames; also with their first-pass rotations turned 10-15° at random) and
