@@ -63,6 +63,98 @@ def test_compiled_fit_costs_what_numpy_sampling_gives(model, yaw, pitch, roll, b
     np.testing.assert_array_equal(fit.R, R0)                     # no iteration: no step
 
 
+@pytest.fixture(scope="module")
+def head_points(model):
+    """200 noisy points of the mean head's surface (a few far outside the grid) at a turned
+    pose, and that pose ``(R, t)``."""
+    shape = model.shape
+    P, _ = grid_points(shape.voxel_m)
+    band = np.abs(shape.fields[..., 0]) < 0.006
+    rng = np.random.default_rng(7)
+    q = P[band][rng.choice(band.sum(), 200, replace=False)]
+    R = matrix_from_ypr(*np.radians([40.0, -20.0, 10.0]))
+    t = np.array([0.05, -0.03, 1.1])
+    p = 1.05 * q @ R.T + t + rng.normal(0, 0.002, q.shape)
+    p[:8] += 0.4
+    return p, R, t
+
+
+def _starts(R, t, n, spread_deg, seed):
+    rng = np.random.default_rng(seed)
+    R0 = R @ rotvec_to_matrix(np.radians(rng.uniform(-spread_deg, spread_deg, (n, 3))))
+    return R0, t + rng.normal(0, 0.01, (n, 3)), np.ones(n)
+
+
+def test_mean_shape_fit_kernel_takes_the_steps_of_the_general_one(model, head_points):
+    """The pose-only kernel (the ranking of the starts) ends where the general nearest-voxel
+    kernel with no modes does, at the same cost, from starts far off (up to 80 degrees about
+    each axis)."""
+    from headadapt_cli.headpose.kernels import fit_nearest
+    from headadapt_cli.headpose.refine import _kernel_fields
+
+    shape, params = model.shape, RefineParams(sigma_m=0.015)
+    p, R, t = head_points
+    R0, t0, s0 = _starts(R, t, 40, 80.0, 8)
+    for iterations in (0, 3, 8):
+        fit = fit_from(shape, p, R0, t0, s0, 0, iterations, params, nearest=True)
+        Rg, tg, sg = R0.copy(), t0.copy(), s0.copy()
+        cost, rms, inliers = fit_nearest(p, Rg, tg, sg, np.zeros((40, 0)), iterations,
+                                         *_kernel_fields(shape, 0), params.sigma_m ** 2,
+                                         params.damping, params.shape_prior_m2,
+                                         *params.scale_range)
+        np.testing.assert_allclose(fit.R, Rg, atol=1e-12)
+        np.testing.assert_allclose(fit.t, tg, atol=1e-12)
+        np.testing.assert_allclose(fit.s, sg, atol=1e-12)
+        np.testing.assert_allclose(fit.cost, cost, atol=1e-12)
+        np.testing.assert_allclose(fit.rms, rms, atol=1e-12)
+        np.testing.assert_array_equal(fit.inliers, inliers)
+
+
+def test_trilinear_fit_kernel_scores_what_numpy_sampling_gives(model, head_points):
+    """With no iteration the trilinear kernel scores its starts as the numpy trilinear
+    sampling does (cost, robust RMS, inliers); iterating lowers every start's cost."""
+    shape, params = model.shape, RefineParams()
+    p, R, t = head_points
+    R0, t0, s0 = _starts(R, t, 3, 8.0, 9)
+    b0 = np.random.default_rng(10).normal(0, 0.5, (3, 12))
+    fit = fit_from(shape, p, R0, t0, s0, 12, 0, params, beta0=b0)
+    _, r, _, _, ok = _residuals(shape, p, R0, t0, s0, b0, nearest=False)
+    sig2 = params.sigma_m ** 2
+    w = ok * (sig2 / (sig2 + r * r)) ** 2
+    np.testing.assert_allclose(fit.cost, np.where(ok, r * r / (r * r + sig2), 1.0).mean(1),
+                               rtol=1e-9)
+    np.testing.assert_allclose(fit.rms, np.sqrt((w * r * r).sum(1) / w.sum(1)), rtol=1e-9)
+    assert ((w > 0.25 + 1e-9).sum(1) <= fit.inliers).all()
+    assert (fit.inliers <= (w > 0.25 - 1e-9).sum(1)).all()
+    done = fit_from(shape, p, R0, t0, s0, 12, 4, params, beta0=b0)
+    assert (done.cost < fit.cost).all()        # convergence: test_headpose_shape's fits
+
+
+def test_compiled_mean_shift_moves_as_the_numpy_steps_do():
+    """The compiled mean shift stops where plain numpy steps of the flat kernel stop, with
+    the same votes inside, on clusters with outliers from several starts."""
+    from headadapt_cli.headpose.meanshift import mean_shift
+
+    rng = np.random.default_rng(11)
+    votes = np.concatenate([rng.normal([0.1, 0.0, 1.0], 0.01, (300, 3)),
+                            rng.normal([0.16, 0.02, 1.05], 0.02, (200, 3)),
+                            rng.uniform([-0.5, -0.5, 0.5], [0.5, 0.5, 1.5], (300, 3))])
+    for start in ([0.1, 0.0, 1.0], [0.2, 0.0, 1.1], [0.13, 0.01, 1.02], [2.0, 2.0, 2.0]):
+        c = np.array(start)
+        for _ in range(20):
+            inside = ((votes - c) ** 2).sum(1) < 0.03 ** 2
+            if not inside.any():
+                break
+            new = votes[inside].mean(0)
+            step = np.linalg.norm(new - c)
+            c = new
+            if step < 2e-4:
+                break
+        got, got_inside = mean_shift(votes, np.array(start), 0.03)
+        np.testing.assert_allclose(got, c, atol=1e-12)
+        np.testing.assert_array_equal(got_inside, ((votes - c) ** 2).sum(1) < 0.03 ** 2)
+
+
 def test_compiled_inside_test_agrees_with_numpy_sampling(model):
     """Points near and far from two fitted heads (pose, scale and shape): the kernel of the
     free-space term puts the same ones inside each head as the numpy nearest-voxel sampling

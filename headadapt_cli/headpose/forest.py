@@ -10,8 +10,8 @@ rectangles ``rects[i]`` in patch units and a threshold ``thr[i]`` [mm]: go right
 (traces of the covariances) of the head patches.
 
 Evaluation (:func:`headadapt_cli.headpose.kernels.forest_leaves`, compiled) walks each patch
-down all trees, the trees in lockstep, reading one 9-float row per node (its rectangles and
-threshold).
+down all trees, the trees in lockstep, reading one 16-byte record per node (its rectangles,
+threshold and left child: one cache line).
 """
 
 from __future__ import annotations
@@ -46,15 +46,16 @@ class Forest:
     var_offset_m2: F32
     var_rot_rad2: F32
     n_samples: NDArray[np.int32]
-    #: derived in __post_init__: per node its rectangle rows and threshold (nodes, 9)
-    _table: F32 = field(init=False, repr=False)
+    #: derived in __post_init__: per node one 16-byte record (nodes, 4) int32: its rectangle
+    #: rows (8 int8), threshold (float32 bits) and left child, read together
+    records: NDArray[np.int32] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        # one row of 9 float32 per node (36 bytes read together): rectangle rows, threshold
-        table = np.empty((self.left.size, 9), np.float32)
-        table[:, :8] = self.rects[:, RECT_ROWS]
-        table[:, 8] = self.thr
-        object.__setattr__(self, "_table", table)
+        rec = np.zeros((self.left.size, 4), np.int32)
+        rec.view(np.int8)[:, :8] = self.rects[:, RECT_ROWS]
+        rec.view(np.float32)[:, 2] = self.thr
+        rec[:, 3] = self.left
+        object.__setattr__(self, "records", rec)
 
     @property
     def n_trees(self) -> int:
@@ -85,5 +86,6 @@ class Forest:
         return forest_leaves(ri.ii, ri.width, ri.height, np.ascontiguousarray(uc, np.float32),
                              np.ascontiguousarray(vc, np.float32),
                              np.ascontiguousarray(unit, np.float32),
-                             np.ascontiguousarray(roots, np.int32), self.left, self._table,
-                             COUNT_SCALE, INV_COUNT_SCALE, float(EMPTY_MM))
+                             np.ascontiguousarray(roots, np.int32),
+                             self.records.view(np.int8), self.records.view(np.float32),
+                             self.records, COUNT_SCALE, INV_COUNT_SCALE, float(EMPTY_MM))

@@ -4,8 +4,12 @@
   with the fields sampled at the nearest voxel (:meth:`HeadShapeModel.sample_nearest`): one
   pass over the points per iteration accumulates the normal equations, with no (starts ×
   points × parameters) arrays. Each start stops on its own once its step is below 1e-5.
+  :func:`fit_pose` is the same fit without shape modes (the ranking of the starts), reading a
+  decoded float32 table of the mean field; :func:`fit_trilinear` the same fit sampled
+  trilinearly (the polish of the best candidate), its starts stopping together.
 - :func:`forest_leaves`: :meth:`Forest.apply` (the leaf of each patch in each tree, with the
   rectangle tests of :func:`headadapt_cli.headpose.features.rect_feature`), patch by patch.
+- :func:`mean_shift_flat`: :func:`headadapt_cli.headpose.meanshift.mean_shift`.
 - :func:`range_cells`: the cells and range integral image of
   :func:`headadapt_cli.headpose.features.prepare`, in one pass over the pixels.
 
@@ -184,13 +188,17 @@ def _mean_mm(s: float, count_scale: float, inv_count_scale: float, empty_mm: flo
 
 @numba.njit(cache=True, error_model="numpy")
 def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray,
-                  unit: np.ndarray, roots: np.ndarray, left: np.ndarray, table: np.ndarray,
-                  count_scale: float, inv_count_scale: float, empty_mm: float) -> np.ndarray:
+                  unit: np.ndarray, roots: np.ndarray, rects: np.ndarray, thr: np.ndarray,
+                  left: np.ndarray, count_scale: float, inv_count_scale: float,
+                  empty_mm: float) -> np.ndarray:
     """(P, T) leaf reached by each patch (centres ``uc, vc`` (P,) float32 [cells], ``unit``
     (P,) float32 cells per patch unit) in each tree of ``roots`` (T,); ``ii`` the packed
-    integral image of a ``W`` × ``H`` cell grid (flat, rows of W + 1); ``table`` (nodes, 9)
-    float32: the rectangle rows of :data:`~headadapt_cli.headpose.features.RECT_ROWS` and the
-    threshold [mm]; ``left`` (nodes,) the left child (−1 at a leaf)."""
+    integral image of a ``W`` × ``H`` cell grid (flat, rows of W + 1). The nodes are one
+    16-byte record each (:attr:`Forest.records`), read through three views of it: ``rects``
+    (nodes, 16) int8, its first 8 the rectangle rows of
+    :data:`~headadapt_cli.headpose.features.RECT_ROWS`; ``thr`` (nodes, 4) float32, [:, 2]
+    the threshold [mm]; ``left`` (nodes, 4) int32, [:, 3] the left child (−1 at a leaf): one
+    cache line per node visited."""
     P, T = uc.size, roots.size
     row = W + 1
     out = np.empty((P, T), np.int32)
@@ -205,18 +213,19 @@ def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray
             active = 0
             for k in range(T):
                 nd = node[k]
-                if left[nd] < 0:
+                child = left[nd, 3]
+                if child < 0:
                     continue
                 active += 1
                 for j in range(8):
-                    v = np.floor(table[nd, j] * u + (x0 if j < 4 else y0))
+                    v = np.floor(np.float32(rects[nd, j]) * u + (x0 if j < 4 else y0))
                     iv = min(max(int(v) + (j & 1), 0), W if j < 4 else H)
                     c[j] = iv * row if j >= 4 else iv
                 sa = ii[c[5] + c[1]] - ii[c[5] + c[0]] - ii[c[4] + c[1]] + ii[c[4] + c[0]]
                 sb = ii[c[7] + c[3]] - ii[c[7] + c[2]] - ii[c[6] + c[3]] + ii[c[6] + c[2]]
                 f = (_mean_mm(sa, count_scale, inv_count_scale, empty_mm)
                      - _mean_mm(sb, count_scale, inv_count_scale, empty_mm))
-                node[k] = left[nd] + (1 if f >= table[nd, 8] else 0)
+                node[k] = child + (1 if f >= thr[nd, 2] else 0)
         for k in range(T):
             out[p, k] = node[k]
     return out
@@ -291,3 +300,320 @@ def inside_fits(x: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
                               nmax, strides, q, g, V)
             out[k, n] = ok and r < 0.0
     return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fit_pose(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, iterations: int,
+             mean: np.ndarray, origin: np.ndarray, voxel: float, nmax: np.ndarray,
+             strides: np.ndarray, sig2: float, damping: float, lo: float,
+             hi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fit_nearest` with no shape modes (the mean shape: pose and scale, the ranking of
+    the starts), the same arithmetic with the 7x7 normal equations in scalars; ``mean``
+    (voxels, 4) float32 the mean field's value and gradient per voxel, decoded (the float16
+    bits and their lookup table are two dependent reads per value: most of the time here)."""
+    S, N = R.shape[0], p.shape[0]
+    cost, rms = np.empty(S), np.empty(S)
+    inliers = np.zeros(S, np.int64)
+    A, b, L, delta = np.empty((7, 7)), np.empty(7), np.empty((7, 7)), np.empty(7)
+    for k in range(S):
+        Rk, tk = R[k], t[k]
+        it, last = 0, iterations == 0
+        while True:                  # the iterations, then a last pass that only scores
+            sk = s[k]
+            r00, r01, r02 = Rk[0, 0], Rk[0, 1], Rk[0, 2]
+            r10, r11, r12 = Rk[1, 0], Rk[1, 1], Rk[1, 2]
+            r20, r21, r22 = Rk[2, 0], Rk[2, 1], Rk[2, 2]
+            t0, t1, t2 = tk[0], tk[1], tk[2]
+            a00 = a10 = a11 = a20 = a21 = a22 = a30 = a31 = a32 = a33 = 0.0
+            a40 = a41 = a42 = a43 = a44 = a50 = a51 = a52 = a53 = a54 = a55 = 0.0
+            a60 = a61 = a62 = a63 = a64 = a65 = a66 = 0.0
+            b0 = b1 = b2 = b3 = b4 = b5 = b6 = 0.0
+            rho, wsum, wr2 = 0.0, 0.0, 0.0
+            n_in = 0
+            for n in range(N):
+                d0, d1, d2 = p[n, 0] - t0, p[n, 1] - t1, p[n, 2] - t2
+                q0 = (d0 * r00 + d1 * r10 + d2 * r20) / sk
+                q1 = (d0 * r01 + d1 * r11 + d2 * r21) / sk
+                q2 = (d0 * r02 + d1 * r12 + d2 * r22) / sk
+                f0 = (q0 - origin[0]) / voxel
+                f1 = (q1 - origin[1]) / voxel
+                f2 = (q2 - origin[2]) / voxel
+                i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
+                ok = not (i0 < 0 or i0 > nmax[0] or i1 < 0 or i1 > nmax[1] or i2 < 0
+                          or i2 > nmax[2])
+                if not ok:
+                    if last:
+                        rho += 1.0
+                    continue
+                s0, s1, s2 = (f0 - i0) * voxel, (f1 - i1) * voxel, (f2 - i2) * voxel
+                vox = int(i0) * strides[0] + int(i1) * strides[1] + int(i2) * strides[2]
+                v = mean[vox, 0]
+                gx, gy, gz = mean[vox, 1], mean[vox, 2], mean[vox, 3]
+                r = sk * (v + s0 * gx + s1 * gy + s2 * gz)
+                w = sig2 / (sig2 + r * r)
+                w *= w
+                if last:
+                    r2 = r * r
+                    rho += r2 / (r2 + sig2)
+                    wsum += w
+                    wr2 += w * r2
+                    if w > 0.25:
+                        n_in += 1
+                    continue
+                j0 = sk * (gy * q2 - gz * q1)
+                j1 = sk * (gz * q0 - gx * q2)
+                j2 = sk * (gx * q1 - gy * q0)
+                j3 = -(r00 * gx + r01 * gy + r02 * gz)
+                j4 = -(r10 * gx + r11 * gy + r12 * gz)
+                j5 = -(r20 * gx + r21 * gy + r22 * gz)
+                j6 = r - sk * (gx * q0 + gy * q1 + gz * q2)
+                w0, w1, w2, w3, w4, w5, w6 = w * j0, w * j1, w * j2, w * j3, w * j4, w * j5, \
+                    w * j6
+                b0 += w0 * r
+                b1 += w1 * r
+                b2 += w2 * r
+                b3 += w3 * r
+                b4 += w4 * r
+                b5 += w5 * r
+                b6 += w6 * r
+                a00 += w0 * j0
+                a10 += w1 * j0
+                a11 += w1 * j1
+                a20 += w2 * j0
+                a21 += w2 * j1
+                a22 += w2 * j2
+                a30 += w3 * j0
+                a31 += w3 * j1
+                a32 += w3 * j2
+                a33 += w3 * j3
+                a40 += w4 * j0
+                a41 += w4 * j1
+                a42 += w4 * j2
+                a43 += w4 * j3
+                a44 += w4 * j4
+                a50 += w5 * j0
+                a51 += w5 * j1
+                a52 += w5 * j2
+                a53 += w5 * j3
+                a54 += w5 * j4
+                a55 += w5 * j5
+                a60 += w6 * j0
+                a61 += w6 * j1
+                a62 += w6 * j2
+                a63 += w6 * j3
+                a64 += w6 * j4
+                a65 += w6 * j5
+                a66 += w6 * j6
+            if last:
+                cost[k] = rho / N
+                rms[k] = math.sqrt(wr2 / max(wsum, 1e-12))
+                inliers[k] = n_in
+                break
+            A[0, 0], A[1, 1], A[2, 2], A[3, 3] = a00 + damping, a11 + damping, a22 + damping, \
+                a33 + damping
+            A[4, 4], A[5, 5], A[6, 6] = a44 + damping, a55 + damping, a66 + damping
+            A[1, 0] = A[0, 1] = a10
+            A[2, 0] = A[0, 2] = a20
+            A[2, 1] = A[1, 2] = a21
+            A[3, 0] = A[0, 3] = a30
+            A[3, 1] = A[1, 3] = a31
+            A[3, 2] = A[2, 3] = a32
+            A[4, 0] = A[0, 4] = a40
+            A[4, 1] = A[1, 4] = a41
+            A[4, 2] = A[2, 4] = a42
+            A[4, 3] = A[3, 4] = a43
+            A[5, 0] = A[0, 5] = a50
+            A[5, 1] = A[1, 5] = a51
+            A[5, 2] = A[2, 5] = a52
+            A[5, 3] = A[3, 5] = a53
+            A[5, 4] = A[4, 5] = a54
+            A[6, 0] = A[0, 6] = a60
+            A[6, 1] = A[1, 6] = a61
+            A[6, 2] = A[2, 6] = a62
+            A[6, 3] = A[3, 6] = a63
+            A[6, 4] = A[4, 6] = a64
+            A[6, 5] = A[5, 6] = a65
+            b[0], b[1], b[2], b[3], b[4], b[5], b[6] = b0, b1, b2, b3, b4, b5, b6
+            cholesky_solve(A, b, L, delta)
+            _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
+            for i in range(3):
+                tk[i] -= delta[3 + i]
+            s[k] = min(max(sk * math.exp(-delta[6]), lo), hi)
+            big = 0.0
+            for i in range(6):
+                big = max(big, abs(delta[i]))
+            it += 1
+            last = big < 1e-5 or it == iterations
+    return cost, rms, inliers
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _residual_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float,
+                        beta: np.ndarray, flat: np.ndarray, origin: np.ndarray, voxel: float,
+                        nmax: np.ndarray, strides: np.ndarray, q: np.ndarray, g: np.ndarray,
+                        V: np.ndarray, vc: np.ndarray) -> tuple[float, bool]:
+    """:func:`_residual` sampled trilinearly (:meth:`HeadShapeModel.sample_trilinear`: the
+    eight voxels around the point, the exact gradient; a point outside the grid gets the
+    border's values); ``flat`` (voxels, ≥ 1 + K) float32 fields, ``vc`` (8,) scratch."""
+    K = beta.size
+    inv_s = 1.0 / s
+    for j in range(3):
+        q[j] = ((p[0] - t[0]) * R[0, j] + (p[1] - t[1]) * R[1, j]
+                + (p[2] - t[2]) * R[2, j]) * inv_s
+    ok = True
+    base = 0
+    a0 = a1 = a2 = 0.0
+    for j in range(3):
+        f = (q[j] - origin[j]) * (1.0 / voxel)
+        top = float(nmax[j])
+        if not (f >= 0.0 and f < top):
+            ok = False
+        f = min(max(f, 0.0), top - 1e-6)
+        i = int(f)
+        a = f - i
+        if j == 0:
+            a0 = a
+        elif j == 1:
+            a1 = a
+        else:
+            a2 = a
+        base += i * strides[j]
+    wx0, wx1, wy0, wy1, wz0, wz1 = 1.0 - a0, a0, 1.0 - a1, a1, 1.0 - a2, a2
+    for c in range(K):
+        V[c] = 0.0
+    D = gx = gy = gz = 0.0
+    for c in range(8):
+        dx, dy, dz = c >> 2, (c >> 1) & 1, c & 1
+        idx = base + dx * strides[0] + dy * strides[1] + dz * strides[2]
+        wx = wx1 if dx else wx0
+        wy = wy1 if dy else wy0
+        wz = wz1 if dz else wz0
+        w = wx * wy * wz
+        v = np.float64(flat[idx, 0])
+        for m in range(K):
+            fm = np.float64(flat[idx, 1 + m])
+            v += fm * beta[m]
+            V[m] += w * fm
+        D += w * v
+        gx += (1.0 if dx else -1.0) * wy * wz * v
+        gy += wx * (1.0 if dy else -1.0) * wz * v
+        gz += wx * wy * (1.0 if dz else -1.0) * v
+        vc[c] = v
+    g[0], g[1], g[2] = gx / voxel, gy / voxel, gz / voxel
+    return s * D, ok
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
+                  beta: np.ndarray, iterations: int, flat: np.ndarray, origin: np.ndarray,
+                  voxel: float, nmax: np.ndarray, strides: np.ndarray, sig2: float,
+                  damping: float, prior: float, lo: float, hi: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Gauss-Newton fit of :func:`headadapt_cli.headpose.refine.fit_from` sampled
+    trilinearly (:func:`_residual_trilinear`), as :func:`fit_nearest` otherwise, except that
+    the S starts iterate together and stop together, once every one's step is below 1e-5
+    (as the numpy fit did); ``flat`` (voxels, ≥ 1 + K) float32 fields."""
+    S, N, K = R.shape[0], p.shape[0], beta.shape[1]
+    n_par = 7 + K
+    cost, rms = np.empty(S), np.empty(S)
+    inliers = np.zeros(S, np.int64)
+    q, g, V, J, vc = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par), \
+        np.empty(8)
+    A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
+        np.empty(n_par)
+    for _ in range(iterations):
+        big = 0.0
+        for k in range(S):
+            Rk, tk, bk, sk = R[k], t[k], beta[k], s[k]
+            A[:, :] = 0.0
+            b[:] = 0.0
+            for n in range(N):
+                r, ok = _residual_trilinear(p[n], Rk, tk, sk, bk, flat, origin, voxel, nmax,
+                                            strides, q, g, V, vc)
+                if not ok:
+                    continue
+                w = sig2 / (sig2 + r * r)
+                w *= w
+                J[0] = sk * (g[1] * q[2] - g[2] * q[1])
+                J[1] = sk * (g[2] * q[0] - g[0] * q[2])
+                J[2] = sk * (g[0] * q[1] - g[1] * q[0])
+                for i in range(3):
+                    J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
+                J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
+                for i in range(K):
+                    J[7 + i] = sk * V[i]
+                for i in range(n_par):
+                    wi = w * J[i]
+                    b[i] += wi * r
+                    for j in range(i + 1):
+                        A[i, j] += wi * J[j]
+            for i in range(n_par):
+                A[i, i] += damping
+                for j in range(i):
+                    A[j, i] = A[i, j]
+            for i in range(K):
+                A[7 + i, 7 + i] += prior
+                b[7 + i] += prior * bk[i]
+            cholesky_solve(A, b, L, delta)
+            _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
+            for i in range(3):
+                tk[i] -= delta[3 + i]
+            s[k] = min(max(sk * math.exp(-delta[6]), lo), hi)
+            for i in range(K):
+                bk[i] -= delta[7 + i]
+            for i in range(6):
+                big = max(big, abs(delta[i]))
+        if big < 1e-5:
+            break
+    for k in range(S):
+        rho, wsum, wr2 = 0.0, 0.0, 0.0
+        for n in range(N):
+            r, ok = _residual_trilinear(p[n], R[k], t[k], s[k], beta[k], flat, origin, voxel,
+                                        nmax, strides, q, g, V, vc)
+            if not ok:
+                rho += 1.0
+                continue
+            r2 = r * r
+            rho += r2 / (r2 + sig2)
+            w = sig2 / (sig2 + r2)
+            w *= w
+            wsum += w
+            wr2 += w * r2
+            if w > 0.25:
+                inliers[k] += 1
+        cost[k] = rho / N
+        rms[k] = math.sqrt(wr2 / max(wsum, 1e-12))
+    return cost, rms, inliers
+
+
+@numba.njit(cache=True, error_model="numpy")
+def mean_shift_flat(votes: np.ndarray, start: np.ndarray, r2: float, max_iter: int,
+                    tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`headadapt_cli.headpose.meanshift.mean_shift` over ``votes`` (N, 3) float64: the
+    mode (3,) and the votes within ``sqrt(r2)`` of it (N,) bool, in one pass per step."""
+    N = votes.shape[0]
+    c0, c1, c2 = start[0], start[1], start[2]
+    for _ in range(max_iter):
+        n = 0
+        s0 = s1 = s2 = 0.0
+        for i in range(N):
+            d0, d1, d2 = votes[i, 0] - c0, votes[i, 1] - c1, votes[i, 2] - c2
+            if d0 * d0 + d1 * d1 + d2 * d2 < r2:
+                n += 1
+                s0 += votes[i, 0]
+                s1 += votes[i, 1]
+                s2 += votes[i, 2]
+        if n == 0:
+            break
+        m0, m1, m2 = s0 / n, s1 / n, s2 / n
+        step = math.sqrt((m0 - c0) ** 2 + (m1 - c1) ** 2 + (m2 - c2) ** 2)
+        c0, c1, c2 = m0, m1, m2
+        if step < tol:
+            break
+    inside = np.empty(N, np.bool_)
+    for i in range(N):
+        d0, d1, d2 = votes[i, 0] - c0, votes[i, 1] - c1, votes[i, 2] - c2
+        inside[i] = d0 * d0 + d1 * d1 + d2 * d2 < r2
+    c = np.empty(3)
+    c[0], c[1], c[2] = c0, c1, c2
+    return c, inside

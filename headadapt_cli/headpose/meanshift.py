@@ -23,19 +23,9 @@ def mean_shift(votes_m: NDArray[np.float64], start_m: NDArray[np.float64], radiu
                max_iter: int = 20, tol_m: float = 2e-4) -> tuple[NDArray[np.float64],
                                                                  NDArray[np.bool_]]:
     """Flat-kernel mean shift from ``start_m``: the mode (3,) and the votes within ``radius_m``
-    of it (N,) bool."""
-    c = np.asarray(start_m, dtype=float)
-    r2 = radius_m * radius_m
-    inside = np.zeros(len(votes_m), bool)
-    for _ in range(max_iter):
-        d2 = ((votes_m - c) ** 2).sum(1)
-        inside = d2 < r2
-        if not inside.any():
-            break
-        new = votes_m[inside].mean(0)
-        step = float(np.linalg.norm(new - c))
-        c = new
-        if step < tol_m:
-            break
-    inside = ((votes_m - c) ** 2).sum(1) < r2
-    return c, inside
+    of it (N,) bool (compiled: :func:`~headadapt_cli.headpose.kernels.mean_shift_flat`)."""
+    from headadapt_cli.headpose.kernels import mean_shift_flat
+
+    return mean_shift_flat(np.ascontiguousarray(votes_m, float),
+                           np.asarray(start_m, dtype=float), radius_m * radius_m, max_iter,
+                           tol_m)

@@ -22,7 +22,9 @@ nearly as well; plus ``free_space_weight`` times its :func:`free_space_fraction`
 symmetric half of the cost: the cost measures the data's points against the model, this the
 fitted head (pose, scale and shape) against the rays of the depth image, where the camera
 sees through it (a head fitted turned the wrong way puts its nose or chin where the camera sees
-the wall). The best-scoring candidate is polished with trilinear sampling.
+the wall). The best-scoring candidate is polished with trilinear sampling. Every fit runs in
+a compiled kernel (:mod:`.kernels`: :func:`~headadapt_cli.headpose.kernels.fit_pose` for the
+mean shape, ``fit_nearest`` for the full fits, ``fit_trilinear`` for the polish).
 """
 
 from __future__ import annotations
@@ -155,12 +157,23 @@ def _kernel_fields(model: HeadShapeModel, n_modes: int
             model.max_index, model.voxel_strides)
 
 
+@lru_cache(maxsize=2)
+def _mean_field(model: HeadShapeModel) -> NDArray[np.float32]:
+    """(voxels, 4) float32 the mean field's value and gradient at each voxel as the compiled
+    kernels sample them (decoded once per model: the ranking of the starts reads nothing else)."""
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT
+
+    return np.ascontiguousarray(HALF_TO_FLOAT[model.taylor_bits(1)[:, 0, :]])
+
+
 def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArray,
              s0: NDArray, n_modes: int, iterations: int, params: RefineParams,
              nearest: bool = False, beta0: NDArray | None = None) -> _Fits:
     """Gauss-Newton from S starts ``(R0 (S, 3, 3), t0 (S, 3), s0 (S,))`` on ``points_cam``
     (N, 3) [m], with the first ``n_modes`` shape modes from ``beta0`` (S, n_modes) (default 0)
-    (module docstring); ``nearest``: fields sampled at the nearest voxels (cheaper, coarser)."""
+    (module docstring); ``nearest``: fields sampled at the nearest voxels (cheaper, coarser),
+    each start stopping on its own; trilinear: the starts stop together once every step is
+    below 1e-5 (compiled kernels, :mod:`.kernels`)."""
     p = np.asarray(points_cam, float)
     R, t = np.array(R0, float), np.array(t0, float)
     s = np.array(s0, float)
@@ -168,44 +181,26 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
     beta = np.zeros((S, K)) if beta0 is None else np.array(beta0, float)
     lo, hi = params.scale_range
     sig2 = params.sigma_m ** 2
+    if nearest and K == 0:
+        from headadapt_cli.headpose.kernels import fit_pose
+
+        cost, rms, inliers = fit_pose(p, R, t, s, iterations, _mean_field(model),
+                                      *_kernel_fields(model, 0)[2:], sig2, params.damping, lo, hi)
+        return _Fits(R, t, s, beta, cost, rms, inliers)
     if nearest:
         from headadapt_cli.headpose.kernels import fit_nearest
 
         cost, rms, inliers = fit_nearest(p, R, t, s, beta, iterations, *_kernel_fields(model, K),
                                          sig2, params.damping, params.shape_prior_m2, lo, hi)
         return _Fits(R, t, s, beta, cost, rms, inliers)
-    n_par = 7 + K
-    reg = params.damping * np.eye(n_par)
-    reg[7:, 7:] += params.shape_prior_m2 * np.eye(K)
-    for _ in range(iterations):                  # trilinear sampling (nearest: the kernel above)
-        q, r, g, V, ok = _residuals(model, p, R, t, s, beta, nearest=False)
-        w = ok * (sig2 / (sig2 + r * r)) ** 2
-        J = np.empty(r.shape + (n_par,))
-        gx, gy, gz, qx, qy, qz = g[..., 0], g[..., 1], g[..., 2], q[..., 0], q[..., 1], q[..., 2]
-        J[..., 0] = gy * qz - gz * qy                         # g × q, times s below
-        J[..., 1] = gz * qx - gx * qz
-        J[..., 2] = gx * qy - gy * qx
-        J[..., 0:3] *= s[:, None, None]
-        J[..., 3:6] = -(g @ np.swapaxes(R, 1, 2))
-        J[..., 6] = s[:, None] * (r / s[:, None] - (g * q).sum(-1))
-        J[..., 7:] = s[:, None, None] * V
-        Jw = J * w[..., None]
-        Jw_T = np.swapaxes(Jw, 1, 2)
-        A = Jw_T @ J + reg
-        b = (Jw_T @ r[..., None])[..., 0]
-        b[:, 7:] += params.shape_prior_m2 * beta
-        delta = -np.linalg.solve(A, b[..., None])[..., 0]
-        R = R @ rotvec_to_matrix(delta[:, 0:3])
-        t = t + delta[:, 3:6]
-        s = np.clip(s * np.exp(delta[:, 6]), lo, hi)
-        beta = beta + delta[:, 7:]
-        if np.abs(delta[:, :6]).max() < 1e-5:
-            break
-    _, r, _, _, ok = _residuals(model, p, R, t, s, beta, nearest=False)
-    w = ok * (sig2 / (sig2 + r * r)) ** 2
-    rho = np.where(ok, r * r / (r * r + sig2), 1.0)
-    rms = np.sqrt((w * r * r).sum(1) / np.maximum(w.sum(1), 1e-12))
-    return _Fits(R, t, s, beta, rho.mean(1), rms, (w > 0.25).sum(1))
+    from headadapt_cli.headpose.kernels import fit_trilinear
+
+    cost, rms, inliers = fit_trilinear(p, R, t, s, beta, iterations,
+                                       model.fields.reshape(-1, model.fields.shape[3]),
+                                       model.origin_m, model.voxel_m, model.max_index,
+                                       model.voxel_strides, sig2, params.damping,
+                                       params.shape_prior_m2, lo, hi)
+    return _Fits(R, t, s, beta, cost, rms, inliers)
 
 
 @lru_cache(maxsize=8)
@@ -247,7 +242,8 @@ def vote_support(R_cam_head: NDArray, R_votes: NDArray, angle_deg: float) -> NDA
     of the rotations ``R_cam_head`` (S, 3, 3)."""
     if len(R_votes) == 0:
         return np.zeros(len(R_cam_head))
-    tr = np.einsum("sij,mij->sm", R_cam_head, R_votes)
+    S, M = len(R_cam_head), len(R_votes)
+    tr = np.reshape(R_cam_head, (S, 9)) @ np.reshape(R_votes, (M, 9)).T      # traces of RᵀR_m
     return (tr > 1.0 + 2.0 * np.cos(np.radians(angle_deg))).mean(1)
 
 
@@ -340,14 +336,17 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
         R0 = np.concatenate([R0, R_mode @ _turns(params.turn_yaw_deg, params.turn_pitch_deg)])
     cand = _search(model, p, R0, c, params, params.start_points, params.start_iterations,
                    params.n_candidates)
-    k = int(np.argmin(score(cand)))
+    scores = score(cand)
+    k = int(np.argmin(scores))
     if params.retry_cost > 0 and cand.cost[k] > params.retry_cost:
         wide = absolute_rotation(c, _turns(params.retry_grid_yaw_deg, params.retry_grid_pitch_deg,
                                            params.retry_grid_roll_deg))
-        cand = _join(cand, _search(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
-                                   params.retry_points, params.retry_iterations,
-                                   params.retry_candidates, full=params))
-        k = int(np.argmin(score(cand)))
+        more = _search(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
+                       params.retry_points, params.retry_iterations, params.retry_candidates,
+                       full=params)
+        cand = _join(cand, more)
+        scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
+        k = int(np.argmin(scores))
     best = _take(cand, slice(k, k + 1))
     f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
                  best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
