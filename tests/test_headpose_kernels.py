@@ -85,31 +85,6 @@ def _starts(R, t, n, spread_deg, seed):
     return R0, t + rng.normal(0, 0.01, (n, 3)), np.ones(n)
 
 
-def test_mean_shape_fit_kernel_takes_the_steps_of_the_general_one(model, head_points):
-    """The pose-only kernel (the ranking of the starts) ends where the general nearest-voxel
-    kernel with no modes does, at the same cost, from starts far off (up to 80 degrees about
-    each axis)."""
-    from headadapt_cli.headpose.kernels import fit_nearest
-    from headadapt_cli.headpose.refine import _kernel_fields
-
-    shape, params = model.shape, RefineParams(sigma_m=0.015)
-    p, R, t = head_points
-    R0, t0, s0 = _starts(R, t, 40, 80.0, 8)
-    for iterations in (0, 3, 8):
-        fit = fit_from(shape, p, R0, t0, s0, 0, iterations, params, nearest=True)
-        Rg, tg, sg = R0.copy(), t0.copy(), s0.copy()
-        cost, rms, inliers = fit_nearest(p, Rg, tg, sg, np.zeros((40, 0)), iterations,
-                                         *_kernel_fields(shape, 0), params.sigma_m ** 2,
-                                         params.damping, params.shape_prior_m2,
-                                         *params.scale_range)
-        np.testing.assert_allclose(fit.R, Rg, atol=1e-12)
-        np.testing.assert_allclose(fit.t, tg, atol=1e-12)
-        np.testing.assert_allclose(fit.s, sg, atol=1e-12)
-        np.testing.assert_allclose(fit.cost, cost, atol=1e-12)
-        np.testing.assert_allclose(fit.rms, rms, atol=1e-12)
-        np.testing.assert_array_equal(fit.inliers, inliers)
-
-
 def test_trilinear_fit_kernel_scores_what_numpy_sampling_gives(model, head_points):
     """With no iteration the trilinear kernel scores its starts as the numpy trilinear
     sampling does (cost, robust RMS, inliers); iterating lowers every start's cost."""

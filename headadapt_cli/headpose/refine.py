@@ -23,8 +23,8 @@ symmetric half of the cost: the cost measures the data's points against the mode
 fitted head (pose, scale and shape) against the rays of the depth image, where the camera
 sees through it (a head fitted turned the wrong way puts its nose or chin where the camera sees
 the wall). The best-scoring candidate is polished with trilinear sampling. Every fit runs in
-a compiled kernel (:mod:`.kernels`: :func:`~headadapt_cli.headpose.kernels.fit_pose` for the
-mean shape, ``fit_nearest`` for the full fits, ``fit_trilinear`` for the polish).
+a compiled kernel (:mod:`.kernels`: ``fit_nearest`` for the ranking and the full fits,
+``fit_trilinear`` for the polish).
 """
 
 from __future__ import annotations
@@ -157,15 +157,6 @@ def _kernel_fields(model: HeadShapeModel, n_modes: int
             model.max_index, model.voxel_strides)
 
 
-@lru_cache(maxsize=2)
-def _mean_field(model: HeadShapeModel) -> NDArray[np.float32]:
-    """(voxels, 4) float32 the mean field's value and gradient at each voxel as the compiled
-    kernels sample them (decoded once per model: the ranking of the starts reads nothing else)."""
-    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT
-
-    return np.ascontiguousarray(HALF_TO_FLOAT[model.taylor_bits(1)[:, 0, :]])
-
-
 def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArray,
              s0: NDArray, n_modes: int, iterations: int, params: RefineParams,
              nearest: bool = False, beta0: NDArray | None = None) -> _Fits:
@@ -181,12 +172,6 @@ def fit_from(model: HeadShapeModel, points_cam: NDArray, R0: NDArray, t0: NDArra
     beta = np.zeros((S, K)) if beta0 is None else np.array(beta0, float)
     lo, hi = params.scale_range
     sig2 = params.sigma_m ** 2
-    if nearest and K == 0:
-        from headadapt_cli.headpose.kernels import fit_pose
-
-        cost, rms, inliers = fit_pose(p, R, t, s, iterations, _mean_field(model),
-                                      *_kernel_fields(model, 0)[2:], sig2, params.damping, lo, hi)
-        return _Fits(R, t, s, beta, cost, rms, inliers)
     if nearest:
         from headadapt_cli.headpose.kernels import fit_nearest
 
