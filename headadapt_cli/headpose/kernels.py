@@ -93,6 +93,71 @@ def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.nd
     return s * D, ok
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _accumulate(A: np.ndarray, b: np.ndarray, J: np.ndarray, r: float, sig2: float, sk: float,
+                Rk: np.ndarray, q: np.ndarray, g: np.ndarray, V: np.ndarray) -> None:
+    """One point's row of the Gauss-Newton normal equations (lower triangle of ``A``, and
+    ``b``), weighted by the Geman-McClure weight of its residual ``r``; ``J`` scratch (7 + K)."""
+    n_par = J.size
+    w = sig2 / (sig2 + r * r)
+    w *= w
+    J[0] = sk * (g[1] * q[2] - g[2] * q[1])
+    J[1] = sk * (g[2] * q[0] - g[0] * q[2])
+    J[2] = sk * (g[0] * q[1] - g[1] * q[0])
+    for i in range(3):
+        J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
+    J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
+    for i in range(n_par - 7):
+        J[7 + i] = sk * V[i]
+    for i in range(n_par):
+        wi = w * J[i]
+        b[i] += wi * r
+        for j in range(i + 1):
+            A[i, j] += wi * J[j]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _tally(tally: np.ndarray, r: float, ok: bool, sig2: float) -> None:
+    """Add one point's residual ``r`` at the fitted pose to ``tally``: its Geman-McClure loss
+    (1 outside the grid), weight, weighted squared residual, and whether it is an inlier
+    (weight above 0.25)."""
+    if not ok:
+        tally[0] += 1.0
+        return
+    r2 = r * r
+    tally[0] += r2 / (r2 + sig2)
+    w = sig2 / (sig2 + r2)
+    w *= w
+    tally[1] += w
+    tally[2] += w * r2
+    if w > 0.25:
+        tally[3] += 1.0
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _step(A: np.ndarray, b: np.ndarray, L: np.ndarray, delta: np.ndarray, Rk: np.ndarray,
+          tk: np.ndarray, s: np.ndarray, k: int, bk: np.ndarray, damping: float, prior: float,
+          lo: float, hi: float) -> None:
+    """The damped step of start ``k`` from its normal equations (``A`` lower triangle, the
+    shape prior added), applied to its rotation, translation, scale (within ``[lo, hi]``) and
+    shape coefficients ``bk``; ``delta`` holds the step."""
+    n_par, K = b.size, bk.size
+    for i in range(n_par):
+        A[i, i] += damping
+        for j in range(i):
+            A[j, i] = A[i, j]
+    for i in range(K):
+        A[7 + i, 7 + i] += prior
+        b[7 + i] += prior * bk[i]
+    cholesky_solve(A, b, L, delta)
+    _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
+    for i in range(3):
+        tk[i] -= delta[3 + i]
+    s[k] = min(max(s[k] * math.exp(-delta[6]), lo), hi)
+    for i in range(K):
+        bk[i] -= delta[7 + i]
+
+
 @numba.njit(cache=True, error_model="numpy")
 def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta: np.ndarray,
                 iterations: int, table: np.ndarray, h2f: np.ndarray, origin: np.ndarray,
@@ -108,6 +173,7 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
     n_par = 7 + K
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
+    tally = np.empty(4)
     q, g, V, J = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
@@ -122,57 +188,21 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
                                   strides, q, g, V)
                 if not ok:
                     continue
-                w = sig2 / (sig2 + r * r)
-                w *= w
-                J[0] = sk * (g[1] * q[2] - g[2] * q[1])
-                J[1] = sk * (g[2] * q[0] - g[0] * q[2])
-                J[2] = sk * (g[0] * q[1] - g[1] * q[0])
-                for i in range(3):
-                    J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
-                J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
-                for i in range(K):
-                    J[7 + i] = sk * V[i]
-                for i in range(n_par):
-                    wi = w * J[i]
-                    b[i] += wi * r
-                    for j in range(i + 1):
-                        A[i, j] += wi * J[j]
-            for i in range(n_par):
-                A[i, i] += damping
-                for j in range(i):
-                    A[j, i] = A[i, j]
-            for i in range(K):
-                A[7 + i, 7 + i] += prior
-                b[7 + i] += prior * bk[i]
-            cholesky_solve(A, b, L, delta)
-            _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
-            for i in range(3):
-                tk[i] -= delta[3 + i]
-            s[k] = min(max(sk * math.exp(-delta[6]), lo), hi)
-            for i in range(K):
-                bk[i] -= delta[7 + i]
+                _accumulate(A, b, J, r, sig2, sk, Rk, q, g, V)
+            _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             big = 0.0
             for i in range(6):
                 big = max(big, abs(delta[i]))
             if big < 1e-5:
                 break
-        rho, wsum, wr2 = 0.0, 0.0, 0.0
+        tally[:] = 0.0
         for n in range(N):
             r, ok = _residual(p[n], Rk, tk, s[k], bk, table, h2f, origin, voxel, nmax,
                               strides, q, g, V)
-            if not ok:
-                rho += 1.0
-                continue
-            r2 = r * r
-            rho += r2 / (r2 + sig2)
-            w = sig2 / (sig2 + r2)
-            w *= w
-            wsum += w
-            wr2 += w * r2
-            if w > 0.25:
-                inliers[k] += 1
-        cost[k] = rho / N
-        rms[k] = math.sqrt(wr2 / max(wsum, 1e-12))
+            _tally(tally, r, ok, sig2)
+        cost[k] = tally[0] / N
+        rms[k] = math.sqrt(tally[2] / max(tally[1], 1e-12))
+        inliers[k] = int(tally[3])
     return cost, rms, inliers
 
 
@@ -371,6 +401,7 @@ def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
     n_par = 7 + K
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
+    tally = np.empty(4)
     q, g, V, J, vc = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par), \
         np.empty(8)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
@@ -386,57 +417,21 @@ def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
                                             strides, q, g, V, vc)
                 if not ok:
                     continue
-                w = sig2 / (sig2 + r * r)
-                w *= w
-                J[0] = sk * (g[1] * q[2] - g[2] * q[1])
-                J[1] = sk * (g[2] * q[0] - g[0] * q[2])
-                J[2] = sk * (g[0] * q[1] - g[1] * q[0])
-                for i in range(3):
-                    J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
-                J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
-                for i in range(K):
-                    J[7 + i] = sk * V[i]
-                for i in range(n_par):
-                    wi = w * J[i]
-                    b[i] += wi * r
-                    for j in range(i + 1):
-                        A[i, j] += wi * J[j]
-            for i in range(n_par):
-                A[i, i] += damping
-                for j in range(i):
-                    A[j, i] = A[i, j]
-            for i in range(K):
-                A[7 + i, 7 + i] += prior
-                b[7 + i] += prior * bk[i]
-            cholesky_solve(A, b, L, delta)
-            _rotate_by(Rk, -delta[0], -delta[1], -delta[2])
-            for i in range(3):
-                tk[i] -= delta[3 + i]
-            s[k] = min(max(sk * math.exp(-delta[6]), lo), hi)
-            for i in range(K):
-                bk[i] -= delta[7 + i]
+                _accumulate(A, b, J, r, sig2, sk, Rk, q, g, V)
+            _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             for i in range(6):
                 big = max(big, abs(delta[i]))
         if big < 1e-5:
             break
     for k in range(S):
-        rho, wsum, wr2 = 0.0, 0.0, 0.0
+        tally[:] = 0.0
         for n in range(N):
             r, ok = _residual_trilinear(p[n], R[k], t[k], s[k], beta[k], flat, origin, voxel,
                                         nmax, strides, q, g, V, vc)
-            if not ok:
-                rho += 1.0
-                continue
-            r2 = r * r
-            rho += r2 / (r2 + sig2)
-            w = sig2 / (sig2 + r2)
-            w *= w
-            wsum += w
-            wr2 += w * r2
-            if w > 0.25:
-                inliers[k] += 1
-        cost[k] = rho / N
-        rms[k] = math.sqrt(wr2 / max(wsum, 1e-12))
+            _tally(tally, r, ok, sig2)
+        cost[k] = tally[0] / N
+        rms[k] = math.sqrt(tally[2] / max(tally[1], 1e-12))
+        inliers[k] = int(tally[3])
     return cost, rms, inliers
 
 
