@@ -15,7 +15,6 @@ from headadapt_cli.headpose.modelio import load_model
 from headadapt_cli.headpose.session import (
     SessionParams,
     build_surface,
-    fit_surface,
     fit_surfaces,
     register,
     session_poses,
@@ -174,7 +173,7 @@ def test_frames_fitted_side_by_side_end_where_each_fitted_alone_ends(two_people)
     together = fit_surfaces(surface, pts, np.array(starts), params)
     assert len(together) == len(pts)
     for p, T, f in zip(pts[:-1], starts, together):
-        alone = fit_surface(surface, p, T, params)
+        alone = fit_surfaces(surface, [p], T[None], params)[0]
         assert np.isfinite(f.rms_m) and f.inliers > 0.6
         assert np.degrees(rotation_distance(f.T_cam_head[3:], alone.T_cam_head[3:])) < 1e-6
         assert np.allclose(f.T_cam_head[:3], alone.T_cam_head[:3], atol=1e-9)

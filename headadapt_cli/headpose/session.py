@@ -203,16 +203,9 @@ def _points(est: HeadPoseEstimate) -> NDArray:
     return est.points_cam_m
 
 
-def head_points(est: HeadPoseEstimate) -> NDArray:
-    """The frame's kept head points in its first-pass head frame (n, 3) [m]."""
-    assert est.T_cam_head is not None and est.points_cam_m is not None
-    R, t = _R_t(est.T_cam_head)
-    return (np.asarray(est.points_cam_m, float) - t) @ R
-
-
 def _head_points_of(estimates: list[HeadPoseEstimate]) -> tuple[NDArray, NDArray[np.intp]]:
-    """:func:`head_points` of all ``estimates`` at once: the points (n, 3) [m] and the index of
-    the estimate each comes from (n,)."""
+    """The kept head points of all ``estimates``, each frame's in its first-pass head frame
+    (n, 3) [m], and the index of the estimate each comes from (n,)."""
     T = np.array([e.T_cam_head for e in estimates], float)
     pts = [np.asarray(_points(e), float) for e in estimates]
     R = quat_to_matrix(T[:, 3:])
@@ -366,12 +359,6 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
             for f in range(n_frames)]
 
 
-def fit_surface(surface: HeadSurface, points_cam_m: NDArray, T0: NDArray,
-                params: SessionParams) -> SurfaceFit:
-    """:func:`fit_surfaces` of one frame's points ``points_cam_m`` (n, 3) from ``T0`` (7,)."""
-    return fit_surfaces(surface, [points_cam_m], np.asarray(T0, float)[None], params)[0]
-
-
 def _confident(e: HeadPoseEstimate, params: SessionParams) -> bool:
     return (e.found and e.refined and e.points_cam_m is not None
             and e.fit_rms_m <= params.confident_rms_m)
@@ -411,10 +398,6 @@ def split_segments(estimates: list[HeadPoseEstimate], params: SessionParams) -> 
         starts.append(conf[split_at])
         i = split_at
     return starts
-
-
-def _pose(R: NDArray, t: NDArray) -> NDArray:
-    return np.concatenate([t, matrix_to_quat(R)])
 
 
 def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray,
@@ -528,8 +511,8 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
         G = _anchor(T0, T, params)
         RG, tG = _R_t(G)
         R = quat_to_matrix(T[:, 3:]) @ RG.T
-        T_prev, T = T_before, _poses(R, T[:, :3] - R @ tG)
-        turn = np.degrees(rotation_distance(T_prev[:, 3:], T[:, 3:]))
+        T = _poses(R, T[:, :3] - R @ tG)
+        turn = np.degrees(rotation_distance(T_before[:, 3:], T[:, 3:]))
         cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
         log.info("session: round %d (voxel %.1f mm, Cauchy scale %.1f mm): %d of %d confident "
                  "frames moved (median %.2f°, largest %.2f°); the surface's head frame anchored "
