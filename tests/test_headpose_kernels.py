@@ -9,13 +9,27 @@ from headadapt_cli.headpose.features import prepare, rect_feature
 from headadapt_cli.headpose.frames import matrix_from_ypr, rotvec_to_matrix
 from headadapt_cli.headpose.refine import (
     RefineParams,
-    _residuals,
     fit_from,
     vote_mode,
     vote_support,
 )
 from headadapt_cli.headpose.shape import grid_points
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames
+
+
+def _residuals(model, p, R, t, s, beta, nearest: bool):
+    """The numpy counterpart of the kernels' residuals: head-frame points ``q`` (S, N, 3),
+    residuals ``r = s·D`` (S, N), their gradient ``g`` w.r.t. ``q`` (S, N, 3), the modes'
+    values (S, N, K) and whether inside the grid (``nearest``: sampled by
+    :meth:`HeadShapeModel.sample_nearest`, else trilinearly)."""
+    S, N, K = len(R), len(p), beta.shape[1]
+    q = ((p[None] - t[:, None]) @ R) * (1.0 / s)[:, None, None]
+    coef = np.repeat(np.concatenate([np.ones((S, 1)), beta], axis=1), N, axis=0)
+    sample = model.sample_nearest if nearest else model.sample_trilinear
+    D, g, V, ok = sample(q.reshape(-1, 3), coef, 1 + K)
+    V = V[:, 1:]
+    return (q, s[:, None] * D.reshape(S, N), g.reshape(S, N, 3), V.reshape(S, N, K),
+            ok.reshape(S, N))
 
 
 @pytest.fixture(scope="module")

@@ -131,21 +131,6 @@ def _subsample(p: NDArray, n: int) -> NDArray:
     return p if len(p) <= n else p[np.linspace(0, len(p) - 1, n).astype(np.intp)]
 
 
-def _residuals(model: HeadShapeModel, p: NDArray, R: NDArray, t: NDArray, s: NDArray,
-               beta: NDArray, nearest: bool):
-    """Head-frame points ``q`` (S, N, 3), residuals ``r = s·D`` (S, N), their gradient ``g``
-    w.r.t. ``q`` (S, N, 3), the modes' values (S, N, K) and whether inside the grid
-    (``nearest``: sampled by :meth:`HeadShapeModel.sample_nearest`, else trilinearly)."""
-    S, N, K = len(R), len(p), beta.shape[1]
-    q = ((p[None] - t[:, None]) @ R) * (1.0 / s)[:, None, None]
-    coef = np.repeat(np.concatenate([np.ones((S, 1)), beta], axis=1), N, axis=0)
-    sample = model.sample_nearest if nearest else model.sample_trilinear
-    D, g, V, ok = sample(q.reshape(-1, 3), coef, 1 + K)
-    V = V[:, 1:]
-    return (q, s[:, None] * D.reshape(S, N), g.reshape(S, N, 3), V.reshape(S, N, K),
-            ok.reshape(S, N))
-
-
 def _kernel_fields(model: HeadShapeModel, n_modes: int
                    ) -> tuple[NDArray, NDArray, NDArray, float, NDArray, NDArray]:
     """The shape model's fields (the mean and ``n_modes`` modes) as the compiled kernels sample
