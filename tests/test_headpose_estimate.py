@@ -150,7 +150,8 @@ def test_a_head_that_would_hide_the_wall_behind_is_no_head(model):
     assert fr.T_cam_head is None
     loose = model.with_settings(max_see_through=1.0, refine_max_cost=1.0,
                                 max_planar_fraction=1.0, max_sphere_fraction=1.0,
-                                max_neck_gap=1.0, max_quadric_fraction=1.0)
+                                max_neck_gap=1.0, max_quadric_fraction=1.0,
+                                min_body_support=0.0)
     assert estimate_frame(loose, fr.depth_m, fr.intrinsics).found
     est = estimate_frame(model.with_settings(refine_max_cost=1.0, max_planar_fraction=1.0,
                                              max_sphere_fraction=1.0, max_quadric_fraction=1.0),
@@ -235,6 +236,45 @@ def test_a_head_with_nothing_below_it_is_refused(model, frames):
     assert neck_gap_fraction(T, 1.0, ri, model.estimator.neck_gap_m) > 0.6
     est = estimate_frame(model, floating, K)
     assert not est.found and "nothing carries" in est.reason, est.reason
+
+
+def test_a_body_carries_each_head_also_with_the_camera_rolled(model, frames):
+    """At each frame's true pose the points below the head find the torso; with the image
+    turned 90° (a camera held rolled) the body lies along the head's own down, and is found."""
+    from headadapt_cli.camera import PinholeCamera
+    from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
+    from headadapt_cli.headpose.estimate import body_support_fraction
+
+    margin = model.estimator.body_margin_m
+    for f in frames[:6]:
+        T, K = f.T_cam_head, f.intrinsics
+        assert body_support_fraction(T, 1.0, prepare(f.depth_m, K), margin) >= 0.8
+        # np.rot90: pixel (u, v) goes to (v, W - 1 - u); the camera turns about its optical axis
+        W = f.depth_m.shape[1]
+        K90 = PinholeCamera(K.fy, K.fx, K.cy, W - 1 - K.cx, f.depth_m.shape[0], W)
+        R90 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+        T90 = np.concatenate([R90 @ T[:3], matrix_to_quat(R90 @ quat_to_matrix(T[3:]))])
+        rolled = prepare(np.ascontiguousarray(np.rot90(f.depth_m)), K90)
+        assert body_support_fraction(T90, 1.0, rolled, margin) >= 0.8
+        # the same head moved 35 cm up, in the air: nothing below it but the wall
+        up = T.copy()
+        up[1] -= 0.35
+        assert body_support_fraction(up, 1.0, prepare(f.depth_m, K), margin) < 0.3
+
+
+def test_a_head_sized_object_with_no_body_below_is_no_head(model):
+    """A widened frame without a person (seed 7272, one of those the threshold was chosen on):
+    an object that passes every other check, refused because no body is below it."""
+    from headadapt_cli.headpose.widen import Widening
+
+    w = Widening(fraction=1.0, camera_probs=(1.0, 0.0, 0.0), occlusion_prob=0.0)
+    fr = next(render_frames(FrameSpec(200, 7272, n_subjects=6, empty_fraction=1.0, widening=w),
+                            range(2, 3)))
+    assert fr.T_cam_head is None
+    assert estimate_frame(model.with_settings(min_body_support=0.0), fr.depth_m,
+                          fr.intrinsics).found
+    est = estimate_frame(model, fr.depth_m, fr.intrinsics)
+    assert not est.found and "no body below it" in est.reason, est.reason
 
 
 def test_an_ellipsoid_in_any_pose_lies_on_one_quadric():

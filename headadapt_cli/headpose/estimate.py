@@ -35,7 +35,14 @@
    (:func:`see_through_fraction` above ``max_see_through``, with ``see_through_m`` of margin);
    or when nothing carries it: of the cells where the fitted head's neck must be seen (below the
    head, :func:`neck_gap_fraction`), more than ``max_neck_gap`` show a surface more than
-   ``neck_gap_m`` behind the neck (a head-sized object in front of a wall floats in the air).
+   ``neck_gap_m`` behind the neck (a head-sized object in front of a wall floats in the air);
+   or when no body is below it (:func:`body_support_fraction` under ``min_body_support``: of
+   the points 18-24 cm below the head centre, fewer show a surface there or in front of them,
+   within ``body_margin_m``, than a torso or shoulders would; a head-sized object whose lower
+   end the neck points still fall on, or with nothing behind it at all). Chosen on widened
+   frames of the training generator (seeds 5151 and 7272, 200 frames without a person and 200
+   heads each): it refused 14 of the 25 and 20 of the 29 objects the other checks let through,
+   and none of the 366 heads.
    The fitted pose replaces the voted one when its centre stays near the voted one
    (``refine_max_step_m``); its rotation may differ by any angle.
 """
@@ -252,6 +259,11 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
         return _none(f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
                      f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
                      f"behind it > {100 * params.max_neck_gap:.0f} %)", n)
+    body = body_support_fraction(res.T_cam_head, res.scale, ri, params.body_margin_m)
+    if body < params.min_body_support:
+        return _none(f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
+                     f"the points 18-24 cm below its centre show a surface there or in front "
+                     f"< {100 * params.min_body_support:.0f} %)", n)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     kept: dict = {}
     if keep_points and ok:
@@ -362,6 +374,46 @@ def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     if seen.sum() < 3:
         return 0.0
     return float(np.mean(z_obs[seen] > z[inside][seen] + margin_m))
+
+
+#: Offsets [m] (at unit head scale) from the head centre where a body must be: 18-24 cm down,
+#: up to 3 cm either side, at the centre's depth and 3 cm behind it.
+_BODY_OFFSETS = np.array([(down, side, back) for down in (0.18, 0.21, 0.24)
+                          for side in (-0.03, 0.0, 0.03) for back in (0.0, 0.03)])
+
+
+def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
+                          margin_m: float) -> float:
+    """Of the body points below a head at ``T_cam_head`` (:data:`_BODY_OFFSETS` times
+    ``scale``) that project into the image, the larger fraction, over two meanings of "down",
+    whose observed depth is at most ``margin_m`` behind the point (a torso, shoulders, or
+    something in front of them); a cell without a return does not carry. Down is the image's
+    down (a person sits or stands upright before the camera) or the head's own down, its -z
+    axis, across the line of sight (a camera held rolled, a person lying). 1 when fewer than 4
+    points of either project into the image (the body is out of view: nothing to tell)."""
+    c = np.asarray(T_cam_head[:3], float)
+    ray = c / np.linalg.norm(c)
+    best = 0.0
+    for down in (np.array([0.0, 1.0, 0.0]), -quat_to_matrix(T_cam_head[3:])[:, 2]):
+        down = down - (down @ ray) * ray
+        norm = float(np.linalg.norm(down))
+        if norm < 1e-6:
+            continue
+        down /= norm
+        side = np.cross(ray, down)
+        o = _BODY_OFFSETS * scale
+        p = c + o[:, :1] * down + o[:, 1:2] * side + o[:, 2:] * ray
+        z = p[:, 2]
+        front = z > 0.05
+        u = np.rint(p[:, 0] / np.where(front, z, 1.0) * ri.fx + ri.cx).astype(np.intp)
+        v = np.rint(p[:, 1] / np.where(front, z, 1.0) * ri.fy + ri.cy).astype(np.intp)
+        inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+        if inside.sum() < 4:
+            return 1.0
+        z_obs = ri.z_m[v[inside], u[inside]]
+        carried = np.isfinite(z_obs) & (z_obs <= z[inside] + margin_m)
+        best = max(best, float(carried.mean()))
+    return best
 
 
 def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImage,

@@ -43,6 +43,8 @@ class EstimatorParams:
     refine_max_step_m: float = 0.05
     max_neck_gap: float = 0.5
     neck_gap_m: float = 0.15
+    min_body_support: float = 0.3
+    body_margin_m: float = 0.1
 
     def to_dict(self) -> dict:
         return asdict(self)
