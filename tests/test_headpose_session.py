@@ -127,6 +127,31 @@ def test_registration_brings_frames_turned_at_random_together_in_their_mean_head
     assert np.median(final) < 3.5 and np.mean(final) < 0.5 * np.mean(before)
 
 
+def test_the_shape_model_fitted_to_the_surface_takes_out_an_error_all_frames_share(two_people):
+    frames, ests = two_people
+    fr = frames[:PER_PERSON]
+    turn = rotvec_to_matrix(np.radians(8.0) * np.array([0.0, 0.6, 0.8]))    # pitch and yaw
+    es = [replace(e, T_cam_head=np.concatenate([e.T_cam_head[:3], matrix_to_quat(
+        quat_to_matrix(e.T_cam_head[3:]) @ turn)])) for e in ests[:PER_PERSON]]
+    before = [_rot_err_deg(e, f) for e, f in zip(es, fr)]
+    assert np.median(before) > 7.0
+    params, model = SessionParams(), load_model()
+    # the mean of the first pass keeps an error every frame shares; the shape model fitted to
+    # the whole surface does not
+    alone = [_rot_err_deg(e, f) for e, f in zip(register(es, params)[0], fr)]
+    assert np.median(alone) > 6.0
+    reg = register(es, params, model)[0]
+    assert np.median([_rot_err_deg(e, f) for e, f in zip(reg, fr)]) < 3.5
+    out, counts = session_poses(es, params, model)
+    final = [_rot_err_deg(e, f) for e, f in zip(out, fr)]
+    assert counts["refitted"] >= PER_PERSON - 1
+    assert np.median(final) < 3.5 and np.median(final) < 0.5 * np.median(before)
+    # a fit that would turn the head frame too far is not taken
+    strict = register(es, replace(params, shape_anchor_max_deg=0.1), model)[0]
+    assert np.median([_rot_err_deg(e, f) for e, f in zip(strict, fr)]) == pytest.approx(
+        np.median(alone), abs=1e-6)
+
+
 def test_two_people_give_two_surfaces(two_people):
     frames, ests = two_people
     out, counts = session_poses(ests)

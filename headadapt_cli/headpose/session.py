@@ -30,7 +30,13 @@ votes. Then:
    themselves the frames could drift together: after each round one head-frame transform for
    the whole segment (:func:`_anchor`) brings the robust mean of the changes
    ``(first-pass pose)⁻¹·(new pose)`` back to the identity (the first-pass errors average out
-   over a segment; a constant error of the first pass stays).
+   over a segment; a constant error of the first pass stays). Then, with the head-pose model's
+   shape model at hand, the shape model is fitted (pose, scale and shape) to the registered
+   surface, which covers far more of the head than one view (:func:`_shape_anchor`); the
+   segment's head frame is moved ``shape_anchor_weight`` of the way to the fitted model's (the
+   rest: the first pass's mean). On a head the shape model does not fit, the frames' first-pass
+   errors share a large part (5-15°, mostly pitch) that the mean keeps; the fit to the whole
+   surface keeps less of it.
 5. **Second pass** (:func:`_refit`): each frame with a first-pass pose, confident or not, is
    fitted to its segment's registered surface (finest voxel), robust point-to-plane ICP (Cauchy
    weights of scale ``sigma_m``, each point paired with the surface point nearest its
@@ -57,9 +63,15 @@ instead of 150, split a person into two segments, and a segment registered with 
 round left 12 frames turned 10-15° at a median error of 6.3° (under 5° with three).
 
 The settings were chosen on sessions of the training generator only: its own frames (seed
-90210, 6 people x 30 frames; also with their first-pass rotations turned 10-15° at random) and
+90210, 6 people x 30 frames; also with their first-pass rotations turned 10-15° at random),
 widened ones (:mod:`.widen`, seeds 5150 and 6161, 8 people x 30 frames, one widened head and
-one camera per session); never on the held-out family.
+one camera per session) and strongly widened ones (seed 4242, 8 people x 30 frames, Kinect v1:
+proportions ±25 %, 20 bumps of up to 12 mm, hair, beards and glasses at 0.6, 0.5 and 0.5; seed
+4343 checked, not tuned on); never on the held-out family. The shape model's head frame
+(``shape_anchor_weight``) takes the median error of the strongly widened sessions from 7.9° to
+7.3° (seed 4343: 8.8° to 8.0°), of the own ones from 1.21° to 1.13°, widened 3.50° to 3.49°
+and 3.58° to 3.41°; applied in full (weight 1) 7.1° and 7.9° on the strongly widened, but
+3.76° on widened seed 5150.
 
 With fewer than ``min_confident`` confident frames a segment keeps its first-pass poses.
 """
@@ -75,13 +87,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from headadapt_cli.geometry import matrix_to_quat, quat_mean, quat_to_matrix, rotation_distance
-from headadapt_cli.headpose.frames import rotvec_to_matrix
+from headadapt_cli.headpose.frames import matrix_to_rotvec, rotvec_to_matrix
 from headadapt_cli.headpose.refine import vote_support
 
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
 
     from headadapt_cli.headpose.estimate import HeadPoseEstimate
+    from headadapt_cli.headpose.modelio import HeadPoseModel
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +149,11 @@ class SessionParams:
     round_icp_iterations: int = 3
     anchor_scale_deg: float = 10.0
     anchor_iterations: int = 3
+    shape_anchor_points: int = 600
+    shape_anchor_iterations: int = 10
+    shape_anchor_max_deg: float = 20.0
+    shape_anchor_max_m: float = 0.03
+    shape_anchor_weight: float = 0.75
 
 
 @dataclass(frozen=True, eq=False)
@@ -474,10 +492,50 @@ def _anchor(T0: NDArray, T: NDArray, params: SessionParams) -> NDArray:
     return np.concatenate([(w[:, None] * dt).sum(0) / w.sum(), mean])
 
 
-def register(estimates: list[HeadPoseEstimate], params: SessionParams
+def _shape_anchor(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
+                  params: SessionParams) -> NDArray | None:
+    """The head frame of the shape model fitted to the surface fused from ``estimates``
+    (module docstring, 4): the transform ``G`` (7,) of the surface's head frame to the model's
+    (pose, scale and shape modes fitted to ``shape_anchor_points`` of the surface's points from
+    the identity and the frames' median scale, ``shape_anchor_iterations`` steps), or ``None``
+    without a shape model, with too few points, or when the fit turns more than
+    ``shape_anchor_max_deg`` or moves more than ``shape_anchor_max_m``."""
+    from headadapt_cli.headpose.refine import fit_from
+
+    if model.shape is None or model.refine is None:
+        return None
+    surface = build_surface(estimates, params, grid=False)
+    if surface is None:
+        return None
+    P = surface.points_m
+    if len(P) > params.shape_anchor_points:
+        P = P[np.linspace(0, len(P) - 1, params.shape_anchor_points).astype(np.intp)]
+    scales = np.array([e.scale for e in estimates], float)
+    s0 = float(np.median(scales[np.isfinite(scales)])) if np.isfinite(scales).any() else 1.0
+    f = fit_from(model.shape, P, np.eye(3)[None], np.zeros((1, 3)), np.array([s0]),
+                 min(model.refine.n_modes, model.shape.n_modes), params.shape_anchor_iterations,
+                 model.refine)
+    turn = np.degrees(np.arccos(np.clip((np.trace(f.R[0]) - 1.0) / 2.0, -1.0, 1.0)))
+    shift = float(np.linalg.norm(f.t[0]))
+    if not (np.isfinite(f.rms[0]) and turn <= params.shape_anchor_max_deg
+            and shift <= params.shape_anchor_max_m):
+        log.info("session: the shape model fitted to the head surface turns it by %.1f° and "
+                 "moves it by %.1f mm (at most %.0f° and %.0f mm): the head frame stays the "
+                 "frames' own", turn, 1000 * shift, params.shape_anchor_max_deg,
+                 1000 * params.shape_anchor_max_m)
+        return None
+    log.info("session: the shape model fitted to the head surface (RMS %.2f mm, scale %.3f) "
+             "moves its head frame by %.2f° and %.1f mm", 1000 * f.rms[0], f.s[0], turn,
+             1000 * shift)
+    return _poses(f.R, f.t)[0]
+
+
+def register(estimates: list[HeadPoseEstimate], params: SessionParams,
+             model: HeadPoseModel | None = None
              ) -> tuple[list[HeadPoseEstimate], HeadSurface | None]:
     """Groupwise registration of a segment's confident frames (module docstring, 4): their
-    estimates with the registered poses, and the surface fused from them at the last round's
+    estimates with the registered poses (in the head frame of ``model``'s shape model fitted
+    to their surface, when given), and the surface fused from them at the last round's
     voxel size (``None`` with too few points). Fewer than ``min_register_frames`` frames are not
     moved (halves of so few frames cover too little of the head to fit to)."""
     if len(estimates) < params.min_register_frames:
@@ -519,14 +577,24 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams
                  "by %.2f° and %.1f mm", k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved,
                  len(cur), np.median(turn), turn.max(),
                  np.degrees(2 * np.arccos(min(1.0, abs(G[6])))), 1000 * np.linalg.norm(tG))
+    H = None if model is None else _shape_anchor(cur, model, params)
+    if H is not None:
+        RH, tH = _R_t(H)
+        RH = rotvec_to_matrix(params.shape_anchor_weight * matrix_to_rotvec(RH))
+        tH = params.shape_anchor_weight * tH
+        R = quat_to_matrix(T[:, 3:])
+        T = _poses(R @ RH, T[:, :3] + R @ tH)
+        cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
     return cur, build_surface(cur, params)
 
 
-def session_poses(estimates: list[HeadPoseEstimate],
-                  params: SessionParams = SessionParams()) -> tuple[list[HeadPoseEstimate], dict]:
+def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = SessionParams(),
+                  model: HeadPoseModel | None = None) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
-    counts (segments, confident frames, frames refitted)."""
+    counts (segments, confident frames, frames refitted). With ``model`` (the head-pose model
+    that made the estimates) each segment's head frame is the one its shape model fits to the
+    person's surface (module docstring, 4)."""
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
     counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0}
@@ -535,7 +603,7 @@ def session_poses(estimates: list[HeadPoseEstimate],
         counts["confident"] += len(conf)
         surface, registered = None, {}
         if len(conf) >= params.min_confident:
-            reg, surface = register([estimates[k] for k in conf], params)
+            reg, surface = register([estimates[k] for k in conf], params, model)
             registered = {k: r.T_cam_head for k, r in zip(conf, reg)}
         if surface is None:
             log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
