@@ -120,7 +120,7 @@ def first_pass(model, frames: list[Frame], repeats: int):
     return out, np.array(times), np.array(cpu)
 
 
-def session_pass(frames: list[Frame], ests, repeats: int):
+def session_pass(frames: list[Frame], ests, repeats: int, model=None):
     """Session-mode estimates (one session per person, in frame order), the time [s] of the
     second pass over all of them (the least of ``repeats``) and the segments found."""
     groups: dict[int, list[int]] = {}
@@ -133,7 +133,7 @@ def session_pass(frames: list[Frame], ests, repeats: int):
         t0 = time.perf_counter()
         segments = 0
         for idx in groups.values():
-            res, counts = session_poses([ests[i] for i in idx])
+            res, counts = session_poses([ests[i] for i in idx], model=model)
             segments += counts["segments"]
             for i, r in zip(idx, res):
                 out[i] = r
@@ -242,7 +242,7 @@ def main() -> None:
     final = None
     for name, frames in fam.items():
         ests, times, cpu = first_pass(model, frames, a.repeats)
-        sess, t_second, segments = session_pass(frames, ests, a.repeats)
+        sess, t_second, segments = session_pass(frames, ests, a.repeats, model)
         off_m = None
         if name == "held-out":
             measured = figures(frames, ests).get("measured_mm")

@@ -190,9 +190,10 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
         raise InputError("depth topic has no frame", path=path, topic=depth)
     extra: dict[str, int] = {}
     if session:
+        from headadapt_cli.headpose.modelio import load_model
         from headadapt_cli.headpose.session import session_poses
 
-        ests, sc = session_poses(ests)
+        ests, sc = session_poses(ests, model=load_model() if model is None else model)
         samples = [sample_of(t, f, e) for (t, f), e in zip(stamped, ests)]
         extra = {"session_segments": sc["segments"], "session_refitted": sc["refitted"]}
     t_ns = np.array([s.t_ns for s in samples], np.int64)
