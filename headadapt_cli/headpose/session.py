@@ -525,8 +525,9 @@ def _shape_anchor(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
                  1000 * params.shape_anchor_max_m)
         return None
     log.info("session: the shape model fitted to the head surface (RMS %.2f mm, scale %.3f) "
-             "moves its head frame by %.2f° and %.1f mm", 1000 * f.rms[0], f.s[0], turn,
-             1000 * shift)
+             "lies %.2f° and %.1f mm from its head frame: the head frame moved %.0f %% of the "
+             "way", 1000 * f.rms[0], f.s[0], turn, 1000 * shift,
+             100 * params.shape_anchor_weight)
     return _poses(f.R, f.t)[0]
 
 
