@@ -262,6 +262,29 @@ def test_a_body_carries_each_head_also_with_the_camera_rolled(model, frames):
         assert body_support_fraction(up, 1.0, prepare(f.depth_m, K), margin) < 0.3
 
 
+def test_a_head_on_a_narrow_stand_is_no_head(model, frames):
+    """A head whose neck goes down into a stand 12 cm wide, the wall 1.5 m behind on either
+    side of it: the torso points find the stand, the shoulders' find the wall, so no pose."""
+    from headadapt_cli.headpose.estimate import body_support_fraction
+
+    f = frames[2]
+    T, K = f.T_cam_head, f.intrinsics
+    c = T[:3]
+    v_chin = int(round((c[1] + 0.08) / c[2] * K.fy + K.cy))
+    u0, u1 = (int(round((c[0] + dx) / c[2] * K.fx + K.cx)) for dx in (-0.06, 0.06))
+    stand = f.depth_m.copy()
+    below = stand[v_chin:]
+    keep = below[:, u0:u1].copy()
+    below[:] = np.float32(c[2] + 1.5)
+    below[:, u0:u1] = keep
+    ri = prepare(stand, K)
+    margin = model.estimator.body_margin_m
+    assert body_support_fraction(T, 1.0, ri, margin) < model.estimator.min_body_support
+    assert body_support_fraction(T, 1.0, prepare(f.depth_m, K), margin) >= 0.8
+    est = estimate_frame(model, stand, K)
+    assert not est.found and "no body below it" in est.reason, est.reason
+
+
 def test_a_head_sized_object_with_no_body_below_is_no_head(model):
     """A widened frame without a person (seed 7272, one of those the threshold was chosen on):
     an object that passes every other check, refused because no body is below it."""

@@ -37,12 +37,13 @@
    head, :func:`neck_gap_fraction`), more than ``max_neck_gap`` show a surface more than
    ``neck_gap_m`` behind the neck (a head-sized object in front of a wall floats in the air);
    or when no body is below it (:func:`body_support_fraction` under ``min_body_support``: of
-   the points 18-24 cm below the head centre, fewer show a surface there or in front of them,
-   within ``body_margin_m``, than a torso or shoulders would; a head-sized object whose lower
-   end the neck points still fall on, or with nothing behind it at all). Chosen on widened
+   the points 18-24 cm below the head centre, or of those 12-15 cm to the side of them where
+   a shoulder is, fewer show a surface there or in front of them, within ``body_margin_m``,
+   than a torso and shoulders would; a head-sized object whose lower end the neck points still
+   fall on, one on a narrow stand, or one with nothing behind it at all). Chosen on widened
    frames of the training generator (seeds 5151 and 7272, 200 frames without a person and 200
-   heads each): it refused 14 of the 25 and 20 of the 29 objects the other checks let through,
-   and none of the 366 heads.
+   heads each): the torso alone refused 14 of the 25 and 20 of the 29 objects the other checks
+   let through, the shoulders 3 and 6 more, and neither any of the 366 heads.
    The fitted pose replaces the voted one when its centre stays near the voted one
    (``refine_max_step_m``); its rotation may differ by any angle.
 """
@@ -262,8 +263,8 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     body = body_support_fraction(res.T_cam_head, res.scale, ri, params.body_margin_m)
     if body < params.min_body_support:
         return _none(f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
-                     f"the points 18-24 cm below its centre show a surface there or in front "
-                     f"< {100 * params.min_body_support:.0f} %)", n)
+                     f"the points where its torso and shoulders must be show a surface there "
+                     f"or in front < {100 * params.min_body_support:.0f} %)", n)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     kept: dict = {}
     if keep_points and ok:
@@ -376,21 +377,46 @@ def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     return float(np.mean(z_obs[seen] > z[inside][seen] + margin_m))
 
 
-#: Offsets [m] (at unit head scale) from the head centre where a body must be: 18-24 cm down,
-#: up to 3 cm either side, at the centre's depth and 3 cm behind it.
-_BODY_OFFSETS = np.array([(down, side, back) for down in (0.18, 0.21, 0.24)
-                          for side in (-0.03, 0.0, 0.03) for back in (0.0, 0.03)])
+#: Offsets [m] (at unit head scale) from the head centre along "down", to the side and along
+#: the line of sight where a body must be: the torso 18-24 cm down, within 3 cm of the middle;
+#: the shoulders 22-26 cm down, 12-15 cm to either side; each at the centre's depth and 3 cm
+#: behind it.
+_TORSO_OFFSETS = np.array([(down, side, back) for down in (0.18, 0.21, 0.24)
+                           for side in (-0.03, 0.0, 0.03) for back in (0.0, 0.03)])
+_SHOULDER_OFFSETS = np.array([(down, side, back) for down in (0.22, 0.26)
+                              for side in (0.12, 0.15) for back in (0.0, 0.03)])
+_MIRROR = np.array([1.0, -1.0, 1.0])
+
+
+def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: RangeImage,
+             margin_m: float) -> float | None:
+    """Of the points ``c + offsets @ axes`` (``axes``: rows down, side, line of sight) that
+    project into the image, the fraction whose observed depth is at most ``margin_m`` behind
+    the point (a cell without a return does not carry); ``None`` when fewer than 4 do."""
+    p = c + offsets @ axes
+    z = p[:, 2]
+    front = z > 0.05
+    zs = np.where(front, z, 1.0)
+    u = np.rint(p[:, 0] / zs * ri.fx + ri.cx).astype(np.intp)
+    v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(np.intp)
+    inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+    if inside.sum() < 4:
+        return None
+    z_obs = ri.z_m[v[inside], u[inside]]
+    return float(np.mean(np.isfinite(z_obs) & (z_obs <= z[inside] + margin_m)))
 
 
 def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
                           margin_m: float) -> float:
-    """Of the body points below a head at ``T_cam_head`` (:data:`_BODY_OFFSETS` times
-    ``scale``) that project into the image, the larger fraction, over two meanings of "down",
-    whose observed depth is at most ``margin_m`` behind the point (a torso, shoulders, or
-    something in front of them); a cell without a return does not carry. Down is the image's
-    down (a person sits or stands upright before the camera) or the head's own down, its -z
-    axis, across the line of sight (a camera held rolled, a person lying). 1 when fewer than 4
-    points of either project into the image (the body is out of view: nothing to tell)."""
+    """How well a body below a head at ``T_cam_head`` is seen: of the torso points
+    (:data:`_TORSO_OFFSETS` times ``scale``) and of the points of the better seen shoulder
+    (:data:`_SHOULDER_OFFSETS`, either side), the fraction that find a surface at most
+    ``margin_m`` behind them or in front of them (:func:`_carried`), the smaller of the two; of
+    two meanings of "down", the larger. Down is the image's down (a person sits or stands
+    upright before the camera) or the head's own down, its -z axis, across the line of sight
+    (a camera held rolled, a person lying). 1 when fewer than 4 torso points of either project
+    into the image (the body is out of view: nothing to tell); shoulders out of view count
+    as seen."""
     c = np.asarray(T_cam_head[:3], float)
     ray = c / np.linalg.norm(c)
     best = 0.0
@@ -399,20 +425,14 @@ def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
         norm = float(np.linalg.norm(down))
         if norm < 1e-6:
             continue
-        down /= norm
-        side = np.cross(ray, down)
-        o = _BODY_OFFSETS * scale
-        p = c + o[:, :1] * down + o[:, 1:2] * side + o[:, 2:] * ray
-        z = p[:, 2]
-        front = z > 0.05
-        u = np.rint(p[:, 0] / np.where(front, z, 1.0) * ri.fx + ri.cx).astype(np.intp)
-        v = np.rint(p[:, 1] / np.where(front, z, 1.0) * ri.fy + ri.cy).astype(np.intp)
-        inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
-        if inside.sum() < 4:
+        axes = np.stack([down / norm, np.cross(ray, down / norm), ray])
+        torso = _carried(c, axes, _TORSO_OFFSETS * scale, ri, margin_m)
+        if torso is None:
             return 1.0
-        z_obs = ri.z_m[v[inside], u[inside]]
-        carried = np.isfinite(z_obs) & (z_obs <= z[inside] + margin_m)
-        best = max(best, float(carried.mean()))
+        sides = [_carried(c, axes, o * scale, ri, margin_m)
+                 for o in (_SHOULDER_OFFSETS, _SHOULDER_OFFSETS * _MIRROR)]
+        shoulder = max((x for x in sides if x is not None), default=1.0)
+        best = max(best, min(torso, shoulder))
     return best
 
 
