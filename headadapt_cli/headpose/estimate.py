@@ -358,23 +358,24 @@ def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     ``margin_m`` behind the point: a neck should be there or something in front of it (a hand,
     hair, a cup); only a head with nothing below it sees far behind. 0 when no point is seen
     (the neck outside the image, or no returns there)."""
-    q = _NECK_POINTS * scale
-    p = q @ quat_to_matrix(T_cam_head[3:]).T + T_cam_head[:3]
-    z = p[:, 2]
-    front = z > 0.05
-    if not front.any():
-        return 0.0
-    p, z = p[front], z[front]
-    u = np.rint(p[:, 0] / z * ri.fx + ri.cx).astype(np.intp)
-    v = np.rint(p[:, 1] / z * ri.fy + ri.cy).astype(np.intp)
-    inside = (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
-    if not inside.any():
-        return 0.0
-    z_obs = ri.z_m[v[inside], u[inside]]
+    p = (_NECK_POINTS * scale) @ quat_to_matrix(T_cam_head[3:]).T + T_cam_head[:3]
+    inside, z_obs = _observed(p, ri)
     seen = np.isfinite(z_obs)
     if seen.sum() < 3:
         return 0.0
-    return float(np.mean(z_obs[seen] > z[inside][seen] + margin_m))
+    return float(np.mean(z_obs[seen] > p[inside, 2][seen] + margin_m))
+
+
+def _observed(p: NDArray, ri: RangeImage) -> tuple[NDArray, NDArray]:
+    """Which of the points ``p`` (N, 3) [m] (camera frame) lie before the camera and project
+    into the image, and the observed depth [m] (NaN: no return) at each of those."""
+    z = p[:, 2]
+    front = z > 0.05
+    zs = np.where(front, z, 1.0)
+    u = np.rint(p[:, 0] / zs * ri.fx + ri.cx).astype(np.intp)
+    v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(np.intp)
+    inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+    return inside, ri.z_m[v[inside], u[inside]]
 
 
 #: Offsets [m] (at unit head scale) from the head centre along "down", to the side and along
@@ -394,16 +395,10 @@ def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: RangeImage,
     project into the image, the fraction whose observed depth is at most ``margin_m`` behind
     the point (a cell without a return does not carry); ``None`` when fewer than 4 do."""
     p = c + offsets @ axes
-    z = p[:, 2]
-    front = z > 0.05
-    zs = np.where(front, z, 1.0)
-    u = np.rint(p[:, 0] / zs * ri.fx + ri.cx).astype(np.intp)
-    v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(np.intp)
-    inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+    inside, z_obs = _observed(p, ri)
     if inside.sum() < 4:
         return None
-    z_obs = ri.z_m[v[inside], u[inside]]
-    return float(np.mean(np.isfinite(z_obs) & (z_obs <= z[inside] + margin_m)))
+    return float(np.mean(np.isfinite(z_obs) & (z_obs <= p[inside, 2] + margin_m)))
 
 
 def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
@@ -415,8 +410,8 @@ def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     two meanings of "down", the larger. Down is the image's down (a person sits or stands
     upright before the camera) or the head's own down, its -z axis, across the line of sight
     (a camera held rolled, a person lying). 1 when fewer than 4 torso points of either project
-    into the image (the body is out of view: nothing to tell); shoulders out of view count
-    as seen."""
+    into the image (the body is out of view: nothing to tell); a shoulder out of view likewise
+    counts as seen (a body turned away shows its far shoulder behind the points)."""
     c = np.asarray(T_cam_head[:3], float)
     ray = c / np.linalg.norm(c)
     best = 0.0
@@ -431,7 +426,7 @@ def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
             return 1.0
         sides = [_carried(c, axes, o * scale, ri, margin_m)
                  for o in (_SHOULDER_OFFSETS, _SHOULDER_OFFSETS * _MIRROR)]
-        shoulder = max((x for x in sides if x is not None), default=1.0)
+        shoulder = max(1.0 if x is None else x for x in sides)
         best = max(best, min(torso, shoulder))
     return best
 
