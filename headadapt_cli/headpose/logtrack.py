@@ -161,6 +161,7 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
     """:func:`estimate_log` on an open :class:`~headadapt_cli.logs.LogReader` (the hook for
     ``ingest --head-source depth``: ``depth_topic``/``info_topic`` as its topic plan chose);
     ``session``: the second pass of :mod:`.session` (else every frame alone)."""
+    from headadapt_cli.headpose.modelio import load_model
     from headadapt_cli.logs.head import apply_extrinsics, read_extrinsics
     from headadapt_cli.logs.tf import TfTree
 
@@ -176,6 +177,7 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
     depth, info = choose_topics(found, depth_topic, info_topic, path)
     n_total = max(found[depth].count // step, 1)
     frames = depth_frames(log, depth, info, intrinsics, tf, counts, step)
+    model = load_model() if model is None else model      # the first pass's and the session's
     stamped: list[tuple[int, str]] = []
     ests = []
     for stamp, frame_id, est in estimate_frames(_required(frames, tf), model, keep_points=session):
@@ -190,10 +192,9 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
         raise InputError("depth topic has no frame", path=path, topic=depth)
     extra: dict[str, int] = {}
     if session:
-        from headadapt_cli.headpose.modelio import load_model
         from headadapt_cli.headpose.session import session_poses
 
-        ests, sc = session_poses(ests, model=load_model() if model is None else model)
+        ests, sc = session_poses(ests, model=model)
         samples = [sample_of(t, f, e) for (t, f), e in zip(stamped, ests)]
         extra = {"session_segments": sc["segments"], "session_refitted": sc["refitted"]}
     t_ns = np.array([s.t_ns for s in samples], np.int64)
