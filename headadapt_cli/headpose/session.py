@@ -302,6 +302,13 @@ def _poses(R: NDArray, t: NDArray) -> NDArray:
     return np.concatenate([t, matrix_to_quat(R, orthonormal=True)], axis=1)
 
 
+def _composed(T: NDArray, R: NDArray, t: NDArray) -> NDArray:
+    """Poses (n, 7) ``T · (R, t)``: each of ``T`` (n, 7) with the head-frame transform of
+    rotation ``R`` (3, 3) and translation ``t`` (3,) after it."""
+    R_T = quat_to_matrix(T[:, 3:])
+    return _poses(R_T @ R, T[:, :3] + R_T @ t)
+
+
 def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDArray,
                  params: SessionParams) -> list[SurfaceFit]:
     """Robust point-to-plane ICP of each frame's points ``points_cam_m[f]`` (n_f, 3) to
@@ -569,8 +576,7 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams,
                     moved += 1
         G = _anchor(T0, T, params)
         RG, tG = _R_t(G)
-        R = quat_to_matrix(T[:, 3:]) @ RG.T
-        T = _poses(R, T[:, :3] - R @ tG)
+        T = _composed(T, RG.T, -RG.T @ tG)
         turn = np.degrees(rotation_distance(T_before[:, 3:], T[:, 3:]))
         cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
         log.info("session: round %d (voxel %.1f mm, Cauchy scale %.1f mm): %d of %d confident "
@@ -581,10 +587,8 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams,
     H = None if model is None else _shape_anchor(cur, model, params)
     if H is not None:
         RH, tH = _R_t(H)
-        RH = rotvec_to_matrix(params.shape_anchor_weight * matrix_to_rotvec(RH))
-        tH = params.shape_anchor_weight * tH
-        R = quat_to_matrix(T[:, 3:])
-        T = _poses(R @ RH, T[:, :3] + R @ tH)
+        w = params.shape_anchor_weight
+        T = _composed(T, rotvec_to_matrix(w * matrix_to_rotvec(RH)), w * tH)
         cur = [replace(e, T_cam_head=Ti) for e, Ti in zip(estimates, T)]
     return cur, build_surface(cur, params)
 
