@@ -86,7 +86,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from headadapt_cli.geometry import matrix_to_quat, quat_mean, quat_to_matrix, rotation_distance
+from headadapt_cli.geometry import (
+    matrix_to_quat,
+    quat_angle,
+    quat_mean,
+    quat_to_matrix,
+    rotation_distance,
+)
 from headadapt_cli.headpose.frames import matrix_to_rotvec, rotvec_to_matrix
 from headadapt_cli.headpose.refine import vote_support
 
@@ -522,8 +528,8 @@ def _shape_anchor(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
     f = fit_from(model.shape, P, np.eye(3)[None], np.zeros((1, 3)), np.array([s0]),
                  min(model.refine.n_modes, model.shape.n_modes), params.shape_anchor_iterations,
                  model.refine)
-    turn = np.degrees(np.arccos(np.clip((np.trace(f.R[0]) - 1.0) / 2.0, -1.0, 1.0)))
-    shift = float(np.linalg.norm(f.t[0]))
+    G = _poses(f.R, f.t)[0]
+    turn, shift = float(np.degrees(quat_angle(G[3:]))), float(np.linalg.norm(G[:3]))
     if not (np.isfinite(f.rms[0]) and turn <= params.shape_anchor_max_deg
             and shift <= params.shape_anchor_max_m):
         log.info("session: the shape model fitted to the head surface turns it by %.1f° and "
@@ -535,7 +541,7 @@ def _shape_anchor(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
              "lies %.2f° and %.1f mm from its head frame: the head frame moved %.0f %% of the "
              "way", 1000 * f.rms[0], f.s[0], turn, 1000 * shift,
              100 * params.shape_anchor_weight)
-    return _poses(f.R, f.t)[0]
+    return G
 
 
 def register(estimates: list[HeadPoseEstimate], params: SessionParams,
