@@ -125,3 +125,26 @@ def test_frames_not_widened_are_the_plain_sets_frames(frame_sets):
         else:
             assert np.count_nonzero(w.label == LABEL_HEAD) == 0
     assert TRUNCATION_M > 0
+
+
+def test_widened_training_keeps_the_simulators_own_shape_model():
+    """A small model trained end to end on widened frames: its shape model is the one over the
+    simulator's own subjects, as ``TrainingConfig.shape_widening`` says, unless that is given."""
+    from headadapt_cli.headpose.simshape import simulator_shape_model
+    from headadapt_cli.headpose.train import TrainParams
+    from headadapt_cli.headpose.training import TrainingConfig, train_model
+
+    config = TrainingConfig(n_frames=10, n_subjects=4, seed=SEED, widening=Widening(fraction=1.0),
+                            forest=TrainParams(n_trees=1, max_depth=6, n_features=20),
+                            shape_subjects=3, shape_modes=2, n_val_frames=1,
+                            val_empty_fraction=0.0)
+    own = simulator_shape_model(3, SEED, 2)
+    model = train_model(config, "test")
+    np.testing.assert_array_equal(model.shape.fields,
+                                  own.fields.astype(np.float16).astype(np.float32))
+    assert "widened" not in model.training["shape_model"]
+    assert model.training["config"]["widening"]["fraction"] == 1.0
+    assert model.training["config"]["shape_widening"] is None
+    wide = train_model(replace(config, shape_widening=Widening(fraction=1.0)), "test")
+    assert "widened" in wide.training["shape_model"]
+    assert np.abs(wide.shape.fields - model.shape.fields).max() > 0.003

@@ -21,7 +21,8 @@ def train_model_file(output: str | Path, *, n_frames: int, n_subjects: int, seed
                      progress: Callable[[str, float], None] | None = None) -> dict:
     """Train a model (:func:`training.train_model`) and write it; a summary for the command.
     ``widen``: the fraction of widened frames (:mod:`.widen`; 0 or None: the simulator's own
-    frames only, as the shipped model was trained);
+    frames only, as the shipped model was trained; the shape model is the simulator's own
+    either way, see :attr:`.training.TrainingConfig.shape_widening`);
     ``patches``: patches per person frame (None: the default), head / near / far in proportion;
     ``shape_subjects``: subjects of the shape model (None: the default)."""
     from headadapt_cli.headpose.modelio import save_model

@@ -61,6 +61,13 @@ class TrainingConfig:
     biwi: str | None = None
     biwi_step: int = 10
     widening: Widening | None = None
+    #: The shape model is built over the simulator's own subjects unless this is given, even
+    #: when the frames are widened: with one forest trained on widened frames (20000, three
+    #: quarters widened, proportions ±20 %, 16 bumps of 10 mm), shape models over widened
+    #: subjects (three quarters or 30 % of them, 12 or 24 modes) let wrong poses fit too: own
+    #: frames (seed 6060) median 2.1-2.3° against 1.56°, frames widened as the forest's (seed
+    #: 5150) 7.6-9.4° against 7.05°, though 77-81 % of their heads were found against 64 %.
+    shape_widening: Widening | None = None
 
     def training_spec(self) -> FrameSpec:
         return FrameSpec(self.n_frames, self.seed, n_subjects=self.n_subjects,
@@ -103,7 +110,7 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
     if config.refine is not None:
         report("shape model", 0.0)
         sm = simulator_shape_model(config.shape_subjects, config.seed, config.shape_modes,
-                                   widening=config.widening)
+                                   widening=config.shape_widening)
         # validated as it is stored: float16 fields
         shape = HeadShapeModel(sm.fields.astype(np.float16).astype(np.float32), sm.origin_m,
                                sm.voxel_m)
@@ -126,7 +133,7 @@ def train_model(config: TrainingConfig, command: str, jobs: int = 1,
                     "total": round(time.perf_counter() - t0, 1)},
         "shape_model": (None if shape is None else
                         f"PCA of {config.shape_subjects} simulator subjects (seed "
-                        f"{config.seed}{'' if config.widening is None else ', widened'}), "
+                        f"{config.seed}{'' if config.shape_widening is None else ', widened'}), "
                         f"{shape.n_modes} modes"),
     }
     return HeadPoseModel(forest, config.geometry, config.estimator, shape, config.refine,
