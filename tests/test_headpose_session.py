@@ -209,3 +209,45 @@ def test_frames_fitted_side_by_side_end_where_each_fitted_alone_ends(two_people)
     back = [np.degrees(rotation_distance(f.T_cam_head[3:], e.T_cam_head[3:]))
             for f, e in zip(together, es)]
     assert np.median(back) < 1.5
+
+
+def test_frames_refused_for_a_loose_fit_are_found_on_the_persons_surface(two_people):
+    """Frames whose heads fit the shape model too loosely (here: the fit's limit set below
+    what they reach) keep their points and fitted pose; the session fits them to the person's
+    surface and gives them their poses back, near the truth."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    strict = load_model().with_settings(refine_max_cost=0.0, refine_cost_per_vote=0.0)
+    loose = [2, 6, 9]
+    for k in loose:
+        alone = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics)
+        kept = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics, keep_points=True)
+        assert not kept.found and kept.reason == alone.reason and "does not fit" in kept.reason
+        assert alone.T_cam_head_refused is None and kept.T_cam_head_refused is not None
+        es[k] = kept
+    out, counts = session_poses(es, model=load_model())
+    assert counts["recovered"] == len(loose)
+    for k in loose:
+        assert out[k].found and out[k].reason is None and out[k].T_cam_head_refused is None
+        assert _rot_err_deg(out[k], fr[k]) < 4.0
+        assert 1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) < 8.0
+    # without its surface (too few confident frames) nothing is found
+    few = [e if k in loose or k < 3 else replace(e, fit_rms_m=1.0) for k, e in enumerate(es)]
+    out, counts = session_poses(few)
+    assert counts["recovered"] == 0 and not any(out[k].found for k in loose)
+
+
+def test_an_object_refused_for_its_body_is_not_kept_for_the_session():
+    """A head-sized object with no body below it (seed 7272, as in the first-pass test),
+    refused for a loose fit too: it keeps no pose for the session, as every check must pass."""
+    from headadapt_cli.headpose.widen import Widening
+
+    w = Widening(fraction=1.0, camera_probs=(1.0, 0.0, 0.0), occlusion_prob=0.0)
+    fr = next(render_frames(FrameSpec(200, 7272, n_subjects=6, empty_fraction=1.0, widening=w),
+                            range(2, 3)))
+    strict = load_model().with_settings(refine_max_cost=0.0, refine_cost_per_vote=0.0)
+    est = estimate_frame(strict, fr.depth_m, fr.intrinsics, keep_points=True)
+    assert not est.found and "does not fit" in est.reason and est.T_cam_head_refused is None
+    carried = estimate_frame(strict.with_settings(min_body_support=0.0), fr.depth_m,
+                             fr.intrinsics, keep_points=True)
+    assert carried.T_cam_head_refused is not None and carried.points_cam_m is not None

@@ -69,7 +69,8 @@ def command(ctx, log, output, model_path, depth_topic, info_topic, intrinsics, b
                f"{info['frames']} depth frame(s) of {info['depth_topic']}")
     if info["session"]:
         click.echo(f"  session mode: {info['session_refitted']} frame(s) fitted to the person's "
-                   f"head surface, {info['session_segments']} segment(s)")
+                   f"head surface, {info['session_recovered']} more found on it, "
+                   f"{info['session_segments']} segment(s)")
     for reason, n in sorted(info["no_pose"].items(), key=lambda kv: -kv[1]):
         click.echo(f"  no pose in {n} frame(s): {reason}")
     if not info["base_track"] and frame != "camera":

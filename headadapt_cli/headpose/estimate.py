@@ -50,7 +50,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -87,7 +87,10 @@ class HeadPoseEstimate:
     accepted, with its RMS residual ``fit_rms_m`` [m], ``fit_cost`` (:class:`.RefineResult`)
     and head ``scale``; with ``keep_points``, the head's depth points ``points_cam_m`` (≤ 600, in
     the camera frame) and a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
-    that the fit used (the session mode, :mod:`.session`, fits them again)."""
+    that the fit used (the session mode, :mod:`.session`, fits them again); with
+    ``keep_points``, a frame refused only because its head fits the shape model too loosely
+    (every other check passed at the fitted pose) keeps its points, votes and that pose
+    ``T_cam_head_refused``: the session mode fits them to the person's own surface."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int
@@ -100,6 +103,7 @@ class HeadPoseEstimate:
     scale: float = float("nan")
     points_cam_m: NDArray[np.float32] | None = None
     R_votes: NDArray[np.float32] | None = None
+    T_cam_head_refused: NDArray[np.float64] | None = None
 
     @property
     def found(self) -> bool:
@@ -240,32 +244,46 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
                      f"points on one quadric > {100 * params.max_quadric_fraction:.0f} %)", n)
     res = refine_head(shape, pts, R, c, refine, R_votes, ri)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
-    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
-        return _none(f"the surface at the voted head does not fit a head (RMS "
-                     f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
-                     f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)", n)
     shape_norm = float(np.linalg.norm(res.beta))
-    if shape_norm > params.max_shape_norm:
-        return _none(f"the fitted shape is unlike any head ({shape_norm:.1f} standard deviations "
-                     f"of the shape modes from the mean > {params.max_shape_norm:g})", n)
+    loose = None
+    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
+        loose = (f"the surface at the voted head does not fit a head (RMS "
+                 f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
+                 f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)")
+    elif shape_norm > params.max_shape_norm:
+        loose = (f"the fitted shape is unlike any head ({shape_norm:.1f} standard deviations "
+                 f"of the shape modes from the mean > {params.max_shape_norm:g})")
+    if loose is not None and not keep_points:
+        return _none(loose, n)
+
+    def refuse(reason: str) -> HeadPoseEstimate:
+        # a frame refused for its loose fit keeps that reason, whatever else it fails
+        return _none(reason if loose is None else loose, n)
+
     if res.vote_support < params.min_vote_support:
-        return _none(f"the fitted head's orientation agrees with too few rotation votes "
-                     f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)", n)
+        return refuse(f"the fitted head's orientation agrees with too few rotation votes "
+                      f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)")
     through = see_through_fraction(shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
     if through > params.max_see_through:
-        return _none(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
-                     f"of its cells > {100 * params.max_see_through:.0f} %)", n)
+        return refuse(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
+                      f"of its cells > {100 * params.max_see_through:.0f} %)")
     gap = neck_gap_fraction(res.T_cam_head, res.scale, ri, params.neck_gap_m)
     if gap > params.max_neck_gap:
-        return _none(f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
-                     f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
-                     f"behind it > {100 * params.max_neck_gap:.0f} %)", n)
+        return refuse(f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
+                      f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
+                      f"behind it > {100 * params.max_neck_gap:.0f} %)")
     body = body_support_fraction(res.T_cam_head, res.scale, ri, params.body_margin_m)
     if body < params.min_body_support:
-        return _none(f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
-                     f"the points where its torso and shoulders must be show a surface there "
-                     f"or in front < {100 * params.min_body_support:.0f} %)", n)
+        return refuse(f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
+                      f"the points where its torso and shoulders must be show a surface there "
+                      f"or in front < {100 * params.min_body_support:.0f} %)")
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
+    if loose is not None:
+        if not ok:
+            return _none(loose, n)
+        return replace(_none(loose, n), confidence=conf, T_cam_head_refused=res.T_cam_head,
+                       points_cam_m=_evenly(pts, KEEP_POINTS).astype(np.float32),
+                       R_votes=_evenly(R_votes, KEEP_VOTES).astype(np.float32), scale=res.scale)
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),

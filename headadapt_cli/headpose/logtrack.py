@@ -196,7 +196,8 @@ def estimate_open_log(log, *, depth_topic: str | None = None, info_topic: str | 
 
         ests, sc = session_poses(ests, model=model)
         samples = [sample_of(t, f, e) for (t, f), e in zip(stamped, ests)]
-        extra = {"session_segments": sc["segments"], "session_refitted": sc["refitted"]}
+        extra = {"session_segments": sc["segments"], "session_refitted": sc["refitted"],
+                 "session_recovered": sc["recovered"]}
     t_ns = np.array([s.t_ns for s in samples], np.int64)
     T = np.full((len(samples), 7), np.nan)
     for i, s in enumerate(samples):

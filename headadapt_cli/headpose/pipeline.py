@@ -106,5 +106,6 @@ def estimate_head_file(log: str | Path, output: str | Path, *, model_path: str |
             "session": session and refine,
             "session_segments": track.counts.get("session_segments", 0),
             "session_refitted": track.counts.get("session_refitted", 0),
+            "session_recovered": track.counts.get("session_recovered", 0),
             "t0_ns": int(track.t_ns[0]),
             "model": str(model_path) if model_path else "shipped"}

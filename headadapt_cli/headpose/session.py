@@ -53,6 +53,14 @@ votes. Then:
    The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
    keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
    head frame.
+6. **Frames the first pass refused for their fit** (the head fits the shape model too loosely,
+   every other check passed at the fitted pose: :attr:`.HeadPoseEstimate.T_cam_head_refused`)
+   are fitted to the surface in the same way from that fitted pose; one whose acceptable fit is
+   as tight as a confident frame's (``confident_rms_m``) gets that pose. The person's own
+   surface fits the heads a shape model of other heads does not: on the strongly widened
+   sessions (seed 4242) 18 of the 55 heads the first pass missed are found (77.1 → 84.6 %),
+   median 9.8° off against 7.3° for the rest (at 3.5 mm, 25 at 10.8°, p90 34°); seed 4343,
+   checked only, 14 of 42 (82.5 → 88.3 %), median 3.5°.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
 side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
@@ -448,6 +456,12 @@ def _accept(e: HeadPoseEstimate, f: SurfaceFit, R_from: NDArray, t_from: NDArray
                 >= params.min_vote_support)
 
 
+def _start(e: HeadPoseEstimate) -> NDArray | None:
+    """The pose a frame's second pass starts from: its first-pass pose, or for a frame refused
+    only for its loose fit to the shape model, that fit's pose."""
+    return e.T_cam_head if e.T_cam_head is not None else e.T_cam_head_refused
+
+
 def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: SessionParams,
            T_registered: list[NDArray | None]) -> list[HeadPoseEstimate | None]:
     """Each frame of ``estimates`` (each with a first-pass pose and points) fitted to
@@ -456,7 +470,7 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
     ``start_turns_deg``; ``None`` for a frame without an acceptable fit (module docstring, 5).
     The frames are fitted side by side (:func:`fit_surfaces`), each from its own starts."""
     pts = [_points(e) for e in estimates]
-    T0 = np.array([e.T_cam_head for e in estimates], float)
+    T0 = np.array([_start(e) for e in estimates], float)
     R0, t0 = quat_to_matrix(T0[:, 3:]), T0[:, :3]
     own = fit_surfaces(surface, pts, T0, params)
     best: list[SurfaceFit | None] = [f if _accept(e, f, R0[i], t0[i], params) else None
@@ -603,12 +617,14 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
                   model: HeadPoseModel | None = None) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
-    counts (segments, confident frames, frames refitted). With ``model`` (the head-pose model
+    counts (segments, confident frames, frames refitted, frames the first pass refused that
+    the surface recovered). With ``model`` (the head-pose model
     that made the estimates) each segment's head frame is the one its shape model fits to the
     person's surface (module docstring, 4)."""
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
-    counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0}
+    counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0,
+              "recovered": 0}
     for a, b in zip(starts[:-1], starts[1:]):
         conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
@@ -622,13 +638,17 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
             continue
         log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
                  a, b - 1, len(surface.points_m), len(conf))
-        todo = [k for k in range(a, b) if estimates[k].T_cam_head is not None
+        todo = [k for k in range(a, b) if _start(estimates[k]) is not None
                 and estimates[k].points_cam_m is not None]
         refits = dict(zip(todo, _refit([estimates[k] for k in todo], surface, params,
                                        [registered.get(k) for k in todo])))
         for k in range(a, b):
             f = refits.get(k)
-            if f is not None:
+            if f is not None and not estimates[k].found:
+                if f.fit_rms_m <= params.confident_rms_m:
+                    out[k] = replace(f, reason=None, T_cam_head_refused=None)
+                    counts["recovered"] += 1
+            elif f is not None:
                 out[k] = f
                 counts["refitted"] += 1
             elif estimates[k].found:
