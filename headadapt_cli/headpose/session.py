@@ -59,8 +59,10 @@ votes. Then:
    as tight as a confident frame's (``confident_rms_m``) gets that pose. The person's own
    surface fits the heads a shape model of other heads does not: on the strongly widened
    sessions (seed 4242) 18 of the 55 heads the first pass missed are found (77.1 → 84.6 %),
-   median 9.8° off against 7.3° for the rest (at 3.5 mm, 25 at 10.8°, p90 34°); seed 4343,
-   checked only, 14 of 42 (82.5 → 88.3 %), median 3.5°.
+   median 9.8° off against 7.3° for the rest (a limit of 3.5 mm found 25, median 10.8°, p90
+   34°); seed 4343, checked only, 14 of 42 (82.5 → 88.3 %), median 3.5°. Frames without a person
+   that the first pass kept so (3 of 150 widened and own ones) were not found in any of 8 such
+   sessions.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
 side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
@@ -464,11 +466,12 @@ def _start(e: HeadPoseEstimate) -> NDArray | None:
 
 def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: SessionParams,
            T_registered: list[NDArray | None]) -> list[HeadPoseEstimate | None]:
-    """Each frame of ``estimates`` (each with a first-pass pose and points) fitted to
-    ``surface`` from its first-pass pose, its registered pose ``T_registered`` (a confident
-    frame; else None) and, when those fit loosely, that first-pass pose turned by each of
-    ``start_turns_deg``; ``None`` for a frame without an acceptable fit (module docstring, 5).
-    The frames are fitted side by side (:func:`fit_surfaces`), each from its own starts."""
+    """Each frame of ``estimates`` (each with points and a first-pass pose, or the pose of a
+    fit refused as loose: :func:`_start`) fitted to ``surface`` from that pose, its registered
+    pose ``T_registered`` (a confident frame; else None) and, when those fit loosely, that
+    pose turned by each of ``start_turns_deg``; ``None`` for a frame without an acceptable fit
+    (module docstring, 5). The frames are fitted side by side (:func:`fit_surfaces`), each
+    from its own starts."""
     pts = [_points(e) for e in estimates]
     T0 = np.array([_start(e) for e in estimates], float)
     R0, t0 = quat_to_matrix(T0[:, 3:]), T0[:, :3]
