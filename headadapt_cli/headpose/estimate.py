@@ -50,7 +50,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -281,9 +281,10 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if loose is not None:
         if not ok:
             return _none(loose, n)
-        return replace(_none(loose, n), confidence=conf, T_cam_head_refused=res.T_cam_head,
-                       points_cam_m=_evenly(pts, KEEP_POINTS).astype(np.float32),
-                       R_votes=_evenly(R_votes, KEEP_VOTES).astype(np.float32), scale=res.scale)
+        return HeadPoseEstimate(None, n, conf, loose, scale=res.scale,
+                                points_cam_m=_evenly(pts, KEEP_POINTS).astype(np.float32),
+                                R_votes=_evenly(R_votes, KEEP_VOTES).astype(np.float32),
+                                T_cam_head_refused=res.T_cam_head)
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),

@@ -606,7 +606,7 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams,
                  "frames moved (median %.2f°, largest %.2f°); the surface's head frame anchored "
                  "by %.2f° and %.1f mm", k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved,
                  len(cur), np.median(turn), turn.max(),
-                 np.degrees(2 * np.arccos(min(1.0, abs(G[6])))), 1000 * np.linalg.norm(tG))
+                 np.degrees(quat_angle(G[3:])), 1000 * np.linalg.norm(tG))
     H = None if model is None else _shape_anchor(cur, model, params)
     if H is not None:
         RH, tH = _R_t(H)
@@ -647,13 +647,12 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
                                        [registered.get(k) for k in todo])))
         for k in range(a, b):
             f = refits.get(k)
-            if f is not None and not estimates[k].found:
-                if f.fit_rms_m <= params.confident_rms_m:
-                    out[k] = replace(f, reason=None, T_cam_head_refused=None)
-                    counts["recovered"] += 1
-            elif f is not None:
+            if f is None:
+                counts["kept_first_pass"] += int(estimates[k].found)
+            elif estimates[k].found:
                 out[k] = f
                 counts["refitted"] += 1
-            elif estimates[k].found:
-                counts["kept_first_pass"] += 1
+            elif f.fit_rms_m <= params.confident_rms_m:
+                out[k] = replace(f, reason=None, T_cam_head_refused=None)
+                counts["recovered"] += 1
     return out, counts
