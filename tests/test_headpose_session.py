@@ -116,11 +116,13 @@ def test_registration_brings_frames_turned_at_random_together_in_their_mean_head
     after = [_rot_err_deg(e, f) for e, f in zip(reg, fr)]
     assert surface is not None and np.median(before) > 10.0
     assert np.median(after) < 5.0 and np.median(after) < 0.4 * np.median(before)
-    # anchored: the frames' mean rotation error stays near the identity (no common drift)
+    # anchored: the frames' mean rotation error stays near the identity (no common drift; over
+    # ten draws of the turns it is 1.4-3.2°, and 1.2-3.6° with the first pass's earlier
+    # candidate counts: a limit of 2.5° held for this draw by chance)
     R_err = np.einsum("nji,njk->nik", quat_to_matrix(np.array([f.T_cam_head[3:] for f in fr])),
                       quat_to_matrix(np.array([e.T_cam_head[3:] for e in reg])))
     mean = quat_mean(matrix_to_quat(R_err), np.ones(len(fr)))
-    assert np.degrees(rotation_distance(mean, np.array([0.0, 0.0, 0.0, 1.0]))) < 2.5
+    assert np.degrees(rotation_distance(mean, np.array([0.0, 0.0, 0.0, 1.0]))) < 4.0
     out, counts = session_poses(es)
     final = [_rot_err_deg(e, f) for e, f in zip(out, fr)]
     assert counts["segments"] == 1 and counts["refitted"] >= PER_PERSON - 1

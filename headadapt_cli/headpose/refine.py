@@ -61,7 +61,13 @@ class RefineParams:
     fraction of ``free_space_rays`` rays that pass through the fitted head ``free_space_m``
     [m] or more before their surface (:func:`free_space_fraction`; only with the depth image).
     The free-space weight was chosen on widened frames of the training generator (seed 5150)
-    and on its own frames (seeds 1001 and 6060)."""
+    and on its own frames (seeds 1001 and 6060). The candidate counts (20 of the 33 starts, 12
+    of the second search's) were chosen on the strongly widened sessions of the training
+    generator (seed 4242, 240 frames: frames more than 20° off 24.3 -> 17.6 %, detection 77.1
+    -> 80.4 %, median 9.26° -> 8.44°; 6 and 4 before), checked on seed 4343 (24.7 -> 20.9 %,
+    82.5 -> 81.7 %, 9.18° -> 8.70°) and on its own frames (seed 6060, 200 frames: median 1.76°
+    -> 1.72°, detection 99.0 % both): on heads the shape model fits loosely, the cheapest mean
+    shape fits of the ranking often do not hold the true pose's basin."""
 
     iterations: int = 5
     trilinear_iterations: int = 2
@@ -79,7 +85,7 @@ class RefineParams:
     mode_angle_deg: float = 30.0
     start_points: int = 60
     start_iterations: int = 4
-    n_candidates: int = 6
+    n_candidates: int = 20
     retry_cost: float = 0.1
     retry_grid_yaw_deg: tuple[float, ...] = (-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0,
                                              80.0)
@@ -88,7 +94,7 @@ class RefineParams:
     retry_sigma_m: float = 0.015
     retry_points: int = 100
     retry_iterations: int = 8
-    retry_candidates: int = 4
+    retry_candidates: int = 12
     vote_weight: float = 0.5
     vote_cap: float = 0.4
     vote_angle_deg: float = 50.0
