@@ -13,8 +13,10 @@ starting rotations: the voted one and the vote with most votes near it (:func:`v
 each turned about the head's vertical and lateral axes, and orientations spread over the pose
 range; the ``n_candidates`` cheapest then get the full fit (scale and shape too) sampled at the
 nearest voxels (the compiled :func:`~headadapt_cli.headpose.kernels.fit_nearest`). When the best
-of them still costs more than ``retry_cost``, a second search runs from a denser grid of
-orientations (yaw, pitch and roll, a wider robust scale while ranking: a wider basin). A
+of them still costs more than ``retry_cost`` (a head the shape model fits loosely, where the
+cheapest mean-shape fits often miss the true pose's basin), the next cheapest up to
+``loose_candidates`` get the full fit too, and so do the best of a second search from a denser
+grid of orientations (yaw, pitch and roll, a wider robust scale while ranking: a wider basin). A
 candidate's score is its cost minus ``vote_weight`` times its :func:`vote_support` (capped at
 ``vote_cap``): the fraction of the forest's rotation votes that agree with it, evidence the
 surface fit lacks on profile views, where a head turned the other way can fit the same surface
@@ -53,21 +55,22 @@ class RefineParams:
     turned by every (``turn_yaw_deg``, ``turn_pitch_deg``) pair about the head's own axes, plus
     the line-of-sight orientations of every (``grid_yaw_deg``, ``grid_pitch_deg``) pair [deg],
     fitted (mean shape, nearest voxels) with ``start_points`` points for ``start_iterations``;
-    the ``n_candidates`` cheapest go on to the full fit. Second search (best cost above
-    ``retry_cost``; 0: never): the ``retry_grid_*`` orientations ranked with ``retry_points``
-    points, ``retry_iterations`` and robust scale ``retry_sigma_m``, ``retry_candidates`` full
-    fits. Candidates are scored by cost − ``vote_weight``·min(support, ``vote_cap``), the
+    the ``n_candidates`` cheapest go on to the full fit. When the best of those costs more than
+    ``retry_cost`` (0: never), the next cheapest up to ``loose_candidates`` get the full fit
+    too, and so do the ``retry_candidates`` best of a second search: the ``retry_grid_*``
+    orientations ranked with ``retry_points`` points, ``retry_iterations`` and robust scale
+    ``retry_sigma_m``. Candidates are scored by cost − ``vote_weight``·min(support, ``vote_cap``), the
     support counting votes within ``vote_angle_deg``, + ``free_space_weight`` times the
     fraction of ``free_space_rays`` rays that pass through the fitted head ``free_space_m``
     [m] or more before their surface (:func:`free_space_fraction`; only with the depth image).
     The free-space weight was chosen on widened frames of the training generator (seed 5150)
-    and on its own frames (seeds 1001 and 6060). The candidate counts (20 of the 33 starts, 12
-    of the second search's) were chosen on the strongly widened sessions of the training
-    generator (seed 4242, 240 frames: frames more than 20° off 24.3 -> 17.6 %, detection 77.1
-    -> 80.4 %, median 9.26° -> 8.44°; 6 and 4 before), checked on seed 4343 (24.7 -> 20.9 %,
-    82.5 -> 81.7 %, 9.18° -> 8.70°) and on its own frames (seed 6060, 200 frames: median 1.76°
-    -> 1.72°, detection 99.0 % both): on heads the shape model fits loosely, the cheapest mean
-    shape fits of the ranking often do not hold the true pose's basin."""
+    and on its own frames (seeds 1001 and 6060). The candidate counts of a loose fit (20 of the
+    33 starts, 12 of the second search's; 6 and 4 before) were chosen on the strongly widened
+    sessions of the training generator (seed 4242, 240 frames), checked on seed 4343 and on
+    its own frames (seeds 6060 and 7070): on heads the shape model fits loosely, the cheapest
+    mean-shape fits of the ranking often do not hold the true pose's basin. A tight fit keeps
+    ``n_candidates``: 20 for every frame cost a third more time on the generator's own
+    frames."""
 
     iterations: int = 5
     trilinear_iterations: int = 2
@@ -85,7 +88,8 @@ class RefineParams:
     mode_angle_deg: float = 30.0
     start_points: int = 60
     start_iterations: int = 4
-    n_candidates: int = 20
+    n_candidates: int = 6
+    loose_candidates: int = 20
     retry_cost: float = 0.1
     retry_grid_yaw_deg: tuple[float, ...] = (-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0,
                                              80.0)
@@ -230,20 +234,21 @@ def vote_mode(R_votes: NDArray, n_samples: int, angle_deg: float) -> NDArray:
     return pick[int(np.argmax(vote_support(pick, R_votes, angle_deg)))]
 
 
-def _search(model: HeadShapeModel, p: NDArray, R0: NDArray, c: NDArray,
-            rank_params: RefineParams, rank_points: int, rank_iterations: int,
-            n_candidates: int, full: RefineParams | None = None) -> _Fits:
-    """Full fits (``full``'s settings, default ``rank_params``; nearest voxels) from the
-    ``n_candidates`` starts among ``R0`` whose mean-shape fit (``rank_points`` points,
-    ``rank_iterations``, ``rank_params``) costs least; all start at the head centre ``c``."""
-    full = rank_params if full is None else full
+def _ranked(model: HeadShapeModel, p: NDArray, R0: NDArray, c: NDArray,
+            params: RefineParams, n_points: int, iterations: int) -> _Fits:
+    """Mean-shape fits (``n_points`` points, ``iterations``, ``params``; nearest voxels) from
+    the starts ``R0`` at the head centre ``c``, cheapest first."""
     S = len(R0)
-    ranked = fit_from(model, _subsample(p, rank_points), R0, np.repeat(c[None], S, axis=0),
-                      np.ones(S), 0, rank_iterations, rank_params, nearest=True)
-    pick = np.argsort(ranked.cost, kind="stable")[:max(1, n_candidates)]
-    K = min(full.n_modes, model.n_modes)
-    return fit_from(model, _subsample(p, full.max_points), ranked.R[pick], ranked.t[pick],
-                    ranked.s[pick], K, full.iterations, full, nearest=True)
+    ranked = fit_from(model, _subsample(p, n_points), R0, np.repeat(c[None], S, axis=0),
+                      np.ones(S), 0, iterations, params, nearest=True)
+    return _take(ranked, np.argsort(ranked.cost, kind="stable"))
+
+
+def _full(model: HeadShapeModel, p: NDArray, starts: _Fits, params: RefineParams) -> _Fits:
+    """Full fits (pose, scale and shape; ``params``' settings, nearest voxels) from ``starts``."""
+    K = min(params.n_modes, model.n_modes)
+    return fit_from(model, _subsample(p, params.max_points), starts.R, starts.t, starts.s, K,
+                    params.iterations, params, nearest=True)
 
 
 #: half the side of the box of cells the free-space term looks along [m] (a head's size)
@@ -310,16 +315,21 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     if params.mode_samples and len(R_votes):
         R_mode = vote_mode(R_votes, params.mode_samples, params.mode_angle_deg)
         R0 = np.concatenate([R0, R_mode @ _turns(params.turn_yaw_deg, params.turn_pitch_deg)])
-    cand = _search(model, p, R0, c, params, params.start_points, params.start_iterations,
-                   params.n_candidates)
+    ranked = _ranked(model, p, R0, c, params, params.start_points, params.start_iterations)
+    cand = _full(model, p, _take(ranked, slice(0, max(1, params.n_candidates))), params)
     scores = score(cand)
     k = int(np.argmin(scores))
     if params.retry_cost > 0 and cand.cost[k] > params.retry_cost:
+        # a loose fit: the next of the ranked starts too, and a denser grid of orientations
         wide = absolute_rotation(c, _turns(params.retry_grid_yaw_deg, params.retry_grid_pitch_deg,
                                            params.retry_grid_roll_deg))
-        more = _search(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
-                       params.retry_points, params.retry_iterations, params.retry_candidates,
-                       full=params)
+        grid = _ranked(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
+                       params.retry_points, params.retry_iterations)
+        starts = _take(grid, slice(0, max(1, params.retry_candidates)))
+        if params.loose_candidates > params.n_candidates:
+            starts = _join(_take(ranked, slice(max(1, params.n_candidates),
+                                               params.loose_candidates)), starts)
+        more = _full(model, p, starts, params)
         cand = _join(cand, more)
         scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
         k = int(np.argmin(scores))
