@@ -59,10 +59,11 @@ class RefineParams:
     ``retry_cost`` (0: never), the next cheapest up to ``loose_candidates`` get the full fit
     too, and so do the ``retry_candidates`` best of a second search: the ``retry_grid_*``
     orientations ranked with ``retry_points`` points, ``retry_iterations`` and robust scale
-    ``retry_sigma_m``. Candidates are scored by cost − ``vote_weight``·min(support, ``vote_cap``), the
-    support counting votes within ``vote_angle_deg``, + ``free_space_weight`` times the
-    fraction of ``free_space_rays`` rays that pass through the fitted head ``free_space_m``
-    [m] or more before their surface (:func:`free_space_fraction`; only with the depth image).
+    ``retry_sigma_m``. Candidates are scored by cost − ``vote_weight``·min(support,
+    ``vote_cap``), the support counting votes within ``vote_angle_deg``, + ``free_space_weight``
+    times the fraction of ``free_space_rays`` rays that pass through the fitted head
+    ``free_space_m`` [m] or more before their surface (:func:`free_space_fraction`; only with
+    the depth image).
     The free-space weight was chosen on widened frames of the training generator (seed 5150)
     and on its own frames (seeds 1001 and 6060). The candidate counts of a loose fit (20 of the
     33 starts, 12 of the second search's; 6 and 4 before) were chosen on the strongly widened
