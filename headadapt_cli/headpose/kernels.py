@@ -2,8 +2,12 @@
 
 - :func:`fit_nearest`: the Gauss-Newton fit of :func:`headadapt_cli.headpose.refine.fit_from`
   with the fields sampled at the nearest voxel (:meth:`HeadShapeModel.sample_nearest`): one
-  pass over the points per iteration accumulates the normal equations, with no (starts ×
-  points × parameters) arrays. Each start stops on its own once its step is below 1e-5.
+  pass over the points per iteration fills their Jacobian rows (parameters × points, one
+  start at a time: no starts × points × parameters arrays), then each entry of the normal
+  equations is one pass over two contiguous rows (:func:`_normal_equations`, the only kernel
+  compiled with ``fastmath``: its sums may be reordered; summing each point's outer product
+  into the matrix cost 11-18 % more of the fit). Each start stops on its own once its step is
+  below 1e-5.
   :func:`fit_trilinear` is the same fit sampled trilinearly (the polish of the best
   candidate), its starts stopping together.
 - :func:`forest_leaves`: :meth:`Forest.apply` (the leaf of each patch in each tree, with the
@@ -12,8 +16,9 @@
 - :func:`range_cells`: the cells and range integral image of
   :func:`headadapt_cli.headpose.features.prepare`, in one pass over the pixels.
 
-Each computes what the numpy code it stands for computes, in the same arithmetic (the tests
-compare them with numpy sampling, rectangle features and brute-force sums).
+Each computes what the numpy code it stands for computes, in the same arithmetic but for the
+order of the normal equations' sums (the tests compare them with numpy sampling, rectangle
+features and brute-force sums).
 """
 
 from __future__ import annotations
@@ -94,26 +99,44 @@ def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.nd
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _accumulate(A: np.ndarray, b: np.ndarray, J: np.ndarray, r: float, sig2: float, sk: float,
-                Rk: np.ndarray, q: np.ndarray, g: np.ndarray, V: np.ndarray) -> None:
-    """One point's row of the Gauss-Newton normal equations (lower triangle of ``A``, and
-    ``b``), weighted by the Geman-McClure weight of its residual ``r``; ``J`` scratch (7 + K)."""
-    n_par = J.size
+def _row(JT: np.ndarray, WJT: np.ndarray, m: int, r: float, sig2: float, sk: float,
+         Rk: np.ndarray, q: np.ndarray, g: np.ndarray, V: np.ndarray) -> None:
+    """Column ``m`` of ``JT`` (7 + K, N): one point's row of the Gauss-Newton Jacobian of its
+    residual ``r``; of ``WJT``: the row weighted by the Geman-McClure weight of ``r``."""
+    n_par = JT.shape[0]
     w = sig2 / (sig2 + r * r)
     w *= w
-    J[0] = sk * (g[1] * q[2] - g[2] * q[1])
-    J[1] = sk * (g[2] * q[0] - g[0] * q[2])
-    J[2] = sk * (g[0] * q[1] - g[1] * q[0])
+    JT[0, m] = sk * (g[1] * q[2] - g[2] * q[1])
+    JT[1, m] = sk * (g[2] * q[0] - g[0] * q[2])
+    JT[2, m] = sk * (g[0] * q[1] - g[1] * q[0])
     for i in range(3):
-        J[3 + i] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
-    J[6] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
+        JT[3 + i, m] = -(Rk[i, 0] * g[0] + Rk[i, 1] * g[1] + Rk[i, 2] * g[2])
+    JT[6, m] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
     for i in range(n_par - 7):
-        J[7 + i] = sk * V[i]
+        JT[7 + i, m] = sk * V[i]
     for i in range(n_par):
-        wi = w * J[i]
-        b[i] += wi * r
+        WJT[i, m] = w * JT[i, m]
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _normal_equations(A: np.ndarray, b: np.ndarray, JT: np.ndarray, WJT: np.ndarray,
+                      r: np.ndarray, n: int) -> None:
+    """The lower triangle of ``A = WJ·Jᵀ`` and ``b = WJ·r`` over the first ``n`` points (columns
+    of ``JT`` and ``WJT``): each entry one pass over contiguous columns, where summing every
+    point's outer product into ``A`` costs several times more."""
+    n_par = JT.shape[0]
+    for i in range(n_par):
+        wi = WJT[i]
+        acc = 0.0
+        for k in range(n):
+            acc += wi[k] * r[k]
+        b[i] = acc
         for j in range(i + 1):
-            A[i, j] += wi * J[j]
+            jj = JT[j]
+            acc = 0.0
+            for k in range(n):
+                acc += wi[k] * jj[k]
+            A[i, j] = acc
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -174,21 +197,24 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
     tally = np.empty(4)
-    q, g, V, J = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par)
+    q, g, V = np.empty(3), np.empty(3), np.empty(max(K, 1))
+    JT, WJT, res = np.empty((n_par, N)), np.empty((n_par, N)), np.empty(N)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
     for k in range(S):
         Rk, tk, bk = R[k], t[k], beta[k]
         for _ in range(iterations):
             sk = s[k]
-            A[:, :] = 0.0
-            b[:] = 0.0
+            m = 0
             for n in range(N):
                 r, ok = _residual(p[n], Rk, tk, sk, bk, table, h2f, origin, voxel, nmax,
                                   strides, q, g, V)
                 if not ok:
                     continue
-                _accumulate(A, b, J, r, sig2, sk, Rk, q, g, V)
+                _row(JT, WJT, m, r, sig2, sk, Rk, q, g, V)
+                res[m] = r
+                m += 1
+            _normal_equations(A, b, JT, WJT, res, m)
             _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             big = 0.0
             for i in range(6):
@@ -402,22 +428,24 @@ def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
     tally = np.empty(4)
-    q, g, V, J, vc = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(n_par), \
-        np.empty(8)
+    q, g, V, vc = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(8)
+    JT, WJT, res = np.empty((n_par, N)), np.empty((n_par, N)), np.empty(N)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
     for _ in range(iterations):
         big = 0.0
         for k in range(S):
             Rk, tk, bk, sk = R[k], t[k], beta[k], s[k]
-            A[:, :] = 0.0
-            b[:] = 0.0
+            m = 0
             for n in range(N):
                 r, ok = _residual_trilinear(p[n], Rk, tk, sk, bk, flat, origin, voxel, nmax,
                                             strides, q, g, V, vc)
                 if not ok:
                     continue
-                _accumulate(A, b, J, r, sig2, sk, Rk, q, g, V)
+                _row(JT, WJT, m, r, sig2, sk, Rk, q, g, V)
+                res[m] = r
+                m += 1
+            _normal_equations(A, b, JT, WJT, res, m)
             _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             for i in range(6):
                 big = max(big, abs(delta[i]))
