@@ -278,17 +278,15 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
                       f"the points where its torso and shoulders must be show a surface there "
                       f"or in front < {100 * params.min_body_support:.0f} %)")
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
-    if loose is not None:
-        if not ok:
-            return _none(loose, n)
-        return HeadPoseEstimate(None, n, conf, loose, scale=res.scale,
-                                points_cam_m=_evenly(pts, KEEP_POINTS).astype(np.float32),
-                                R_votes=_evenly(R_votes, KEEP_VOTES).astype(np.float32),
-                                T_cam_head_refused=res.T_cam_head)
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
                 "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32)}
+    if loose is not None:           # kept only with keep_points: refused above otherwise
+        if not ok:
+            return _none(loose, n)
+        return HeadPoseEstimate(None, n, conf, loose, scale=res.scale,
+                                T_cam_head_refused=res.T_cam_head, **kept)
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
                             fit_cost=res.cost, scale=res.scale, **kept)

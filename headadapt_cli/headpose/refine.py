@@ -317,7 +317,8 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
         R_mode = vote_mode(R_votes, params.mode_samples, params.mode_angle_deg)
         R0 = np.concatenate([R0, R_mode @ _turns(params.turn_yaw_deg, params.turn_pitch_deg)])
     ranked = _ranked(model, p, R0, c, params, params.start_points, params.start_iterations)
-    cand = _full(model, p, _take(ranked, slice(0, max(1, params.n_candidates))), params)
+    first = max(1, params.n_candidates)
+    cand = _full(model, p, _take(ranked, slice(0, first)), params)
     scores = score(cand)
     k = int(np.argmin(scores))
     if params.retry_cost > 0 and cand.cost[k] > params.retry_cost:
@@ -326,10 +327,8 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
                                            params.retry_grid_roll_deg))
         grid = _ranked(model, p, wide, c, replace(params, sigma_m=params.retry_sigma_m),
                        params.retry_points, params.retry_iterations)
-        starts = _take(grid, slice(0, max(1, params.retry_candidates)))
-        if params.loose_candidates > params.n_candidates:
-            starts = _join(_take(ranked, slice(max(1, params.n_candidates),
-                                               params.loose_candidates)), starts)
+        starts = _join(_take(ranked, slice(first, params.loose_candidates)),   # may be none
+                       _take(grid, slice(0, max(1, params.retry_candidates))))
         more = _full(model, p, starts, params)
         cand = _join(cand, more)
         scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
