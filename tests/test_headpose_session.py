@@ -253,3 +253,33 @@ def test_an_object_refused_for_its_body_is_not_kept_for_the_session():
     carried = estimate_frame(strict.with_settings(min_body_support=0.0), fr.depth_m,
                              fr.intrinsics, keep_points=True)
     assert carried.T_cam_head_refused is not None and carried.points_cam_m is not None
+
+
+def test_frames_refused_for_too_few_votes_are_found_on_the_persons_surface(two_people):
+    """A head with fewer votes than ``min_votes`` (here: the limit set just above what each
+    frame has) but at least ``session_min_votes`` is fitted and kept for the session, refused
+    with the first pass's reason; the session finds it on the person's surface, near the
+    truth. Below ``session_min_votes`` nothing is kept."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    model = load_model()
+    few = [1, 5, 9]
+    for k in few:
+        strict = model.with_settings(min_votes=es[k].n_votes + 1)
+        alone = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics)
+        kept = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics, keep_points=True)
+        assert not alone.found and "too few head votes" in alone.reason
+        assert not kept.found and kept.reason == alone.reason
+        assert alone.T_cam_head_refused is None and kept.T_cam_head_refused is not None
+        assert kept.points_cam_m is not None
+        none = estimate_frame(strict.with_settings(session_min_votes=es[k].n_votes + 1),
+                              fr[k].depth_m, fr[k].intrinsics, keep_points=True)
+        assert none.reason == alone.reason and none.T_cam_head_refused is None
+        assert none.points_cam_m is None
+        es[k] = kept
+    out, counts = session_poses(es, model=model)
+    assert counts["recovered"] == len(few)
+    for k in few:
+        assert out[k].found and out[k].reason is None and out[k].T_cam_head_refused is None
+        assert _rot_err_deg(out[k], fr[k]) < 4.0
+        assert 1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) < 8.0

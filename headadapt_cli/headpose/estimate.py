@@ -11,9 +11,12 @@
    ``roi_m`` of the candidate go down the first ``fine_trees`` trees. Leaves with
    ``p_head ≥ vote_p`` and a small offset spread (``max_var_offset_m2``) vote for the centre;
    mean shift (``ms_radius_m``) from the candidate gives the head centre. Fewer than
-   ``min_votes`` votes: no pose. The rotation is the mean (of quaternions) of the cluster's
-   votes whose leaves agreed on the rotation (``max_var_rot_rad2``; the ``min_rot_votes`` most
-   certain ones when fewer agreed).
+   ``min_votes`` votes: no pose. With ``keep_points`` (the session mode's first pass), a head
+   with at least ``session_min_votes`` of them is still fitted (4) and then refused for its
+   votes, keeping its fitted pose for the session as a loose fit does (a head the forest knows
+   poorly, or partly hidden: the session may find it on the person's own surface). The
+   rotation is the mean (of quaternions) of the cluster's votes whose leaves agreed on the
+   rotation (``max_var_rot_rad2``; the ``min_rot_votes`` most certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
    ``refine_radius_m`` of the voted centre give no pose when more than ``max_planar_fraction``
    of them lie within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box),
@@ -88,9 +91,10 @@ class HeadPoseEstimate:
     and head ``scale``; with ``keep_points``, the head's depth points ``points_cam_m`` (≤ 600, in
     the camera frame) and a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
     that the fit used (the session mode, :mod:`.session`, fits them again); with
-    ``keep_points``, a frame refused only because its head fits the shape model too loosely
-    (every other check passed at the fitted pose) keeps its points, votes and that pose
-    ``T_cam_head_refused``: the session mode fits them to the person's own surface."""
+    ``keep_points``, a frame refused only because its head fits the shape model too loosely or
+    has too few votes (at least ``session_min_votes``; every other check passed at the fitted
+    pose) keeps its points, votes and that pose ``T_cam_head_refused``: the session mode fits
+    them to the person's own surface."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int
@@ -189,12 +193,20 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
     fine = np.arange(min(params.fine_trees, forest.n_trees))
     centres, lf, _ = _votes(forest, ri, fv, fu, geom, fine, params.vote_p,
                             params.max_var_offset_m2)
+    # with keep_points, a head with fewer votes is still fitted, then refused for its votes:
+    # the session mode may find it on the person's own surface
+    least = min(params.session_min_votes, params.min_votes) if keep_points else params.min_votes
+    few = None
     if len(centres) < params.min_votes:
-        return _none(f"too few head votes ({len(centres)} < {params.min_votes})", len(centres))
+        few = f"too few head votes ({len(centres)} < {params.min_votes})"
+        if len(centres) < least:
+            return _none(few, len(centres))
     c, inside = mean_shift(centres, c1, params.ms_radius_m)
     n = int(inside.sum())
     if n < params.min_votes:
-        return _none(f"too few head votes in the cluster ({n} < {params.min_votes})", n)
+        few = few or f"too few head votes in the cluster ({n} < {params.min_votes})"
+        if n < least:
+            return _none(few, n)
     lf = lf[inside]
     var = forest.var_rot_rad2[lf]
     sure = var <= params.max_var_rot_rad2
@@ -205,10 +217,12 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
     T_forest = np.concatenate([c, matrix_to_quat(R)])
     conf = float(min(1.0, n / (4.0 * params.min_votes)))
     if model.refine is None or model.shape is None:
+        if few is not None:
+            return _none(few, n)
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     every = max(1, n // params.max_support_votes)
     R_votes = absolute_rotation(c, rotvec_to_matrix(forest.rotvec[lf[::every]].astype(float)))
-    return _refined(model, ri, fg, c, R, T_forest, n, conf, R_votes, keep_points)
+    return _refined(model, ri, fg, c, R, T_forest, n, conf, R_votes, keep_points, few)
 
 
 #: at most this many head points and rotation votes kept per frame (``keep_points``)
@@ -217,8 +231,9 @@ KEEP_POINTS, KEEP_VOTES = 600, 64
 
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
              T_forest: NDArray, n: int, conf: float, R_votes: NDArray,
-             keep_points: bool = False) -> HeadPoseEstimate:
-    """The voted pose refined on the head shape model when the fit is good and near (step 4)."""
+             keep_points: bool = False, few: str | None = None) -> HeadPoseEstimate:
+    """The voted pose refined on the head shape model when the fit is good and near (step 4);
+    ``few``: why the votes alone refuse the head (it is fitted for the session mode only)."""
     from headadapt_cli.headpose.refine import refine_head
 
     params = model.estimator
@@ -229,6 +244,8 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     pts = ri.points(rv + v0, ru + u0)
     pts = pts[((pts - c) ** 2).sum(1) < params.refine_radius_m ** 2]
     if len(pts) < 50:
+        if few is not None:
+            return _none(few, n)
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
     flat = planar_fraction(pts, params.shape_tolerance_m)
     if flat > params.max_planar_fraction:
@@ -245,12 +262,13 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     res = refine_head(shape, pts, R, c, refine, R_votes, ri)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     shape_norm = float(np.linalg.norm(res.beta))
-    loose = None
-    if not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
+    # a head with too few votes is refused for them, whatever the fit
+    loose = few
+    if few is None and not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         loose = (f"the surface at the voted head does not fit a head (RMS "
                  f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
                  f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)")
-    elif shape_norm > params.max_shape_norm:
+    elif few is None and shape_norm > params.max_shape_norm:
         loose = (f"the fitted shape is unlike any head ({shape_norm:.1f} standard deviations "
                  f"of the shape modes from the mean > {params.max_shape_norm:g})")
     if loose is not None and not keep_points:

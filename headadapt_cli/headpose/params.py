@@ -26,6 +26,7 @@ class EstimatorParams:
     max_var_rot_rad2: float = 0.03
     ms_radius_m: float = 0.03
     min_votes: int = 600
+    session_min_votes: int = 300
     min_rot_votes: int = 50
     refine_radius_m: float = 0.13
     refine_max_rms_m: float = 0.003

@@ -53,7 +53,8 @@ votes. Then:
    The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
    keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
    head frame.
-6. **Frames the first pass refused for their fit** (the head fits the shape model too loosely,
+6. **Frames the first pass refused for their fit or their votes** (the head fits the shape
+   model too loosely, or has fewer than ``min_votes`` but at least ``session_min_votes`` votes;
    every other check passed at the fitted pose: :attr:`.HeadPoseEstimate.T_cam_head_refused`)
    are fitted to the surface in the same way from that fitted pose; one whose acceptable fit is
    as tight as a confident frame's (``confident_rms_m``) gets that pose. The person's own
@@ -62,7 +63,11 @@ votes. Then:
    median 9.8° off against 7.3° for the rest (a limit of 3.5 mm found 25, median 10.8°, p90
    34°); seed 4343, checked only, 14 of 42 (82.5 → 88.3 %), median 3.5°. Frames without a person
    that the first pass kept so (3 of 150 widened and own ones) were not found in any of 8 such
-   sessions.
+   sessions. Heads with too few votes (``session_min_votes`` 300, chosen on seed 4242; 150 finds
+   the same): 9 more found on seed 4242 (86.7 → 90.4 %, median 7.9° off), 12 on seed 4343
+   (87.5 → 92.5 %, median 4.8°), none lost, nothing changed on the generator's own frames (seed
+   6060); 200 frames without a person (widened seed 1212, own 9393), 25 at a time put into
+   those 16 sessions, gave the same 6 poses in 400 as with 600.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
 side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
