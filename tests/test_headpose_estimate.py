@@ -354,3 +354,28 @@ def test_the_camera_sees_through_a_misplaced_head_more_than_the_true_one(model, 
                                       0.01, 400)
         assert np.all((through >= 0) & (through <= 1))
         assert through[0] + 0.01 < through[1:].min(), through
+
+
+def test_a_session_first_pass_keeps_distinct_other_candidates(model, frames):
+    """With ``keep_points`` each refined frame keeps at most ``n_alternatives`` of the fit's
+    other candidates, each more than ``alternative_deg`` from the chosen pose and from each
+    other; without it, none."""
+    from headadapt_cli.geometry import rotation_distance
+
+    refine = model.refine
+    kept = 0
+    for f in frames[:12]:
+        est = estimate_frame(model, f.depth_m, f.intrinsics, keep_points=True)
+        assert estimate_frame(model, f.depth_m, f.intrinsics).T_alternatives is None
+        if not est.found:
+            continue
+        A = est.T_alternatives
+        assert A is not None and A.shape[1] == 7 and len(A) <= refine.n_alternatives
+        kept += len(A)
+        # the chosen pose is polished after the choice: a degree of slack
+        for i, a in enumerate(A):
+            assert np.degrees(rotation_distance(a[3:], est.T_cam_head[3:])) \
+                > refine.alternative_deg - 1.0
+            for b in A[:i]:
+                assert np.degrees(rotation_distance(a[3:], b[3:])) > refine.alternative_deg
+    assert kept > 0

@@ -283,3 +283,22 @@ def test_frames_refused_for_too_few_votes_are_found_on_the_persons_surface(two_p
         assert out[k].found and out[k].reason is None and out[k].T_cam_head_refused is None
         assert _rot_err_deg(out[k], fr[k]) < 4.0
         assert 1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) < 8.0
+
+
+def test_the_first_pass_candidates_set_right_a_frame_whose_first_pass_chose_wrong(two_people):
+    """A frame whose first pass chose a wrong candidate (here: its pose swapped with the first
+    pass's other candidate, 68° off, and counted not confident) is set right by the second
+    pass from its alternatives (the right pose among them); without them it stays wrong."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    k, e = 1, ests[1]
+    assert len(e.T_alternatives) >= 1
+    wrong = e.T_alternatives[0]
+    assert _rot_err_deg(replace(e, T_cam_head=wrong), fr[k]) > 45.0
+    alts = np.concatenate([e.T_cam_head[None], e.T_alternatives[1:]])
+    es[k] = replace(e, T_cam_head=wrong, fit_rms_m=1.0, T_alternatives=alts)
+    out, counts = session_poses(es, model=load_model())
+    assert out[k].found and _rot_err_deg(out[k], fr[k]) < 4.0
+    es[k] = replace(es[k], T_alternatives=None)
+    out, counts = session_poses(es, model=load_model())
+    assert out[k].found and _rot_err_deg(out[k], fr[k]) > 45.0

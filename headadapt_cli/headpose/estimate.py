@@ -89,8 +89,10 @@ class HeadPoseEstimate:
     ``T_cam_head_forest`` the voted pose before refinement; ``refined`` whether refinement was
     accepted, with its RMS residual ``fit_rms_m`` [m], ``fit_cost`` (:class:`.RefineResult`)
     and head ``scale``; with ``keep_points``, the head's depth points ``points_cam_m`` (≤ 600, in
-    the camera frame) and a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
-    that the fit used (the session mode, :mod:`.session`, fits them again); with
+    the camera frame), a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
+    that the fit used and the fit's other candidates ``T_alternatives`` (k, 7)
+    (:attr:`.RefineResult.T_alternatives`) (the session mode, :mod:`.session`, fits them
+    again); with
     ``keep_points``, a frame refused only because its head fits the shape model too loosely or
     has too few votes (at least ``session_min_votes``; every other check passed at the fitted
     pose) keeps its points, votes and that pose ``T_cam_head_refused``: the session mode fits
@@ -108,6 +110,7 @@ class HeadPoseEstimate:
     points_cam_m: NDArray[np.float32] | None = None
     R_votes: NDArray[np.float32] | None = None
     T_cam_head_refused: NDArray[np.float64] | None = None
+    T_alternatives: NDArray[np.float64] | None = None
 
     @property
     def found(self) -> bool:
@@ -299,7 +302,8 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
-                "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32)}
+                "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32),
+                "T_alternatives": res.T_alternatives}
     if loose is not None:           # kept only with keep_points: refused above otherwise
         if not ok:
             return _none(loose, n)

@@ -31,7 +31,7 @@ a compiled kernel (:mod:`.kernels`: ``fit_nearest`` for the ranking and the full
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -63,7 +63,9 @@ class RefineParams:
     ``vote_cap``), the support counting votes within ``vote_angle_deg``, + ``free_space_weight``
     times the fraction of ``free_space_rays`` rays that pass through the fitted head
     ``free_space_m`` [m] or more before their surface (:func:`free_space_fraction`; only with
-    the depth image).
+    the depth image). The best-scored ``n_alternatives`` of the other candidates, each more than
+    ``alternative_deg`` from the chosen one and from each other, are kept for the session mode
+    (:attr:`RefineResult.T_alternatives`).
     The free-space weight was chosen on widened frames of the training generator (seed 5150)
     and on its own frames (seeds 1001 and 6060). The candidate counts of a loose fit (20 of the
     33 starts, 12 of the second search's; 6 and 4 before) were chosen on the strongly widened
@@ -106,14 +108,18 @@ class RefineParams:
     free_space_weight: float = 1.0
     free_space_m: float = 0.01
     free_space_rays: int = 400
+    n_alternatives: int = 4
+    alternative_deg: float = 15.0
 
 
 @dataclass(frozen=True)
 class RefineResult:
     """Refined ``T_cam_head`` (7,), head ``scale``, shape coefficients ``beta``, robust RMS
     residual [m], inlier count, ``cost``: the mean Geman-McClure loss ``r²/(r² + σ²)`` over all
-    points (1 for a point outside the model's grid), and ``vote_support``: the fraction of the
-    rotation votes that agree with the fit (:func:`vote_support`; NaN without votes)."""
+    points (1 for a point outside the model's grid), ``vote_support``: the fraction of the
+    rotation votes that agree with the fit (:func:`vote_support`; NaN without votes), and
+    ``T_alternatives`` (k, 7): the poses of the best-scored other candidates
+    (:class:`RefineParams`), fitted with the nearest voxels, not polished."""
 
     T_cam_head: NDArray[np.float64]
     scale: float
@@ -122,6 +128,7 @@ class RefineResult:
     n_inliers: int
     cost: float
     vote_support: float = float("nan")
+    T_alternatives: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 7)))
 
 
 @dataclass(frozen=True)
@@ -334,9 +341,28 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
         scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
         k = int(np.argmin(scores))
     best = _take(cand, slice(k, k + 1))
+    alternatives = _alternatives(cand, np.argsort(scores, kind="stable"), params)
     f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
                  best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
     support = vote_support(f.R, R_votes, params.vote_angle_deg)[0] if len(R_votes) else np.nan
     return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0])]), float(f.s[0]),
                         f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]),
-                        float(support))
+                        float(support), alternatives)
+
+
+def _alternatives(cand: _Fits, order: NDArray, params: RefineParams) -> NDArray:
+    """Poses (k, 7) of the best-scored candidates after the chosen one (``order[0]``), each
+    more than ``alternative_deg`` from the chosen one and from those before it, at most
+    ``n_alternatives``."""
+    from headadapt_cli.geometry import matrix_to_quat
+
+    kept = [int(order[0])]
+    cos = 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
+    for i in order[1:]:
+        if len(kept) > params.n_alternatives:
+            break
+        if all(np.trace(cand.R[j].T @ cand.R[i]) < cos for j in kept):
+            kept.append(int(i))
+    k = np.array(kept[1:], np.intp)
+    return np.concatenate([cand.t[k], matrix_to_quat(cand.R[k])], axis=1) if len(k) \
+        else np.zeros((0, 7))

@@ -46,7 +46,19 @@ votes. Then:
    the first-pass pose turned by each of ``start_turns_deg`` (yaw about the head's vertical axis,
    pitch about its lateral one: a grossly wrong first pass); such a fit counts only when it fits
    tighter and at less robust cost than the frame's own (where the surface barely covers the
-   view, the crown, a fit slides onto more of the surface at a worse residual). Acceptable: moved
+   view, the crown, a fit slides onto more of the surface at a worse residual). Every frame is
+   also fitted from each of the first pass's other candidates
+   (:attr:`.HeadPoseEstimate.T_alternatives`: local fits to the shape model that it scored
+   worse), which count in the same
+   way, checked against the candidate's own pose: where the shape model scored a wrong pose
+   best, the person's own surface often tells the right one. On the strongly widened sessions
+   this took the frames more than 20° off from 11.1 to 6.2 % (seed 4242) and 16.2 to 12.6 %
+   (4343), and found 3.7-3.8 points more heads (frames the first pass refused); on a check set
+   looked at only afterwards (seed 4444) 4.7 to 3.4 %, mean error 9.3 to 7.7°; on widened
+   sessions through the time-of-flight and the stereo camera (seeds 5150, 6161) the mean error
+   went 6.5 to 5.7° and 6.1 to 5.8°; the generator's own frames (seed 6060) did not change, nor
+   did the person-free frames put into sessions (below). Fitting from them only where the
+   turned starts are tried was a little worse (7.1 and 13.9 %). Acceptable: moved
    less than ``max_turn_deg`` / ``max_shift_m`` from the first pass, RMS ≤ ``max_rms_m`` over at
    least ``min_inliers`` of the points, and at least ``min_vote_support`` of the frame's
    rotation votes agree (as in the first pass, this rejects a head fitted turned the other way).
@@ -474,7 +486,8 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
     """Each frame of ``estimates`` (each with points and a first-pass pose, or the pose of a
     fit refused as loose: :func:`_start`) fitted to ``surface`` from that pose, its registered
     pose ``T_registered`` (a confident frame; else None) and, when those fit loosely, that
-    pose turned by each of ``start_turns_deg``; ``None`` for a frame without an acceptable fit
+    pose turned by each of ``start_turns_deg``, and from its first pass's other candidates;
+    ``None`` for a frame without an acceptable fit
     (module docstring, 5). The frames are fitted side by side (:func:`fit_surfaces`), each
     from its own starts."""
     pts = [_points(e) for e in estimates]
@@ -504,6 +517,19 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
             if f.rms_m < own[i].rms_m and f.cost < min(own[i].cost, np.inf if b is None
                                                        else b.cost) \
                     and _accept(estimates[i], f, R0[i], t0[i], params):
+                best[i] = f
+    # the first pass's other candidates (module docstring, 5)
+    alt = [(i, a) for i, e in enumerate(estimates) if e.T_alternatives is not None
+           for a in e.T_alternatives]
+    if alt:
+        A = np.array([a for _, a in alt])
+        RA, tA = quat_to_matrix(A[:, 3:]), A[:, :3]
+        for (i, _), f, Ra, ta in zip(alt, fit_surfaces(surface, [pts[i] for i, _ in alt], A,
+                                                       params), RA, tA):
+            b = best[i]
+            if f.rms_m < own[i].rms_m and f.cost < min(own[i].cost, np.inf if b is None
+                                                       else b.cost) \
+                    and _accept(estimates[i], f, Ra, ta, params):
                 best[i] = f
     return [None if b is None else replace(e, T_cam_head=b.T_cam_head, fit_rms_m=b.rms_m)
             for e, b in zip(estimates, best)]
