@@ -91,12 +91,11 @@ class HeadPoseEstimate:
     and head ``scale``; with ``keep_points``, the head's depth points ``points_cam_m`` (≤ 600, in
     the camera frame), a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
     that the fit used and the fit's other candidates ``T_alternatives`` (k, 7)
-    (:attr:`.RefineResult.T_alternatives`) (the session mode, :mod:`.session`, fits them
-    again); with
-    ``keep_points``, a frame refused only because its head fits the shape model too loosely or
-    has too few votes (at least ``session_min_votes``; every other check passed at the fitted
-    pose) keeps its points, votes and that pose ``T_cam_head_refused``: the session mode fits
-    them to the person's own surface."""
+    (:attr:`.RefineResult.T_alternatives`): the session mode, :mod:`.session`, fits them
+    again. With ``keep_points``, a frame refused only because its head fits the shape model
+    too loosely or has too few votes (at least ``session_min_votes``; every other check passed
+    at the fitted pose) keeps its points, votes, candidates and that pose
+    ``T_cam_head_refused``: the session mode fits them to the person's own surface."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from headadapt_cli.geometry import matrix_to_quat
 from headadapt_cli.headpose.frames import absolute_rotation, rotvec_to_matrix
 from headadapt_cli.headpose.shape import HeadShapeModel
 
@@ -304,8 +305,6 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     """Fit ``points_cam`` (N, 3) [m] from the voted pose; ``R_votes`` (M, 3, 3) the forest's
     rotation votes ``R_cam_head``; ``depth`` the frame's range image, for the free-space term
     of the score (module docstring)."""
-    from headadapt_cli.geometry import matrix_to_quat
-
     p = np.asarray(points_cam, float)
     c = np.asarray(c_voted, float)
     R_votes = np.zeros((0, 3, 3)) if R_votes is None else np.asarray(R_votes, float)
@@ -354,8 +353,6 @@ def _alternatives(cand: _Fits, order: NDArray, params: RefineParams) -> NDArray:
     """Poses (k, 7) of the best-scored candidates after the chosen one (``order[0]``), each
     more than ``alternative_deg`` from the chosen one and from those before it, at most
     ``n_alternatives``."""
-    from headadapt_cli.geometry import matrix_to_quat
-
     kept = [int(order[0])]
     cos = 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
     for i in order[1:]:

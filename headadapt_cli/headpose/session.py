@@ -49,18 +49,17 @@ votes. Then:
    view, the crown, a fit slides onto more of the surface at a worse residual). Every frame is
    also fitted from each of the first pass's other candidates
    (:attr:`.HeadPoseEstimate.T_alternatives`: local fits to the shape model that it scored
-   worse), which count in the same
-   way, checked against the candidate's own pose: where the shape model scored a wrong pose
-   best, the person's own surface often tells the right one. On the strongly widened sessions
-   this took the frames more than 20° off from 11.1 to 6.2 % (seed 4242) and 16.2 to 12.6 %
-   (4343), and found 3.7-3.8 points more heads (frames the first pass refused); on a check set
-   looked at only afterwards (seed 4444) 4.7 to 3.4 %, mean error 9.3 to 7.7°; on widened
-   sessions through the time-of-flight and the stereo camera (seeds 5150, 6161) the mean error
-   went 6.5 to 5.7° and 6.1 to 5.8°; the generator's own frames (seed 6060) did not change, nor
-   did the person-free frames put into sessions (below). Fitting from them only where the
-   turned starts are tried was a little worse (7.1 and 13.9 %). Acceptable: moved
-   less than ``max_turn_deg`` / ``max_shift_m`` from the first pass, RMS ≤ ``max_rms_m`` over at
-   least ``min_inliers`` of the points, and at least ``min_vote_support`` of the frame's
+   worse), which count in the same way, checked against the candidate's own pose: where the
+   shape model scored a wrong pose best, the person's own surface often tells the right one.
+   On the strongly widened sessions this took the frames more than 20° off from 11.1 to 6.2 %
+   (seed 4242) and 16.2 to 12.6 % (4343), and found 3.7-3.8 points more heads (frames the first
+   pass refused); on a check set looked at only afterwards (seed 4444) 4.7 to 3.4 %, mean error
+   9.3 to 7.7°; on widened sessions through the time-of-flight and the stereo camera (seeds
+   5150, 6161) the mean error went 6.5 to 5.7° and 6.1 to 5.8°; the generator's own frames (seed
+   6060) did not change, nor did the person-free frames put into sessions (below). Fitting from
+   them only where the turned starts are tried was a little worse (7.1 and 13.9 %). Acceptable:
+   moved less than ``max_turn_deg`` / ``max_shift_m`` from the first pass, RMS ≤ ``max_rms_m``
+   over at least ``min_inliers`` of the points, and at least ``min_vote_support`` of the frame's
    rotation votes agree (as in the first pass, this rejects a head fitted turned the other way).
    The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
    keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
