@@ -82,6 +82,8 @@ def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.nd
         else:
             s2 = (f - i) * voxel
         vox += int(i) * strides[j]
+    if not ok:                  # every caller drops such a point: no field is read
+        return 0.0, False
     D = 0.0
     g[0] = g[1] = g[2] = 0.0
     for c in range(K + 1):
