@@ -480,6 +480,18 @@ def _start(e: HeadPoseEstimate) -> NDArray | None:
     return e.T_cam_head if e.T_cam_head is not None else e.T_cam_head_refused
 
 
+def _better(e: HeadPoseEstimate, f: SurfaceFit, own: SurfaceFit, best: SurfaceFit | None,
+            R_from: NDArray, t_from: NDArray, params: SessionParams) -> bool:
+    """Whether fit ``f`` of frame ``e`` from another start than its own pose replaces ``best``:
+    it must fit the frame's points tighter than the fit from its own pose (``own``) did, at less
+    cost than that and than ``best``, and be acceptable from ``R_from``, ``t_from``
+    (:func:`_accept`): where the surface barely covers the view (the crown), a fit can slide
+    onto more of the surface at a worse residual."""
+    return bool(f.rms_m < own.rms_m and f.cost < min(own.cost, np.inf if best is None
+                                                     else best.cost)
+                and _accept(e, f, R_from, t_from, params))
+
+
 def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: SessionParams,
            T_registered: list[NDArray | None]) -> list[HeadPoseEstimate | None]:
     """Each frame of ``estimates`` (each with points and a first-pass pose, or the pose of a
@@ -509,15 +521,9 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
             @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0]))
         starts = _poses(R0[retry] @ turn, t0[retry])
         for i, f in zip(retry, fit_surfaces(surface, [pts[i] for i in retry], starts, params)):
-            # a turned start must fit the frame's points tighter than its own pose did, and at
-            # less cost: where the surface barely covers the view (the crown), a fit can slide
-            # onto more of the surface at a worse residual
-            b = best[i]
-            if f.rms_m < own[i].rms_m and f.cost < min(own[i].cost, np.inf if b is None
-                                                       else b.cost) \
-                    and _accept(estimates[i], f, R0[i], t0[i], params):
+            if _better(estimates[i], f, own[i], best[i], R0[i], t0[i], params):
                 best[i] = f
-    # the first pass's other candidates (module docstring, 5)
+    # the first pass's other candidates (module docstring, 5), each checked against its own pose
     alt = [(i, a) for i, e in enumerate(estimates) if e.T_alternatives is not None
            for a in e.T_alternatives]
     if alt:
@@ -525,10 +531,7 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
         RA, tA = quat_to_matrix(A[:, 3:]), A[:, :3]
         for (i, _), f, Ra, ta in zip(alt, fit_surfaces(surface, [pts[i] for i, _ in alt], A,
                                                        params), RA, tA):
-            b = best[i]
-            if f.rms_m < own[i].rms_m and f.cost < min(own[i].cost, np.inf if b is None
-                                                       else b.cost) \
-                    and _accept(estimates[i], f, Ra, ta, params):
+            if _better(estimates[i], f, own[i], best[i], Ra, ta, params):
                 best[i] = f
     return [None if b is None else replace(e, T_cam_head=b.T_cam_head, fit_rms_m=b.rms_m)
             for e, b in zip(estimates, best)]
