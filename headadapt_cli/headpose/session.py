@@ -498,9 +498,8 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
     fit refused as loose: :func:`_start`) fitted to ``surface`` from that pose, its registered
     pose ``T_registered`` (a confident frame; else None) and, when those fit loosely, that
     pose turned by each of ``start_turns_deg``, and from its first pass's other candidates;
-    ``None`` for a frame without an acceptable fit
-    (module docstring, 5). The frames are fitted side by side (:func:`fit_surfaces`), each
-    from its own starts."""
+    ``None`` for a frame without an acceptable fit (module docstring, 5). The frames are fitted
+    side by side (:func:`fit_surfaces`), each from its own starts."""
     pts = [_points(e) for e in estimates]
     T0 = np.array([_start(e) for e in estimates], float)
     R0, t0 = quat_to_matrix(T0[:, 3:]), T0[:, :3]
