@@ -528,10 +528,15 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
     if alt:
         A = np.array([a for _, a in alt])
         RA, tA = quat_to_matrix(A[:, 3:]), A[:, :3]
+        taken = set()
         for (i, _), f, Ra, ta in zip(alt, fit_surfaces(surface, [pts[i] for i, _ in alt], A,
                                                        params), RA, tA):
             if _better(estimates[i], f, own[i], best[i], Ra, ta, params):
                 best[i] = f
+                taken.add(i)
+        log.info("session: %d of %d frames fit the head surface better from another of their "
+                 "first pass's candidates (%d candidates tried)", len(taken), len(estimates),
+                 len(alt))
     return [None if b is None else replace(e, T_cam_head=b.T_cam_head, fit_rms_m=b.rms_m)
             for e, b in zip(estimates, best)]
 
