@@ -301,10 +301,12 @@ def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
 
 def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
                 c_voted: NDArray, params: RefineParams = RefineParams(),
-                R_votes: NDArray | None = None, depth: RangeImage | None = None) -> RefineResult:
+                R_votes: NDArray | None = None, depth: RangeImage | None = None,
+                alternatives: bool = False) -> RefineResult:
     """Fit ``points_cam`` (N, 3) [m] from the voted pose; ``R_votes`` (M, 3, 3) the forest's
     rotation votes ``R_cam_head``; ``depth`` the frame's range image, for the free-space term
-    of the score (module docstring)."""
+    of the score (module docstring); ``alternatives``: keep the other candidates
+    (:attr:`RefineResult.T_alternatives`, for the session mode; none otherwise)."""
     p = np.asarray(points_cam, float)
     c = np.asarray(c_voted, float)
     R_votes = np.zeros((0, 3, 3)) if R_votes is None else np.asarray(R_votes, float)
@@ -340,26 +342,29 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
         scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
         k = int(np.argmin(scores))
     best = _take(cand, slice(k, k + 1))
-    alternatives = _alternatives(cand, np.argsort(scores, kind="stable"), params)
+    others = _alternatives(cand, np.argsort(scores, kind="stable"), params) if alternatives \
+        else np.zeros((0, 7))
     f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
                  best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
     support = vote_support(f.R, R_votes, params.vote_angle_deg)[0] if len(R_votes) else np.nan
     return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0])]), float(f.s[0]),
                         f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]),
-                        float(support), alternatives)
+                        float(support), others)
 
 
 def _alternatives(cand: _Fits, order: NDArray, params: RefineParams) -> NDArray:
     """Poses (k, 7) of the best-scored candidates after the chosen one (``order[0]``), each
     more than ``alternative_deg`` from the chosen one and from those before it, at most
     ``n_alternatives``."""
-    kept = [int(order[0])]
-    cos = 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
-    for i in order[1:]:
+    # trace(R_jᵀ·R_i) of every pair, once: below 1 + 2·cos(angle) means farther than the angle
+    near = np.einsum("aij,bij->ab", cand.R[order], cand.R[order]) \
+        >= 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
+    kept = [0]
+    for i in range(1, len(order)):
         if len(kept) > params.n_alternatives:
             break
-        if all(np.trace(cand.R[j].T @ cand.R[i]) < cos for j in kept):
-            kept.append(int(i))
-    k = np.array(kept[1:], np.intp)
+        if not near[i, kept].any():
+            kept.append(i)
+    k = np.asarray(order)[kept[1:]]
     return np.concatenate([cand.t[k], matrix_to_quat(cand.R[k])], axis=1) if len(k) \
         else np.zeros((0, 7))
