@@ -261,16 +261,17 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if oval > params.max_quadric_fraction:
         return _none(f"the surface at the voted head is an ellipsoid ({100 * oval:.0f} % of its "
                      f"points on one quadric > {100 * params.max_quadric_fraction:.0f} %)", n)
-    res = refine_head(shape, pts, R, c, refine, R_votes, ri)
+    res = refine_head(shape, pts, R, c, refine, R_votes, ri, alternatives=keep_points)
     max_cost = params.refine_max_cost + params.refine_cost_per_vote * n
     shape_norm = float(np.linalg.norm(res.beta))
-    # a head with too few votes is refused for them, whatever the fit
-    loose = few
-    if few is None and not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
+    loose = None
+    if few is not None:             # refused for its votes, whatever the fit
+        loose = few
+    elif not (res.rms_m <= params.refine_max_rms_m and res.cost <= max_cost):
         loose = (f"the surface at the voted head does not fit a head (RMS "
                  f"{1000 * res.rms_m:.1f} mm, cost {res.cost:.2f}; at most "
                  f"{1000 * params.refine_max_rms_m:.1f} mm, {max_cost:.2f} for {n} votes)")
-    elif few is None and shape_norm > params.max_shape_norm:
+    elif shape_norm > params.max_shape_norm:
         loose = (f"the fitted shape is unlike any head ({shape_norm:.1f} standard deviations "
                  f"of the shape modes from the mean > {params.max_shape_norm:g})")
     if loose is not None and not keep_points:
