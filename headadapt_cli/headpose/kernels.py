@@ -74,6 +74,8 @@ def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.nd
         i = np.rint(f)
         if i < 0 or i > nmax[j]:
             ok = False
+        # clamped rather than returned from here: a return inside this loop made the fits
+        # about 60 % slower (the compiled code of the inlined residual)
         i = min(max(i, 0.0), float(nmax[j]))
         if j == 0:
             s0 = (f - i) * voxel
