@@ -12,7 +12,12 @@ first pass (each frame alone, :func:`estimate_frame`) and in session mode (:mod:
 every frame fitted again to the person's surface fused from the confident frames). The two head
 models put the head centre in different places: the held-out family's constant head-frame offset
 (median over its frames of ``R_trueᵀ(c_est − c_true)``) is printed and removed before its centre
-figure; its constant rotation (the mean rotation error) is printed, not removed. Frame rates are
+figure; its constant rotation (the mean rotation error) is printed, not removed. The head-frame
+floor of each family (:func:`frame_floor`) is printed beside them: the shape model fitted to each
+person's head points placed at their true poses, and the true poses' error in that fitted
+frame, what even exact per-frame fits keep where the family puts its head frame elsewhere on a
+person's face than the shape model does (fitted from the true frame: a fit started 10° off in
+pitch ends several degrees from it, so the floor is a lower bound). Frame rates are
 printed as ratios to the camera's 30 frames/s, measured in the same run, one core (the time of a
 frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot).
 
@@ -40,11 +45,15 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 
 from headadapt_cli.camera import PinholeCamera  # noqa: E402
-from headadapt_cli.geometry import quat_to_matrix  # noqa: E402
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix  # noqa: E402
 from headadapt_cli.headpose.estimate import estimate_frame  # noqa: E402
 from headadapt_cli.headpose.frames import matrix_to_rotvec  # noqa: E402
 from headadapt_cli.headpose.modelio import load_model  # noqa: E402
-from headadapt_cli.headpose.session import session_poses  # noqa: E402
+from headadapt_cli.headpose.session import (  # noqa: E402
+    SessionParams,
+    session_poses,
+    shape_model_frame,
+)
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames  # noqa: E402
 from headadapt_cli.headpose.validate import pose_errors  # noqa: E402
 
@@ -170,6 +179,38 @@ def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) ->
     return out
 
 
+def frame_floor(model, frames: list[Frame], ests) -> dict:
+    """The head-frame floor of a family: each person's first-pass head points placed at their
+    true poses, the shape model fitted to that surface (:func:`shape_model_frame`), and the
+    errors of the true poses moved into the fitted model's head frame. What a session-mode
+    estimate keeps even if every frame were fitted exactly: the two constructions put the head
+    frame at other places of each person's face (a per-person rotation; the family's constant
+    shift is removed from the centre figure as above)."""
+    from dataclasses import replace
+
+    groups: dict[int, list[int]] = {}
+    for i, (f, e) in enumerate(zip(frames, ests)):
+        if f.person >= 0 and f.T_cam_head is not None and e.points_cam_m is not None:
+            groups.setdefault(f.person, []).append(i)
+    T_floor, T_true, skipped = [], [], 0
+    for idx in groups.values():
+        truth = np.array([frames[i].T_cam_head for i in idx], float)
+        G = shape_model_frame([replace(ests[i], T_cam_head=T) for i, T in zip(idx, truth)],
+                              model, SessionParams())
+        if G is None:
+            skipped += 1
+            continue
+        R, RG = quat_to_matrix(truth[:, 3:]), quat_to_matrix(G[3:])
+        T_floor.append(np.concatenate([truth[:, :3] + R @ G[:3],
+                                       matrix_to_quat(R @ RG)], axis=1))
+        T_true.append(truth)
+    if not T_floor:
+        return {"people": 0, "skipped": skipped}
+    err = pose_errors(np.concatenate(T_floor), np.concatenate(T_true))
+    return {"people": len(T_floor), "skipped": skipped, "mae": err.ypr_deg.mean(0),
+            "med": float(np.median(err.geodesic_deg))}
+
+
 def _cell(fig: dict, key: str) -> str:
     v = fig.get(key)
     if v is None:
@@ -238,7 +279,7 @@ def main() -> None:
     for fr in fam["training"][:3]:
         estimate_frame(model, fr.depth_m, fr.intrinsics)
     cols: list[tuple[str, dict]] = []
-    speed = []
+    speed, floors = [], []
     final = None
     for name, frames in fam.items():
         ests, times, cpu = first_pass(model, frames, a.repeats)
@@ -247,6 +288,11 @@ def main() -> None:
         if name == "held-out":
             measured = figures(frames, ests).get("measured_mm")
             off_m = None if measured is None else measured / 1000.0
+        fl = frame_floor(model, frames, ests)
+        floors.append(f"  {name}: MAE yaw/pitch/roll " + (
+            f"{fl['mae'][0]:.2f}/{fl['mae'][1]:.2f}/{fl['mae'][2]:.2f} deg, geodesic median "
+            f"{fl['med']:.2f} deg" if fl["people"] else "-")
+            + f" ({fl['people']} people; {fl['skipped']} whose fit was refused)")
         first_fig = figures(frames, ests, off_m)
         sess_fig = figures(frames, sess, off_m)
         cols += [(f"{name} forest", figures(frames, ests, off_m, forest_only=True)),
@@ -264,6 +310,10 @@ def main() -> None:
     print("\nthe two families, first pass and session mode (offset: the held-out family's "
           "constant head-frame offset, measured on its first pass and removed from both)")
     table(cols, final)
+    print("\nhead-frame floor (the shape model fitted to each person's head points placed at the "
+          "true poses; the true poses in the fitted model's head frame: an error that no "
+          "estimator whose head frame is the shape model's removes):")
+    print("\n".join(floors))
     print(f"\nframe rates, one core, same run (load average {os.getloadavg()[0]:.1f} at the "
           "end: under load they say little, CPU time per frame says more):")
     print("\n".join(speed))

@@ -18,6 +18,7 @@ from headadapt_cli.headpose.session import (
     fit_surfaces,
     register,
     session_poses,
+    shape_model_frame,
 )
 from headadapt_cli.headpose.simshape import head_distance
 from headadapt_cli.headpose.trainset import FrameSpec, render_frames
@@ -152,6 +153,33 @@ def test_the_shape_model_fitted_to_the_surface_takes_out_an_error_all_frames_sha
     strict = register(es, replace(params, shape_anchor_max_deg=0.1), model)[0]
     assert np.median([_rot_err_deg(e, f) for e, f in zip(strict, fr)]) == pytest.approx(
         np.median(alone), abs=1e-6)
+
+
+def test_the_shape_model_frame_of_a_surface_moves_with_the_head_frame_it_was_fused_in(two_people):
+    """The bench's head-frame floor: the shape model fitted to a person's points placed at the
+    true poses (``G0``); fused in a head frame turned and shifted by ``H``, the fit finds the
+    same model frame (``H·G' = G0``)."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], ests[:PER_PERSON]
+    model, params = load_model(), SessionParams()
+    truth = [replace(e, T_cam_head=np.asarray(f.T_cam_head, float)) for e, f in zip(es, fr)]
+    G0 = shape_model_frame(truth, model, params)
+    assert G0 is not None
+    # on the generator's own head the fitted model's frame is near the true one
+    assert np.degrees(rotation_distance(G0[3:], np.array([0.0, 0.0, 0.0, 1.0]))) < 3.0
+    RH = rotvec_to_matrix(np.radians(9.0) * np.array([0.0, 0.8, 0.6]))
+    tH = np.array([0.004, -0.002, 0.003])
+    moved = [replace(e, T_cam_head=np.concatenate([
+        e.T_cam_head[:3] + quat_to_matrix(e.T_cam_head[3:]) @ tH,
+        matrix_to_quat(quat_to_matrix(e.T_cam_head[3:]) @ RH)])) for e in truth]
+    G1 = shape_model_frame(moved, model, params)
+    assert G1 is not None
+    R1 = quat_to_matrix(G1[3:])
+    R_back, t_back = RH @ R1, tH + RH @ G1[:3]
+    assert np.degrees(rotation_distance(matrix_to_quat(R_back), G0[3:])) < 1.0
+    assert np.linalg.norm(t_back - G0[:3]) < 0.002
+    # and the turn itself is seen: the fit in the moved frame is about 9° from the identity
+    assert abs(np.degrees(rotation_distance(G1[3:], np.array([0.0, 0.0, 0.0, 1.0]))) - 9.0) < 3.0
 
 
 def test_two_people_give_two_surfaces(two_people):

@@ -32,7 +32,7 @@ votes. Then:
    ``(first-pass pose)⁻¹·(new pose)`` back to the identity (the first-pass errors average out
    over a segment; a constant error of the first pass stays). Then, with the head-pose model's
    shape model at hand, the shape model is fitted (pose, scale and shape) to the registered
-   surface, which covers far more of the head than one view (:func:`_shape_anchor`); the
+   surface, which covers far more of the head than one view (:func:`shape_model_frame`); the
    segment's head frame is moved ``shape_anchor_weight`` of the way to the fitted model's (the
    rest: the first pass's mean). On a head the shape model does not fit, the frames' first-pass
    errors share a large part (5-15°, mostly pitch) that the mean keeps; the fit to the whole
@@ -559,14 +559,16 @@ def _anchor(T0: NDArray, T: NDArray, params: SessionParams) -> NDArray:
     return np.concatenate([(w[:, None] * dt).sum(0) / w.sum(), mean])
 
 
-def _shape_anchor(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
-                  params: SessionParams) -> NDArray | None:
+def shape_model_frame(estimates: list[HeadPoseEstimate], model: HeadPoseModel,
+                      params: SessionParams) -> NDArray | None:
     """The head frame of the shape model fitted to the surface fused from ``estimates``
     (module docstring, 4): the transform ``G`` (7,) of the surface's head frame to the model's
     (pose, scale and shape modes fitted to ``shape_anchor_points`` of the surface's points from
     the identity and the frames' median scale, ``shape_anchor_iterations`` steps), or ``None``
     without a shape model, with too few points, or when the fit turns more than
-    ``shape_anchor_max_deg`` or moves more than ``shape_anchor_max_m``."""
+    ``shape_anchor_max_deg`` or moves more than ``shape_anchor_max_m``. Given estimates at
+    their true poses (``bench/bench_headpose.py``), ``G`` is where the shape model puts that
+    person's head frame: an error no estimator whose head frame is the shape model's removes."""
     from headadapt_cli.headpose.refine import fit_from
 
     if model.shape is None or model.refine is None:
@@ -644,7 +646,7 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams,
                  "by %.2f° and %.1f mm", k + 1, 1000 * rnd.voxel_m, 1000 * rnd.sigma_m, moved,
                  len(cur), np.median(turn), turn.max(),
                  np.degrees(quat_angle(G[3:])), 1000 * np.linalg.norm(tG))
-    H = None if model is None else _shape_anchor(cur, model, params)
+    H = None if model is None else shape_model_frame(cur, model, params)
     if H is not None:
         RH, tH = _R_t(H)
         w = params.shape_anchor_weight
