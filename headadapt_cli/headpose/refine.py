@@ -74,7 +74,14 @@ class RefineParams:
     its own frames (seeds 6060 and 7070): on heads the shape model fits loosely, the cheapest
     mean-shape fits of the ranking often do not hold the true pose's basin. A tight fit keeps
     ``n_candidates``: 20 for every frame cost a third more time on the generator's own
-    frames."""
+    frames. The second search's grid is 30° apart (90 orientations; 20° before, 189): on the
+    strongly widened frames (seed 4242) the first pass took 16 % less time (33.3 → 27.9 ms a
+    frame, same process), the session mode's frames more than 20° off 6.2 → 5.8 % (4242),
+    12.6 → 12.5 % (4343), 3.1 → 2.2 % (time of flight, 5150), 0.9 % both (stereo, 6161), its
+    mean error 12.0 → 11.0°, 12.0 → 12.8°, 5.7 → 5.9°, 5.8 → 6.3°; the generator's own frames
+    (6060) unchanged; on the check set (4444, looked at after the choice) 3.4 → 4.7 % and 7.7
+    → 8.1°. A grid without the rolled orientations (63), 60 ranking points or 5 iterations
+    saved less or were worse on more sets."""
 
     iterations: int = 5
     trilinear_iterations: int = 2
@@ -95,9 +102,8 @@ class RefineParams:
     n_candidates: int = 6
     loose_candidates: int = 20
     retry_cost: float = 0.1
-    retry_grid_yaw_deg: tuple[float, ...] = (-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0,
-                                             80.0)
-    retry_grid_pitch_deg: tuple[float, ...] = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
+    retry_grid_yaw_deg: tuple[float, ...] = (-75.0, -45.0, -15.0, 15.0, 45.0, 75.0)
+    retry_grid_pitch_deg: tuple[float, ...] = (-60.0, -30.0, 0.0, 30.0, 60.0)
     retry_grid_roll_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)
     retry_sigma_m: float = 0.015
     retry_points: int = 100
