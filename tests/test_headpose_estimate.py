@@ -331,6 +331,25 @@ def test_a_head_sized_ellipsoid_without_a_person_is_no_head(model):
     assert not est.found and "ellipsoid" in est.reason and "on one quadric" in est.reason
 
 
+def test_a_far_ball_lies_on_its_sphere_within_the_depth_step_there(model):
+    """A strongly widened frame without a person (seed 1212): a ball 1.9 m away, whose Kinect
+    points scatter over depth steps of about 11 mm, found as a head with a fixed 3 mm tolerance
+    and refused as a ball with the tolerance that grows with the depth step."""
+    from headadapt_cli.headpose.widen import Widening
+
+    w = Widening(fraction=1.0, proportion=0.25, n_bumps=20, bump_m=0.012, hair_volume_prob=0.6,
+                 beard_prob=0.5, glasses_prob=0.5, camera_probs=(1.0, 0.0, 0.0),
+                 occlusion_prob=0.0, max_blobs=3)
+    fr = next(render_frames(FrameSpec(3, 1212, n_subjects=8, empty_fraction=1.0, widening=w),
+                            range(2, 3)))
+    assert fr.T_cam_head is None
+    fixed = estimate_frame(model.with_settings(shape_tolerance_per_m2=0.0), fr.depth_m,
+                           fr.intrinsics)
+    assert fixed.found and fixed.T_cam_head[2] > 1.8
+    est = estimate_frame(model, fr.depth_m, fr.intrinsics)
+    assert not est.found and "is a ball" in est.reason
+
+
 def test_the_camera_sees_through_a_misplaced_head_more_than_the_true_one(model, frames):
     """The free-space term of the fit's score: the mean head at each frame's true pose lets
     fewer rays through it than the same head turned 60° in yaw, 40° in pitch or 4 cm aside."""

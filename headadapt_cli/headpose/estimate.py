@@ -19,12 +19,19 @@
    rotation (``max_var_rot_rad2``; the ``min_rot_votes`` most certain ones when fewer agreed).
 4. Refinement (when the model has a head shape model): the depth points within
    ``refine_radius_m`` of the voted centre give no pose when more than ``max_planar_fraction``
-   of them lie within ``shape_tolerance_m`` of two planes (:func:`planar_fraction`: a box),
+   of them lie within the tolerance of two planes (:func:`planar_fraction`: a box),
    more than ``max_sphere_fraction`` of them on one sphere (:func:`sphere_fraction`: a ball) or
    more than ``max_quadric_fraction`` on one quadric (:func:`quadric_fraction`: an ellipsoid, a
    capsule's end, a rounded box; chosen on the training generator's widened frames, seed 5150,
    where head-sized objects without a person gave poses on 12 of 60 frames, 6 with it: a head
-   seen from above, its crown alone, reaches 0.82).
+   seen from above, its crown alone, reaches 0.82). The tolerance is ``shape_tolerance_m`` or,
+   where the points' median depth z is farther, ``shape_tolerance_per_m2``·z²: about half the
+   depth step of a Kinect v1 there (3.07 mm·z², the disparity quantisation of
+   :func:`headadapt_cli.sim.kinect.quantization_step_m`), so that a ball 1.9 m away, whose
+   points scatter over 11 mm steps, still lies on its sphere. Beyond 1.4 m only: of 200 frames
+   of the training generator without a person (widened seed 1212, own 9393) it refused one
+   more object, a ball 1.89 m away (2 → 1 poses); of 150 heads 1.4-2 m away one more (at
+   1.91 m), none of 150 widened ones nor of its 600 bench frames (0.6-1.5 m).
    Otherwise they are fitted to the shape model, pose, scale and shape together, from several
    starting rotations, the candidates scored by their cost and by how many of the cluster's
    rotation votes agree with them (every vote, or every k-th, k = votes // ``max_support_votes``)
@@ -249,15 +256,17 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
         if few is not None:
             return _none(few, n)
         return HeadPoseEstimate(T_forest, n, conf, T_cam_head_forest=T_forest)
-    flat = planar_fraction(pts, params.shape_tolerance_m)
+    tol = max(params.shape_tolerance_m,
+              params.shape_tolerance_per_m2 * float(np.median(pts[:, 2])) ** 2)
+    flat = planar_fraction(pts, tol)
     if flat > params.max_planar_fraction:
         return _none(f"the surface at the voted head is flat ({100 * flat:.0f} % of its points "
                      f"on two planes > {100 * params.max_planar_fraction:.0f} %)", n)
-    ball = sphere_fraction(pts, params.shape_tolerance_m)
+    ball = sphere_fraction(pts, tol)
     if ball > params.max_sphere_fraction:
         return _none(f"the surface at the voted head is a ball ({100 * ball:.0f} % of its points "
                      f"on one sphere > {100 * params.max_sphere_fraction:.0f} %)", n)
-    oval = quadric_fraction(pts, params.shape_tolerance_m)
+    oval = quadric_fraction(pts, tol)
     if oval > params.max_quadric_fraction:
         return _none(f"the surface at the voted head is an ellipsoid ({100 * oval:.0f} % of its "
                      f"points on one quadric > {100 * params.max_quadric_fraction:.0f} %)", n)

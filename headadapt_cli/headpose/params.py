@@ -40,6 +40,7 @@ class EstimatorParams:
     max_sphere_fraction: float = 0.85
     max_quadric_fraction: float = 0.85
     shape_tolerance_m: float = 0.003
+    shape_tolerance_per_m2: float = 0.0015
     max_support_votes: int = 400
     refine_max_step_m: float = 0.05
     max_neck_gap: float = 0.5
