@@ -47,7 +47,7 @@ import numpy as np  # noqa: E402
 from headadapt_cli.camera import PinholeCamera  # noqa: E402
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix  # noqa: E402
 from headadapt_cli.headpose.estimate import estimate_frame  # noqa: E402
-from headadapt_cli.headpose.frames import matrix_to_rotvec  # noqa: E402
+from headadapt_cli.headpose.frames import matrix_to_rotvec, rotvec_to_matrix  # noqa: E402
 from headadapt_cli.headpose.modelio import load_model  # noqa: E402
 from headadapt_cli.headpose.session import (  # noqa: E402
     SessionParams,
@@ -166,8 +166,8 @@ def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) ->
         T_true = T_true.copy()
         T_true[:, :3] += np.einsum("nij,j->ni", R_true, offset_head_m)
     err = pose_errors(T_est, T_true)
-    bias = matrix_to_rotvec(np.einsum("nji,njk->nik", R_true,
-                                      quat_to_matrix(T_est[:, 3:]))).mean(0)
+    rv = matrix_to_rotvec(np.einsum("nji,njk->nik", R_true, quat_to_matrix(T_est[:, 3:])))
+    bias = rv.mean(0)
     out.update(mae=err.ypr_deg.mean(0), med=float(np.median(err.geodesic_deg)),
                mean=float(err.geodesic_deg.mean()),
                p90=float(np.percentile(err.geodesic_deg, 90)),
@@ -175,8 +175,28 @@ def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) ->
                measured_mm=1000.0 * np.median(local, axis=0),
                offset_mm=None if offset_head_m is None else 1000.0 * np.asarray(offset_head_m),
                bias_deg=np.degrees(bias), within5=float(np.mean(err.geodesic_deg < 5)),
-               within10=float(np.mean(err.geodesic_deg < 10)))
+               within10=float(np.mean(err.geodesic_deg < 10)),
+               med_own=_median_own_frame([f.person for f, _ in found], T_est, T_true, rv,
+                                         err.geodesic_deg))
     return out
+
+
+def _median_own_frame(person: list[int], T_est, T_true, rv, geodesic_deg) -> float:
+    """The geodesic median [deg] once each person's constant rotation is removed: the median
+    rotation error (head frame) of their frames within 20° of the truth, taken off all their
+    frames. Not a target (the issue removes only the family's constant shift): what a head
+    frame of the person's own would leave, beside the head-frame floor."""
+    person_a = np.asarray(person)
+    T_fixed = np.array(T_est, float)
+    for k in np.unique(person_a):
+        m = person_a == k
+        near = m & (geodesic_deg < 20.0)
+        if near.sum() < 3:
+            continue
+        R_off = rotvec_to_matrix(np.median(rv[near], axis=0))
+        R = quat_to_matrix(T_fixed[m, 3:]) @ R_off.T
+        T_fixed[m, 3:] = matrix_to_quat(R)
+    return float(np.median(pose_errors(T_fixed, T_true).geodesic_deg))
 
 
 def frame_floor(model, frames: list[Frame], ests) -> dict:
@@ -229,6 +249,7 @@ def _cell(fig: dict, key: str) -> str:
 def table(columns: list[tuple[str, dict]], target_col: dict | None = None) -> None:
     rows = [("MAE yaw/pitch/roll [deg]", "mae", f"≤ {TARGETS['mae']:g}"),
             ("geodesic median [deg]", "med", f"≤ {TARGETS['median_geodesic']:g}"),
+            ("  each person's rotation removed", "med_own", ""),
             ("geodesic mean [deg]", "mean", ""), ("geodesic p90 [deg]", "p90", ""),
             ("within 5 / 10 deg", "within5", ""), ("", "within10", ""),
             ("head centre median [mm]", "centre", f"≤ {TARGETS['median_centre_mm']:g}"),
