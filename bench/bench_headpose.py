@@ -172,6 +172,8 @@ def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) ->
                mean=float(err.geodesic_deg.mean()),
                p90=float(np.percentile(err.geodesic_deg, 90)),
                centre=float(np.median(err.centre_mm)),
+               centre_own=float(np.median(np.linalg.norm(
+                   local - np.median(local, axis=0), axis=1))) * 1000.0,
                measured_mm=1000.0 * np.median(local, axis=0),
                offset_mm=None if offset_head_m is None else 1000.0 * np.asarray(offset_head_m),
                bias_deg=np.degrees(bias), within5=float(np.mean(err.geodesic_deg < 5)),
@@ -253,6 +255,7 @@ def table(columns: list[tuple[str, dict]], target_col: dict | None = None) -> No
             ("geodesic mean [deg]", "mean", ""), ("geodesic p90 [deg]", "p90", ""),
             ("within 5 / 10 deg", "within5", ""), ("", "within10", ""),
             ("head centre median [mm]", "centre", f"≤ {TARGETS['median_centre_mm']:g}"),
+            ("  its own offset removed [mm]", "centre_own", ""),
             ("  head-frame offset measured [mm]", "measured_mm", ""),
             ("  head-frame offset removed [mm]", "offset_mm", ""),
             ("  mean rotation error [deg]", "bias_deg", ""),
