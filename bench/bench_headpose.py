@@ -40,7 +40,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import time  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
+from dataclasses import dataclass, replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -186,8 +186,8 @@ def figures(frames: list[Frame], ests, offset_head_m=None, forest_only=False) ->
 def _median_own_frame(person: list[int], T_est, T_true, rv, geodesic_deg) -> float:
     """The geodesic median [deg] once each person's constant rotation is removed: the median
     rotation error (head frame) of their frames within 20° of the truth, taken off all their
-    frames. Not a target (the issue removes only the family's constant shift): what a head
-    frame of the person's own would leave, beside the head-frame floor."""
+    frames. Not a target (the targets remove only the family's constant shift): what a
+    head frame of the person's own would leave, beside the head-frame floor."""
     person_a = np.asarray(person)
     T_fixed = np.array(T_est, float)
     for k in np.unique(person_a):
@@ -208,8 +208,6 @@ def frame_floor(model, frames: list[Frame], ests) -> dict:
     estimate keeps even if every frame were fitted exactly: the two constructions put the head
     frame at other places of each person's face (a per-person rotation; the family's constant
     shift is removed from the centre figure as above)."""
-    from dataclasses import replace
-
     groups: dict[int, list[int]] = {}
     for i, (f, e) in enumerate(zip(frames, ests)):
         if f.person >= 0 and f.T_cam_head is not None and e.points_cam_m is not None:

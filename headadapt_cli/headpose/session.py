@@ -36,7 +36,10 @@ votes. Then:
    segment's head frame is moved ``shape_anchor_weight`` of the way to the fitted model's (the
    rest: the first pass's mean). On a head the shape model does not fit, the frames' first-pass
    errors share a large part (5-15°, mostly pitch) that the mean keeps; the fit to the whole
-   surface keeps less of it.
+   surface keeps less of it, but not all: its shape modes take up part of a turn in pitch (on
+   the strongly widened sessions, seeds 4242 and 4343, the surface placed at the true poses and
+   turned 10° in pitch, the fit ends a mean 3.1 and 3.4° in pitch from where it ends unturned;
+   with fewer modes or a stronger shape prior it lies farther from the true frame).
 5. **Second pass** (:func:`_refit`): each frame with a first-pass pose, confident or not, is
    fitted to its segment's registered surface (finest voxel), robust point-to-plane ICP (Cauchy
    weights of scale ``sigma_m``, each point paired with the surface point nearest its
