@@ -314,7 +314,8 @@ def main() -> None:
         floors.append(f"  {name}: MAE yaw/pitch/roll " + (
             f"{fl['mae'][0]:.2f}/{fl['mae'][1]:.2f}/{fl['mae'][2]:.2f} deg, geodesic median "
             f"{fl['med']:.2f} deg" if fl["people"] else "-")
-            + f" ({fl['people']} people; {fl['skipped']} whose fit was refused)")
+            + f" ({fl['people']} {'person' if fl['people'] == 1 else 'people'}; "
+              f"{fl['skipped']} whose fit was refused)")
         first_fig = figures(frames, ests, off_m)
         sess_fig = figures(frames, sess, off_m)
         cols += [(f"{name} forest", figures(frames, ests, off_m, forest_only=True)),
