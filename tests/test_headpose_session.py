@@ -15,6 +15,7 @@ from headadapt_cli.headpose.modelio import load_model
 from headadapt_cli.headpose.session import (
     SessionParams,
     build_surface,
+    depth_noise_m,
     fit_surfaces,
     register,
     session_poses,
@@ -332,3 +333,63 @@ def test_the_first_pass_candidates_set_right_a_frame_whose_first_pass_chose_wron
     es[k] = replace(es[k], T_alternatives=None)
     out, counts = session_poses(es, model=load_model())
     assert out[k].found and _rot_err_deg(out[k], fr[k]) > 45.0
+
+
+def _stereo_session(seed=6161, person=3, n=30):
+    """One strongly-noised person: ``n`` frames of a widened head of the training generator
+    through the stereo camera model (as the session mode was checked on, seed 6161)."""
+    from headadapt_cli.headpose.scenes import PoseRanges, sample_head_pose, scene_for_head
+    from headadapt_cli.headpose.widen import (
+        Widening,
+        random_extras,
+        render_widened,
+        widen_subject,
+    )
+    from headadapt_cli.sim.kinect import kinect_depth_camera
+
+    w = Widening(fraction=1.0, camera_probs=(0.0, 0.0, 1.0), occlusion_prob=0.0)
+    cam = kinect_depth_camera(640, 480)
+    rw = np.random.default_rng([seed, person, 99])
+    s = widen_subject(rw, subject_shapes(8, seed)[person], w)
+    extras = random_extras(rw, s, w)
+    out = []
+    for j in range(n):
+        rng = np.random.default_rng([seed, person, j])
+        T = sample_head_pose(rng, cam, PoseRanges())
+        depth, _ = render_widened(cam, scene_for_head(rng, s, T, occlusion_prob=0.0), T, rng, w,
+                                  extras, [])
+        out.append((depth, cam, T))
+    return out
+
+
+def test_depth_noise_of_points_on_a_noisy_plane_and_on_a_smooth_head():
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-0.08, 0.08, (600, 2))
+    plane = np.c_[xy, 1.0 + rng.normal(0.0, 0.002, 600)]
+    assert 0.0012 < depth_noise_m(plane) < 0.0022
+    ball = rng.normal(size=(600, 3))
+    ball = 0.09 * ball / np.linalg.norm(ball, axis=1, keepdims=True)
+    assert depth_noise_m(ball) < 0.001
+
+
+def test_frames_of_a_noisier_camera_are_found_within_their_own_depth_noise(two_people):
+    """Stereo depth is rougher than Kinect's: frames the first pass refused fit the person's
+    surface at 2.8-3.7 mm, above a confident frame's limit but within 1.6 times their own depth
+    noise; the Kinect frames of the generator's own heads keep the fixed limit."""
+    model = load_model()
+    session = _stereo_session()
+    ests = [estimate_frame(model, d, K, keep_points=True) for d, K, _ in session]
+    fixed, c0 = session_poses(ests, replace(SessionParams(), recover_noise_ratio=0.0), model)
+    noisy, c1 = session_poses(ests, SessionParams(), model)
+    assert c1["recovered"] >= c0["recovered"] + 3
+    new = [i for i, (a, b) in enumerate(zip(fixed, noisy)) if b.found and not a.found]
+    assert len(new) == c1["recovered"] - c0["recovered"]
+    err = [float(np.degrees(rotation_distance(noisy[i].T_cam_head[3:], session[i][2][3:])))
+           for i in new]
+    assert np.median(err) < 12.0
+    noise = [depth_noise_m(e.points_cam_m) for e in ests if e.points_cam_m is not None]
+    assert np.median(noise) > 0.0015
+    # Kinect v1 frames of the generator's own heads: 0.7-1.5 mm, under the fixed limit / 1.6
+    kinect = [depth_noise_m(e.points_cam_m) for e in two_people[1] if e.points_cam_m is not None]
+    params = SessionParams()
+    assert params.recover_noise_ratio * max(kinect) < params.confident_rms_m

@@ -81,7 +81,17 @@ votes. Then:
    the same): 9 more found on seed 4242 (86.7 → 90.4 %, median 7.9° off), 12 on seed 4343
    (87.5 → 92.5 %, median 4.8°), none lost, nothing changed on the generator's own frames (seed
    6060); 200 frames without a person (widened seed 1212, own 9393), 25 at a time put into
-   those 16 sessions, gave the same 6 poses in 400 as with 600.
+   those 16 sessions, gave the same 6 poses in 400 as with 600. A noisier camera fits its
+   frames looser: a refused frame is also found when its fit is within
+   ``recover_noise_ratio`` times its own depth noise (:func:`depth_noise_m`: 0.7-1.5 mm on the
+   Kinect v1 frames, 0.7-3 mm on the stereo ones). Refused stereo frames fit the surface at
+   their right poses at 2.8-3.7 mm, as loosely as refused Kinect frames at wrong poses (turned
+   60-150°) do, but at 0.9-1.3 times their own noise against 2.2-4.2 times for those wrong
+   poses (Kinect and time-of-flight sessions). On the stereo sessions (seed 6161) 89.6 →
+   97.9 % found, median 4.84 → 5.05°, frames more than 20° off 0.9 → 1.3 %; the Kinect and
+   time-of-flight sessions (seeds 4242, 4343, 5150, 6060, and 4444 looked at after the choice)
+   unchanged; person-free frames put into 24 sessions (seeds 4242, 4343, 6161) got 8 poses in
+   600 either way; 1.6 and 2.0 found the same.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
 side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
@@ -152,6 +162,7 @@ class SessionParams:
     """Settings of the session mode (module docstring)."""
 
     confident_rms_m: float = 0.0028
+    recover_noise_ratio: float = 1.6
     min_confident: int = 8
     probe_frames: int = 12
     split_ratio: float = 2.0
@@ -658,6 +669,30 @@ def register(estimates: list[HeadPoseEstimate], params: SessionParams,
     return cur, build_surface(cur, params)
 
 
+def depth_noise_m(points_m: NDArray, neighbours: int = 10) -> float:
+    """The depth noise of a frame's head points (n, 3) [m]: the median over the points of how
+    far their ``neighbours`` nearest lie from the plane through them (the RMS along its normal;
+    on a head's curvature alone about 0.7 mm at the kept points' spacing)."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points_m, float)
+    if len(p) <= neighbours:
+        return 0.0
+    _, nb = cKDTree(p).query(p, neighbours)
+    X = p[nb] - p[nb].mean(1, keepdims=True)
+    least = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", X, X) / neighbours)[:, 0]
+    return float(np.median(np.sqrt(np.maximum(least, 0.0))))
+
+
+def _recover_rms_m(e: HeadPoseEstimate, params: SessionParams) -> float:
+    """How tight a frame the first pass refused must fit the person's surface to be found on
+    it (module docstring, 6): as a confident frame, or within ``recover_noise_ratio`` times its
+    own depth noise (:func:`depth_noise_m`) on a noisier camera."""
+    if params.recover_noise_ratio <= 0 or e.points_cam_m is None:
+        return params.confident_rms_m
+    return max(params.confident_rms_m, params.recover_noise_ratio * depth_noise_m(e.points_cam_m))
+
+
 def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = SessionParams(),
                   model: HeadPoseModel | None = None) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
@@ -694,7 +729,7 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
             elif estimates[k].found:
                 out[k] = f
                 counts["refitted"] += 1
-            elif f.fit_rms_m <= params.confident_rms_m:
+            elif f.fit_rms_m <= _recover_rms_m(estimates[k], params):
                 out[k] = replace(f, reason=None, T_cam_head_refused=None)
                 counts["recovered"] += 1
     return out, counts
