@@ -319,7 +319,8 @@ def test_frames_refused_for_too_few_votes_are_found_on_the_persons_surface(two_p
 def test_the_first_pass_candidates_set_right_a_frame_whose_first_pass_chose_wrong(two_people):
     """A frame whose first pass chose a wrong candidate (here: its pose swapped with the first
     pass's other candidate, 68° off, and counted not confident) is set right by the second
-    pass from its alternatives (the right pose among them); without them it stays wrong."""
+    pass from its alternatives (the right pose among them); without them, from its own pose
+    turned (the turned starts' fits checked against their start, not against the wrong pose)."""
     frames, ests = two_people
     fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
     k, e = 1, ests[1]
@@ -332,6 +333,10 @@ def test_the_first_pass_candidates_set_right_a_frame_whose_first_pass_chose_wron
     assert out[k].found and _rot_err_deg(out[k], fr[k]) < 4.0
     es[k] = replace(es[k], T_alternatives=None)
     out, counts = session_poses(es, model=load_model())
+    assert out[k].found and _rot_err_deg(out[k], fr[k]) < 6.0
+    # with no turned starts either, it stays wrong
+    out, counts = session_poses(es, replace(SessionParams(), start_turns_deg=()),
+                                model=load_model())
     assert out[k].found and _rot_err_deg(out[k], fr[k]) > 45.0
 
 

@@ -47,9 +47,15 @@ votes. Then:
    pose and, for a confident frame, from its registered pose (its own, moved by the rounds).
    When neither fit is tight (RMS above ``retry_rms_m``) or acceptable, it is fitted again from
    the first-pass pose turned by each of ``start_turns_deg`` (yaw about the head's vertical axis,
-   pitch about its lateral one: a grossly wrong first pass); such a fit counts only when it fits
-   tighter and at less robust cost than the frame's own (where the surface barely covers the
-   view, the crown, a fit slides onto more of the surface at a worse residual). Every frame is
+   pitch about its lateral one: a grossly wrong first pass, up to 120° off in yaw); such a fit
+   counts only when it fits tighter and at less robust cost than the frame's own (where the
+   surface barely covers the view, the crown, a fit slides onto more of the surface at a worse
+   residual) and is acceptable (below) from its turned start. With the turns of 50-120° beside
+   those of 30° (checked against the turned start; against the first-pass pose, as before, no
+   fit turned farther than ``max_turn_deg`` could count), the frames more than 20° off went 5.8
+   → 5.3 % (seed 4242), 12.5 → 12.1 % (4343), 2.2 → 1.7 % (time of flight, 5150), 4.7 → 4.3 %
+   (4444, after the choice), mean error 11.0 → 10.8°, 12.8 → 12.5°, 5.9 → 5.4°, 8.1 → 7.6°;
+   stereo (6161) and own (6060) sessions unchanged. Every frame is
    also fitted from each of the first pass's other candidates
    (:attr:`.HeadPoseEstimate.T_alternatives`: local fits to the shape model that it scored
    worse), which count in the same way, checked against the candidate's own pose: where the
@@ -183,8 +189,9 @@ class SessionParams:
     max_shift_m: float = 0.03
     vote_angle_deg: float = 50.0
     min_vote_support: float = 0.08
-    start_turns_deg: tuple[tuple[float, float], ...] = ((30.0, 0.0), (-30.0, 0.0), (0.0, 30.0),
-                                                        (0.0, -30.0))
+    start_turns_deg: tuple[tuple[float, float], ...] = (
+        (30.0, 0.0), (-30.0, 0.0), (0.0, 30.0), (0.0, -30.0), (60.0, 0.0), (-60.0, 0.0),
+        (90.0, 0.0), (-90.0, 0.0), (0.0, 50.0), (0.0, -50.0), (120.0, 0.0), (-120.0, 0.0))
     retry_rms_m: float = 0.0025
     coarse_rounds: tuple[Round, ...] = (
         Round(0.006, 0.008, 0.025, 0.008), Round(0.006, 0.008, 0.025, 0.008),
@@ -534,7 +541,7 @@ def _refit(estimates: list[HeadPoseEstimate], surface: HeadSurface, params: Sess
             @ rotvec_to_matrix(np.array([0.0, np.radians(pitch), 0.0]))
         starts = _poses(R0[retry] @ turn, t0[retry])
         for i, f in zip(retry, fit_surfaces(surface, [pts[i] for i in retry], starts, params)):
-            if _better(estimates[i], f, own[i], best[i], R0[i], t0[i], params):
+            if _better(estimates[i], f, own[i], best[i], R0[i] @ turn, t0[i], params):
                 best[i] = f
     # the first pass's other candidates (module docstring, 5), each checked against its own pose
     alt = [(i, a) for i, e in enumerate(estimates) if e.T_alternatives is not None
