@@ -309,6 +309,19 @@ def _least_eigenvectors(C: NDArray) -> NDArray:
     return cand[i, k] / np.maximum(norm[i, k], 1e-300)[:, None]
 
 
+def _neighbour_scatter(points_m: NDArray, tree: cKDTree, k: int) -> NDArray:
+    """(n, 3, 3) the scatter matrix of each point's ``k`` nearest points (``tree`` over
+    ``points_m``) about their mean: its least eigenvector is the local surface normal, its
+    least eigenvalue over ``k`` the squared spread along it."""
+    _, nb = tree.query(points_m, k)
+    X = points_m[nb]
+    X -= X.mean(1, keepdims=True)
+    x, y, z = X[..., 0], X[..., 1], X[..., 2]
+    xy, xz, yz = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
+    return np.stack([(x * x).sum(1), xy, xz, xy, (y * y).sum(1), yz, xz, yz, (z * z).sum(1)],
+                    1).reshape(-1, 3, 3)
+
+
 def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid: bool = True
                   ) -> HeadSurface | None:
     """The surface fused from ``estimates`` (module docstring, 3), with its lookup grid unless
@@ -332,13 +345,7 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid
     if len(mean) < 4 * params.normal_neighbours:
         return None
     tree = cKDTree(mean)
-    _, nb = tree.query(mean, params.normal_neighbours)
-    X = mean[nb]
-    X -= X.mean(1, keepdims=True)
-    x, y, z = X[..., 0], X[..., 1], X[..., 2]
-    xy, xz, yz = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
-    normals = _least_eigenvectors(np.stack([(x * x).sum(1), xy, xz, xy, (y * y).sum(1), yz,
-                                            xz, yz, (z * z).sum(1)], 1).reshape(-1, 3, 3))
+    normals = _least_eigenvectors(_neighbour_scatter(mean, tree, params.normal_neighbours))
     cell = params.lookup_cell_m
     origin = mean.min(0) - params.max_pair_m
     if not grid:
@@ -685,9 +692,7 @@ def depth_noise_m(points_m: NDArray, neighbours: int = 10) -> float:
     p = np.asarray(points_m, float)
     if len(p) <= neighbours:
         return 0.0
-    _, nb = cKDTree(p).query(p, neighbours)
-    X = p[nb] - p[nb].mean(1, keepdims=True)
-    least = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", X, X) / neighbours)[:, 0]
+    least = np.linalg.eigvalsh(_neighbour_scatter(p, cKDTree(p), neighbours) / neighbours)[:, 0]
     return float(np.median(np.sqrt(np.maximum(least, 0.0))))
 
 
