@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from headadapt_cli.camera import PinholeCamera  # noqa: E402
-from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix  # noqa: E402
+from headadapt_cli.geometry import matrix_to_quat, pose_mul, quat_to_matrix  # noqa: E402
 from headadapt_cli.headpose.estimate import estimate_frame  # noqa: E402
 from headadapt_cli.headpose.frames import matrix_to_rotvec, rotvec_to_matrix  # noqa: E402
 from headadapt_cli.headpose.modelio import load_model  # noqa: E402
@@ -220,9 +220,7 @@ def frame_floor(model, frames: list[Frame], ests) -> dict:
         if G is None:
             skipped += 1
             continue
-        R, RG = quat_to_matrix(truth[:, 3:]), quat_to_matrix(G[3:])
-        T_floor.append(np.concatenate([truth[:, :3] + R @ G[:3],
-                                       matrix_to_quat(R @ RG)], axis=1))
+        T_floor.append(pose_mul(truth, G))
         T_true.append(truth)
     if not T_floor:
         return {"people": 0, "skipped": skipped}
