@@ -262,6 +262,42 @@ def test_a_body_carries_each_head_also_with_the_camera_rolled(model, frames):
         assert body_support_fraction(up, 1.0, prepare(f.depth_m, K), margin) < 0.3
 
 
+def test_the_coarse_cells_a_refused_frame_keeps_give_the_checks_of_every_cell(model, frames):
+    """The checks of a head's surroundings read on every other cell (what a frame refused for
+    the session keeps, 8 times smaller) find the fractions found on every cell: at the true pose
+    (a neck and a body are there) and moved 35 cm up (nothing below it)."""
+    from headadapt_cli.headpose.estimate import (
+        body_support_fraction,
+        neck_gap_fraction,
+        see_through_fraction,
+        surroundings_failure,
+    )
+
+    p = model.estimator
+    for f in frames[:6]:
+        ri = prepare(f.depth_m, f.intrinsics)
+        cells = ri.coarse(2)
+        assert cells.z_m.nbytes * 8 == ri.z_m.nbytes and cells.step == 2
+        up = f.T_cam_head.copy()
+        up[1] -= 0.35
+        for T in (f.T_cam_head, up):
+            fine = [see_through_fraction(model.shape, T, 1.0, ri,
+                                         ri.box_around(T[:3], p.refine_radius_m), p.see_through_m),
+                    neck_gap_fraction(T, 1.0, ri, p.neck_gap_m),
+                    body_support_fraction(T, 1.0, ri, p.body_margin_m)]
+            coarse = [see_through_fraction(model.shape, T, 1.0, cells,
+                                           cells.box_around(T[:3], p.refine_radius_m),
+                                           p.see_through_m),
+                      neck_gap_fraction(T, 1.0, cells, p.neck_gap_m),
+                      body_support_fraction(T, 1.0, cells, p.body_margin_m)]
+            np.testing.assert_allclose(coarse, fine, atol=0.06)
+            assert ((surroundings_failure(model.shape, T, 1.0, ri, T[:3], p) is None)
+                    == (surroundings_failure(model.shape, T, 1.0, cells, T[:3], p) is None))
+        assert surroundings_failure(model.shape, f.T_cam_head, 1.0, cells,
+                                    f.T_cam_head[:3], p) is None
+        assert surroundings_failure(model.shape, up, 1.0, cells, up[:3], p) is not None
+
+
 def test_a_head_on_a_narrow_stand_is_no_head(model, frames):
     """A head whose neck goes down into a stand 12 cm wide, the wall 1.5 m behind on either
     side of it: the torso points find the stand, the shoulders' find the wall, so no pose."""

@@ -270,20 +270,71 @@ def test_frames_refused_for_a_loose_fit_are_found_on_the_persons_surface(two_peo
     assert counts["recovered"] == 0 and not any(out[k].found for k in loose)
 
 
-def test_an_object_refused_for_its_body_is_not_kept_for_the_session():
+def test_frames_refused_for_their_surroundings_are_found_and_checked_again(two_people):
+    """Frames refused at their fitted pose for their surroundings (here: a body asked for that
+    no frame can show) keep their points, pose and coarse depth cells; the session finds them
+    on the person's surface near the truth when the checks pass there, and not when they fail
+    again at the pose it found (the same impossible body asked of the session's model)."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    model = load_model()
+    strict = model.with_settings(min_body_support=1.01)
+    refused = [2, 6, 9]
+    for k in refused:
+        alone = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics)
+        kept = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics, keep_points=True)
+        assert not alone.found and "no body below it" in alone.reason
+        assert alone.T_cam_head_refused is None and alone.cells_m is None
+        assert not kept.found and kept.reason == alone.reason
+        assert kept.T_cam_head_refused is not None and kept.cells_m is not None
+        es[k] = kept
+    out, counts = session_poses(es, model=model)
+    assert counts["recovered"] == len(refused) and counts["refused_surroundings"] == 0
+    for k in refused:
+        assert out[k].found and out[k].reason is None and out[k].cells_m is None
+        assert _rot_err_deg(out[k], fr[k]) < 4.0
+        assert 1000 * np.linalg.norm(out[k].T_cam_head[:3] - fr[k].T_cam_head[:3]) < 8.0
+    out, counts = session_poses(es, model=strict)
+    assert counts["recovered"] == 0 and counts["refused_surroundings"] == len(refused)
+    assert not any(out[k].found for k in refused)
+
+
+def test_an_object_refused_for_its_body_is_found_in_no_session(two_people):
     """A head-sized object with no body below it (seed 7272, as in the first-pass test),
-    refused for a loose fit too: it keeps no pose for the session, as every check must pass."""
+    refused for a loose fit too: it is kept for the session, but put into a person's session
+    it gets no pose there; and a head frame carrying the object's depth cells (its points fit
+    the person's surface, its surroundings show no body) is refused when checked again."""
     from headadapt_cli.headpose.widen import Widening
 
     w = Widening(fraction=1.0, camera_probs=(1.0, 0.0, 0.0), occlusion_prob=0.0)
-    fr = next(render_frames(FrameSpec(200, 7272, n_subjects=6, empty_fraction=1.0, widening=w),
-                            range(2, 3)))
-    strict = load_model().with_settings(refine_max_cost=0.0, refine_cost_per_vote=0.0)
-    est = estimate_frame(strict, fr.depth_m, fr.intrinsics, keep_points=True)
-    assert not est.found and "does not fit" in est.reason and est.T_cam_head_refused is None
-    carried = estimate_frame(strict.with_settings(min_body_support=0.0), fr.depth_m,
-                             fr.intrinsics, keep_points=True)
-    assert carried.T_cam_head_refused is not None and carried.points_cam_m is not None
+    obj = next(render_frames(FrameSpec(200, 7272, n_subjects=6, empty_fraction=1.0, widening=w),
+                             range(2, 3)))
+    model = load_model()
+    strict = model.with_settings(refine_max_cost=0.0, refine_cost_per_vote=0.0)
+    est = estimate_frame(strict, obj.depth_m, obj.intrinsics, keep_points=True)
+    assert not est.found and "does not fit" in est.reason
+    assert est.T_cam_head_refused is not None and est.cells_m is not None
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    out, _ = session_poses(es[:6] + [est] + es[6:], model=model)
+    assert not out[6].found and out[6].reason == est.reason
+    # a loosely fitted head frame (found on the surface, as in the test above) given the
+    # object's cells instead of its own
+    head = estimate_frame(strict, fr[4].depth_m, fr[4].intrinsics, keep_points=True)
+    assert "does not fit" in head.reason and head.cells_m is not None
+    es[4] = head
+    out, counts = session_poses(es, model=model)
+    assert out[4].found and counts["refused_surroundings"] == 0
+    obj_cells = est.cells_m
+    T = est.T_cam_head_refused
+    # the head's points moved onto the object, the pose with them: only the cells tell
+    shift = T[:3] - head.T_cam_head_refused[:3]
+    es[4] = replace(head, cells_m=obj_cells, T_cam_head_refused=np.concatenate(
+        [head.T_cam_head_refused[:3] + shift, head.T_cam_head_refused[3:]]),
+        points_cam_m=(head.points_cam_m + shift).astype(np.float32),
+        T_alternatives=None)
+    out, counts = session_poses(es, model=model)
+    assert not out[4].found and counts["refused_surroundings"] == 1
 
 
 def test_frames_refused_for_too_few_votes_are_found_on_the_persons_surface(two_people):

@@ -55,7 +55,11 @@
    heads each): the torso alone refused 14 of the 25 and 20 of the 29 objects the other checks
    let through, the shoulders 3 and 6 more, and neither any of the 366 heads.
    The fitted pose replaces the voted one when its centre stays near the voted one
-   (``refine_max_step_m``); its rotation may differ by any angle.
+   (``refine_max_step_m``); its rotation may differ by any angle. The checks of the head's
+   surroundings (see-through, neck, body: :func:`surroundings_failure`) read only the cells'
+   depth, so the session mode runs them again at the pose it finds for a refused frame, on the
+   coarser cells the frame kept (:meth:`.RangeImage.coarse`, every other cell: on 340 frames
+   of the training generator, heads and person-free ones, the same verdict as on every cell).
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ from numpy.typing import NDArray
 from headadapt_cli.camera import PinholeCamera
 from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose.features import (
+    DepthCells,
     PatchGeometry,
     RangeImage,
     foreground,
@@ -85,7 +90,7 @@ from headadapt_cli.headpose.meanshift import densest_seed, mean_shift
 
 if TYPE_CHECKING:
     from headadapt_cli.headpose.modelio import HeadPoseModel
-    from headadapt_cli.headpose.refine import RefineResult
+    from headadapt_cli.headpose.params import EstimatorParams
     from headadapt_cli.headpose.shape import HeadShapeModel
 
 
@@ -99,10 +104,12 @@ class HeadPoseEstimate:
     the camera frame), a sample ``R_votes`` (≤ 64, (n, 3, 3)) of the cluster's rotation votes
     that the fit used and the fit's other candidates ``T_alternatives`` (k, 7)
     (:attr:`.RefineResult.T_alternatives`): the session mode, :mod:`.session`, fits them
-    again. With ``keep_points``, a frame refused only because its head fits the shape model
-    too loosely or has too few votes (at least ``session_min_votes``; every other check passed
-    at the fitted pose) keeps its points, votes, candidates and that pose
-    ``T_cam_head_refused``: the session mode fits them to the person's own surface."""
+    again. With ``keep_points``, a frame refused at its fitted pose (the head fits the shape
+    model too loosely, has too few votes, at least ``session_min_votes``, or fails a check of
+    its orientation votes or surroundings there) keeps its points, votes, candidates, that
+    pose ``T_cam_head_refused`` and ``cells_m``, every other depth cell
+    (:meth:`.RangeImage.coarse`): the session mode fits it to the person's own surface and
+    checks the surroundings again at the pose found there (:func:`surroundings_failure`)."""
 
     T_cam_head: NDArray[np.float64] | None
     n_votes: int
@@ -117,6 +124,7 @@ class HeadPoseEstimate:
     R_votes: NDArray[np.float32] | None = None
     T_cam_head_refused: NDArray[np.float64] | None = None
     T_alternatives: NDArray[np.float64] | None = None
+    cells_m: DepthCells | None = None
 
     @property
     def found(self) -> bool:
@@ -236,6 +244,8 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
 
 #: at most this many head points and rotation votes kept per frame (``keep_points``)
 KEEP_POINTS, KEEP_VOTES = 600, 64
+#: a refused frame kept for the session mode keeps every ``CELLS_STEP``-th depth cell
+CELLS_STEP = 2
 
 
 def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: NDArray,
@@ -286,38 +296,27 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if loose is not None and not keep_points:
         return _none(loose, n)
 
-    def refuse(reason: str) -> HeadPoseEstimate:
-        # a frame refused for its loose fit keeps that reason, whatever else it fails
-        return _none(reason if loose is None else loose, n)
-
+    failed = None
     if res.vote_support < params.min_vote_support:
-        return refuse(f"the fitted head's orientation agrees with too few rotation votes "
-                      f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)")
-    through = see_through_fraction(shape, res, ri, (u0, u1, v0, v1), params.see_through_m)
-    if through > params.max_see_through:
-        return refuse(f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
-                      f"of its cells > {100 * params.max_see_through:.0f} %)")
-    gap = neck_gap_fraction(res.T_cam_head, res.scale, ri, params.neck_gap_m)
-    if gap > params.max_neck_gap:
-        return refuse(f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
-                      f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
-                      f"behind it > {100 * params.max_neck_gap:.0f} %)")
-    body = body_support_fraction(res.T_cam_head, res.scale, ri, params.body_margin_m)
-    if body < params.min_body_support:
-        return refuse(f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
-                      f"the points where its torso and shoulders must be show a surface there "
-                      f"or in front < {100 * params.min_body_support:.0f} %)")
+        failed = (f"the fitted head's orientation agrees with too few rotation votes "
+                  f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)")
+    else:
+        failed = surroundings_failure(shape, res.T_cam_head, res.scale, ri, c, params)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
                 "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32),
                 "T_alternatives": res.T_alternatives}
-    if loose is not None:           # kept only with keep_points: refused above otherwise
-        if not ok:
-            return _none(loose, n)
-        return HeadPoseEstimate(None, n, conf, loose, scale=res.scale,
-                                T_cam_head_refused=res.T_cam_head, **kept)
+    if loose is not None or failed is not None:
+        # a frame refused for its loose fit keeps that reason, whatever else it fails
+        reason = loose if loose is not None else failed
+        assert reason is not None
+        if not (keep_points and ok):
+            return _none(reason, n)
+        return HeadPoseEstimate(None, n, conf, reason, scale=res.scale,
+                                T_cam_head_refused=res.T_cam_head,
+                                cells_m=ri.coarse(CELLS_STEP), **kept)
     return HeadPoseEstimate(res.T_cam_head if ok else T_forest, n, conf,
                             T_cam_head_forest=T_forest, refined=ok, fit_rms_m=res.rms_m,
                             fit_cost=res.cost, scale=res.scale, **kept)
@@ -399,7 +398,7 @@ _NECK_POINTS = np.array([[x, y, z] for z in (-0.10, -0.12, -0.14) for x in (-0.0
                          for y in (-0.02, 0.0, 0.02)])
 
 
-def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
+def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: DepthCells,
                       margin_m: float) -> float:
     """Of the neck points (:data:`_NECK_POINTS`, times ``scale``) of a head at ``T_cam_head``
     that project into the image onto a return, the fraction whose observed depth lies more than
@@ -414,7 +413,7 @@ def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     return float(np.mean(z_obs[seen] > p[inside, 2][seen] + margin_m))
 
 
-def _observed(p: NDArray, ri: RangeImage) -> tuple[NDArray, NDArray]:
+def _observed(p: NDArray, ri: DepthCells) -> tuple[NDArray, NDArray]:
     """Which of the points ``p`` (N, 3) [m] (camera frame) lie before the camera and project
     into the image, and the observed depth [m] (NaN: no return) at each of those."""
     z = p[:, 2]
@@ -437,7 +436,7 @@ _SHOULDER_OFFSETS = np.array([(down, side, back) for down in (0.22, 0.26)
 _MIRROR = np.array([1.0, -1.0, 1.0])
 
 
-def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: RangeImage,
+def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: DepthCells,
              margin_m: float) -> float | None:
     """Of the points ``c + offsets @ axes`` (``axes``: rows down, side, line of sight) that
     project into the image, the fraction whose observed depth is at most ``margin_m`` behind
@@ -449,7 +448,7 @@ def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: RangeImage,
     return float(np.mean(np.isfinite(z_obs) & (z_obs <= p[inside, 2] + margin_m)))
 
 
-def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
+def body_support_fraction(T_cam_head: NDArray, scale: float, ri: DepthCells,
                           margin_m: float) -> float:
     """How well a body below a head at ``T_cam_head`` is seen: of the torso points
     (:data:`_TORSO_OFFSETS` times ``scale``) and of the points of the better seen shoulder
@@ -479,24 +478,52 @@ def body_support_fraction(T_cam_head: NDArray, scale: float, ri: RangeImage,
     return best
 
 
-def see_through_fraction(shape: HeadShapeModel, fit: RefineResult, ri: RangeImage,
-                         box: tuple[int, int, int, int], margin_m: float) -> float:
-    """Of every second cell in ``box`` = (u0, u1, v0, v1) whose ray passes through the fitted head
+def surroundings_failure(shape: HeadShapeModel, T_cam_head: NDArray, scale: float,
+                         cells: DepthCells, c_m: NDArray, params: EstimatorParams) -> str | None:
+    """Why a head at ``T_cam_head`` (``scale``) cannot be where it is fitted in a frame of depth
+    ``cells``, or ``None``: it would hide surfaces seen behind it (:func:`see_through_fraction`
+    over the cells within ``refine_radius_m`` of ``c_m``), nothing carries it
+    (:func:`neck_gap_fraction`) or no body is below it (:func:`body_support_fraction`)."""
+    box = cells.box_around(c_m, params.refine_radius_m)
+    through = see_through_fraction(shape, T_cam_head, scale, cells, box, params.see_through_m)
+    if through > params.max_see_through:
+        return (f"the fitted head would hide surfaces seen behind it ({100 * through:.0f} % "
+                f"of its cells > {100 * params.max_see_through:.0f} %)")
+    gap = neck_gap_fraction(T_cam_head, scale, cells, params.neck_gap_m)
+    if gap > params.max_neck_gap:
+        return (f"nothing carries the fitted head ({100 * gap:.0f} % of the cells where "
+                f"its neck must be show a surface {100 * params.neck_gap_m:.0f} cm or more "
+                f"behind it > {100 * params.max_neck_gap:.0f} %)")
+    body = body_support_fraction(T_cam_head, scale, cells, params.body_margin_m)
+    if body < params.min_body_support:
+        return (f"nothing carries the fitted head: no body below it ({100 * body:.0f} % of "
+                f"the points where its torso and shoulders must be show a surface there "
+                f"or in front < {100 * params.min_body_support:.0f} %)")
+    return None
+
+
+def see_through_fraction(shape: HeadShapeModel, T_cam_head: NDArray, scale: float,
+                         ri: DepthCells, box: tuple[int, int, int, int], margin_m: float) -> float:
+    """Of every second cell (of the half-resolution grid) in ``box`` = (u0, u1, v0, v1) whose ray
+    passes through the fitted head
     (the point at the head centre's depth lies a centimetre inside it), the fraction whose
     observed depth lies more than ``margin_m`` behind that point: surfaces a head there would
-    hide (cells without a return do not count, dark hair loses returns)."""
+    hide (cells without a return do not count, dark hair loses returns); 0 for an empty box."""
     u0, u1, v0, v1 = box
-    v, u = np.mgrid[v0:v1:2, u0:u1:2]
+    if u0 >= u1 or v0 >= v1:
+        return 0.0
+    every = max(1, 2 // ri.step)
+    v, u = np.mgrid[v0:v1:every, u0:u1:every]
     v, u = v.ravel(), u.ravel()
     z_obs = ri.z_m[v, u]
     seen = np.isfinite(z_obs)
     if not seen.any():
         return 0.0
     v, u, z_obs = v[seen], u[seen], z_obs[seen]
-    T = fit.T_cam_head
+    T = T_cam_head
     zc = float(T[2])
     x = np.stack([(u - ri.cx) / ri.fx * zc, (v - ri.cy) / ri.fy * zc, np.full(u.size, zc)], -1)
-    q = ((x - T[:3]) @ quat_to_matrix(T[3:])) / fit.scale
+    q = ((x - T[:3]) @ quat_to_matrix(T[3:])) / scale
     D, _, _, ok = shape.sample_nearest(q, np.ones((len(q), 1)), 1)
     inside = ok & (D < -0.01)
     if not inside.any():

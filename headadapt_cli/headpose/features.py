@@ -17,7 +17,7 @@ rectangle (no valid cell) has the mean range :data:`EMPTY_MM`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,22 +39,20 @@ EMPTY_MM = np.float32(12000.0)
 
 
 @dataclass(frozen=True, eq=False)
-class RangeImage:
-    """Half-resolution cells of one depth frame.
+class DepthCells:
+    """The mean z-depth ``z_m`` ``(H, W)`` [m] of a frame's cells (NaN without a valid pixel)
+    and the intrinsics ``fx, fy, cx, cy`` of the cell grid [cells], each cell ``step`` cells of
+    the half-resolution grid across: what the checks of a fitted
+    head's surroundings read (:class:`RangeImage` is one; :meth:`RangeImage.coarse` a smaller
+    one, kept with a refused frame for the session mode)."""
 
-    ``ii`` flat ``(H+1)·(W+1)`` packed float64 integral image; ``z_m`` ``(H, W)`` float32 mean
-    z-depth of
-    the cell [m] (NaN without a valid pixel); ``count`` ``(H, W)`` valid pixels per cell;
-    ``fx, fy, cx, cy`` the intrinsics of the cell grid [cells].
-    """
-
-    ii: NDArray[np.float64]
-    z_m: NDArray[np.float32]
-    count: NDArray[np.uint8]
+    z_m: NDArray[np.floating]
     fx: float
     fy: float
     cx: float
     cy: float
+    #: cells of the half-resolution grid per cell here (1: a :class:`RangeImage`)
+    step: int = field(default=1, kw_only=True)
 
     @property
     def width(self) -> int:
@@ -73,6 +71,26 @@ class RangeImage:
         rad = self.fx * radius_m / z
         return (max(int(uc - rad), 0), min(int(uc + rad) + 1, self.width),
                 max(int(vc - rad), 0), min(int(vc + rad) + 1, self.height))
+
+
+@dataclass(frozen=True, eq=False)
+class RangeImage(DepthCells):
+    """Half-resolution cells of one depth frame.
+
+    ``z_m`` ``(H, W)`` float32 mean z-depth of the cell [m] (NaN without a valid pixel);
+    ``fx, fy, cx, cy`` the intrinsics of the cell grid [cells]; ``ii`` flat ``(H+1)·(W+1)``
+    packed float64 integral image; ``count`` ``(H, W)`` valid pixels per cell.
+    """
+
+    ii: NDArray[np.float64]
+    count: NDArray[np.uint8]
+
+    def coarse(self, step: int) -> DepthCells:
+        """Every ``step``-th cell's depth as float16 (about 1 mm at 2 m): 38 KB for a 640x480
+        frame at step 2."""
+        z = np.ascontiguousarray(self.z_m[::step, ::step], dtype=np.float16)
+        return DepthCells(z, self.fx / step, self.fy / step, self.cx / step, self.cy / step,
+                          step=self.step * step)
 
     def points(self, v: NDArray, u: NDArray) -> NDArray[np.float64]:
         """(N, 3) camera-frame points [m] of cells ``(v, u)`` at their mean z-depth."""
@@ -125,8 +143,8 @@ def prepare(depth: ArrayLike, intr: PinholeCamera) -> RangeImage:
     a = np.ascontiguousarray(a[:H, :W] if mm else a[:H, :W].astype(np.float32, copy=False))
     ii, z_m, count = range_cells(a, mm, _ray_norm(H // 2, W // 2, intr), COUNT_SCALE,
                                  float(MAX_RANGE_MM))
-    return RangeImage(ii.reshape(-1), z_m, count,
-                      intr.fx / 2, intr.fy / 2, (intr.cx - 0.5) / 2, (intr.cy - 0.5) / 2)
+    return RangeImage(z_m, intr.fx / 2, intr.fy / 2, (intr.cx - 0.5) / 2, (intr.cy - 0.5) / 2,
+                      ii.reshape(-1), count)
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,17 @@ votes. Then:
    97.9 % found, median 4.84 → 5.05°, frames more than 20° off 0.9 → 1.3 %; the Kinect and
    time-of-flight sessions (seeds 4242, 4343, 5150, 6060, and 4444 looked at after the choice)
    unchanged; person-free frames put into 24 sessions (seeds 4242, 4343, 6161) got 8 poses in
-   600 either way; 1.6 and 2.0 found the same.
+   600 either way; 1.6 and 2.0 found the same. A frame the first pass refused at its fitted
+   pose for another check (its orientation votes, or its surroundings: a head there would hide
+   surfaces seen behind it, has no neck or no body below it; often a fit turned or shifted the
+   wrong way) is kept in the same way, with every other depth cell
+   (:attr:`.HeadPoseEstimate.cells_m`); and every frame found on the surface must pass the
+   surroundings checks again at its new pose on those cells (:func:`_surroundings`; the votes
+   are checked by every fit). Training generator: seed 4242 keeps 4 more frames, finds 1
+   (4.2° off; the two found 11 and 17° off without the check again are refused now), 93.8 →
+   94.2 %; seed 5150 keeps 2 and finds both (1.9 and 12.7° off), 96.2 → 97.1 %; seeds 4343,
+   4444, 6060 and 6161 keep none. Person-free frames put into 24 sessions: 8 poses in 600, as
+   before; kept without the check again at the new pose, 16.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
 side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
@@ -705,6 +715,18 @@ def _recover_rms_m(e: HeadPoseEstimate, params: SessionParams) -> float:
     return max(params.confident_rms_m, params.recover_noise_ratio * depth_noise_m(e.points_cam_m))
 
 
+def _surroundings(e: HeadPoseEstimate, model: HeadPoseModel | None) -> str | None:
+    """Why frame ``e`` cannot be at its pose (:func:`.estimate.surroundings_failure` on the
+    depth cells it kept), or ``None`` (also when it kept none or there is no shape model)."""
+    from headadapt_cli.headpose.estimate import surroundings_failure
+
+    if (e.cells_m is None or e.T_cam_head is None or model is None
+            or model.shape is None):
+        return None
+    return surroundings_failure(model.shape, e.T_cam_head, e.scale, e.cells_m,
+                                e.T_cam_head[:3], model.estimator)
+
+
 def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = SessionParams(),
                   model: HeadPoseModel | None = None) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
@@ -716,7 +738,7 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
     counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0,
-              "recovered": 0}
+              "recovered": 0, "refused_surroundings": 0}
     for a, b in zip(starts[:-1], starts[1:]):
         conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
@@ -742,6 +764,11 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
                 out[k] = f
                 counts["refitted"] += 1
             elif f.fit_rms_m <= _recover_rms_m(estimates[k], params):
-                out[k] = replace(f, reason=None, T_cam_head_refused=None)
+                failed = _surroundings(f, model)
+                if failed is not None:
+                    log.debug("session: frame %d fits the surface but %s", k, failed)
+                    counts["refused_surroundings"] += 1
+                    continue
+                out[k] = replace(f, reason=None, T_cam_head_refused=None, cells_m=None)
                 counts["recovered"] += 1
     return out, counts
