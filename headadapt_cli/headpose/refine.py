@@ -31,6 +31,8 @@ a compiled kernel (:mod:`.kernels`: ``fit_nearest`` for the ranking and the full
 
 from __future__ import annotations
 
+import heapq
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -270,6 +272,31 @@ def _full(model: HeadShapeModel, p: NDArray, starts: _Fits, params: RefineParams
 FREE_SPACE_BOX_M = 0.12
 
 
+@dataclass(frozen=True)
+class _Rays:
+    """The rays of the free-space term: directions at unit z (M, 3), the observed surface's
+    depth along them (M,) [m] and ``margin_m`` [m]."""
+
+    ray: NDArray
+    z_obs: NDArray
+    margin_m: float
+
+
+def _free_space_rays(depth: RangeImage, box: tuple[int, int, int, int], margin_m: float,
+                     n_rays: int) -> _Rays:
+    """About ``n_rays`` rays of the cells with a return in ``box`` = (u0, u1, v0, v1)."""
+    u0, u1, v0, v1 = box
+    v, u = np.mgrid[v0:v1, u0:u1]
+    v, u = v.ravel(), u.ravel()
+    z_obs = depth.z_m[v, u].astype(float)
+    seen = np.isfinite(z_obs)
+    v, u, z_obs = v[seen], u[seen], z_obs[seen]
+    k = max(1, len(z_obs) // n_rays)
+    v, u, z_obs = v[::k], u[::k], z_obs[::k]
+    ray = np.stack([(u - depth.cx) / depth.fx, (v - depth.cy) / depth.fy, np.ones(len(u))], -1)
+    return _Rays(ray, z_obs, margin_m)
+
+
 def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
                         box: tuple[int, int, int, int], margin_m: float,
                         n_rays: int) -> NDArray:
@@ -280,21 +307,18 @@ def free_space_fraction(model: HeadShapeModel, f: _Fits, depth: RangeImage,
     the camera. Where the camera sees through the fitted head: the symmetric half of the fit's
     cost, which measures the data against the model (a head turned the wrong way puts its nose
     or chin where the camera sees the wall)."""
-    u0, u1, v0, v1 = box
-    v, u = np.mgrid[v0:v1, u0:u1]
-    v, u = v.ravel(), u.ravel()
-    z_obs = depth.z_m[v, u].astype(float)
-    seen = np.isfinite(z_obs)
-    v, u, z_obs = v[seen], u[seen], z_obs[seen]
-    if len(z_obs) == 0:
+    return _through(model, f, _free_space_rays(depth, box, margin_m, n_rays))
+
+
+def _through(model: HeadShapeModel, f: _Fits, rays: _Rays) -> NDArray:
+    """(S,) :func:`free_space_fraction` of each fit of ``f`` along ``rays``."""
+    if len(rays.z_obs) == 0:
         return np.zeros(len(f.R))
-    k = max(1, len(z_obs) // n_rays)
-    v, u, z_obs = v[::k], u[::k], z_obs[::k]
-    ray = np.stack([(u - depth.cx) / depth.fx, (v - depth.cy) / depth.fy, np.ones(len(u))], -1)
+    ray, z_obs, margin_m = rays.ray, rays.z_obs, rays.margin_m
     near = ray * (z_obs - margin_m)[:, None]
     from headadapt_cli.headpose.kernels import inside_fits
 
-    S, M, K = len(f.R), len(u), f.beta.shape[1]
+    S, M, K = len(f.R), len(ray), f.beta.shape[1]
     zc = f.t[:, 2]                                                   # (S,)
     x = np.concatenate([ray[None] * zc[:, None, None],
                         np.broadcast_to(near, (S, M, 3))], axis=1)  # (S, 2M, 3)
@@ -316,15 +340,26 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     p = np.asarray(points_cam, float)
     c = np.asarray(c_voted, float)
     R_votes = np.zeros((0, 3, 3)) if R_votes is None else np.asarray(R_votes, float)
+    rays = None
+    if depth is not None and params.free_space_weight > 0:
+        rays = _free_space_rays(depth, depth.box_around(c, FREE_SPACE_BOX_M),
+                                params.free_space_m, params.free_space_rays)
 
-    def score(f: _Fits) -> NDArray:
+    def partial(f: _Fits) -> NDArray:
+        """The score without its free-space term."""
         support = vote_support(f.R, R_votes, params.vote_angle_deg)
-        out = f.cost - params.vote_weight * np.minimum(support, params.vote_cap)
-        if depth is not None and params.free_space_weight > 0:
-            out = out + params.free_space_weight * free_space_fraction(
-                model, f, depth, depth.box_around(c, FREE_SPACE_BOX_M), params.free_space_m,
-                params.free_space_rays)
-        return out
+        return f.cost - params.vote_weight * np.minimum(support, params.vote_cap)
+
+    through: dict[int, float] = {}      # free-space fraction of candidate i of ``cand``
+
+    def in_order(f: _Fits, part: NDArray) -> Iterator[int]:
+        def free(i: int) -> float:
+            assert rays is not None
+            if i not in through:
+                through[i] = float(_through(model, _take(f, slice(i, i + 1)), rays)[0])
+            return through[i]
+        return _in_score_order(part, None if rays is None else free,
+                               params.free_space_weight)
 
     R0 = start_rotations(c, np.asarray(R_voted, float), params)
     if params.mode_samples and len(R_votes):
@@ -333,8 +368,9 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     ranked = _ranked(model, p, R0, c, params, params.start_points, params.start_iterations)
     first = max(1, params.n_candidates)
     cand = _full(model, p, _take(ranked, slice(0, first)), params)
-    scores = score(cand)
-    k = int(np.argmin(scores))
+    part = partial(cand)
+    order = in_order(cand, part)
+    k = next(order)
     if params.retry_cost > 0 and cand.cost[k] > params.retry_cost:
         # a loose fit: the next of the ranked starts too, and a denser grid of orientations
         wide = absolute_rotation(c, _turns(params.retry_grid_yaw_deg, params.retry_grid_pitch_deg,
@@ -344,12 +380,12 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
         starts = _join(_take(ranked, slice(first, params.loose_candidates)),   # may be none
                        _take(grid, slice(0, max(1, params.retry_candidates))))
         more = _full(model, p, starts, params)
-        cand = _join(cand, more)
-        scores = np.concatenate([scores, score(more)])     # a fit's score is its own alone
-        k = int(np.argmin(scores))
+        cand = _join(cand, more)        # the first candidates keep their indices
+        part = np.concatenate([part, partial(more)])       # a fit's score is its own alone
+        order = in_order(cand, part)
+        k = next(order)
     best = _take(cand, slice(k, k + 1))
-    others = _alternatives(cand, np.argsort(scores, kind="stable"), params) if alternatives \
-        else np.zeros((0, 7))
+    others = _alternatives(cand, k, order, params) if alternatives else np.zeros((0, 7))
     f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
                  best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
     support = vote_support(f.R, R_votes, params.vote_angle_deg)[0] if len(R_votes) else np.nan
@@ -358,19 +394,42 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
                         float(support), others)
 
 
-def _alternatives(cand: _Fits, order: NDArray, params: RefineParams) -> NDArray:
-    """Poses (k, 7) of the best-scored candidates after the chosen one (``order[0]``), each
-    more than ``alternative_deg`` from the chosen one and from those before it, at most
-    ``n_alternatives``."""
-    # trace(R_jᵀ·R_i) of every pair, once: below 1 + 2·cos(angle) means farther than the angle
-    near = np.einsum("aij,bij->ab", cand.R[order], cand.R[order]) \
-        >= 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
-    kept = [0]
-    for i in range(1, len(order)):
+def _in_score_order(partial: NDArray, free_space: Callable[[int], float] | None,
+                    weight: float) -> Iterator[int]:
+    """The candidates' indices by their score ``partial + weight·free_space(i)``, best first
+    (ties by index), as :func:`numpy.argsort` of all the scores would give them. The free-space
+    fraction is never negative, so a candidate whose partial score is above a score already
+    known cannot come before that one: ``free_space`` is asked only of the candidates the order
+    reaches (a few of the 6-32, where it cost a fifth of a frame for every one)."""
+    by_partial = np.argsort(partial, kind="stable")
+    if free_space is None:
+        yield from (int(i) for i in by_partial)
+        return
+    known: list[tuple[float, int]] = []                  # a heap of (score, index)
+    j = 0
+    while j < len(by_partial) or known:
+        if known and (j == len(by_partial)
+                      or known[0] < (float(partial[by_partial[j]]), int(by_partial[j]))):
+            yield heapq.heappop(known)[1]
+            continue
+        i = int(by_partial[j])
+        j += 1
+        heapq.heappush(known, (float(partial[i] + weight * free_space(i)), i))
+
+
+def _alternatives(cand: _Fits, chosen: int, order: Iterator[int],
+                  params: RefineParams) -> NDArray:
+    """Poses (k, 7) of the best-scored candidates after the ``chosen`` one (``order``: the
+    others, best first), each more than ``alternative_deg`` from the chosen one and from those
+    before it, at most ``n_alternatives``."""
+    # trace(R_jᵀ·R_i) below 1 + 2·cos(angle) means farther apart than the angle
+    least = 1.0 + 2.0 * np.cos(np.radians(params.alternative_deg))
+    kept = [chosen]
+    for i in order:
         if len(kept) > params.n_alternatives:
             break
-        if not near[i, kept].any():
+        if not (np.einsum("ij,bij->b", cand.R[i], cand.R[kept]) >= least).any():
             kept.append(i)
-    k = np.asarray(order)[kept[1:]]
+    k = np.asarray(kept[1:], np.intp)
     return np.concatenate([cand.t[k], matrix_to_quat(cand.R[k])], axis=1) if len(k) \
         else np.zeros((0, 7))
