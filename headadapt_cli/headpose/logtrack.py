@@ -3,7 +3,8 @@
 The depth topic (sensor_msgs/Image, 16UC1 millimetres or 32FC1 metres) is streamed with its
 ``camera_info`` and ``/tf_static`` / ``/tf``, one frame at a time: memory stays bounded whatever
 the log's length (in session mode, the default, each frame keeps its head's points for the
-second pass: about 10 kB a frame). Each frame's head pose is in the optical frame its header
+second pass: about 10 kB a frame, and one the first pass refused also every other depth
+cell, 38 kB more at 640x480). Each frame's head pose is in the optical frame its header
 names; the track in the robot base frame uses ``T_base_head = T_base_cam · T_cam_head`` with
 ``T_base_cam`` from the log's transforms at the frame's stamp, or from an extrinsics file
 (:func:`headadapt_cli.logs.head.read_extrinsics`).

@@ -73,9 +73,9 @@ votes. Then:
    The acceptable fit of least robust cost replaces the first-pass pose; with none, the frame
    keeps its first-pass pose. No frame uses another frame's pose, only the shared surface and its
    head frame.
-6. **Frames the first pass refused for their fit or their votes** (the head fits the shape
-   model too loosely, or has fewer than ``min_votes`` but at least ``session_min_votes`` votes;
-   every other check passed at the fitted pose: :attr:`.HeadPoseEstimate.T_cam_head_refused`)
+6. **Frames the first pass refused at their fitted pose** (the head fits the shape
+   model too loosely, or has fewer than ``min_votes`` but at least ``session_min_votes`` votes,
+   or fails a check there, below: :attr:`.HeadPoseEstimate.T_cam_head_refused`)
    are fitted to the surface in the same way from that fitted pose; one whose acceptable fit is
    as tight as a confident frame's (``confident_rms_m``) gets that pose. The person's own
    surface fits the heads a shape model of other heads does not: on the strongly widened
@@ -766,7 +766,8 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
             elif f.fit_rms_m <= _recover_rms_m(estimates[k], params):
                 failed = _surroundings(f, model)
                 if failed is not None:
-                    log.debug("session: frame %d fits the surface but %s", k, failed)
+                    log.info("session: frame %d fits the head surface, but at the pose found "
+                             "there %s: no pose", k, failed)
                     counts["refused_surroundings"] += 1
                     continue
                 out[k] = replace(f, reason=None, T_cam_head_refused=None, cells_m=None)
