@@ -411,29 +411,31 @@ def test_the_camera_sees_through_a_misplaced_head_more_than_the_true_one(model, 
         assert through[0] + 0.01 < through[1:].min(), through
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.lists(st.integers(0, 40), min_size=1, max_size=40),
        st.lists(st.integers(0, 20), min_size=40, max_size=40),
        st.sampled_from([0.0, 0.5, 1.0]))
 def test_candidates_come_in_the_order_of_their_whole_scores(partial, free, weight):
     """The refinement's candidates are taken in the order ``argsort`` of their whole scores
     (partial + weight·free space; ties by index) gives, while the free-space fraction is
-    asked only of candidates the order reaches, each once, and of none that cannot be first
-    (partial score above the best whole score). Values on a grid of 1/8: ties happen."""
+    asked of each candidate once, and before the first is known of none whose partial score is
+    above the whole score of the best partial one (it cannot come first). Values on a grid of
+    1/8: ties happen."""
     from headadapt_cli.headpose.refine import _in_score_order
 
     part = np.array(partial, float) / 8.0
     fs = np.array(free[:len(part)], float) / 32.0
     asked: list[int] = []
 
-    def ask(i: int) -> float:
-        asked.append(i)
-        return float(fs[i])
+    def ask(idx):
+        asked.extend(int(i) for i in idx)
+        return fs[idx]
 
     whole = part + weight * fs
     order = _in_score_order(part, ask, weight)
     assert next(order) == int(np.argmin(whole))
-    assert all(part[i] <= whole.min() for i in asked)
+    first_bound = whole[int(np.argmin(part))]      # the best partial's whole score
+    assert all(part[i] <= first_bound for i in asked)
     assert [int(np.argmin(whole)), *order] == np.argsort(whole, kind="stable").tolist()
     assert sorted(asked) == sorted(set(asked)) == list(range(len(part)))
     assert list(_in_score_order(part, None, weight)) == np.argsort(part, kind="stable").tolist()

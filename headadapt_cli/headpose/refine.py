@@ -353,11 +353,12 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     through: dict[int, float] = {}      # free-space fraction of candidate i of ``cand``
 
     def in_order(f: _Fits, part: NDArray) -> Iterator[int]:
-        def free(i: int) -> float:
+        def free(idx: NDArray) -> NDArray:
             assert rays is not None
-            if i not in through:
-                through[i] = float(_through(model, _take(f, slice(i, i + 1)), rays)[0])
-            return through[i]
+            new = [int(i) for i in idx if int(i) not in through]
+            if new:
+                through.update(zip(new, _through(model, _take(f, np.array(new)), rays)))
+            return np.array([through[int(i)] for i in idx])
         return _in_score_order(part, None if rays is None else free,
                                params.free_space_weight)
 
@@ -394,27 +395,33 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
                         float(support), others)
 
 
-def _in_score_order(partial: NDArray, free_space: Callable[[int], float] | None,
+def _in_score_order(partial: NDArray, free_space: Callable[[NDArray], NDArray] | None,
                     weight: float) -> Iterator[int]:
     """The candidates' indices by their score ``partial + weight·free_space(i)``, best first
     (ties by index), as :func:`numpy.argsort` of all the scores would give them. The free-space
     fraction is never negative, so a candidate whose partial score is above a score already
-    known cannot come before that one: ``free_space`` is asked only of the candidates the order
-    reaches (a few of the 6-32, where it cost a fifth of a frame for every one)."""
+    known cannot come before that one: ``free_space`` (of an array of indices) is asked only of
+    the candidates whose partial score is not above the best score known when the order
+    reaches them, in one call for all of those (a few of the 6-32, where it cost a fifth of a
+    frame for every one)."""
     by_partial = np.argsort(partial, kind="stable")
     if free_space is None:
         yield from (int(i) for i in by_partial)
         return
     known: list[tuple[float, int]] = []                  # a heap of (score, index)
-    j = 0
-    while j < len(by_partial) or known:
-        if known and (j == len(by_partial)
-                      or known[0] < (float(partial[by_partial[j]]), int(by_partial[j]))):
+    j, n = 0, len(by_partial)
+    while j < n or known:
+        if known and (j == n or known[0] < (float(partial[by_partial[j]]), int(by_partial[j]))):
             yield heapq.heappop(known)[1]
             continue
-        i = int(by_partial[j])
-        j += 1
-        heapq.heappush(known, (float(partial[i] + weight * free_space(i)), i))
+        bound = known[0][0] if known else float(partial[by_partial[j]])
+        end = j + 1
+        while end < n and float(partial[by_partial[end]]) <= bound:
+            end += 1
+        idx = by_partial[j:end]
+        for i, f in zip(idx, free_space(idx)):
+            heapq.heappush(known, (float(partial[i] + weight * f), int(i)))
+        j = end
 
 
 def _alternatives(cand: _Fits, chosen: int, order: Iterator[int],
