@@ -42,9 +42,9 @@ EMPTY_MM = np.float32(12000.0)
 class DepthCells:
     """The mean z-depth ``z_m`` ``(H, W)`` [m] of a frame's cells (NaN without a valid pixel)
     and the intrinsics ``fx, fy, cx, cy`` of the cell grid [cells], each cell ``step`` cells of
-    the half-resolution grid across: what the checks of a fitted
-    head's surroundings read (:class:`RangeImage` is one; :meth:`RangeImage.coarse` a smaller
-    one, kept with a refused frame for the session mode)."""
+    the half-resolution grid across: what the checks of a fitted head's surroundings read
+    (:class:`RangeImage` is one; :meth:`RangeImage.coarse` a smaller one, kept with a refused
+    frame for the session mode)."""
 
     z_m: NDArray[np.floating]
     fx: float
@@ -86,7 +86,7 @@ class RangeImage(DepthCells):
     count: NDArray[np.uint8]
 
     def coarse(self, step: int) -> DepthCells:
-        """Every ``step``-th cell's depth as float16 (about 1 mm at 2 m): 38 KB for a 640x480
+        """Every ``step``-th cell's depth as float16 (about 1 mm at 2 m): 38 kB for a 640x480
         frame at step 2."""
         z = np.ascontiguousarray(self.z_m[::step, ::step], dtype=np.float16)
         return DepthCells(z, self.fx / step, self.fy / step, self.cx / step, self.cy / step,

@@ -732,7 +732,8 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
     counts (segments, confident frames, frames refitted, frames the first pass refused that
-    the surface recovered). With ``model`` (the head-pose model
+    the surface recovered, frames it would have recovered but whose surroundings refuse them at
+    the pose found there). With ``model`` (the head-pose model
     that made the estimates) each segment's head frame is the one its shape model fits to the
     person's surface (module docstring, 4)."""
     starts = split_segments(estimates, params) + [len(estimates)]
