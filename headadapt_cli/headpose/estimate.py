@@ -296,7 +296,7 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if loose is not None and not keep_points:
         return _none(loose, n)
 
-    failed = None
+    failed: str | None
     if res.vote_support < params.min_vote_support:
         failed = (f"the fitted head's orientation agrees with too few rotation votes "
                   f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)")
