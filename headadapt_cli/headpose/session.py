@@ -148,6 +148,7 @@ from headadapt_cli.geometry import (
     quat_to_matrix,
     rotation_distance,
 )
+from headadapt_cli.headpose.estimate import surroundings_failure
 from headadapt_cli.headpose.frames import matrix_to_rotvec, rotvec_to_matrix
 from headadapt_cli.headpose.refine import vote_support
 
@@ -718,8 +719,6 @@ def _recover_rms_m(e: HeadPoseEstimate, params: SessionParams) -> float:
 def _surroundings(e: HeadPoseEstimate, model: HeadPoseModel | None) -> str | None:
     """Why frame ``e`` cannot be at its pose (:func:`.estimate.surroundings_failure` on the
     depth cells it kept), or ``None`` (also when it kept none or there is no shape model)."""
-    from headadapt_cli.headpose.estimate import surroundings_failure
-
     if (e.cells_m is None or e.T_cam_head is None or model is None
             or model.shape is None):
         return None
