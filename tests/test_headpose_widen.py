@@ -92,6 +92,28 @@ def test_widened_head_distance_moves_the_surface_by_the_displacement():
     assert np.count_nonzero(grown[finite] < own[finite] - 0.003) > 20
 
 
+def test_a_cap_and_long_hair_add_to_the_head_above_the_brow_and_behind_the_neck():
+    """A cap (a dome over the crown, a brim) and long hair only add to the head: in front of
+    the eyes only above them (the brim), below the eyes only behind the head (the hair)."""
+    s = replace(subject_shapes(1, SEED)[0], head_scale=1.0)
+    P, _ = grid_points(0.006)
+    own = head_distance(s, P, clip=False)
+    extras = random_extras(np.random.default_rng(6), s,
+                           Widening(hair_volume_prob=0.0, beard_prob=0.0, glasses_prob=0.0,
+                                    long_hair_prob=1.0, cap_prob=1.0, bump_m=0.0))
+    assert len(extras.prims) == 3
+    wide = widened_head_distance(own, extras, P)
+    finite = np.isfinite(own)
+    assert np.all(wide[finite] <= own[finite] + 1e-12)
+    added = P[finite & (wide < own - 0.004) & (wide < 0.0)]
+    eye = s.eyes_centre_head_m
+    front, low = added[:, 0] > eye[0], added[:, 2] < eye[2] - 0.05
+    crown = added[:, 2] > eye[2] + 0.06
+    assert front.sum() > 10 and np.all(added[front, 2] > eye[2] + 0.02)
+    assert low.sum() > 50 and np.all(added[low, 0] < 0.0)
+    assert crown.sum() > 50
+
+
 def test_widened_subjects_span_the_scale_range():
     base = subject_shapes(1, SEED)[0]
     w = Widening()

@@ -30,8 +30,9 @@ from headadapt_cli.commands.options import force_option, json_option, progress_e
               help="Use every n-th Biwi frame.")
 @click.option("--widen", type=click.FloatRange(0.0, 1.0), default=None,
               help="Fraction of the frames widened beyond the simulator's heads and camera "
-                   "(other shapes, hair, beards, glasses, time-of-flight and stereo noise, cups, "
-                   "head-sized objects), e.g. 0.75.  [default: 0: the simulator's own only]")
+                   "(other shapes, hair, beards, glasses, caps, time-of-flight and stereo noise, "
+                   "cups, head-sized objects), e.g. 0.75.  [default: 0: the simulator's own "
+                   "only]")
 @click.option("--patches", type=click.IntRange(3), default=None,
               help="Patches cut from each frame with a person (head, near and far in the "
                    "proportions 12:5:5).  [default: 22]")

@@ -7,8 +7,9 @@ trained on that alone learn that construction. A widened frame (training only) c
 * **Shape.** Head scale 0.85–1.15, cranium and face proportions beyond the subject ranges; a
   smooth random displacement field on the head's surface (a sum of Gaussian bumps at random
   head-frame points, either sign, so never symmetric: asymmetry, bony ridges, flat backs of the
-  head); hair volumes (a voluminous shell, a bun), beards, glasses (rims, bridge, temples). All
-  of it is labelled head; the head frame (its centre) is the subject's.
+  head); hair volumes (a voluminous shell, a bun), long hair down the back, beards, glasses
+  (rims, bridge, temples), caps (a dome cut above the brow, a brim). All of it is labelled
+  head; the head frame (its centre) is the subject's.
 * **Camera.** Besides Kinect v1 (:func:`~headadapt_cli.sim.kinect.apply_kinect_noise`, as
   rendered everywhere else):
 
@@ -88,9 +89,9 @@ class Widening:
     """How training frames are widened (see the module docstring): the ``fraction`` of frames
     widened (the rest are the simulator's own); per widened head the scale range, the spread of
     the cranium / face proportions (± fraction), ``n_bumps`` displacement bumps of up to
-    ``bump_m`` [m], and the chances of a hair volume, a beard and glasses; the cameras' chances
-    (order of :data:`CAMERAS`); the chance of an occluder (a quarter of them cups); head-sized
-    objects in frames without a person (``max_blobs``)."""
+    ``bump_m`` [m], and the chances of a hair volume, a beard, glasses, long hair and a cap;
+    the cameras' chances (order of :data:`CAMERAS`); the chance of an occluder (a quarter of
+    them cups); head-sized objects in frames without a person (``max_blobs``)."""
 
     fraction: float = 0.75
     scale_range: tuple[float, float] = (0.85, 1.15)
@@ -100,6 +101,8 @@ class Widening:
     hair_volume_prob: float = 0.3
     beard_prob: float = 0.25
     glasses_prob: float = 0.25
+    long_hair_prob: float = 0.15
+    cap_prob: float = 0.15
     camera_probs: tuple[float, float, float] = (0.34, 0.33, 0.33)
     occlusion_prob: float = 0.25
     max_blobs: int = 3
@@ -108,7 +111,8 @@ class Widening:
 @dataclass(frozen=True, eq=False)
 class HeadExtras:
     """What widening adds to one head, in the head frame: primitives (hair volume, beard,
-    glasses) and displacement bumps ``centres_m`` (k, 3), ``sigma_m`` (k,), ``amp_m`` (k,)."""
+    glasses, long hair, cap) and displacement bumps ``centres_m`` (k, 3), ``sigma_m`` (k,),
+    ``amp_m`` (k,)."""
 
     prims: tuple[Ellipsoid | Capsule, ...]
     centres_m: NDArray[np.float64]
@@ -139,7 +143,8 @@ def widen_subject(rng: np.random.Generator, s: SubjectShape, w: Widening) -> Sub
 
 
 def random_extras(rng: np.random.Generator, s: SubjectShape, w: Widening) -> HeadExtras:
-    """Hair volume, beard, glasses (each by its chance) and displacement bumps of ``s``."""
+    """Hair volume, beard, glasses, displacement bumps, long hair and a cap (each by its
+    chance) of ``s``, drawn in that order."""
     k = s.head_scale
     ax = np.asarray(s.cranium_axes_m) * k
     prims: list[Ellipsoid | Capsule] = []
@@ -181,8 +186,26 @@ def random_extras(rng: np.random.Generator, s: SubjectShape, w: Widening) -> Hea
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     centres = d * ax * rng.uniform(0.8, 1.1, (n, 1))
-    return HeadExtras(tuple(prims), centres, rng.uniform(0.015, 0.045, n) * k,
-                      rng.uniform(-1.0, 1.0, n) * w.bump_m)
+    sigma, amp = rng.uniform(0.015, 0.045, n) * k, rng.uniform(-1.0, 1.0, n) * w.bump_m
+    if rng.random() < w.long_hair_prob:   # behind the head, down to the neck
+        hair = Surface(LABEL_HEAD, dark, float(rng.uniform(0.0, 0.8)))
+        prims.append(Ellipsoid(np.array([-0.8 * ax[0], 0.0, -0.07 * k]),
+                               np.array([rng.uniform(0.05, 0.07) * k,
+                                         ax[1] * rng.uniform(0.95, 1.15),
+                                         rng.uniform(0.1, 0.13) * k]), np.eye(3), hair,
+                               (np.array([1.0, 0.0, 0.0]), -0.02 * k)))
+    if rng.random() < w.cap_prob:         # a dome over the cranium cut above the brow, a brim
+        cloth = Surface(LABEL_HEAD, (int(rng.integers(20, 220)),) * 3)
+        tilt = rng.uniform(0.15, 0.4)     # the cut rises towards the front
+        z_front = float(s.eyes_centre_head_m[2]) + rng.uniform(0.03, 0.045) * k
+        cut = np.array([np.sin(tilt), 0.0, -np.cos(tilt)])
+        prims.append(Ellipsoid(np.array([-0.005, 0.0, 0.01]) * k, ax * rng.uniform(1.04, 1.1, 3),
+                               np.eye(3), cloth,
+                               (cut, float(np.sin(tilt) * ax[0] - np.cos(tilt) * z_front))))
+        prims.append(Ellipsoid(np.array([0.9 * ax[0] + 0.02 * k, 0.0, z_front]),
+                               np.array([rng.uniform(0.04, 0.07), rng.uniform(0.07, 0.09),
+                                         0.005]) * k, rot_y(rng.uniform(0.0, 0.3)), cloth))
+    return HeadExtras(tuple(prims), centres, sigma, amp)
 
 
 def ellipsoid_distance(e: Ellipsoid, q: NDArray) -> NDArray:
