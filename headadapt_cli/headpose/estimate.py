@@ -308,10 +308,9 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
                 "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32),
                 "T_alternatives": res.T_alternatives}
-    if loose is not None or failed is not None:
-        # a frame refused for its loose fit keeps that reason, whatever else it fails
-        reason = loose if loose is not None else failed
-        assert reason is not None
+    # a frame refused for its loose fit keeps that reason, whatever else it fails
+    reason = loose if loose is not None else failed
+    if reason is not None:
         if not (keep_points and ok):
             return _none(reason, n)
         return HeadPoseEstimate(None, n, conf, reason, scale=res.scale,
@@ -505,10 +504,10 @@ def surroundings_failure(shape: HeadShapeModel, T_cam_head: NDArray, scale: floa
 def see_through_fraction(shape: HeadShapeModel, T_cam_head: NDArray, scale: float,
                          ri: DepthCells, box: tuple[int, int, int, int], margin_m: float) -> float:
     """Of every second cell (of the half-resolution grid) in ``box`` = (u0, u1, v0, v1) whose ray
-    passes through the fitted head
-    (the point at the head centre's depth lies a centimetre inside it), the fraction whose
-    observed depth lies more than ``margin_m`` behind that point: surfaces a head there would
-    hide (cells without a return do not count, dark hair loses returns); 0 for an empty box."""
+    passes through the fitted head (the point at the head centre's depth lies a centimetre
+    inside it), the fraction whose observed depth lies more than ``margin_m`` behind that point:
+    surfaces a head there would hide (cells without a return do not count, dark hair loses
+    returns); 0 for an empty box."""
     u0, u1, v0, v1 = box
     if u0 >= u1 or v0 >= v1:
         return 0.0
@@ -520,10 +519,9 @@ def see_through_fraction(shape: HeadShapeModel, T_cam_head: NDArray, scale: floa
     if not seen.any():
         return 0.0
     v, u, z_obs = v[seen], u[seen], z_obs[seen]
-    T = T_cam_head
-    zc = float(T[2])
+    zc = float(T_cam_head[2])
     x = np.stack([(u - ri.cx) / ri.fx * zc, (v - ri.cy) / ri.fy * zc, np.full(u.size, zc)], -1)
-    q = ((x - T[:3]) @ quat_to_matrix(T[3:])) / scale
+    q = ((x - T_cam_head[:3]) @ quat_to_matrix(T_cam_head[3:])) / scale
     D, _, _, ok = shape.sample_nearest(q, np.ones((len(q), 1)), 1)
     inside = ok & (D < -0.01)
     if not inside.any():
