@@ -270,6 +270,38 @@ def test_frames_refused_for_a_loose_fit_are_found_on_the_persons_surface(two_peo
     assert counts["recovered"] == 0 and not any(out[k].found for k in loose)
 
 
+def test_a_person_with_too_few_confident_frames_is_found_on_the_surface_of_its_refused_fits(
+        two_people):
+    """A head the shape model fits loosely in most frames (here: 8 of 12 refused for a fit
+    limit set below what they reach) leaves too few confident frames for a surface of their
+    own; the surface built from every frame with a fitted pose finds the refused ones near the
+    truth. With fewer confident frames than the bootstrap needs, nothing is found."""
+    frames, ests = two_people
+    fr, es = frames[:PER_PERSON], list(ests[:PER_PERSON])
+    strict = load_model().with_settings(refine_max_cost=0.0, refine_cost_per_vote=0.0)
+    params = SessionParams()
+    refused = [k for k in range(PER_PERSON) if k % 3 != 0]
+    for k in refused:
+        es[k] = estimate_frame(strict, fr[k].depth_m, fr[k].intrinsics, keep_points=True)
+        assert not es[k].found and es[k].T_cam_head_refused is not None
+    n_conf = sum(e.found and e.fit_rms_m <= params.confident_rms_m for e in es)
+    assert params.min_confident_frames_to_bootstrap <= n_conf < params.min_confident
+    out, counts = session_poses(es, params, model=load_model())
+    assert counts["bootstrapped"] == 1 and counts["recovered"] == len(refused)
+    assert all(out[k].found for k in refused)
+    assert np.median([_rot_err_deg(out[k], fr[k]) for k in refused]) < 4.0
+    # the same poses as the session of the same frames all found by the first pass
+    full, c_full = session_poses(ests[:PER_PERSON], params, model=load_model())
+    assert c_full["bootstrapped"] == 0
+    for k in refused:
+        assert np.degrees(rotation_distance(out[k].T_cam_head[3:], full[k].T_cam_head[3:])) < 1.0
+        assert 1000 * np.linalg.norm(out[k].T_cam_head[:3] - full[k].T_cam_head[:3]) < 1.0
+    out, counts = session_poses(es, replace(params, min_confident_frames_to_bootstrap=n_conf + 1),
+                                model=load_model())
+    assert counts["bootstrapped"] == 0 and counts["recovered"] == 0
+    assert not any(out[k].found for k in refused)
+
+
 def test_frames_refused_for_their_surroundings_are_found_and_checked_again(two_people):
     """Frames refused at their fitted pose for their surroundings (here: a body asked for that
     no frame can show) keep their points, pose and coarse depth cells; the session finds them

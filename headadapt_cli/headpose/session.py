@@ -128,7 +128,26 @@ proportions ±25 %, 20 bumps of up to 12 mm, hair, beards and glasses at 0.6, 0.
 and 3.58° to 3.41°; applied in full (weight 1) 7.1° and 7.9° on the strongly widened, but
 3.76° on widened seed 5150.
 
-With fewer than ``min_confident`` confident frames a segment keeps its first-pass poses.
+7. **A segment with too few confident frames** (fewer than ``min_confident``, at least
+   ``min_confident_frames_to_bootstrap``) builds and registers its surface from every frame with
+   a fitted pose: the confident ones, the others the first pass found and those it refused at
+   their fitted pose (6). A head the shape model fits loosely everywhere (a cap over the
+   forehead) gives few confident frames, while most of its refused fits lie within 10-15° of
+   the truth; then 5 and 6 run on that surface as on any other. On the training generator's
+   strongly widened sessions with caps (seed 7272, 8 people) one person had 6 confident frames
+   of 30: 6 found, median 8° off, before; 26 found, median 4°, with this (the set 77.1 →
+   85.4 % found, median 4.67 → 4.56°, mean 8.85 → 8.50°). No other person of the seven
+   training sets (seeds 4242, 4343, 4444, 5150, 6161, 6060, 7171) has so few, and their figures
+   do not change. Taken further, to every segment with fewer than 12 or 20 confident frames,
+   seed 7272 found 93-95 %, but the frames more than 20° off rose from 6.5 to 10-11 % and the
+   strongly widened seed 4242's mean error from 10.8 to 11.5°: the limit stays at
+   ``min_confident``. The person-free frames of the training generator have at most one
+   confident frame among 200, so a log without a person bootstraps nothing: sessions of 25,
+   50 and 200 of them, and 25 of them put into each of seed 7272's sessions, got the same
+   poses as without (1 and 4).
+
+With fewer than ``min_confident_frames_to_bootstrap`` confident frames a segment keeps its
+first-pass poses.
 """
 
 from __future__ import annotations
@@ -181,6 +200,7 @@ class SessionParams:
     confident_rms_m: float = 0.0028
     recover_noise_ratio: float = 1.6
     min_confident: int = 8
+    min_confident_frames_to_bootstrap: int = 3
     probe_frames: int = 12
     split_ratio: float = 2.0
     split_run: int = 5
@@ -726,34 +746,54 @@ def _surroundings(e: HeadPoseEstimate, model: HeadPoseModel | None) -> str | Non
                                 e.T_cam_head[:3], model.estimator)
 
 
+def _surface_frames(conf: list[int], fitted: list[int], params: SessionParams) -> list[int]:
+    """The frames a segment's surface is built from: its ``conf`` confident frames; with fewer
+    than ``min_confident`` of them but at least ``min_confident_frames_to_bootstrap``, every
+    frame with a fitted pose (``fitted``, module docstring, 7); none with fewer."""
+    if len(conf) >= params.min_confident:
+        return conf
+    if len(conf) < params.min_confident_frames_to_bootstrap or len(fitted) < params.min_confident:
+        return []
+    return fitted
+
+
 def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = SessionParams(),
                   model: HeadPoseModel | None = None) -> tuple[list[HeadPoseEstimate], dict]:
     """The second pass over a session's first-pass ``estimates`` (time order): per frame the
     estimate with the session pose (``refined`` kept, ``fit_rms_m`` the surface fit's), and
-    counts (segments, confident frames, frames refitted, frames the first pass refused that
+    counts (segments, confident frames, segments whose surface was bootstrapped (module
+    docstring, 7), frames refitted, frames the first pass refused that
     the surface recovered, frames it would have recovered but whose surroundings refuse them at
     the pose found there). With ``model`` (the head-pose model
     that made the estimates) each segment's head frame is the one its shape model fits to the
     person's surface (module docstring, 4)."""
     starts = split_segments(estimates, params) + [len(estimates)]
     out = list(estimates)
-    counts = {"segments": len(starts) - 1, "confident": 0, "refitted": 0, "kept_first_pass": 0,
-              "recovered": 0, "refused_surroundings": 0}
+    counts = {"segments": len(starts) - 1, "confident": 0, "bootstrapped": 0, "refitted": 0,
+              "kept_first_pass": 0, "recovered": 0, "refused_surroundings": 0}
     for a, b in zip(starts[:-1], starts[1:]):
         conf = [k for k in range(a, b) if _confident(estimates[k], params)]
         counts["confident"] += len(conf)
-        surface, registered = None, {}
-        if len(conf) >= params.min_confident:
-            reg, surface = register([estimates[k] for k in conf], params, model)
-            registered = {k: r.T_cam_head for k, r in zip(conf, reg)}
-        if surface is None:
-            log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
-                     "at least %d needed)", a, b - 1, len(conf), params.min_confident)
-            continue
-        log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
-                 a, b - 1, len(surface.points_m), len(conf))
         todo = [k for k in range(a, b) if _start(estimates[k]) is not None
                 and estimates[k].points_cam_m is not None]
+        pool = _surface_frames(conf, todo, params)
+        surface, registered = None, {}
+        if pool:
+            reg, surface = register([replace(estimates[k], T_cam_head=_start(estimates[k]))
+                                     for k in pool], params, model)
+            registered = {k: r.T_cam_head for k, r in zip(pool, reg)}
+        if surface is None:
+            log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
+                     "at least %d needed)", a, b - 1, len(conf),
+                     params.min_confident_frames_to_bootstrap)
+            continue
+        if len(pool) > len(conf):
+            counts["bootstrapped"] += 1
+            log.info("session: frames %d-%d have %d confident frames (fewer than %d): their "
+                     "surface is built from all %d frames with a fitted pose", a, b - 1,
+                     len(conf), params.min_confident, len(pool))
+        log.info("session: frames %d-%d fitted to a head surface of %d points from %d frames",
+                 a, b - 1, len(surface.points_m), len(pool))
         refits = dict(zip(todo, _refit([estimates[k] for k in todo], surface, params,
                                        [registered.get(k) for k in todo])))
         for k in range(a, b):
