@@ -783,9 +783,10 @@ def session_poses(estimates: list[HeadPoseEstimate], params: SessionParams = Ses
                                      for k in pool], params, model)
             registered = {k: r.T_cam_head for k, r in zip(pool, reg)}
         if surface is None:
-            log.info("session: frames %d-%d keep their first-pass poses (%d confident frames, "
-                     "at least %d needed)", a, b - 1, len(conf),
-                     params.min_confident_frames_to_bootstrap)
+            log.info("session: frames %d-%d keep their first-pass poses (%d confident frames "
+                     "and %d with a fitted pose: a surface needs %d confident, or %d confident "
+                     "and %d fitted)", a, b - 1, len(conf), len(todo), params.min_confident,
+                     params.min_confident_frames_to_bootstrap, params.min_confident)
             continue
         if len(pool) > len(conf):
             counts["bootstrapped"] += 1
