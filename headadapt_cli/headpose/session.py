@@ -132,19 +132,19 @@ and 3.58° to 3.41°; applied in full (weight 1) 7.1° and 7.9° on the strongly
    ``min_confident_frames_to_bootstrap``) builds and registers its surface from every frame with
    a fitted pose: the confident ones, the others the first pass found and those it refused at
    their fitted pose (6). A head the shape model fits loosely everywhere (a cap over the
-   forehead) gives few confident frames, while most of its refused fits lie within 10-15° of
-   the truth; then 5 and 6 run on that surface as on any other. On the training generator's
-   strongly widened sessions with caps (seed 7272, 8 people) one person had 6 confident frames
-   of 30: 6 found, median 8° off, before; 26 found, median 4°, with this (the set 77.1 →
-   85.4 % found, median 4.67 → 4.56°, mean 8.85 → 8.50°). No other person of the seven
-   training sets (seeds 4242, 4343, 4444, 5150, 6161, 6060, 7171) has so few, and their figures
-   do not change. Taken further, to every segment with fewer than 12 or 20 confident frames,
-   seed 7272 found 93-95 %, but the frames more than 20° off rose from 6.5 to 10-11 % and the
-   strongly widened seed 4242's mean error from 10.8 to 11.5°: the limit stays at
-   ``min_confident``. The person-free frames of the training generator have at most one
-   confident frame among 200, so a log without a person bootstraps nothing: sessions of 25,
-   50 and 200 of them, and 25 of them put into each of seed 7272's sessions, got the same
-   poses as without (1 and 4).
+   forehead) gives few confident frames, while most of its refused fits lie within 10-15° of the
+   truth; then 5 and 6 run on that surface as on any other. On the training generator's strongly
+   widened sessions with caps (seed 7272, 8 people) one person had 6 confident frames of 30: 6
+   found, median 8° off, before; 26 found, median 4°, with this (the set 77.1 → 85.4 % found,
+   median 4.67 → 4.56°, mean 8.85 → 8.50°). No other person of the nine other training sets
+   (seeds 4242, 4343, 4444, 5150, 6161, 6060, 7171, and the sets with caps 7373 and 7474) has so
+   few, and their figures do not change. Taken further, to every segment with fewer than 12 or
+   20 confident frames, seed 7272 found 93-95 %, but the frames more than 20° off rose from 6.5
+   to 10-11 % and the strongly widened seed 4242's mean error from 10.8 to 11.5°: the limit
+   stays at ``min_confident``. The person-free frames of the training generator have at most one
+   confident frame among 200, so a log without a person bootstraps nothing: sessions of 25, 50
+   and 200 of them, and 25 of them put into each of seed 7272's sessions, got the same poses as
+   without (1 and 4).
 
 With fewer than ``min_confident_frames_to_bootstrap`` confident frames a segment keeps its
 first-pass poses.
