@@ -296,20 +296,21 @@ def _refined(model: HeadPoseModel, ri: RangeImage, fg: NDArray, c: NDArray, R: N
     if loose is not None and not keep_points:
         return _none(loose, n)
 
-    failed: str | None
-    if res.vote_support < params.min_vote_support:
-        failed = (f"the fitted head's orientation agrees with too few rotation votes "
+    # a frame refused for its loose fit keeps that reason, whatever else it would fail: the
+    # other checks are not run for it (the session mode checks the surroundings again at the
+    # pose it finds)
+    reason = loose
+    if reason is None and res.vote_support < params.min_vote_support:
+        reason = (f"the fitted head's orientation agrees with too few rotation votes "
                   f"({100 * res.vote_support:.0f} % < {100 * params.min_vote_support:.0f} %)")
-    else:
-        failed = surroundings_failure(shape, res.T_cam_head, res.scale, ri, c, params)
+    elif reason is None:
+        reason = surroundings_failure(shape, res.T_cam_head, res.scale, ri, c, params)
     ok = float(np.linalg.norm(res.T_cam_head[:3] - c)) <= params.refine_max_step_m
     kept: dict = {}
     if keep_points and ok:
         kept = {"points_cam_m": _evenly(pts, KEEP_POINTS).astype(np.float32),
                 "R_votes": _evenly(R_votes, KEEP_VOTES).astype(np.float32),
                 "T_alternatives": res.T_alternatives}
-    # a frame refused for its loose fit keeps that reason, whatever else it fails
-    reason = loose if loose is not None else failed
     if reason is not None:
         if not (keep_points and ok):
             return _none(reason, n)
