@@ -223,3 +223,67 @@ def test_vote_mode_picks_the_dense_cluster_over_the_mean():
     mode = vote_mode(votes, 64, 20.0)
     angle = np.degrees(np.arccos(np.clip((np.trace(R.T @ mode) - 1) / 2, -1, 1)))
     assert angle < 12.0
+
+
+def _numpy_icp_step(q, j, Ps, Ns, s2, pair2):
+    """One point-to-plane Gauss-Newton step in numpy for one frame: the step (6,) ``x`` of
+    ``q' = q + ω×q + δ`` and the scores (RMS, pair count, Σ log(1 + r²/s²))."""
+    ok = j >= 0
+    diff = q - Ps[np.where(ok, j, 0)]
+    ok &= (diff * diff).sum(1) < pair2
+    n = Ns[np.where(ok, j, 0)]
+    r = (diff * n).sum(1) * ok
+    w = ok / (1.0 + r * r / s2)
+    J = np.concatenate([np.cross(q, n), n], axis=1)
+    H = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
+    x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
+    return x, np.sqrt((w * r * r).sum() / w.sum()), ok.sum(), np.log1p(r[ok] ** 2 / s2).sum()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_icp_step_moves_and_scores_frames_as_numpy_does(seed):
+    """The session's ICP step (kernels.icp_step) for three frames side by side: each takes the
+    numpy Gauss-Newton step (R·exp(−ω), t − R'·δ), or is scored with numpy's figures; a frame
+    with fewer than 6 pairs neither steps nor scores."""
+    from headadapt_cli.headpose.kernels import icp_step
+
+    rng = np.random.default_rng(seed)
+    Ps = rng.uniform(-0.1, 0.1, (400, 3))
+    Ns = rng.normal(size=(400, 3))
+    Ns /= np.linalg.norm(Ns, axis=1, keepdims=True)
+    counts = np.array([120, 90, 5], np.intp)
+    q = np.zeros((3, 120, 3))
+    j = np.full((3, 120), -1, np.intp)
+    for f, c in enumerate(counts):
+        j[f, :c] = rng.integers(-1, 400, c)
+        q[f, :c] = Ps[np.maximum(j[f, :c], 0)] + rng.normal(0, 0.004, (c, 3))
+    R = np.stack([rotvec_to_matrix(rng.normal(0, 0.3, 3)) for _ in range(3)])
+    t = rng.normal(0, 0.5, (3, 3))
+    R0, t0 = R.copy(), t.copy()
+    s2, pair2 = 0.004 ** 2, 0.012 ** 2
+    rms, inliers, cost = np.full(3, np.inf), np.zeros(3), np.full(3, np.inf)
+    last = np.array([False, True, False])
+    act = np.arange(3)
+    stepped = icp_step(q, j, counts, act, Ps, Ns, s2, pair2, 2.0, False, last, R, t,
+                       np.radians(0.02), 2e-5, rms, inliers, cost)
+    assert stepped.tolist() == [True, False, False]
+    x, *_ = _numpy_icp_step(q[0], j[0], Ps, Ns, s2, pair2)
+    R_want = R0[0] @ rotvec_to_matrix(x[:3]).T
+    assert np.allclose(R[0], R_want, atol=1e-12)
+    assert np.allclose(t[0], t0[0] - R_want @ x[3:], atol=1e-12)
+    _, rms1, n_pair, log_sum = _numpy_icp_step(q[1, :90], j[1, :90], Ps, Ns, s2, pair2)
+    assert rms[1] == pytest.approx(rms1, rel=1e-12)
+    assert inliers[1] == pytest.approx(n_pair / 90, rel=1e-12)
+    assert cost[1] == pytest.approx((log_sum + (90 - n_pair) * 2.0) / 90, rel=1e-12)
+    assert np.array_equal(R[1], R0[1]) and np.array_equal(t[1], t0[1])
+    assert np.array_equal(R[2], R0[2]) and rms[2] == np.inf and inliers[2] == 0.0
+
+
+def test_compiled_neighbour_scatter_is_the_numpy_scatter():
+    from headadapt_cli.headpose.kernels import neighbour_scatter
+
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(200, 3))
+    nb = rng.integers(0, 200, (150, 12))
+    X = P[nb] - P[nb].mean(1, keepdims=True)
+    assert np.allclose(neighbour_scatter(P, nb), np.einsum("nki,nkj->nij", X, X), atol=1e-12)

@@ -244,6 +244,39 @@ def test_frames_fitted_side_by_side_end_where_each_fitted_alone_ends(two_people)
     assert np.median(back) < 1.5
 
 
+def test_a_surface_pairs_each_point_with_the_surface_point_nearest_its_cell(two_people):
+    """The lookup grid (filled as cells are first looked up) gives each head-frame point the
+    surface point nearest its cell's centre within reach, the same when looked up again; the
+    grid-free surface the surface point nearest the point itself."""
+    from scipy.spatial import cKDTree
+
+    _, ests = two_people
+    params = SessionParams()
+    es = [e for e in ests[:PER_PERSON] if e.refined]
+    surface = build_surface(es, params)
+    rng = np.random.default_rng(4)
+    q = surface.points_m[rng.integers(0, len(surface.points_m), (3, 50))] \
+        + rng.normal(0.0, 0.01, (3, 50, 3))
+    q[0, 0] = surface.origin_m - 0.05            # outside the grid
+    counts = np.array([50, 30, 0])
+    j = surface.pairs(q, counts)
+    cell = np.floor((q - surface.origin_m) / surface.cell_m)
+    centre = surface.origin_m + (cell + 0.5) * surface.cell_m
+    d, near = cKDTree(surface.points_m).query(centre, distance_upper_bound=params.max_pair_m
+                                             + params.lookup_cell_m)
+    want = np.where(np.isfinite(d), near, -1)
+    want[0, 0] = -1
+    want[1, 30:] = want[2] = -1
+    assert np.array_equal(j, want)
+    assert (j >= 0).sum() > 40
+    assert np.array_equal(surface.pairs(q, counts), want)
+    free = build_surface(es, params, grid=False)
+    d, near = cKDTree(free.points_m).query(q, distance_upper_bound=params.max_pair_m)
+    want = np.where(np.isfinite(d), near, -1)
+    want[1, 30:] = want[2] = -1
+    assert np.array_equal(free.pairs(q, counts), want)
+
+
 def test_frames_refused_for_a_loose_fit_are_found_on_the_persons_surface(two_people):
     """Frames whose heads fit the shape model too loosely (here: the fit's limit set below
     what they reach) keep their points and fitted pose; the session fits them to the person's

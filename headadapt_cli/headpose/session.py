@@ -110,7 +110,7 @@ votes. Then:
    before; kept without the check again at the new pose, 16.
 
 Cost: the fits of a round, of the split test and of each start of the second pass run side by
-side (:func:`fit_surfaces`: one pairing and one batched 6 x 6 solve per ICP step for all the
+side (:func:`fit_surfaces`: one pairing and one compiled step per ICP iteration for all the
 frames, each still from its own start to its own result); a frame whose step is below
 ``converged_deg`` / ``converged_m`` is scored without the remaining steps. The rounds are not cut
 short: on the training generator's own sessions two coarse rounds instead of three, or 100 points
@@ -260,27 +260,30 @@ class HeadSurface:
     nearest: NDArray[np.int32] | None
     max_pair_m: float
 
-    def lookup(self, q: NDArray) -> NDArray[np.intp]:
-        """Index of a surface point near each head-frame point of ``q`` (n, 3) (-1: none)."""
+    def pairs(self, q: NDArray, counts: NDArray) -> NDArray[np.intp]:
+        """Index of a surface point near each head-frame point of ``q`` (A, N, 3), the first
+        ``counts[a]`` of each row (A, N) (-1: none, or past a row's points)."""
         if self.nearest is None:
-            _, j = self.tree.query(q, distance_upper_bound=self.max_pair_m)
-            return np.where(j < len(self.points_m), j, -1)
-        i = np.floor((q - self.origin_m) * (1.0 / self.cell_m)).astype(np.intp)
-        s = self.nearest.shape
-        inside = ((i >= 0) & (i < s)).all(1)
-        out = np.full(len(q), -1, np.intp)
-        ii = i[inside]
-        cell = (ii[:, 0] * s[1] + ii[:, 1]) * s[2] + ii[:, 2]
-        grid = self.nearest.reshape(-1)
-        j = grid[cell]
-        new = np.unique(cell[j == _UNSET])
-        if len(new):
-            centre = self.origin_m + (np.stack(np.unravel_index(new, s), 1) + 0.5) * self.cell_m
+            valid = np.arange(q.shape[1]) < counts[:, None]
+            j = np.full(q.shape[:2], -1, np.intp)
+            _, near = self.tree.query(q[valid], distance_upper_bound=self.max_pair_m)
+            j[valid] = np.where(near < len(self.points_m), near, -1)
+            return j
+        from headadapt_cli.headpose.kernels import grid_pairs
+
+        j = np.empty(q.shape[:2], np.intp)
+        todo_at, todo_cell = np.empty(j.size, np.intp), np.empty(j.size, np.intp)
+        n = grid_pairs(q, counts, self.origin_m, 1.0 / self.cell_m, self.nearest, _UNSET, j,
+                       todo_at, todo_cell)
+        if n:                               # cells looked up for the first time
+            grid = self.nearest.reshape(-1)
+            new = np.unique(todo_cell[:n])
+            centre = self.origin_m + (np.stack(np.unravel_index(new, self.nearest.shape), 1)
+                                      + 0.5) * self.cell_m
             _, near = self.tree.query(centre, distance_upper_bound=self.max_pair_m + self.cell_m)
             grid[new] = np.where(near < len(self.points_m), near, -1)
-            j = grid[cell]
-        out[inside] = j
-        return out
+            j.reshape(-1)[todo_at[:n]] = grid[todo_cell[:n]]
+        return j
 
 
 @dataclass(frozen=True)
@@ -344,13 +347,10 @@ def _neighbour_scatter(points_m: NDArray, tree: cKDTree, k: int) -> NDArray:
     """(n, 3, 3) the scatter matrix of each point's ``k`` nearest points (``tree`` over
     ``points_m``) about their mean: its least eigenvector is the local surface normal, its
     least eigenvalue over ``k`` the squared spread along it."""
+    from headadapt_cli.headpose.kernels import neighbour_scatter
+
     _, nb = tree.query(points_m, k)
-    X = points_m[nb]
-    X -= X.mean(1, keepdims=True)
-    x, y, z = X[..., 0], X[..., 1], X[..., 2]
-    xy, xz, yz = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
-    return np.stack([(x * x).sum(1), xy, xz, xy, (y * y).sum(1), yz, xz, yz, (z * z).sum(1)],
-                    1).reshape(-1, 3, 3)
+    return neighbour_scatter(np.ascontiguousarray(points_m, float), nb)
 
 
 def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid: bool = True
@@ -406,7 +406,9 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
     ``surface`` from its start ``T0[f]`` (F, 7) (module docstring, 5), the frames side by side:
     each step pairs all their points at once. A frame whose step turns it less than
     ``converged_deg`` and moves it less than ``converged_m`` is scored at its new pose without
-    the remaining steps."""
+    the remaining steps (the steps compiled: :func:`.kernels.icp_step`)."""
+    from headadapt_cli.headpose.kernels import head_points, icp_step
+
     n_frames = len(points_cam_m)
     if n_frames == 0:
         return []
@@ -417,59 +419,27 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
             p = p[np.linspace(0, len(p) - 1, params.icp_points).astype(np.intp)]
         sub.append(p)
     P = np.zeros((n_frames, max(len(p) for p in sub), 3))
-    valid = np.zeros(P.shape[:2], bool)
+    counts = np.array([len(p) for p in sub], np.intp)
     for f, p in enumerate(sub):
-        P[f, :len(p)], valid[f, :len(p)] = p, True
+        P[f, :len(p)] = p
     T0 = np.asarray(T0, float).reshape(n_frames, 7)
     R, t = quat_to_matrix(T0[:, 3:]), T0[:, :3].copy()
-    s2, pair2 = params.sigma_m ** 2, params.max_pair_m ** 2
-    far_cost = np.log1p(pair2 / s2)
-    step_rad, step_m = np.radians(params.converged_deg), params.converged_m
+    far_cost = np.log1p(params.max_pair_m ** 2 / params.sigma_m ** 2)
     rms, inliers, cost = np.full(n_frames, np.inf), np.zeros(n_frames), np.full(n_frames, np.inf)
     act = np.arange(n_frames)                 # frames still stepping
     last = np.zeros(n_frames, bool)           # converged: scored at the next evaluation
-    Ps, Ns = surface.points_m, surface.normals
     for it in range(params.icp_iterations + 1):
-        v = valid[act]
-        q = (P[act] - t[act, None]) @ R[act]
-        j = np.full(v.shape, -1, np.intp)
-        j[v] = surface.lookup(q[v])
-        ok = j >= 0
-        j[~ok] = 0
-        diff = q - Ps[j]
-        ok &= (diff * diff).sum(2) < pair2
-        n = Ns[j]
-        r = (diff * n).sum(2) * ok
-        w = ok / (1.0 + r * r / s2)
-        n_pair, n_pts = ok.sum(1), v.sum(1)
-        failed = n_pair < 6                   # no fit: infinite RMS, no inliers
-        score = ~failed & (last[act] | (it == params.icp_iterations))
-        if score.any():
-            k, f = np.flatnonzero(score), act[score]
-            rms[f] = np.sqrt((w[k] * r[k] ** 2).sum(1) / w[k].sum(1))
-            inliers[f] = n_pair[k] / n_pts[k]
-            cost[f] = (np.log1p(r[k] ** 2 / s2).sum(1) + (n_pts[k] - n_pair[k]) * far_cost) \
-                / n_pts[k]
-        step = ~(failed | score)
-        if not step.any():
+        q = np.empty((len(act),) + P.shape[1:])
+        head_points(P, counts, R, t, act, q)
+        j = surface.pairs(q, counts[act])
+        stepped = icp_step(q, j, counts, act, surface.points_m, surface.normals,
+                           params.sigma_m ** 2, params.max_pair_m ** 2, far_cost,
+                           it == params.icp_iterations, last, R, t,
+                           np.radians(params.converged_deg), params.converged_m, rms, inliers,
+                           cost)
+        act = act[stepped]
+        if not len(act):
             break
-        k, a = np.flatnonzero(step), act[step]
-        # d r / d (ω, δ) of q' = q + ω×q + δ
-        qk, nk = q[k], n[k]
-        J = np.empty(qk.shape[:2] + (6,))
-        J[..., 0] = qk[..., 1] * nk[..., 2] - qk[..., 2] * nk[..., 1]
-        J[..., 1] = qk[..., 2] * nk[..., 0] - qk[..., 0] * nk[..., 2]
-        J[..., 2] = qk[..., 0] * nk[..., 1] - qk[..., 1] * nk[..., 0]
-        J[..., 3:] = nk
-        JwT = (J * w[k, :, None]).transpose(0, 2, 1)
-        H = JwT @ J + 1e-9 * np.eye(6)
-        x = -np.linalg.solve(H, JwT @ r[k][:, :, None])[:, :, 0]
-        Rn = R[a] @ rotvec_to_matrix(x[:, :3]).transpose(0, 2, 1)
-        t[a] -= (Rn @ x[:, 3:, None])[:, :, 0]
-        R[a] = Rn
-        last[a] = (np.linalg.norm(x[:, :3], axis=1) < step_rad) \
-            & (np.linalg.norm(x[:, 3:], axis=1) < step_m)
-        act = a
     T = _poses(R, t)
     return [SurfaceFit(T[f], float(rms[f]), float(inliers[f]), float(cost[f]))
             for f in range(n_frames)]
