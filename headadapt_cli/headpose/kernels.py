@@ -201,41 +201,87 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
     (N, 3) [m], updating ``R`` (S, 3, 3), ``t`` (S, 3), ``s`` (S,), ``beta`` (S, K) in place;
     ``table`` (voxels, fields, 4) float16 bits of every field's value and gradient. Returns
     per start the cost (mean Geman-McClure loss, 1 outside the grid), the robust RMS [m] and
-    the inlier count."""
+    the inlier count. Each pass over the points either fills the Jacobian of a step or, once
+    the steps are done, scores the start; the pose, the grid and each point's values are held
+    in scalars (with the point's values in scratch arrays, as :func:`_residual` fills them, the
+    fits took 1.15-1.5 times as long, with the same results)."""
     S, N, K = R.shape[0], p.shape[0], beta.shape[1]
     n_par = 7 + K
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
     tally = np.empty(4)
-    q, g, V = np.empty(3), np.empty(3), np.empty(max(K, 1))
     JT, WJT, res = np.empty((n_par, N)), np.empty((n_par, N)), np.empty(N)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    n0, n1, n2 = float(nmax[0]), float(nmax[1]), float(nmax[2])
+    st0, st1, st2 = strides[0], strides[1], strides[2]
     for k in range(S):
         Rk, tk, bk = R[k], t[k], beta[k]
-        for _ in range(iterations):
+        steps, converged = 0, False
+        while True:
+            score = converged or steps == iterations
             sk = s[k]
+            r00, r01, r02 = Rk[0, 0], Rk[0, 1], Rk[0, 2]
+            r10, r11, r12 = Rk[1, 0], Rk[1, 1], Rk[1, 2]
+            r20, r21, r22 = Rk[2, 0], Rk[2, 1], Rk[2, 2]
+            tally[:] = 0.0
             m = 0
             for n in range(N):
-                r, ok = _residual(p[n], Rk, tk, sk, bk, table, h2f, origin, voxel, nmax,
-                                  strides, q, g, V)
+                # the point into the head frame, its nearest voxel, the fields there (as in
+                # _residual, inlined by hand: a compiled helper returning them took longer)
+                dx, dy, dz = p[n, 0] - tk[0], p[n, 1] - tk[1], p[n, 2] - tk[2]
+                q0 = (dx * r00 + dy * r10 + dz * r20) / sk
+                q1 = (dx * r01 + dy * r11 + dz * r21) / sk
+                q2 = (dx * r02 + dy * r12 + dz * r22) / sk
+                f0, f1, f2 = (q0 - o0) / voxel, (q1 - o1) / voxel, (q2 - o2) / voxel
+                i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
+                ok = not (i0 < 0 or i0 > n0 or i1 < 0 or i1 > n1 or i2 < 0 or i2 > n2)
+                r = g0 = g1 = g2 = 0.0
+                if ok:
+                    s0, s1, s2 = (f0 - i0) * voxel, (f1 - i1) * voxel, (f2 - i2) * voxel
+                    vox = int(i0) * st0 + int(i1) * st1 + int(i2) * st2
+                    g0, g1, g2 = h2f[table[vox, 0, 1]], h2f[table[vox, 0, 2]], \
+                        h2f[table[vox, 0, 3]]
+                    D = h2f[table[vox, 0, 0]] + s0 * g0 + s1 * g1 + s2 * g2
+                    for c in range(1, K + 1):
+                        gx, gy, gz = h2f[table[vox, c, 1]], h2f[table[vox, c, 2]], \
+                            h2f[table[vox, c, 3]]
+                        v = h2f[table[vox, c, 0]] + s0 * gx + s1 * gy + s2 * gz
+                        JT[6 + c, m] = sk * v
+                        wc = bk[c - 1]
+                        D += wc * v
+                        g0 += wc * gx
+                        g1 += wc * gy
+                        g2 += wc * gz
+                    r = sk * D
+                if score:
+                    _tally(tally, r, ok, sig2)
+                    continue
                 if not ok:
                     continue
-                _row(JT, WJT, m, r, sig2, sk, Rk, q, g, V)
+                w = sig2 / (sig2 + r * r)
+                w *= w
+                JT[0, m] = sk * (g1 * q2 - g2 * q1)
+                JT[1, m] = sk * (g2 * q0 - g0 * q2)
+                JT[2, m] = sk * (g0 * q1 - g1 * q0)
+                JT[3, m] = -(r00 * g0 + r01 * g1 + r02 * g2)
+                JT[4, m] = -(r10 * g0 + r11 * g1 + r12 * g2)
+                JT[5, m] = -(r20 * g0 + r21 * g1 + r22 * g2)
+                JT[6, m] = r - sk * (g0 * q0 + g1 * q1 + g2 * q2)
+                for i in range(n_par):
+                    WJT[i, m] = w * JT[i, m]
                 res[m] = r
                 m += 1
+            if score:
+                break
             _normal_equations(A, b, JT, WJT, res, m)
             _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
+            steps += 1
             big = 0.0
             for i in range(6):
                 big = max(big, abs(delta[i]))
-            if big < 1e-5:
-                break
-        tally[:] = 0.0
-        for n in range(N):
-            r, ok = _residual(p[n], Rk, tk, s[k], bk, table, h2f, origin, voxel, nmax,
-                              strides, q, g, V)
-            _tally(tally, r, ok, sig2)
+            converged = big < 1e-5
         cost[k] = tally[0] / N
         rms[k] = math.sqrt(tally[2] / max(tally[1], 1e-12))
         inliers[k] = int(tally[3])
