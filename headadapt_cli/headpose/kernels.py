@@ -404,12 +404,28 @@ def inside_fits(x: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
     :func:`headadapt_cli.headpose.refine.free_space_fraction`."""
     S, N, K = x.shape[0], x.shape[1], beta.shape[1]
     out = np.zeros((S, N), np.bool_)
-    q, g, V = np.empty(3), np.empty(3), np.empty(max(K, 1))
+    o0, o1, o2 = origin[0], origin[1], origin[2]
+    n0, n1, n2 = float(nmax[0]), float(nmax[1]), float(nmax[2])
+    st0, st1, st2 = strides[0], strides[1], strides[2]
     for k in range(S):
-        for n in range(N):
-            r, ok = _residual(x[k, n], R[k], t[k], s[k], beta[k], table, h2f, origin, voxel,
-                              nmax, strides, q, g, V)
-            out[k, n] = ok and r < 0.0
+        Rk, tk, sk, bk = R[k], t[k], s[k], beta[k]
+        for n in range(N):          # as in fit_nearest, the residual's sign alone
+            dx, dy, dz = x[k, n, 0] - tk[0], x[k, n, 1] - tk[1], x[k, n, 2] - tk[2]
+            q0 = (dx * Rk[0, 0] + dy * Rk[1, 0] + dz * Rk[2, 0]) / sk
+            q1 = (dx * Rk[0, 1] + dy * Rk[1, 1] + dz * Rk[2, 1]) / sk
+            q2 = (dx * Rk[0, 2] + dy * Rk[1, 2] + dz * Rk[2, 2]) / sk
+            f0, f1, f2 = (q0 - o0) / voxel, (q1 - o1) / voxel, (q2 - o2) / voxel
+            i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
+            if i0 < 0 or i0 > n0 or i1 < 0 or i1 > n1 or i2 < 0 or i2 > n2:
+                continue
+            s0, s1, s2 = (f0 - i0) * voxel, (f1 - i1) * voxel, (f2 - i2) * voxel
+            vox = int(i0) * st0 + int(i1) * st1 + int(i2) * st2
+            D = h2f[table[vox, 0, 0]] + s0 * h2f[table[vox, 0, 1]] \
+                + s1 * h2f[table[vox, 0, 2]] + s2 * h2f[table[vox, 0, 3]]
+            for c in range(1, K + 1):
+                D += bk[c - 1] * (h2f[table[vox, c, 0]] + s0 * h2f[table[vox, c, 1]]
+                                  + s1 * h2f[table[vox, c, 2]] + s2 * h2f[table[vox, c, 3]])
+            out[k, n] = sk * D < 0.0
     return out
 
 
