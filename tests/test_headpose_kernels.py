@@ -287,3 +287,29 @@ def test_compiled_neighbour_scatter_is_the_numpy_scatter():
     nb = rng.integers(0, 200, (150, 12))
     X = P[nb] - P[nb].mean(1, keepdims=True)
     assert np.allclose(neighbour_scatter(P, nb), np.einsum("nki,nkj->nij", X, X), atol=1e-12)
+
+
+def test_compiled_free_space_fraction_is_the_inside_test_along_the_rays(model):
+    """kernels.through_fits: for each fit, the fraction of rays inside it at the observed point
+    brought the margin nearer, or at the fit's centre depth where the surface lies farther
+    than that depth plus the margin: what the inside test of both points gives."""
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, inside_fits, through_fits
+
+    shape = model.shape
+    rng = np.random.default_rng(8)
+    R = np.stack([matrix_from_ypr(*np.radians([40.0, 10.0, -5.0])), np.eye(3)])
+    t, s = np.array([[0.02, 0.01, 1.0], [-0.03, 0.02, 0.8]]), np.array([1.0, 1.1])
+    beta = rng.normal(0.0, 1.0, (2, shape.n_modes))
+    uv = rng.uniform(-0.15, 0.15, (500, 2))
+    ray = np.concatenate([uv, np.ones((500, 1))], axis=1)
+    z_obs = rng.uniform(0.7, 1.4, 500)
+    margin = 0.01
+    fields = (shape.taylor_bits(1 + shape.n_modes), HALF_TO_FLOAT, shape.origin_m,
+              shape.voxel_m, shape.max_index, shape.voxel_strides)
+    got = through_fits(ray, z_obs, margin, R, t, s, beta, *fields)
+    x = np.concatenate([ray[None] * t[:, 2, None, None],
+                        np.broadcast_to(ray * (z_obs - margin)[:, None], (2, 500, 3))], axis=1)
+    inside = inside_fits(x, R, t, s, beta, *fields)
+    want = ((inside[:, :500] & (z_obs[None] > t[:, 2, None] + margin)) | inside[:, 500:]).mean(1)
+    assert np.array_equal(got, want)
+    assert (want > 0.02).all()

@@ -394,38 +394,72 @@ def range_cells(depth: np.ndarray, millimetres: bool, norm: np.ndarray, count_sc
     return ii, z_m, count
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _inside(x0: float, x1: float, x2: float, Rk: np.ndarray, tk: np.ndarray, sk: float,
+            bk: np.ndarray, table: np.ndarray, h2f: np.ndarray, origin: np.ndarray,
+            voxel: float, nmax: np.ndarray, strides: np.ndarray) -> bool:
+    """Whether the camera-frame point ``x`` lies inside the fitted head (pose ``Rk``, ``tk``,
+    scale ``sk``, shape ``bk``): its field sampled as in :func:`fit_nearest` below zero, and
+    inside the grid."""
+    dx, dy, dz = x0 - tk[0], x1 - tk[1], x2 - tk[2]
+    q0 = (dx * Rk[0, 0] + dy * Rk[1, 0] + dz * Rk[2, 0]) / sk
+    q1 = (dx * Rk[0, 1] + dy * Rk[1, 1] + dz * Rk[2, 1]) / sk
+    q2 = (dx * Rk[0, 2] + dy * Rk[1, 2] + dz * Rk[2, 2]) / sk
+    f0, f1, f2 = (q0 - origin[0]) / voxel, (q1 - origin[1]) / voxel, (q2 - origin[2]) / voxel
+    i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
+    if i0 < 0 or i0 > nmax[0] or i1 < 0 or i1 > nmax[1] or i2 < 0 or i2 > nmax[2]:
+        return False
+    s0, s1, s2 = (f0 - i0) * voxel, (f1 - i1) * voxel, (f2 - i2) * voxel
+    vox = int(i0) * strides[0] + int(i1) * strides[1] + int(i2) * strides[2]
+    D = h2f[table[vox, 0, 0]] + s0 * h2f[table[vox, 0, 1]] \
+        + s1 * h2f[table[vox, 0, 2]] + s2 * h2f[table[vox, 0, 3]]
+    for c in range(1, bk.size + 1):
+        D += bk[c - 1] * (h2f[table[vox, c, 0]] + s0 * h2f[table[vox, c, 1]]
+                          + s1 * h2f[table[vox, c, 2]] + s2 * h2f[table[vox, c, 3]])
+    return sk * D < 0.0
+
+
 @numba.njit(cache=True, error_model="numpy")
 def inside_fits(x: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta: np.ndarray,
                 table: np.ndarray, h2f: np.ndarray, origin: np.ndarray, voxel: float,
                 nmax: np.ndarray, strides: np.ndarray) -> np.ndarray:
     """(S, N) whether each camera-frame point ``x[k]`` (S, N, 3) lies inside fit ``k`` (pose
-    ``R``, ``t``, scale ``s``, shape ``beta``; its field sampled as in :func:`fit_nearest`,
-    below zero and inside the grid), for the free-space term of
-    :func:`headadapt_cli.headpose.refine.free_space_fraction`."""
-    S, N, K = x.shape[0], x.shape[1], beta.shape[1]
+    ``R``, ``t``, scale ``s``, shape ``beta``; :func:`_inside`)."""
+    S, N = x.shape[0], x.shape[1]
     out = np.zeros((S, N), np.bool_)
-    o0, o1, o2 = origin[0], origin[1], origin[2]
-    n0, n1, n2 = float(nmax[0]), float(nmax[1]), float(nmax[2])
-    st0, st1, st2 = strides[0], strides[1], strides[2]
+    for k in range(S):
+        for n in range(N):
+            out[k, n] = _inside(x[k, n, 0], x[k, n, 1], x[k, n, 2], R[k], t[k], s[k], beta[k],
+                                table, h2f, origin, voxel, nmax, strides)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def through_fits(ray: np.ndarray, z_obs: np.ndarray, margin: float, R: np.ndarray,
+                 t: np.ndarray, s: np.ndarray, beta: np.ndarray, table: np.ndarray,
+                 h2f: np.ndarray, origin: np.ndarray, voxel: float, nmax: np.ndarray,
+                 strides: np.ndarray) -> np.ndarray:
+    """(S,) for each fit ``k`` the fraction of the rays ``ray`` (M, 3, at unit z) that pass
+    through it (:func:`_inside`) ``margin`` [m] or more before their observed depth
+    ``z_obs`` (M,): at the observed point brought ``margin`` nearer, or at the fit's centre
+    depth ``t[k, 2]`` where the surface is seen farther than that depth plus ``margin`` (the
+    test at the centre's depth is made only for such rays)."""
+    S, M = R.shape[0], ray.shape[0]
+    out = np.zeros(S)
     for k in range(S):
         Rk, tk, sk, bk = R[k], t[k], s[k], beta[k]
-        for n in range(N):          # as in fit_nearest, the residual's sign alone
-            dx, dy, dz = x[k, n, 0] - tk[0], x[k, n, 1] - tk[1], x[k, n, 2] - tk[2]
-            q0 = (dx * Rk[0, 0] + dy * Rk[1, 0] + dz * Rk[2, 0]) / sk
-            q1 = (dx * Rk[0, 1] + dy * Rk[1, 1] + dz * Rk[2, 1]) / sk
-            q2 = (dx * Rk[0, 2] + dy * Rk[1, 2] + dz * Rk[2, 2]) / sk
-            f0, f1, f2 = (q0 - o0) / voxel, (q1 - o1) / voxel, (q2 - o2) / voxel
-            i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
-            if i0 < 0 or i0 > n0 or i1 < 0 or i1 > n1 or i2 < 0 or i2 > n2:
-                continue
-            s0, s1, s2 = (f0 - i0) * voxel, (f1 - i1) * voxel, (f2 - i2) * voxel
-            vox = int(i0) * st0 + int(i1) * st1 + int(i2) * st2
-            D = h2f[table[vox, 0, 0]] + s0 * h2f[table[vox, 0, 1]] \
-                + s1 * h2f[table[vox, 0, 2]] + s2 * h2f[table[vox, 0, 3]]
-            for c in range(1, K + 1):
-                D += bk[c - 1] * (h2f[table[vox, c, 0]] + s0 * h2f[table[vox, c, 1]]
-                                  + s1 * h2f[table[vox, c, 2]] + s2 * h2f[table[vox, c, 3]])
-            out[k, n] = sk * D < 0.0
+        zc = tk[2]
+        n = 0
+        for m in range(M):
+            zn = z_obs[m] - margin
+            if _inside(ray[m, 0] * zn, ray[m, 1] * zn, ray[m, 2] * zn, Rk, tk, sk, bk, table,
+                       h2f, origin, voxel, nmax, strides):
+                n += 1
+            elif z_obs[m] > zc + margin and _inside(ray[m, 0] * zc, ray[m, 1] * zc,
+                                                    ray[m, 2] * zc, Rk, tk, sk, bk, table,
+                                                    h2f, origin, voxel, nmax, strides):
+                n += 1
+        out[k] = n / M
     return out
 
 

@@ -314,19 +314,12 @@ def _through(model: HeadShapeModel, f: _Fits, rays: _Rays) -> NDArray:
     """(S,) :func:`free_space_fraction` of each fit of ``f`` along ``rays``."""
     if len(rays.z_obs) == 0:
         return np.zeros(len(f.R))
-    ray, z_obs, margin_m = rays.ray, rays.z_obs, rays.margin_m
-    near = ray * (z_obs - margin_m)[:, None]
-    from headadapt_cli.headpose.kernels import inside_fits
+    from headadapt_cli.headpose.kernels import through_fits
 
-    S, M, K = len(f.R), len(ray), f.beta.shape[1]
-    zc = f.t[:, 2]                                                   # (S,)
-    x = np.concatenate([ray[None] * zc[:, None, None],
-                        np.broadcast_to(near, (S, M, 3))], axis=1)  # (S, 2M, 3)
-    inside = inside_fits(x, np.ascontiguousarray(f.R, float), np.ascontiguousarray(f.t, float),
-                         np.ascontiguousarray(f.s, float), np.ascontiguousarray(f.beta, float),
-                         *_kernel_fields(model, K))
-    through = (inside[:, :M] & (z_obs[None] > zc[:, None] + margin_m)) | inside[:, M:]
-    return through.mean(1)
+    return through_fits(rays.ray, rays.z_obs, rays.margin_m, np.ascontiguousarray(f.R, float),
+                        np.ascontiguousarray(f.t, float), np.ascontiguousarray(f.s, float),
+                        np.ascontiguousarray(f.beta, float),
+                        *_kernel_fields(model, f.beta.shape[1]))
 
 
 def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
