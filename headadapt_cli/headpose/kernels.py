@@ -109,13 +109,13 @@ def _residual(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: float, beta: np.nd
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _row(JT: np.ndarray, WJT: np.ndarray, m: int, r: float, sig2: float, sk: float,
+def _row(JT: np.ndarray, w: np.ndarray, m: int, r: float, sig2: float, sk: float,
          Rk: np.ndarray, q: np.ndarray, g: np.ndarray, V: np.ndarray) -> None:
     """Column ``m`` of ``JT`` (7 + K, N): one point's row of the Gauss-Newton Jacobian of its
-    residual ``r``; of ``WJT``: the row weighted by the Geman-McClure weight of ``r``."""
+    residual ``r``; ``w[m]``: the Geman-McClure weight of ``r``."""
     n_par = JT.shape[0]
-    w = sig2 / (sig2 + r * r)
-    w *= w
+    wm = sig2 / (sig2 + r * r)
+    w[m] = wm * wm
     JT[0, m] = sk * (g[1] * q[2] - g[2] * q[1])
     JT[1, m] = sk * (g[2] * q[0] - g[0] * q[2])
     JT[2, m] = sk * (g[0] * q[1] - g[1] * q[0])
@@ -124,19 +124,21 @@ def _row(JT: np.ndarray, WJT: np.ndarray, m: int, r: float, sig2: float, sk: flo
     JT[6, m] = r - sk * (g[0] * q[0] + g[1] * q[1] + g[2] * q[2])
     for i in range(n_par - 7):
         JT[7 + i, m] = sk * V[i]
-    for i in range(n_par):
-        WJT[i, m] = w * JT[i, m]
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _normal_equations(A: np.ndarray, b: np.ndarray, JT: np.ndarray, WJT: np.ndarray,
-                      r: np.ndarray, n: int) -> None:
+def _normal_equations(A: np.ndarray, b: np.ndarray, JT: np.ndarray, w: np.ndarray,
+                      r: np.ndarray, n: int, wi: np.ndarray) -> None:
     """The lower triangle of ``A = WJ·Jᵀ`` and ``b = WJ·r`` over the first ``n`` points (columns
-    of ``JT`` and ``WJT``): each entry one pass over two contiguous rows; summing every point's
-    outer product into ``A`` took 6-10 times as long for these sums."""
+    of ``JT``, weights ``w``): each row of ``WJ`` formed once in ``wi`` (N,), each entry one
+    pass over two contiguous rows; summing every point's outer product into ``A`` took 6-10
+    times as long for these sums, and a weighted copy of ``JT`` beside it (stored point by
+    point) made the fits take 5-12 % longer."""
     n_par = JT.shape[0]
     for i in range(n_par):
-        wi = WJT[i]
+        ji = JT[i]
+        for k in range(n):
+            wi[k] = w[k] * ji[k]
         acc = 0.0
         for k in range(n):
             acc += wi[k] * r[k]
@@ -210,7 +212,7 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
     cost, rms = np.empty(S), np.empty(S)
     inliers = np.zeros(S, np.int64)
     tally = np.empty(4)
-    JT, WJT, res = np.empty((n_par, N)), np.empty((n_par, N)), np.empty(N)
+    JT, w_pt, res, wi = np.empty((n_par, N)), np.empty(N), np.empty(N), np.empty(N)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
     o0, o1, o2 = origin[0], origin[1], origin[2]
@@ -269,13 +271,12 @@ def fit_nearest(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
                 JT[4, m] = -(r10 * g0 + r11 * g1 + r12 * g2)
                 JT[5, m] = -(r20 * g0 + r21 * g1 + r22 * g2)
                 JT[6, m] = r - sk * (g0 * q0 + g1 * q1 + g2 * q2)
-                for i in range(n_par):
-                    WJT[i, m] = w * JT[i, m]
+                w_pt[m] = w
                 res[m] = r
                 m += 1
             if score:
                 break
-            _normal_equations(A, b, JT, WJT, res, m)
+            _normal_equations(A, b, JT, w_pt, res, m, wi)
             _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             steps += 1
             big = 0.0
@@ -535,7 +536,7 @@ def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
     inliers = np.zeros(S, np.int64)
     tally = np.empty(4)
     q, g, V, vc = np.empty(3), np.empty(3), np.empty(max(K, 1)), np.empty(8)
-    JT, WJT, res = np.empty((n_par, N)), np.empty((n_par, N)), np.empty(N)
+    JT, w_pt, res, wi = np.empty((n_par, N)), np.empty(N), np.empty(N), np.empty(N)
     A, b, L, delta = np.empty((n_par, n_par)), np.empty(n_par), np.empty((n_par, n_par)), \
         np.empty(n_par)
     for _ in range(iterations):
@@ -548,10 +549,10 @@ def fit_trilinear(p: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray,
                                             strides, q, g, V, vc)
                 if not ok:
                     continue
-                _row(JT, WJT, m, r, sig2, sk, Rk, q, g, V)
+                _row(JT, w_pt, m, r, sig2, sk, Rk, q, g, V)
                 res[m] = r
                 m += 1
-            _normal_equations(A, b, JT, WJT, res, m)
+            _normal_equations(A, b, JT, w_pt, res, m, wi)
             _step(A, b, L, delta, Rk, tk, s, k, bk, damping, prior, lo, hi)
             for i in range(6):
                 big = max(big, abs(delta[i]))
