@@ -313,3 +313,28 @@ def test_compiled_free_space_fraction_is_the_inside_test_along_the_rays(model):
     want = ((inside[:, :500] & (z_obs[None] > t[:, 2, None] + margin)) | inside[:, 500:]).mean(1)
     assert np.array_equal(got, want)
     assert (want > 0.02).all()
+
+
+def test_compiled_voxel_means_are_numpys_unique_and_bincount():
+    """kernels.voxel_means: the voxels in numpy.unique's order of their flat index, each
+    one's mean point summed as numpy.bincount sums it (the same bits), and the number of
+    distinct frames among its points."""
+    from headadapt_cli.headpose.kernels import voxel_means
+
+    rng = np.random.default_rng(11)
+    frame = np.repeat(np.arange(7), rng.integers(50, 400, 7))
+    P = rng.normal(0.0, 0.03, (len(frame), 3)) + np.array([0.1, -0.2, 1.0])
+    voxel = 0.006
+    key = np.floor(P / voxel).astype(np.int64)
+    key -= key.min(0)
+    span = key.max(0) + 1
+    _, inv = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
+                       return_inverse=True)
+    n = int(inv.max()) + 1
+    count = np.bincount(inv, minlength=n)
+    want = np.stack([np.bincount(inv, P[:, j], n) for j in range(3)], 1) / count[:, None]
+    seen = np.array([len(set(frame[inv == v])) for v in range(n)])
+    mean, got_seen = voxel_means(P, frame, voxel)
+    assert np.array_equal(mean, want)
+    assert np.array_equal(got_seen, seen)
+    assert seen.max() > 1 and (count > 1).sum() > 20

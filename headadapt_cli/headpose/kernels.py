@@ -747,3 +747,50 @@ def neighbour_scatter(points: np.ndarray, nb: np.ndarray) -> np.ndarray:
             C[i, 2, 2] += z * z
         C[i, 1, 0], C[i, 2, 0], C[i, 2, 1] = C[i, 0, 1], C[i, 0, 2], C[i, 1, 2]
     return C
+
+
+@numba.njit(cache=True, error_model="numpy")
+def voxel_means(P: np.ndarray, frame: np.ndarray, voxel: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The points ``P`` (n, 3) [m] averaged per voxel of side ``voxel``: each occupied voxel's
+    mean point (v, 3) and the number of frames among its points (``frame`` (n,), the index of
+    each point's frame, in non-decreasing order), the voxels in the order of their flat index
+    over the points' bounding box (as :func:`numpy.unique` of the indices gives them); the
+    sums taken point by point (as :func:`numpy.bincount` takes them)."""
+    n = P.shape[0]
+    key = np.empty((n, 3), np.int64)
+    for i in range(n):
+        for j in range(3):
+            key[i, j] = np.int64(math.floor(P[i, j] / voxel))
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for j in range(3):
+        lo[j], hi[j] = key[:, j].min(), key[:, j].max()
+    span1, span2 = hi[1] - lo[1] + 1, hi[2] - lo[2] + 1
+    flat = np.empty(n, np.int64)
+    for i in range(n):
+        flat[i] = ((key[i, 0] - lo[0]) * span1 + (key[i, 1] - lo[1])) * span2 + key[i, 2] - lo[2]
+    order = np.argsort(flat, kind="mergesort")
+    inv = np.empty(n, np.int64)
+    n_vox = 0
+    for a in range(n):
+        i = order[a]
+        if a == 0 or flat[i] != flat[order[a - 1]]:
+            n_vox += 1
+        inv[i] = n_vox - 1
+    total = np.zeros((n_vox, 3))
+    count = np.zeros(n_vox)
+    seen = np.zeros(n_vox, np.int64)
+    last = np.full(n_vox, -1, np.int64)
+    for i in range(n):
+        v = inv[i]
+        for j in range(3):
+            total[v, j] += P[i, j]
+        count[v] += 1.0
+        if last[v] != frame[i]:
+            last[v] = frame[i]
+            seen[v] += 1
+    for v in range(n_vox):
+        for j in range(3):
+            total[v, j] /= count[v]
+    return total, seen

@@ -359,18 +359,12 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid
     ``grid`` is off, or ``None`` with too few points."""
     from scipy.spatial import cKDTree
 
+    from headadapt_cli.headpose.kernels import voxel_means
+
     if not estimates:
         return None
     P, fr = _head_points_of(estimates)
-    key = np.floor(P / params.voxel_m).astype(np.int64)
-    key -= key.min(0)
-    span = key.max(0) + 1                       # one integer per voxel: a 1-D unique is faster
-    _, inv = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2],
-                       return_inverse=True)
-    n_vox = int(inv.max()) + 1
-    count = np.bincount(inv, minlength=n_vox)
-    mean = np.stack([np.bincount(inv, P[:, j], n_vox) for j in range(3)], 1) / count[:, None]
-    seen = np.bincount(np.unique(inv * len(estimates) + fr) // len(estimates), minlength=n_vox)
+    mean, seen = voxel_means(P, fr, params.voxel_m)
     keep = seen >= params.min_voxel_frames
     mean, seen = mean[keep], seen[keep]
     if len(mean) < 4 * params.normal_neighbours:
