@@ -19,8 +19,11 @@
   points into their head frames (:func:`head_points`), their cells in a surface's lookup grid
   (:func:`grid_pairs`), and one step of every frame (:func:`icp_step`: its pairs' weights,
   6 × 6 normal equations, solve and update); with numpy's temporaries over all the frames'
-  points the session mode took 1.4-1.6 times as long. :func:`neighbour_scatter`: the scatter
-  matrices of a fused surface's normals.
+  points the session mode took 1.4-1.6 times as long. :func:`voxel_means`: a fused surface's
+  voxels (numpy's unique and bincounts took 2-3 times as long); :func:`neighbour_scatter`: the
+  scatter matrices of its normals.
+- :func:`inside_fits` and :func:`through_fits`: the free-space term of
+  :func:`headadapt_cli.headpose.refine.free_space_fraction`.
 
 Each computes what the numpy code it stands for computes, in the same arithmetic but for the
 order of the normal equations' sums (the tests compare them with numpy sampling, rectangle
