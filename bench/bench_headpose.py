@@ -19,7 +19,10 @@ frame, what even exact per-frame fits keep where the family puts its head frame 
 person's face than the shape model does (fitted from the true frame: a fit started 10° off in
 pitch ends several degrees from it, so the floor is a lower bound). Frame rates are
 printed as ratios to the camera's 30 frames/s, measured in the same run, one core (the time of a
-frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot).
+frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot): the single
+pass as ``estimate-head --single-pass`` runs it (no head points kept, the same poses), timed
+frame by frame beside the session mode's first pass, which keeps them, and the session mode
+overall (its first and second pass).
 
 Run: ``.venv/bin/python bench/bench_headpose.py [--frames 600] [--heldout 300] [--empty 200]
 [--own-empty N] [--cache DIR] [--model FILE]``; ``--cache`` keeps the rendered held-out frames
@@ -113,20 +116,30 @@ def heldout_family(n: int, empty: int, per_session: int, cache: str | None) -> l
 
 def first_pass(model, frames: list[Frame], repeats: int):
     """Estimates (with the points the session mode needs), each frame's least time [s] and its
-    CPU time in that run [s]."""
-    out, times, cpu = [], [], []
+    CPU time in that run [s]; and the single pass's (``estimate-head --single-pass``: no points
+    kept, so neither the frames with too few votes nor those refused for a loose fit are fitted
+    further) least time [s] of each frame, timed beside it, and how many frames it gave
+    another pose (none: a frame's pose does not depend on what is kept)."""
+    out, times, cpu, single = [], [], [], []
+    differ = 0
     for fr in frames:
-        best, best_cpu = float("inf"), float("inf")
+        best, best_cpu, best_single = float("inf"), float("inf"), float("inf")
         for _ in range(repeats):
+            t0 = time.perf_counter()
+            alone = estimate_frame(model, fr.depth_m, fr.intrinsics)
+            best_single = min(best_single, time.perf_counter() - t0)
             t0, c0 = time.perf_counter(), time.process_time()
             est = estimate_frame(model, fr.depth_m, fr.intrinsics, keep_points=True)
             wall = time.perf_counter() - t0
             if wall < best:
                 best, best_cpu = wall, time.process_time() - c0
+        differ += alone.found != est.found or (est.found and not np.array_equal(
+            alone.T_cam_head, est.T_cam_head))
         out.append(est)
         times.append(best)
         cpu.append(best_cpu)
-    return out, np.array(times), np.array(cpu)
+        single.append(best_single)
+    return out, np.array(times), np.array(cpu), np.array(single), differ
 
 
 def session_pass(frames: list[Frame], ests, repeats: int, model=None):
@@ -302,7 +315,7 @@ def main() -> None:
     speed, floors = [], []
     final = None
     for name, frames in fam.items():
-        ests, times, cpu = first_pass(model, frames, a.repeats)
+        ests, times, cpu, t_single, differ = first_pass(model, frames, a.repeats)
         sess, t_second, segments = session_pass(frames, ests, a.repeats, model)
         off_m = None
         if name == "held-out":
@@ -319,12 +332,14 @@ def main() -> None:
         cols += [(f"{name} forest", figures(frames, ests, off_m, forest_only=True)),
                  (f"{name} 1st pass", first_fig), (f"{name} session", sess_fig)]
         n = len(frames)
-        single = n / times.sum() / CAMERA_FPS
+        single = n / t_single.sum() / CAMERA_FPS
         overall = n / (times.sum() + t_second) / CAMERA_FPS
-        speed.append(f"  {name}: first pass {1000 * times.mean():.1f} ms/frame "
-                     f"({1000 * cpu.mean():.1f} ms CPU) = "
-                     f"{single:.2f} x 30 fps (target ≥ {TARGETS['single_ratio']:g}); second pass "
-                     f"{1000 * t_second / n:.1f} ms/frame; session mode overall {overall:.2f} x "
+        speed.append(f"  {name}: single pass {1000 * t_single.mean():.1f} ms/frame = "
+                     f"{single:.2f} x 30 fps (target ≥ {TARGETS['single_ratio']:g}; "
+                     f"{differ} frames with another pose than the first pass); session mode: "
+                     f"first pass {1000 * times.mean():.1f} ms/frame "
+                     f"({1000 * cpu.mean():.1f} ms CPU), second pass "
+                     f"{1000 * t_second / n:.1f} ms/frame, overall {overall:.2f} x "
                      f"30 fps (target ≥ {TARGETS['session_ratio']:g}); {segments} segments "
                      f"found in {len({f.person for f in frames if f.person >= 0})} sessions")
         final = sess_fig
@@ -341,7 +356,7 @@ def main() -> None:
     if a.occluded:
         occ = [Frame(f.depth_m, f.intrinsics, f.T_cam_head, 0) for f in render_frames(
             FrameSpec(a.occluded, BENCH_SEED + 1, n_subjects=a.occluded, occlusion_prob=1.0))]
-        ests, _, _ = first_pass(model, occ, 1)
+        ests = first_pass(model, occ, 1)[0]
         print("\na hand or an object in front of the face (training family, first pass):")
         table([("occluded", figures(occ, ests))])
 
