@@ -242,10 +242,10 @@ def _numpy_icp_step(q, j, Ps, Ns, s2, pair2):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_icp_step_moves_and_scores_frames_as_numpy_does(seed):
-    """The session's ICP step (kernels.icp_step) for three frames side by side: each takes the
-    numpy Gauss-Newton step (R·exp(−ω), t − R'·δ), or is scored with numpy's figures; a frame
-    with fewer than 6 pairs neither steps nor scores."""
-    from headadapt_cli.headpose.kernels import icp_step
+    """The session's ICP step (surface_kernels.icp_step) for three frames side by side: each
+    takes the numpy Gauss-Newton step (R·exp(−ω), t − R'·δ), or is scored with numpy's
+    figures; a frame with fewer than 6 pairs neither steps nor scores."""
+    from headadapt_cli.headpose.surface_kernels import icp_step
 
     rng = np.random.default_rng(seed)
     Ps = rng.uniform(-0.1, 0.1, (400, 3))
@@ -280,7 +280,7 @@ def test_compiled_icp_step_moves_and_scores_frames_as_numpy_does(seed):
 
 
 def test_compiled_neighbour_scatter_is_the_numpy_scatter():
-    from headadapt_cli.headpose.kernels import neighbour_scatter
+    from headadapt_cli.headpose.surface_kernels import neighbour_scatter
 
     rng = np.random.default_rng(5)
     P = rng.normal(size=(200, 3))
@@ -316,10 +316,10 @@ def test_compiled_free_space_fraction_is_the_inside_test_along_the_rays(model):
 
 
 def test_compiled_voxel_means_are_numpys_unique_and_bincount():
-    """kernels.voxel_means: the voxels in numpy.unique's order of their flat index, each
+    """surface_kernels.voxel_means: the voxels in numpy.unique's order of their flat index, each
     one's mean point summed as numpy.bincount sums it (the same bits), and the number of
     distinct frames among its points."""
-    from headadapt_cli.headpose.kernels import voxel_means
+    from headadapt_cli.headpose.surface_kernels import voxel_means
 
     rng = np.random.default_rng(11)
     frame = np.repeat(np.arange(7), rng.integers(50, 400, 7))

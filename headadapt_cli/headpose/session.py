@@ -269,7 +269,7 @@ class HeadSurface:
             _, near = self.tree.query(q[valid], distance_upper_bound=self.max_pair_m)
             j[valid] = np.where(near < len(self.points_m), near, -1)
             return j
-        from headadapt_cli.headpose.kernels import grid_pairs
+        from headadapt_cli.headpose.surface_kernels import grid_pairs
 
         j = np.empty(q.shape[:2], np.intp)
         todo_at, todo_cell = np.empty(j.size, np.intp), np.empty(j.size, np.intp)
@@ -347,7 +347,7 @@ def _neighbour_scatter(points_m: NDArray, tree: cKDTree, k: int) -> NDArray:
     """(n, 3, 3) the scatter matrix of each point's ``k`` nearest points (``tree`` over
     ``points_m``) about their mean: its least eigenvector is the local surface normal, its
     least eigenvalue over ``k`` the squared spread along it."""
-    from headadapt_cli.headpose.kernels import neighbour_scatter
+    from headadapt_cli.headpose.surface_kernels import neighbour_scatter
 
     _, nb = tree.query(points_m, k)
     return neighbour_scatter(np.ascontiguousarray(points_m, float), nb)
@@ -359,7 +359,7 @@ def build_surface(estimates: list[HeadPoseEstimate], params: SessionParams, grid
     ``grid`` is off, or ``None`` with too few points."""
     from scipy.spatial import cKDTree
 
-    from headadapt_cli.headpose.kernels import voxel_means
+    from headadapt_cli.headpose.surface_kernels import voxel_means
 
     if not estimates:
         return None
@@ -400,8 +400,8 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
     ``surface`` from its start ``T0[f]`` (F, 7) (module docstring, 5), the frames side by side:
     each step pairs all their points at once. A frame whose step turns it less than
     ``converged_deg`` and moves it less than ``converged_m`` is scored at its new pose without
-    the remaining steps (the steps compiled: :func:`.kernels.icp_step`)."""
-    from headadapt_cli.headpose.kernels import head_points, icp_step
+    the remaining steps (the steps compiled: :func:`.surface_kernels.icp_step`)."""
+    from headadapt_cli.headpose.surface_kernels import head_points, icp_step
 
     n_frames = len(points_cam_m)
     if n_frames == 0:
