@@ -20,6 +20,13 @@
 
 The session mode's loops are in :mod:`.surface_kernels`.
 
+Tried and left (each measured on the fits of 40 strongly widened training frames, or the
+forest walks of 60 frames, against the shipped kernel in the same process): the fields'
+table decoded to float32 (as stored, or with each field's values contiguous) made the fits
+5-12 % slower than the float16 table with its decoding table; the forest's patches walked four
+at a time, or each rectangle's corners held in scalars, 2-4 % faster; the normal equations
+four rows at a time, a tenth faster for themselves (a fifth of a full fit).
+
 Each computes what the numpy code it stands for computes, in the same arithmetic but for the
 order of the normal equations' sums (the tests compare them with numpy sampling, rectangle
 features and brute-force sums).
