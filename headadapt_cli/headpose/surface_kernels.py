@@ -4,8 +4,8 @@ compiled on first use and cached).
 - The ICP of :func:`headadapt_cli.headpose.session.fit_surfaces`: the frames' points into their
   head frames (:func:`head_points`), their cells in a surface's lookup grid (:func:`grid_pairs`),
   and one step of every frame (:func:`icp_step`: its pairs' weights, 6 × 6 normal equations,
-  solve and update); with numpy's temporaries over all the frames' points the session mode took
-  1.4-1.6 times as long.
+  solve and update); with numpy's temporaries over all the frames' points the session mode's
+  second stage took 1.2-1.7 times as long (five training sets).
 - A fused surface (:func:`headadapt_cli.headpose.session.build_surface`): its voxels
   (:func:`voxel_means`; numpy's unique and bincounts took 2-3 times as long) and the scatter
   matrices of its normals (:func:`neighbour_scatter`).
