@@ -360,7 +360,9 @@ def _inside(x0: float, x1: float, x2: float, Rk: np.ndarray, tk: np.ndarray, sk:
             voxel: float, nmax: np.ndarray, strides: np.ndarray) -> bool:
     """Whether the camera-frame point ``x`` lies inside the fitted head (pose ``Rk``, ``tk``,
     scale ``sk``, shape ``bk``): its field sampled as in :func:`fit_nearest` below zero, and
-    inside the grid."""
+    inside the grid. The sampling is :func:`fit_nearest`'s, written out again: that kernel
+    keeps it inlined by hand (through a shared inlined helper its mean-shape fits took 1.4
+    times as long)."""
     dx, dy, dz = x0 - tk[0], x1 - tk[1], x2 - tk[2]
     q0 = (dx * Rk[0, 0] + dy * Rk[1, 0] + dz * Rk[2, 0]) / sk
     q1 = (dx * Rk[0, 1] + dy * Rk[1, 1] + dz * Rk[2, 1]) / sk
@@ -384,7 +386,8 @@ def inside_fits(x: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray, beta
                 table: np.ndarray, h2f: np.ndarray, origin: np.ndarray, voxel: float,
                 nmax: np.ndarray, strides: np.ndarray) -> np.ndarray:
     """(S, N) whether each camera-frame point ``x[k]`` (S, N, 3) lies inside fit ``k`` (pose
-    ``R``, ``t``, scale ``s``, shape ``beta``; :func:`_inside`)."""
+    ``R``, ``t``, scale ``s``, shape ``beta``; :func:`_inside`): the point by point form of
+    :func:`through_fits`, which the tests compare with numpy's sampling and with it."""
     S, N = x.shape[0], x.shape[1]
     out = np.zeros((S, N), np.bool_)
     for k in range(S):

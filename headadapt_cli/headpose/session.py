@@ -422,8 +422,9 @@ def fit_surfaces(surface: HeadSurface, points_cam_m: Sequence[NDArray], T0: NDAr
     rms, inliers, cost = np.full(n_frames, np.inf), np.zeros(n_frames), np.full(n_frames, np.inf)
     act = np.arange(n_frames)                 # frames still stepping
     last = np.zeros(n_frames, bool)           # converged: scored at the next evaluation
+    q_all = np.empty(P.shape)                 # the stepping frames' head-frame points
     for it in range(params.icp_iterations + 1):
-        q = np.empty((len(act),) + P.shape[1:])
+        q = q_all[:len(act)]
         head_points(P, counts, R, t, act, q)
         j = surface.pairs(q, counts[act])
         stepped = icp_step(q, j, counts, act, surface.points_m, surface.normals,

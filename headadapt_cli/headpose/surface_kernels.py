@@ -149,18 +149,17 @@ def neighbour_scatter(points: np.ndarray, nb: np.ndarray) -> np.ndarray:
     (``nb`` (n, k) indices into ``points`` (m, 3))."""
     n, k = nb.shape
     C = np.zeros((n, 3, 3))
-    X = np.empty((k, 3))
     for i in range(n):
         m0 = m1 = m2 = 0.0
         for a in range(k):
             p = points[nb[i, a]]
-            X[a, 0], X[a, 1], X[a, 2] = p[0], p[1], p[2]
             m0 += p[0]
             m1 += p[1]
             m2 += p[2]
         m0, m1, m2 = m0 / k, m1 / k, m2 / k
         for a in range(k):
-            x, y, z = X[a, 0] - m0, X[a, 1] - m1, X[a, 2] - m2
+            p = points[nb[i, a]]
+            x, y, z = p[0] - m0, p[1] - m1, p[2] - m2
             C[i, 0, 0] += x * x
             C[i, 0, 1] += x * y
             C[i, 0, 2] += x * z
