@@ -16,8 +16,13 @@ figure; its constant rotation (the mean rotation error) is printed, not removed.
 floor of each family (:func:`frame_floor`) is printed beside them: the shape model fitted to each
 person's head points placed at their true poses, and the true poses' error in that fitted
 frame, what even exact per-frame fits keep where the family puts its head frame elsewhere on a
-person's face than the shape model does (fitted from the true frame: a fit started 10° off in
-pitch ends several degrees from it, so the floor is a lower bound). Frame rates are
+person's face than the shape model does (fitted from the true frame for ``FLOOR_ITERATIONS``
+steps: with the session's 10, a fit started 10° off in pitch ended several degrees from the one
+started in the true frame, and the floor was lower than the shape model's own frame; with 150,
+the fits from the true frame and from ±10° in pitch end within 1° of each other for 35 of the
+46 training-generator persons of seeds 4242, 4343, 7171, 7272, 5150 and 6060 (17 with 10
+steps; median spread 0.19°, 2.31° with 10), up to 12° apart for the others: a person's
+frame can have two minima). Frame rates are
 printed as ratios to the camera's 30 frames/s, measured in the same run, one core (the time of a
 frame: the least of ``--repeats`` runs; on a loaded machine single runs vary a lot): the single
 pass as ``estimate-head --single-pass`` runs it (no head points kept, the same poses), timed
@@ -214,6 +219,11 @@ def _median_own_frame(person: list[int], T_est, T_true, rv, geodesic_deg) -> flo
     return float(np.median(pose_errors(T_fixed, T_true).geodesic_deg))
 
 
+#: steps of the floor's fit (module docstring): the session's ``shape_anchor_iterations`` (10)
+#: leave the fit where it starts, within a few degrees
+FLOOR_ITERATIONS = 150
+
+
 def frame_floor(model, frames: list[Frame], ests) -> dict:
     """The head-frame floor of a family: each person's first-pass head points placed at their
     true poses, the shape model fitted to that surface (:func:`shape_model_frame`), and the
@@ -229,7 +239,8 @@ def frame_floor(model, frames: list[Frame], ests) -> dict:
     for idx in groups.values():
         truth = np.array([frames[i].T_cam_head for i in idx], float)
         G = shape_model_frame([replace(ests[i], T_cam_head=T) for i, T in zip(idx, truth)],
-                              model, SessionParams())
+                              model, replace(SessionParams(),
+                                             shape_anchor_iterations=FLOOR_ITERATIONS))
         if G is None:
             skipped += 1
             continue

@@ -126,7 +126,12 @@ proportions ±25 %, 20 bumps of up to 12 mm, hair, beards and glasses at 0.6, 0.
 (``shape_anchor_weight``) takes the median error of the strongly widened sessions from 7.9° to
 7.3° (seed 4343: 8.8° to 8.0°), of the own ones from 1.21° to 1.13°, widened 3.50° to 3.49°
 and 3.58° to 3.41°; applied in full (weight 1) 7.1° and 7.9° on the strongly widened, but
-3.76° on widened seed 5150.
+3.76° on widened seed 5150. The 10 steps (``shape_anchor_iterations``) leave the fit near its
+start (fits from ±10° in pitch end a median 2.3° apart on 46 training persons, 0.2° with 150),
+but fitting to convergence (40 steps), in full or ¾ of the way, or fitting again after the
+second pass to the surface of every frame then found tight, moved the mean of ten training
+sets' session medians from 5.66° to 5.49-5.71°, each set by up to 0.9° either way: on those
+heads the shape model's converged frame itself lies up to 12° in pitch from the person's.
 
 7. **A segment with too few confident frames** (fewer than ``min_confident``, at least
    ``min_confident_frames_to_bootstrap``) builds and registers its surface from every frame with
