@@ -28,6 +28,10 @@ def test_los_rotation_takes_the_axis_to_the_ray_and_back(d, v):
     R = fr.los_matrix(d)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
     assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(R @ v, fr.los_rotate(d, v), atol=1e-12)
+    batch = fr.los_matrix(np.stack([d, [0.0, 0.0, 2.0]]))      # many directions at once
+    np.testing.assert_allclose(batch[0], R, atol=1e-15)
+    np.testing.assert_allclose(batch[1], np.eye(3), atol=1e-15)
 
 
 @given(rotvec)

@@ -119,6 +119,23 @@ def test_trilinear_fit_kernel_scores_what_numpy_sampling_gives(model, head_point
     assert (done.cost < fit.cost).all()        # convergence: test_headpose_shape's fits
 
 
+def test_compiled_vote_centres_are_the_points_plus_their_offsets_out_of_the_line_of_sight():
+    """Each vote's centre is its point plus its leaf's offset rotated by the point's
+    line-of-sight frame, as numpy's :func:`los_rotate` gives it; an offset along the optical
+    axis lands along the point's ray."""
+    from headadapt_cli.headpose.frames import los_rotate
+    from headadapt_cli.headpose.kernels import vote_centres
+
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([rng.uniform([-0.6, -0.5, 0.5], [0.6, 0.5, 2.0], (500, 3)),
+                          [[0.0, 0.0, 1.0]]])
+    off = (rng.normal(0.0, 0.08, (len(pts), 3))).astype(np.float32)
+    np.testing.assert_allclose(vote_centres(pts, off), pts + los_rotate(pts, off), atol=1e-12)
+    along = np.tile(np.array([[0.0, 0.0, 0.1]], np.float32), (len(pts), 1))
+    ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    np.testing.assert_allclose(vote_centres(pts, along), pts + 0.1 * ray, atol=1e-9)
+
+
 def test_compiled_mean_shift_moves_as_the_numpy_steps_do():
     """The compiled mean shift stops where plain numpy steps of the flat kernel stop, with
     the same votes inside, on clusters with outliers from several starts."""

@@ -82,7 +82,6 @@ from headadapt_cli.headpose.features import (
 from headadapt_cli.headpose.forest import Forest
 from headadapt_cli.headpose.frames import (
     absolute_rotation,
-    los_rotate,
     rotvec_to_matrix,
     rotvec_to_quat,
 )
@@ -138,6 +137,8 @@ def _none(reason: str, n_votes: int = 0) -> HeadPoseEstimate:
 def _votes(forest: Forest, ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry,
            trees: NDArray | None, p_min: float, max_var_off: float):
     """Votes (centres (N, 3) [m], leaf ids (N,)) of the patches at cells ``(v, u)``."""
+    from headadapt_cli.headpose.kernels import vote_centres
+
     z = ri.z_m[v, u]
     unit = geom.unit_px(ri.fx, z)
     leaves = forest.apply(ri, u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5, unit,
@@ -146,7 +147,7 @@ def _votes(forest: Forest, ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGe
     pi, ti = np.nonzero(keep)
     lf = leaves[pi, ti]
     pts = ri.points(v[pi], u[pi])
-    centres = pts + los_rotate(pts, forest.offset_m[lf])
+    centres = vote_centres(pts, forest.offset_m[lf])
     return centres, lf, leaves
 
 
@@ -231,7 +232,7 @@ def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
         sure = np.argsort(var, kind="stable")[:params.min_rot_votes]
     q = rotvec_to_quat(forest.rotvec[lf[sure]].astype(float)).mean(0)
     R = absolute_rotation(c, quat_to_matrix(q / np.linalg.norm(q)))
-    T_forest = np.concatenate([c, matrix_to_quat(R)])
+    T_forest = np.concatenate([c, matrix_to_quat(R, orthonormal=True)])
     conf = float(min(1.0, n / (4.0 * params.min_votes)))
     if model.refine is None or model.shape is None:
         if few is not None:

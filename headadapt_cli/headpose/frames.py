@@ -51,9 +51,8 @@ def los_rotate(d: ArrayLike, v: ArrayLike, inverse: bool = False) -> Array:
 def los_matrix(d: ArrayLike) -> Array:
     """``R_los(d̂)`` ``(..., 3, 3)``: columns are the images of the camera axes."""
     d = np.asarray(d, dtype=float)
-    eye = np.broadcast_to(np.eye(3), d.shape[:-1] + (3, 3))
-    cols = [los_rotate(d, eye[..., :, i]) for i in range(3)]
-    return np.stack(cols, axis=-1)
+    # the three axes rotated in one call: row i of the result is the image of axis i
+    return np.swapaxes(los_rotate(d[..., None, :], np.eye(3)), -1, -2)
 
 
 def rotvec_to_matrix(r: ArrayLike) -> Array:

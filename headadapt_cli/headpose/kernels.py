@@ -13,6 +13,8 @@
 - :func:`forest_leaves`: :meth:`Forest.apply` (the leaf of each patch in each tree, with the
   rectangle tests of :func:`headadapt_cli.headpose.features.rect_feature`), patch by patch.
 - :func:`mean_shift_flat`: :func:`headadapt_cli.headpose.meanshift.mean_shift`.
+- :func:`vote_centres`: the head centres of the forest's votes (``_votes`` of
+  :mod:`headadapt_cli.headpose.estimate`).
 - :func:`range_cells`: the cells and range integral image of
   :func:`headadapt_cli.headpose.features.prepare`, in one pass over the pixels.
 - :func:`inside_fits` and :func:`through_fits`: the free-space term of
@@ -299,6 +301,28 @@ def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray
                 node[k] = child + (1 if f >= thr[nd, 2] else 0)
         for k in range(T):
             out[p, k] = node[k]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def vote_centres(pts: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """(N, 3) head centres the patches at ``pts`` (N, 3) [m] vote for: each point plus its
+    leaf's ``offset`` (N, 3) [m] (float32) rotated out of the point's line-of-sight frame, as
+    ``pts + los_rotate(pts, offset)`` (:func:`headadapt_cli.headpose.frames.los_rotate`) computes
+    it, in the same operations (the numpy form took 0.3 ms a call on a frame's votes)."""
+    N = pts.shape[0]
+    out = np.empty((N, 3))
+    for n in range(N):
+        dx, dy, dz = pts[n, 0], pts[n, 1], pts[n, 2]
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        ax, ay, c = -(dy / norm), dx / norm, dz / norm
+        vx, vy, vz = float(offset[n, 0]), float(offset[n, 1]), float(offset[n, 2])
+        cx, cy, cz = ay * vz, (-ax) * vz, ax * vy - ay * vx
+        ccx, ccy, ccz = ay * cz, (-ax) * cz, ax * cy - ay * cx
+        k = 1.0 / (1.0 + c)
+        out[n, 0] = dx + (vx + cx + k * ccx)
+        out[n, 1] = dy + (vy + cy + k * ccy)
+        out[n, 2] = dz + (vz + cz + k * ccz)
     return out
 
 

@@ -383,7 +383,8 @@ def refine_head(model: HeadShapeModel, points_cam: NDArray, R_voted: NDArray,
     f = fit_from(model, _subsample(p, params.max_points), best.R, best.t, best.s,
                  best.beta.shape[1], params.trilinear_iterations, params, beta0=best.beta)
     support = vote_support(f.R, R_votes, params.vote_angle_deg)[0] if len(R_votes) else np.nan
-    return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0])]), float(f.s[0]),
+    return RefineResult(np.concatenate([f.t[0], matrix_to_quat(f.R[0], orthonormal=True)]),
+                        float(f.s[0]),
                         f.beta[0].copy(), float(f.rms[0]), int(f.inliers[0]), float(f.cost[0]),
                         float(support), others)
 
@@ -431,5 +432,6 @@ def _alternatives(cand: _Fits, chosen: int, order: Iterator[int],
         if not (np.einsum("ij,bij->b", cand.R[i], cand.R[kept]) >= least).any():
             kept.append(i)
     k = np.asarray(kept[1:], np.intp)
-    return np.concatenate([cand.t[k], matrix_to_quat(cand.R[k])], axis=1) if len(k) \
-        else np.zeros((0, 7))
+    if not len(k):
+        return np.zeros((0, 7))
+    return np.concatenate([cand.t[k], matrix_to_quat(cand.R[k], orthonormal=True)], axis=1)
