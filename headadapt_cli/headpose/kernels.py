@@ -309,7 +309,7 @@ def vote_centres(pts: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """(N, 3) head centres the patches at ``pts`` (N, 3) [m] vote for: each point plus its
     leaf's ``offset`` (N, 3) [m] (float32) rotated out of the point's line-of-sight frame, as
     ``pts + los_rotate(pts, offset)`` (:func:`headadapt_cli.headpose.frames.los_rotate`) computes
-    it, in the same operations (the numpy form took 0.3 ms a call on a frame's votes)."""
+    it, in the same operations (the numpy form took 0.2-0.3 ms a call on a frame's votes)."""
     N = pts.shape[0]
     out = np.empty((N, 3))
     for n in range(N):
