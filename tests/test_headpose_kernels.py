@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from headadapt_cli.geometry import matrix_to_quat, quat_to_matrix
 from headadapt_cli.headpose.features import prepare, rect_feature
 from headadapt_cli.headpose.frames import matrix_from_ypr, rotvec_to_matrix
 from headadapt_cli.headpose.refine import (
@@ -136,6 +137,71 @@ def test_compiled_vote_centres_are_the_points_plus_their_offsets_out_of_the_line
     np.testing.assert_allclose(vote_centres(pts, along), pts + 0.1 * ray, atol=1e-9)
 
 
+def _numpy_see_through(shape, T, scale, ri, box, margin):
+    """The see-through fraction in numpy: the cells' rays at the head centre's depth, the mean
+    shape sampled at their nearest voxels."""
+    u0, u1, v0, v1 = box
+    if u0 >= u1 or v0 >= v1:
+        return 0.0
+    v, u = np.mgrid[v0:v1:max(1, 2 // ri.step), u0:u1:max(1, 2 // ri.step)]
+    v, u = v.ravel(), u.ravel()
+    z_obs = ri.z_m[v, u].astype(float)
+    seen = np.isfinite(z_obs)
+    v, u, z_obs = v[seen], u[seen], z_obs[seen]
+    zc = T[2]
+    x = np.stack([(u - ri.cx) / ri.fx * zc, (v - ri.cy) / ri.fy * zc, np.full(u.size, zc)], -1)
+    D, _, _, ok = shape.sample_nearest(((x - T[:3]) @ quat_to_matrix(T[3:])) / scale,
+                                       np.ones((len(x), 1)), 1)
+    inside = ok & (D < -0.01)
+    return float(np.mean(z_obs[inside] > zc + margin)) if inside.any() else 0.0
+
+
+def _numpy_carried(c, axes, offsets, ri, margin):
+    """(points in the image, points with a return at most ``margin`` behind them) in numpy."""
+    p = c + offsets @ axes
+    z = p[:, 2]
+    zs = np.where(z > 0.05, z, 1.0)
+    u = np.rint(p[:, 0] / zs * ri.fx + ri.cx).astype(int)
+    v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(int)
+    inside = (z > 0.05) & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
+    z_obs = ri.z_m[v[inside], u[inside]].astype(float)
+    return int(inside.sum()), int((np.isfinite(z_obs) & (z_obs <= z[inside] + margin)).sum())
+
+
+def test_compiled_surroundings_checks_count_what_numpy_counts(model, frame):
+    """The see-through fraction and the body's carried points, compiled, are what numpy gives
+    on a rendered frame, on its cells and on the float16 cells a refused frame keeps, at the
+    true pose, turned and moved (nearer the camera, where it would hide the face it was fitted
+    to; up in the air; out of the image)."""
+    from headadapt_cli.headpose.estimate import see_through_fraction
+    from headadapt_cli.headpose.kernels import carried_counts
+
+    ri = prepare(frame.depth_m, frame.intrinsics)
+    T0 = np.asarray(frame.T_cam_head, float)
+    poses = [T0]
+    for turn, shift in (([0.0, 0.0, 0.8], [0.0, 0.0, 0.0]), ([0.5, 0.0, 0.0], [0.0, 0.0, -0.1]),
+                        ([0.0, 0.0, 0.0], [0.0, 0.0, -0.06]), ([0.0, 0.0, 0.0], [0.0, -0.35, 0.0]),
+                        ([0.0, 0.3, 0.0], [0.9, 0.0, 0.0])):
+        R = quat_to_matrix(T0[3:]) @ rotvec_to_matrix(np.array(turn))
+        poses.append(np.concatenate([T0[:3] + shift, matrix_to_quat(R)]))
+    rng = np.random.default_rng(3)
+    checked = 0
+    for cells in (ri, ri.coarse(2)):
+        for T in poses:
+            for scale in (0.9, 1.1):
+                box = cells.box_around(T[:3], 0.12)
+                want = _numpy_see_through(model.shape, T, scale, cells, box, 0.03)
+                assert see_through_fraction(model.shape, T, scale, cells, box, 0.03) == \
+                    pytest.approx(want, abs=1e-12)
+                axes = rotvec_to_matrix(rng.normal(size=3))
+                offsets = rng.uniform(-0.3, 0.3, (18, 3))
+                assert carried_counts(T[:3], axes, offsets, np.asarray(cells.z_m, np.float32),
+                                      cells.fx, cells.fy, cells.cx, cells.cy, 0.05) == \
+                    _numpy_carried(T[:3], axes, offsets, cells, 0.05)
+                checked += want > 0
+    assert checked >= 4                 # some poses do hide surfaces seen behind them
+
+
 def test_compiled_mean_shift_moves_as_the_numpy_steps_do():
     """The compiled mean shift stops where plain numpy steps of the flat kernel stop, with
     the same votes inside, on clusters with outliers from several starts."""
@@ -208,6 +274,31 @@ def test_compiled_forest_reaches_the_leaves_of_a_walk_with_rect_feature(model, f
                                  vc[i:i + 1], unit[i:i + 1], rects)[0]
                 node = forest.left[node] + int(f >= forest.thr[node])
             assert leaves[i, k] == node, (i, k)
+
+
+def test_compiled_rectangle_pair_is_the_numpy_rectangle_feature(model, frame):
+    """One rectangle pair at many patches, compiled (the estimator's bulge test), equals
+    :func:`rect_feature` given that pair for every patch, with patches at the image's border,
+    on cells without returns and far off it."""
+    from headadapt_cli.headpose.features import COUNT_SCALE, EMPTY_MM, INV_COUNT_SCALE
+    from headadapt_cli.headpose.kernels import rect_pair_features
+
+    ri = prepare(frame.depth_m, frame.intrinsics)
+    rng = np.random.default_rng(8)
+    v = np.concatenate([rng.integers(0, ri.height, 300), [0, ri.height - 1, 5]])
+    u = np.concatenate([rng.integers(0, ri.width, 300), [0, ri.width - 1, ri.width + 40]])
+    unit = model.geometry.unit_px(ri.fx, np.nan_to_num(ri.z_m[np.minimum(v, ri.height - 1),
+                                                                np.minimum(u, ri.width - 1)],
+                                                       nan=1.0))
+    uc, vc = u.astype(np.float32) + 0.5, v.astype(np.float32) + 0.5
+    for pair in ([-16, 16, -1, 1, -16, 16, -1, 1], [-5, 3, 2, 9, -8, -1, 4, 12]):
+        rect = np.array([pair], np.int8)
+        want = rect_feature(ri.ii, ri.width + 1, ri.width, ri.height, uc, vc, unit,
+                            np.repeat(rect.T.astype(np.float32), len(u), axis=1))
+        got = rect_pair_features(ri.ii, ri.width, ri.height, uc, vc, unit, rect, COUNT_SCALE,
+                                 INV_COUNT_SCALE, float(EMPTY_MM))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        assert len(np.unique(want)) > 50        # the patches differ: a real comparison
 
 
 @settings(max_examples=30)

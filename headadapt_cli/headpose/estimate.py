@@ -152,17 +152,19 @@ def _votes(forest: Forest, ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGe
 
 
 #: rows (RECT_ROWS order) of the test "mean range of the whole patch − that of its centre"
-_BULGE = np.array([-16, 16, -1, 1, -16, 16, -1, 1], np.float32)[:, None]
+_BULGE = np.array([[-16, 16, -1, 1, -16, 16, -1, 1]], np.int8)
 
 
 def _bulge_mm(ri: RangeImage, v: NDArray, u: NDArray, geom: PatchGeometry) -> NDArray:
-    """(N,) how much farther the patch around each cell is than its centre [mm]."""
-    from headadapt_cli.headpose.features import rect_feature
+    """(N,) how much farther the patch around each cell is than its centre [mm]
+    (:func:`.features.rect_feature`, compiled: :func:`.kernels.rect_pair_features`)."""
+    from headadapt_cli.headpose.features import COUNT_SCALE, EMPTY_MM, INV_COUNT_SCALE
+    from headadapt_cli.headpose.kernels import rect_pair_features
 
-    unit = geom.unit_px(ri.fx, ri.z_m[v, u])
-    rects = np.repeat(_BULGE, v.size, axis=1)
-    return rect_feature(ri.ii, ri.width + 1, ri.width, ri.height, u.astype(np.float32) + 0.5,
-                        v.astype(np.float32) + 0.5, unit, rects)
+    unit = np.ascontiguousarray(geom.unit_px(ri.fx, ri.z_m[v, u]), np.float32)
+    return rect_pair_features(ri.ii, ri.width, ri.height, u.astype(np.float32) + 0.5,
+                              v.astype(np.float32) + 0.5, unit, _BULGE, COUNT_SCALE,
+                              INV_COUNT_SCALE, float(EMPTY_MM))
 
 
 def estimate_frame(model: HeadPoseModel, depth: NDArray, intr: PinholeCamera, *,
@@ -437,16 +439,24 @@ _SHOULDER_OFFSETS = np.array([(down, side, back) for down in (0.22, 0.26)
 _MIRROR = np.array([1.0, -1.0, 1.0])
 
 
+def _compiled_depths(ri: DepthCells) -> NDArray:
+    """``ri.z_m`` as the compiled checks read it: a frame's float32 cells as they are, the
+    float16 ones kept for the session mode as float32 (exactly; numba has no float16)."""
+    return ri.z_m.astype(np.float32) if ri.z_m.dtype == np.float16 else ri.z_m
+
+
 def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: DepthCells,
              margin_m: float) -> float | None:
     """Of the points ``c + offsets @ axes`` (``axes``: rows down, side, line of sight) that
     project into the image, the fraction whose observed depth is at most ``margin_m`` behind
     the point (a cell without a return does not carry); ``None`` when fewer than 4 do."""
-    p = c + offsets @ axes
-    inside, z_obs = _observed(p, ri)
-    if inside.sum() < 4:
+    from headadapt_cli.headpose.kernels import carried_counts
+
+    n_in, n_carried = carried_counts(c, axes, np.ascontiguousarray(offsets, float),
+                                     _compiled_depths(ri), ri.fx, ri.fy, ri.cx, ri.cy, margin_m)
+    if n_in < 4:
         return None
-    return float(np.mean(np.isfinite(z_obs) & (z_obs <= p[inside, 2] + margin_m)))
+    return n_carried / n_in
 
 
 def body_support_fraction(T_cam_head: NDArray, scale: float, ri: DepthCells,
@@ -509,23 +519,14 @@ def see_through_fraction(shape: HeadShapeModel, T_cam_head: NDArray, scale: floa
     passes through the fitted head (the point at the head centre's depth lies a centimetre
     inside it), the fraction whose observed depth lies more than ``margin_m`` behind that point:
     surfaces a head there would hide (cells without a return do not count, dark hair loses
-    returns); 0 for an empty box."""
+    returns); 0 for an empty box. Compiled: :func:`.kernels.see_through_cells`."""
+    from headadapt_cli.headpose.kernels import HALF_TO_FLOAT, see_through_cells
+
     u0, u1, v0, v1 = box
     if u0 >= u1 or v0 >= v1:
         return 0.0
-    every = max(1, 2 // ri.step)
-    v, u = np.mgrid[v0:v1:every, u0:u1:every]
-    v, u = v.ravel(), u.ravel()
-    z_obs = ri.z_m[v, u]
-    seen = np.isfinite(z_obs)
-    if not seen.any():
-        return 0.0
-    v, u, z_obs = v[seen], u[seen], z_obs[seen]
-    zc = float(T_cam_head[2])
-    x = np.stack([(u - ri.cx) / ri.fx * zc, (v - ri.cy) / ri.fy * zc, np.full(u.size, zc)], -1)
-    q = ((x - T_cam_head[:3]) @ quat_to_matrix(T_cam_head[3:])) / scale
-    D, _, _, ok = shape.sample_nearest(q, np.ones((len(q), 1)), 1)
-    inside = ok & (D < -0.01)
-    if not inside.any():
-        return 0.0
-    return float(np.mean(z_obs[inside] > zc + margin_m))
+    T = np.asarray(T_cam_head, float)
+    return see_through_cells(_compiled_depths(ri), u0, u1, v0, v1, max(1, 2 // ri.step),
+                             ri.fx, ri.fy, ri.cx, ri.cy, T[:3], quat_to_matrix(T[3:]), float(scale),
+                             shape.taylor_bits(1), HALF_TO_FLOAT, shape.origin_m, shape.voxel_m,
+                             shape.max_index, shape.voxel_strides, margin_m)

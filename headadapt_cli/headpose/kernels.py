@@ -15,6 +15,9 @@
 - :func:`mean_shift_flat`: :func:`headadapt_cli.headpose.meanshift.mean_shift`.
 - :func:`vote_centres`: the head centres of the forest's votes (``_votes`` of
   :mod:`headadapt_cli.headpose.estimate`).
+- :func:`carried_counts` and :func:`see_through_cells`: the surroundings checks of a fitted
+  head (:func:`headadapt_cli.headpose.estimate.surroundings_failure`): the body below it and
+  the surfaces it would hide.
 - :func:`range_cells`: the cells and range integral image of
   :func:`headadapt_cli.headpose.features.prepare`, in one pass over the pixels.
 - :func:`inside_fits` and :func:`through_fits`: the free-space term of
@@ -259,6 +262,40 @@ def _mean_mm(s: float, count_scale: float, inv_count_scale: float, empty_mm: flo
     return (s - n * count_scale) / n
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rect_pair(ii: np.ndarray, W: int, H: int, rects: np.ndarray, nd: int, u: float, x0: float,
+               y0: float, c: np.ndarray, count_scale: float, inv_count_scale: float,
+               empty_mm: float) -> float:
+    """Mean range of rectangle a minus that of rectangle b [mm] (``rects[nd, :8]`` in patch
+    units, rows of :data:`~headadapt_cli.headpose.features.RECT_ROWS`) of the patch at ``x0,
+    y0`` [cells] with ``u`` cells per unit, on the packed integral image ``ii`` of a ``W`` ×
+    ``H`` cell grid; ``c`` (8,) scratch for the corners."""
+    row = W + 1
+    for j in range(8):
+        v = np.floor(np.float32(rects[nd, j]) * u + (x0 if j < 4 else y0))
+        iv = min(max(int(v) + (j & 1), 0), W if j < 4 else H)
+        c[j] = iv * row if j >= 4 else iv
+    sa = ii[c[5] + c[1]] - ii[c[5] + c[0]] - ii[c[4] + c[1]] + ii[c[4] + c[0]]
+    sb = ii[c[7] + c[3]] - ii[c[7] + c[2]] - ii[c[6] + c[3]] + ii[c[6] + c[2]]
+    return (_mean_mm(sa, count_scale, inv_count_scale, empty_mm)
+            - _mean_mm(sb, count_scale, inv_count_scale, empty_mm))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def rect_pair_features(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray,
+                       unit: np.ndarray, rect: np.ndarray, count_scale: float,
+                       inv_count_scale: float, empty_mm: float) -> np.ndarray:
+    """(P,) the one rectangle pair ``rect`` (1, 8) int8 at every patch (centres ``uc, vc``
+    (P,) float32 [cells], ``unit`` (P,) float32): :func:`.features.rect_feature` with the
+    same rectangles for all, as :func:`forest_leaves` computes a node's test."""
+    out = np.empty(uc.size)
+    c = np.empty(8, np.int64)
+    for p in range(uc.size):
+        out[p] = _rect_pair(ii, W, H, rect, 0, unit[p], uc[p], vc[p], c, count_scale,
+                            inv_count_scale, empty_mm)
+    return out
+
+
 @numba.njit(cache=True, error_model="numpy")
 def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray,
                   unit: np.ndarray, roots: np.ndarray, rects: np.ndarray, thr: np.ndarray,
@@ -273,7 +310,6 @@ def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray
     the threshold [mm]; ``left`` (nodes, 4) int32, [:, 3] the left child (−1 at a leaf): one
     cache line per node visited."""
     P, T = uc.size, roots.size
-    row = W + 1
     out = np.empty((P, T), np.int32)
     c = np.empty(8, np.int64)
     node = np.empty(T, np.int64)
@@ -290,14 +326,8 @@ def forest_leaves(ii: np.ndarray, W: int, H: int, uc: np.ndarray, vc: np.ndarray
                 if child < 0:
                     continue
                 active += 1
-                for j in range(8):
-                    v = np.floor(np.float32(rects[nd, j]) * u + (x0 if j < 4 else y0))
-                    iv = min(max(int(v) + (j & 1), 0), W if j < 4 else H)
-                    c[j] = iv * row if j >= 4 else iv
-                sa = ii[c[5] + c[1]] - ii[c[5] + c[0]] - ii[c[4] + c[1]] + ii[c[4] + c[0]]
-                sb = ii[c[7] + c[3]] - ii[c[7] + c[2]] - ii[c[6] + c[3]] + ii[c[6] + c[2]]
-                f = (_mean_mm(sa, count_scale, inv_count_scale, empty_mm)
-                     - _mean_mm(sb, count_scale, inv_count_scale, empty_mm))
+                f = _rect_pair(ii, W, H, rects, nd, u, x0, y0, c, count_scale, inv_count_scale,
+                               empty_mm)
                 node[k] = child + (1 if f >= thr[nd, 2] else 0)
         for k in range(T):
             out[p, k] = node[k]
@@ -324,6 +354,75 @@ def vote_centres(pts: np.ndarray, offset: np.ndarray) -> np.ndarray:
         out[n, 1] = dy + (vy + cy + k * ccy)
         out[n, 2] = dz + (vz + cz + k * ccz)
     return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def carried_counts(c: np.ndarray, axes: np.ndarray, offsets: np.ndarray, z_m: np.ndarray,
+                   fx: float, fy: float, cx: float, cy: float,
+                   margin: float) -> tuple[int, int]:
+    """Of the points ``c + offsets @ axes`` (``offsets`` (N, 3) [m]), how many lie before the
+    camera (z > 5 cm) and project into the cells ``z_m`` (H, W) [m] (intrinsics ``fx, fy, cx,
+    cy`` [cells]), and how many of those see a return at most ``margin`` [m] behind them
+    (``_carried`` of :mod:`headadapt_cli.headpose.estimate`)."""
+    H, W = z_m.shape
+    n_in = n_carried = 0
+    for n in range(offsets.shape[0]):
+        o0, o1, o2 = offsets[n, 0], offsets[n, 1], offsets[n, 2]
+        p0 = c[0] + (o0 * axes[0, 0] + o1 * axes[1, 0] + o2 * axes[2, 0])
+        p1 = c[1] + (o0 * axes[0, 1] + o1 * axes[1, 1] + o2 * axes[2, 1])
+        p2 = c[2] + (o0 * axes[0, 2] + o1 * axes[1, 2] + o2 * axes[2, 2])
+        if not p2 > 0.05:
+            continue
+        u = np.rint(p0 / p2 * fx + cx)
+        v = np.rint(p1 / p2 * fy + cy)
+        if u < 0 or u >= W or v < 0 or v >= H:
+            continue
+        n_in += 1
+        z = z_m[int(v), int(u)]
+        if np.isfinite(z) and z <= p2 + margin:
+            n_carried += 1
+    return n_in, n_carried
+
+
+@numba.njit(cache=True, error_model="numpy")
+def see_through_cells(z_m: np.ndarray, u0: int, u1: int, v0: int, v1: int, every: int,
+                      fx: float, fy: float, cx: float, cy: float, t: np.ndarray,
+                      R: np.ndarray, scale: float, table: np.ndarray, h2f: np.ndarray,
+                      origin: np.ndarray, voxel: float, nmax: np.ndarray,
+                      strides: np.ndarray, margin: float) -> float:
+    """:func:`headadapt_cli.headpose.estimate.see_through_fraction` over the cells ``z_m``
+    [m] of the box ``u0:u1:every``, ``v0:v1:every``: of the cells with a return whose ray, at
+    the head centre's depth ``t[2]``, lies a centimetre inside the head (pose ``R``, ``t``,
+    ``scale``; the mean shape's field ``table`` sampled at the nearest voxel as
+    :meth:`HeadShapeModel.sample_nearest` does), the fraction whose return lies more than
+    ``margin`` [m] behind that depth; 0 without such cells."""
+    zc = t[2]
+    inv_voxel = 1.0 / voxel
+    n_in = n_far = 0
+    for v in range(v0, v1, every):
+        for u in range(u0, u1, every):
+            z = z_m[v, u]
+            if not np.isfinite(z):
+                continue
+            d0, d1, d2 = (u - cx) / fx * zc - t[0], (v - cy) / fy * zc - t[1], zc - t[2]
+            q0 = (d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]) / scale
+            q1 = (d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]) / scale
+            q2 = (d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]) / scale
+            f0 = (q0 - origin[0]) * inv_voxel
+            f1 = (q1 - origin[1]) * inv_voxel
+            f2 = (q2 - origin[2]) * inv_voxel
+            i0, i1, i2 = np.rint(f0), np.rint(f1), np.rint(f2)
+            if i0 < 0 or i0 > nmax[0] or i1 < 0 or i1 > nmax[1] or i2 < 0 or i2 > nmax[2]:
+                continue
+            vox = int(i0) * strides[0] + int(i1) * strides[1] + int(i2) * strides[2]
+            D = h2f[table[vox, 0, 0]] + ((f0 - i0) * voxel * h2f[table[vox, 0, 1]]
+                                         + (f1 - i1) * voxel * h2f[table[vox, 0, 2]]
+                                         + (f2 - i2) * voxel * h2f[table[vox, 0, 3]])
+            if D < -0.01:
+                n_in += 1
+                if z > zc + margin:
+                    n_far += 1
+    return n_far / n_in if n_in else 0.0
 
 
 @numba.njit(cache=True, error_model="numpy")
