@@ -33,8 +33,10 @@ at a time, or each rectangle's corners held in scalars, 2-4 % faster; the normal
 four rows at a time, a tenth faster for themselves (a fifth of a full fit).
 
 Each computes what the numpy code it stands for computes, in the same arithmetic but for the
-order of the normal equations' sums (the tests compare them with numpy sampling, rectangle
-features and brute-force sums).
+order of the normal equations' sums and the 3x3 products of the surroundings checks (numpy
+hands those to BLAS, which may fuse them; a last-bit difference there moves a count only at a
+threshold), and the tests compare them with numpy sampling, rectangle features, numpy's
+counts and brute-force sums.
 """
 
 from __future__ import annotations
