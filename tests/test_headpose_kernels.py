@@ -157,7 +157,8 @@ def _numpy_see_through(shape, T, scale, ri, box, margin):
 
 
 def _numpy_carried(c, axes, offsets, ri, margin):
-    """(points in the image, points with a return at most ``margin`` behind them) in numpy."""
+    """(points in the image, those with a return, those with a return at most ``margin``
+    behind them) in numpy."""
     p = c + offsets @ axes
     z = p[:, 2]
     zs = np.where(z > 0.05, z, 1.0)
@@ -165,7 +166,8 @@ def _numpy_carried(c, axes, offsets, ri, margin):
     v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(int)
     inside = (z > 0.05) & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
     z_obs = ri.z_m[v[inside], u[inside]].astype(float)
-    return int(inside.sum()), int((np.isfinite(z_obs) & (z_obs <= z[inside] + margin)).sum())
+    return (int(inside.sum()), int(np.isfinite(z_obs).sum()),
+            int((np.isfinite(z_obs) & (z_obs <= z[inside] + margin)).sum()))
 
 
 def test_compiled_surroundings_checks_count_what_numpy_counts(model, frame):

@@ -64,7 +64,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -408,24 +408,15 @@ def neck_gap_fraction(T_cam_head: NDArray, scale: float, ri: DepthCells,
     ``margin_m`` behind the point: a neck should be there or something in front of it (a hand,
     hair, a cup); only a head with nothing below it sees far behind. 0 when no point is seen
     (the neck outside the image, or no returns there)."""
-    p = (_NECK_POINTS * scale) @ quat_to_matrix(T_cam_head[3:]).T + T_cam_head[:3]
-    inside, z_obs = _observed(p, ri)
-    seen = np.isfinite(z_obs)
-    if seen.sum() < 3:
+    from headadapt_cli.headpose.kernels import carried_counts
+
+    T, ri = np.asarray(T_cam_head, float), _compiled_cells(ri)
+    _, n_seen, n_carried = carried_counts(T[:3], np.ascontiguousarray(quat_to_matrix(T[3:]).T),
+                                          _NECK_POINTS * scale, ri.z_m, ri.fx, ri.fy, ri.cx,
+                                          ri.cy, margin_m)
+    if n_seen < 3:
         return 0.0
-    return float(np.mean(z_obs[seen] > p[inside, 2][seen] + margin_m))
-
-
-def _observed(p: NDArray, ri: DepthCells) -> tuple[NDArray, NDArray]:
-    """Which of the points ``p`` (N, 3) [m] (camera frame) lie before the camera and project
-    into the image, and the observed depth [m] (NaN: no return) at each of those."""
-    z = p[:, 2]
-    front = z > 0.05
-    zs = np.where(front, z, 1.0)
-    u = np.rint(p[:, 0] / zs * ri.fx + ri.cx).astype(np.intp)
-    v = np.rint(p[:, 1] / zs * ri.fy + ri.cy).astype(np.intp)
-    inside = front & (u >= 0) & (u < ri.width) & (v >= 0) & (v < ri.height)
-    return inside, ri.z_m[v[inside], u[inside]]
+    return (n_seen - n_carried) / n_seen
 
 
 #: Offsets [m] (at unit head scale) from the head centre along "down", to the side and along
@@ -439,21 +430,23 @@ _SHOULDER_OFFSETS = np.array([(down, side, back) for down in (0.22, 0.26)
 _MIRROR = np.array([1.0, -1.0, 1.0])
 
 
-def _compiled_depths(ri: DepthCells) -> NDArray:
-    """``ri.z_m`` as the compiled checks read it: a frame's float32 cells as they are, the
-    float16 ones kept for the session mode as float32 (exactly; numba has no float16)."""
-    return ri.z_m.astype(np.float32) if ri.z_m.dtype == np.float16 else ri.z_m
+def _compiled_cells(ri: DepthCells) -> DepthCells:
+    """``ri`` as the compiled checks read it: a frame's float32 cells as they are, the float16
+    ones a refused frame keeps for the session mode as float32 (exactly; numba has no
+    float16)."""
+    return replace(ri, z_m=ri.z_m.astype(np.float32)) if ri.z_m.dtype == np.float16 else ri
 
 
 def _carried(c: NDArray, axes: NDArray, offsets: NDArray, ri: DepthCells,
              margin_m: float) -> float | None:
     """Of the points ``c + offsets @ axes`` (``axes``: rows down, side, line of sight) that
     project into the image, the fraction whose observed depth is at most ``margin_m`` behind
-    the point (a cell without a return does not carry); ``None`` when fewer than 4 do."""
+    the point (a cell without a return does not carry); ``None`` when fewer than 4 do.
+    ``ri``: cells as :func:`_compiled_cells` gives them."""
     from headadapt_cli.headpose.kernels import carried_counts
 
-    n_in, n_carried = carried_counts(c, axes, np.ascontiguousarray(offsets, float),
-                                     _compiled_depths(ri), ri.fx, ri.fy, ri.cx, ri.cy, margin_m)
+    n_in, _, n_carried = carried_counts(c, axes, np.ascontiguousarray(offsets, float), ri.z_m,
+                                        ri.fx, ri.fy, ri.cx, ri.cy, margin_m)
     if n_in < 4:
         return None
     return n_carried / n_in
@@ -472,6 +465,7 @@ def body_support_fraction(T_cam_head: NDArray, scale: float, ri: DepthCells,
     counts as seen (a body turned away shows its far shoulder behind the points)."""
     c = np.asarray(T_cam_head[:3], float)
     ray = c / np.linalg.norm(c)
+    ri = _compiled_cells(ri)
     best = 0.0
     for down in (np.array([0.0, 1.0, 0.0]), -quat_to_matrix(T_cam_head[3:])[:, 2]):
         down = down - (down @ ray) * ray
@@ -495,6 +489,7 @@ def surroundings_failure(shape: HeadShapeModel, T_cam_head: NDArray, scale: floa
     ``cells``, or ``None``: it would hide surfaces seen behind it (:func:`see_through_fraction`
     over the cells within ``refine_radius_m`` of ``c_m``), nothing carries it
     (:func:`neck_gap_fraction`) or no body is below it (:func:`body_support_fraction`)."""
+    cells = _compiled_cells(cells)          # once for the three checks
     box = cells.box_around(c_m, params.refine_radius_m)
     through = see_through_fraction(shape, T_cam_head, scale, cells, box, params.see_through_m)
     if through > params.max_see_through:
@@ -526,7 +521,8 @@ def see_through_fraction(shape: HeadShapeModel, T_cam_head: NDArray, scale: floa
     if u0 >= u1 or v0 >= v1:
         return 0.0
     T = np.asarray(T_cam_head, float)
-    return see_through_cells(_compiled_depths(ri), u0, u1, v0, v1, max(1, 2 // ri.step),
+    ri = _compiled_cells(ri)
+    return see_through_cells(ri.z_m, u0, u1, v0, v1, max(1, 2 // ri.step),
                              ri.fx, ri.fy, ri.cx, ri.cy, T[:3], quat_to_matrix(T[3:]), float(scale),
                              shape.taylor_bits(1), HALF_TO_FLOAT, shape.origin_m, shape.voxel_m,
                              shape.max_index, shape.voxel_strides, margin_m)

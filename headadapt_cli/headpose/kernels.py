@@ -361,13 +361,13 @@ def vote_centres(pts: np.ndarray, offset: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True, error_model="numpy")
 def carried_counts(c: np.ndarray, axes: np.ndarray, offsets: np.ndarray, z_m: np.ndarray,
                    fx: float, fy: float, cx: float, cy: float,
-                   margin: float) -> tuple[int, int]:
+                   margin: float) -> tuple[int, int, int]:
     """Of the points ``c + offsets @ axes`` (``offsets`` (N, 3) [m]), how many lie before the
     camera (z > 5 cm) and project into the cells ``z_m`` (H, W) [m] (intrinsics ``fx, fy, cx,
-    cy`` [cells]), and how many of those see a return at most ``margin`` [m] behind them
-    (``_carried`` of :mod:`headadapt_cli.headpose.estimate`)."""
+    cy`` [cells]), how many of those see a return, and how many a return at most ``margin``
+    [m] behind them (the neck and body checks of :mod:`headadapt_cli.headpose.estimate`)."""
     H, W = z_m.shape
-    n_in = n_carried = 0
+    n_in = n_seen = n_carried = 0
     for n in range(offsets.shape[0]):
         o0, o1, o2 = offsets[n, 0], offsets[n, 1], offsets[n, 2]
         p0 = c[0] + (o0 * axes[0, 0] + o1 * axes[1, 0] + o2 * axes[2, 0])
@@ -381,9 +381,11 @@ def carried_counts(c: np.ndarray, axes: np.ndarray, offsets: np.ndarray, z_m: np
             continue
         n_in += 1
         z = z_m[int(v), int(u)]
-        if np.isfinite(z) and z <= p2 + margin:
-            n_carried += 1
-    return n_in, n_carried
+        if np.isfinite(z):
+            n_seen += 1
+            if z <= p2 + margin:
+                n_carried += 1
+    return n_in, n_seen, n_carried
 
 
 @numba.njit(cache=True, error_model="numpy")
