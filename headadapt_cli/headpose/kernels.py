@@ -399,7 +399,10 @@ def see_through_cells(z_m: np.ndarray, u0: int, u1: int, v0: int, v1: int, every
     the head centre's depth ``t[2]``, lies a centimetre inside the head (pose ``R``, ``t``,
     ``scale``; the mean shape's field ``table`` sampled at the nearest voxel as
     :meth:`HeadShapeModel.sample_nearest` does), the fraction whose return lies more than
-    ``margin`` [m] behind that depth; 0 without such cells."""
+    ``margin`` [m] behind that depth; 0 without such cells. The sampling is written out
+    beside :func:`_inside`'s on purpose: this test is a centimetre inside the mean shape, in
+    the arithmetic of the numpy check it replaced (the reciprocal of the voxel, the gradient
+    terms summed first)."""
     zc = t[2]
     inv_voxel = 1.0 / voxel
     n_in = n_far = 0
