@@ -427,7 +427,7 @@ def test_compiled_free_space_fraction_is_the_inside_test_along_the_rays(model):
 
 def test_compiled_voxel_means_are_numpys_unique_and_bincount():
     """surface_kernels.voxel_means: the voxels in numpy.unique's order of their flat index, each
-    one's mean point summed as numpy.bincount sums it (the same bits), and the number of
+    one's mean point summed as numpy.bincount sums it (to rounding), and the number of
     distinct frames among its points."""
     from headadapt_cli.headpose.surface_kernels import voxel_means
 
@@ -445,6 +445,6 @@ def test_compiled_voxel_means_are_numpys_unique_and_bincount():
     want = np.stack([np.bincount(inv, P[:, j], n) for j in range(3)], 1) / count[:, None]
     seen = np.array([len(set(frame[inv == v])) for v in range(n)])
     mean, got_seen = voxel_means(P, frame, voxel)
-    assert np.array_equal(mean, want)
+    np.testing.assert_allclose(mean, want, rtol=0, atol=1e-12)   # [m]; sums of another build
     assert np.array_equal(got_seen, seen)
     assert seen.max() > 1 and (count > 1).sum() > 20
